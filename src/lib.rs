@@ -1,0 +1,13 @@
+//! armrt: a two-link planar arm under feedback linearization + one-step MPC, run as a real-time
+//! pipeline of separate processes over iceoryx2 shared memory.
+//!
+//! The math lives here with no I/O, so the plant and controller processes and the in-process
+//! reference ([`sim`]) run the same functions and can be compared bit for bit.
+
+pub mod control;
+pub mod model;
+pub mod sim;
+
+pub use control::{Command, Controller, GainDesign, GainError, Gains};
+pub use model::{ArmParams, Joint, JointState, ParamError};
+pub use sim::{Scenario, SimConfig, TickRecord};

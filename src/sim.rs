@@ -1,0 +1,127 @@
+//! The in-process reference loop: the same math as the plant and controller processes, no processes.
+//!
+//! Tick k follows the pipeline's timing model: the plant integrates x_k from x_{k−1} with the torque
+//! that answered state k−1, then the controller answers x_k. The multi-process pipeline in lockstep
+//! mode must reproduce this trajectory bit for bit.
+
+use crate::control::Controller;
+use crate::model::{ArmParams, Joint, JointState};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+
+/// Initial state and constant reference of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scenario {
+    pub name: &'static str,
+    pub initial: JointState,
+    pub theta_d: Joint,
+}
+
+impl Scenario {
+    /// Names accepted by [`Scenario::preset`].
+    pub const PRESETS: [&'static str; 2] = ["i", "ii"];
+
+    /// The seed report's scenarios: (i) small move, (ii) large move through the other side.
+    pub fn preset(name: &str) -> Option<Self> {
+        let initial = JointState::at_rest(Joint::new(FRAC_PI_2, -FRAC_PI_2));
+        match name {
+            "i" => Some(Self {
+                name: "i",
+                initial,
+                theta_d: Joint::new(FRAC_PI_4, -FRAC_PI_4),
+            }),
+            "ii" => Some(Self {
+                name: "ii",
+                initial,
+                theta_d: Joint::new(-FRAC_PI_2, FRAC_PI_2),
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Everything a reference run needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    pub plant: ArmParams,
+    pub controller: Controller,
+    pub initial: JointState,
+    pub theta_d: Joint,
+    /// Tick period T in seconds; also the integrator step.
+    pub period: f64,
+    /// Number of ticks, tick 0 being the initial state.
+    pub ticks: u64,
+}
+
+impl SimConfig {
+    /// A seed scenario with the seed's arm and controller.
+    pub fn seed(scenario: &Scenario, period: f64, ticks: u64) -> Self {
+        Self {
+            plant: ArmParams::seed(),
+            controller: Controller::seed(),
+            initial: scenario.initial,
+            theta_d: scenario.theta_d,
+            period,
+            ticks,
+        }
+    }
+}
+
+/// One tick: the state x_k at t_k = k·T and the command that answers it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub tick: u64,
+    pub time: f64,
+    pub theta: Joint,
+    pub omega: Joint,
+    pub v: Joint,
+    pub tau: Joint,
+}
+
+/// Nominal time of tick k; computed as k·T (not by accumulation) so every process agrees.
+#[inline]
+pub fn tick_time(tick: u64, period: f64) -> f64 {
+    tick as f64 * period
+}
+
+/// Runs the reference loop and returns every tick.
+pub fn run(cfg: &SimConfig) -> Vec<TickRecord> {
+    let capacity = usize::try_from(cfg.ticks).unwrap_or(0);
+    let mut out = Vec::with_capacity(capacity);
+    let mut state = cfg.initial;
+    for tick in 0..cfg.ticks {
+        if tick > 0 {
+            let tau_prev = out.last().map_or_else(Joint::zeros, |r: &TickRecord| r.tau);
+            state = cfg.plant.step(&state, &tau_prev, cfg.period);
+        }
+        let cmd = cfg.controller.command(&state, &cfg.theta_d);
+        out.push(TickRecord {
+            tick,
+            time: tick_time(tick, cfg.period),
+            theta: state.theta,
+            omega: state.omega,
+            v: cmd.v,
+            tau: cmd.tau,
+        });
+    }
+    out
+}
+
+/// 2 % settling time of an error signal: the time after the last sample whose magnitude exceeds
+/// 2 % of the initial error. `None` if the signal is still outside the band at the end.
+pub fn settling_time(times: &[f64], errors: &[f64], fraction: f64) -> Option<f64> {
+    let e0 = errors.first()?.abs();
+    let band = fraction * e0;
+    match errors.iter().rposition(|e| e.abs() > band) {
+        None => Some(times[0]),
+        Some(last) if last + 1 < times.len() => Some(times[last + 1]),
+        Some(_) => None,
+    }
+}
+
+/// Error of the ideal second-order response ω0²/(s² + 2ζω0 s + ω0²) to a step, from rest, at time t,
+/// as a multiple of the initial error (1 at t = 0, → 0). Valid for 0 < ζ < 1.
+pub fn ideal_error_fraction(zeta: f64, omega0: f64, t: f64) -> f64 {
+    let wd = omega0 * (1.0 - zeta * zeta).sqrt();
+    let decay = (-zeta * omega0 * t).exp();
+    decay * ((wd * t).cos() + zeta * omega0 / wd * (wd * t).sin())
+}

@@ -4,9 +4,14 @@
 //! The math lives here with no I/O, so the plant and controller processes and the in-process
 //! reference ([`sim`]) run the same functions and can be compared bit for bit.
 
+pub mod cdr;
+pub mod cli;
 pub mod control;
 pub mod model;
+pub mod peer;
+pub mod protocol;
 pub mod sim;
+pub mod timing;
 
 pub use control::{Command, Controller, GainDesign, GainError, Gains};
 pub use model::{ArmParams, Joint, JointState, ParamError};

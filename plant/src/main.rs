@@ -1,1 +1,108 @@
-fn main() {}
+//! armrt-plant: the arm simulator, the pipeline's clock master.
+//!
+//! Each tick k it integrates x_k from x_{k−1} with the torque that answered state k−1 (or the fallback
+//! if that torque missed its deadline), publishes x_k and reports the tick's timing.
+
+mod ticker;
+
+use armrt::cli::{self, ArmArgs, Failure, RunArgs, ScenarioArgs};
+use armrt::peer::{self, StartOutcome};
+use armrt::protocol::{self, Hello, MODE_LOCKSTEP, MODE_REALTIME, ROLE_PLANT};
+use clap::{Parser, ValueEnum};
+use ticker::{Ended, Fallback, Plant, Ports};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Mode {
+    /// Absolute-deadline periodic ticks on CLOCK_MONOTONIC.
+    Realtime,
+    /// Wait for each torque instead of the clock: deterministic, as fast as the processes go.
+    Lockstep,
+}
+
+/// The armrt plant process: simulates the two-link arm and publishes its joint state every tick.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Example:\n  armrt-plant --run demo --scenario ii --rate 1000 --mode realtime"
+)]
+struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+    #[command(flatten)]
+    arm: ArmArgs,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Tick rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Deadline for the torque after its state, µs (default: one period; must not exceed it).
+    #[arg(long)]
+    deadline_us: Option<f64>,
+    #[arg(long, value_enum, default_value_t = Mode::Realtime)]
+    mode: Mode,
+    /// Torque applied when the answer to the last state is late or missing.
+    #[arg(long, value_enum, default_value_t = Fallback::Hold)]
+    fallback: Fallback,
+    /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
+    #[arg(long, default_value_t = 10.0)]
+    peer_timeout: f64,
+}
+
+fn main() -> std::process::ExitCode {
+    cli::report_failure("armrt-plant", run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let arm = args.arm.params()?;
+    let (initial, _) = args.scenario.resolve()?;
+    let period_ns = cli::period_ns_from_rate(args.rate)?;
+    let deadline_ns = deadline_ns(args.deadline_us, period_ns)?;
+    let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    let stop = peer::install_stop_flag()?;
+
+    let node = protocol::node("plant", &args.run.run).map_err(Failure::transport)?;
+    let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
+    let hello = Hello {
+        role: ROLE_PLANT,
+        protocol_version: protocol::PROTOCOL_VERSION,
+        pid: std::process::id(),
+        mode: match args.mode {
+            Mode::Realtime => MODE_REALTIME,
+            Mode::Lockstep => MODE_LOCKSTEP,
+        },
+        period_ns,
+    };
+    let ticks = match peer::await_start(&ports.hello, &ports.control, hello, &stop, peer_timeout)? {
+        StartOutcome::Start { ticks } => ticks,
+        StartOutcome::Stopped => return Ok(()),
+    };
+
+    let mut plant = Plant::new(arm, initial, period_ns, deadline_ns, args.fallback);
+    let ended = match args.mode {
+        Mode::Realtime => plant.run_realtime(&ports, ticks, &stop)?,
+        Mode::Lockstep => plant.run_lockstep(&ports, ticks, &stop, peer_timeout)?,
+    };
+    if ended != Ended::StopCommand {
+        peer::await_stop(&ports.control, peer::linger(&stop));
+    }
+    Ok(())
+}
+
+fn deadline_ns(deadline_us: Option<f64>, period_ns: u64) -> Result<u64, Failure> {
+    let Some(us) = deadline_us else {
+        return Ok(period_ns);
+    };
+    let ns = us * 1e3;
+    if !ns.is_finite() || ns <= 0.0 {
+        return Err(Failure::bad_input(format!(
+            "--deadline-us {us} must be a positive number of microseconds"
+        )));
+    }
+    if ns.round() as u64 > period_ns {
+        return Err(Failure::bad_input(format!(
+            "--deadline-us {us} is longer than the period ({} µs): a torque that late answers a state that is already gone",
+            period_ns as f64 / 1e3
+        )));
+    }
+    Ok(ns.round() as u64)
+}

@@ -1,1 +1,96 @@
-fn main() {}
+//! armrt-supervisor: waits for the plant and the controller, starts the run, records every sample to
+//! MCAP, stops the run at the end (or on Ctrl-C) and reports timing, misses and logger loss.
+
+mod recorder;
+mod report;
+mod session;
+
+use armrt::cli::{self, Failure, RunArgs};
+use clap::Parser;
+use std::path::PathBuf;
+
+/// The armrt supervisor: orchestration, MCAP recording and the timing report.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Example:\n  armrt-supervisor --run demo --duration 3 --out runs\n\n\
+                  Writes <out>/<run>.mcap and <out>/<run>.report.json."
+)]
+pub struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Length of the run in simulated seconds (ticks = duration × the plant's rate).
+    #[arg(long, default_value_t = 3.0)]
+    duration: f64,
+    /// Folder for the MCAP log and the JSON report (created if missing).
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+    /// How long to wait for the plant and the controller to appear, s.
+    #[arg(long, default_value_t = 10.0)]
+    peer_timeout: f64,
+    /// Change the reference at a simulated time: "T:θ1d,θ2d", e.g. 1.5:0.3,-0.2 (repeatable).
+    #[arg(long = "setpoint", value_parser = parse_setpoint, allow_hyphen_values = true)]
+    setpoints: Vec<(f64, [f64; 2])>,
+    /// Print only the final report.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn parse_setpoint(s: &str) -> Result<(f64, [f64; 2]), String> {
+    let (at, pair) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected T:θ1d,θ2d, got {s:?}"))?;
+    let at: f64 = at
+        .trim()
+        .parse()
+        .map_err(|_| format!("{at:?} is not a time in seconds"))?;
+    if !at.is_finite() || at < 0.0 {
+        return Err(format!(
+            "setpoint time {at} must be a non-negative number of seconds"
+        ));
+    }
+    Ok((at, cli::parse_pair(pair)?))
+}
+
+fn main() -> std::process::ExitCode {
+    cli::report_failure("armrt-supervisor", run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    if !args.duration.is_finite() || args.duration <= 0.0 {
+        return Err(Failure::bad_input(format!(
+            "--duration {} s must be a positive number",
+            args.duration
+        )));
+    }
+    let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        Failure::io(format!(
+            "cannot create output folder {}: {e}",
+            args.out.display()
+        ))
+    })?;
+    let stop = armrt::peer::install_stop_flag()?;
+
+    let mut session = session::Session::open(&args.run.run).map_err(Failure::transport)?;
+    let peers = session.await_peers(peer_timeout, &stop)?;
+    let Some(peers) = peers else {
+        return Ok(());
+    };
+    let report = session.record(&args, &peers, &stop)?;
+
+    let json_path = args.out.join(format!("{}.report.json", args.run.run));
+    let json = serde_json::to_string_pretty(&report)
+        .map_err(|e| Failure::io(format!("cannot encode the report: {e}")))?;
+    std::fs::write(&json_path, json + "\n")
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
+    print!("{}", report.text());
+    println!("  report: {}", json_path.display());
+    if report.head.ended_by == "plant-stopped" {
+        return Err(Failure::peer(format!(
+            "the plant stopped publishing after tick {} of {}",
+            report.ticks_recorded, report.head.ticks_expected
+        )));
+    }
+    Ok(())
+}

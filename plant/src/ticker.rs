@@ -1,0 +1,284 @@
+//! The plant's tick loops. Everything inside a tick is allocation-free: copies of fixed-size samples,
+//! the library's RK4 step, non-blocking receives and one absolute sleep.
+
+use armrt::cli::Failure;
+use armrt::protocol::{
+    self, ControlCommand, Hello, StateSample, TickReport, TorqueOutcome, TorqueSample,
+    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE,
+    TOPIC_TICK, TOPIC_TORQUE,
+};
+use armrt::sim::tick_time;
+use armrt::timing::{monotonic_ns, period_s, sleep_until_ns};
+use armrt::{ArmParams, Joint, JointState};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// What to apply when the torque for the last state missed its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Fallback {
+    /// Keep the last applied torque.
+    Hold,
+    /// Apply zero torque.
+    Zero,
+}
+
+/// Every port the plant uses, opened before the handshake.
+pub struct Ports {
+    pub state: Publisher<ipc::Service, StateSample, ()>,
+    pub tick: Publisher<ipc::Service, TickReport, ()>,
+    pub torque: Subscriber<ipc::Service, TorqueSample, ()>,
+    pub control: Subscriber<ipc::Service, ControlCommand, ()>,
+    pub hello: Publisher<ipc::Service, Hello, ()>,
+    pub state_ready: Notifier<ipc::Service>,
+    pub torque_ready: Listener<ipc::Service>,
+}
+
+impl Ports {
+    pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
+        Ok(Self {
+            state: protocol::publisher(node, run, TOPIC_STATE)?,
+            tick: protocol::publisher(node, run, TOPIC_TICK)?,
+            torque: protocol::subscriber(node, run, TOPIC_TORQUE, 16)?,
+            control: protocol::subscriber(node, run, TOPIC_CONTROL, 16)?,
+            hello: protocol::publisher(node, run, TOPIC_HELLO)?,
+            state_ready: protocol::notifier(node, run, EVENT_STATE)?,
+            torque_ready: protocol::listener(node, run, EVENT_TORQUE)?,
+        })
+    }
+}
+
+/// The torque found for one state, or why there was none.
+struct Answer {
+    outcome: TorqueOutcome,
+    sample: Option<TorqueSample>,
+}
+
+pub struct Plant {
+    arm: ArmParams,
+    state: JointState,
+    tau_applied: Joint,
+    period_ns: u64,
+    period_s: f64,
+    deadline_ns: u64,
+    fallback: Fallback,
+    /// Stamp of the last published state (for the round-trip figure of the next tick).
+    last_state_stamp_ns: u64,
+    last_nominal_ns: u64,
+}
+
+impl Plant {
+    pub fn new(
+        arm: ArmParams,
+        initial: JointState,
+        period_ns: u64,
+        deadline_ns: u64,
+        fallback: Fallback,
+    ) -> Self {
+        Self {
+            arm,
+            state: initial,
+            tau_applied: Joint::zeros(),
+            period_ns,
+            period_s: period_s(period_ns),
+            deadline_ns,
+            fallback,
+            last_state_stamp_ns: 0,
+            last_nominal_ns: 0,
+        }
+    }
+
+    /// Realtime: tick k wakes at t_k = t_0 + k·T; the torque for state k−1 counts if it was published by
+    /// t_{k−1} + D.
+    pub fn run_realtime(
+        &mut self,
+        ports: &Ports,
+        ticks: u64,
+        stop: &AtomicBool,
+    ) -> Result<Ended, Failure> {
+        // Start one period from now so the first sleep is a real one.
+        let t0 = monotonic_ns() + self.period_ns;
+        for k in 0..ticks {
+            let nominal = t0 + k * self.period_ns;
+            sleep_until_ns(nominal);
+            let wake = monotonic_ns();
+            let answer = if k == 0 {
+                Answer {
+                    outcome: TorqueOutcome::Initial,
+                    sample: None,
+                }
+            } else {
+                let deadline = self.last_nominal_ns + self.deadline_ns;
+                self.collect_answer(ports, k - 1, Some(deadline))?
+            };
+            self.advance(k, &answer);
+            self.publish(ports, k, nominal, wake, &answer, k + 1 == ticks)?;
+            if let Some(ended) = stop_requested(ports, stop) {
+                return Ok(ended);
+            }
+        }
+        Ok(Ended::Completed)
+    }
+
+    /// Lockstep: publish state k, then wait for its torque. No clock, no misses, bit-exact.
+    pub fn run_lockstep(
+        &mut self,
+        ports: &Ports,
+        ticks: u64,
+        stop: &AtomicBool,
+        peer_timeout: Duration,
+    ) -> Result<Ended, Failure> {
+        let mut answer = Answer {
+            outcome: TorqueOutcome::Initial,
+            sample: None,
+        };
+        for k in 0..ticks {
+            let wake = monotonic_ns();
+            self.advance(k, &answer);
+            self.publish(ports, k, 0, wake, &answer, k + 1 == ticks)?;
+            if k + 1 == ticks {
+                break;
+            }
+            let waited = Instant::now();
+            loop {
+                answer = self.collect_answer(ports, k, None)?;
+                if answer.sample.is_some() {
+                    break;
+                }
+                if let Some(ended) = stop_requested(ports, stop) {
+                    return Ok(ended);
+                }
+                if waited.elapsed() > peer_timeout {
+                    return Err(Failure::peer(format!(
+                        "the controller did not answer state {k} within {:.1} s",
+                        peer_timeout.as_secs_f64()
+                    )));
+                }
+                ports
+                    .torque_ready
+                    .timed_wait(|_| {}, Duration::from_millis(50))
+                    .map_err(|e| Failure::transport(format!("waiting for torque: {e:?}")))?;
+            }
+        }
+        Ok(Ended::Completed)
+    }
+
+    /// Drains the torque queue and keeps the answer to state `want`; older or newer answers are dropped.
+    fn collect_answer(
+        &self,
+        ports: &Ports,
+        want: u64,
+        deadline_ns: Option<u64>,
+    ) -> Result<Answer, Failure> {
+        let mut found: Option<TorqueSample> = None;
+        loop {
+            let received = ports
+                .torque
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving torque: {e:?}")))?;
+            let Some(sample) = received else { break };
+            let torque = *sample.payload();
+            if torque.seq == want && torque.tau.iter().all(|t| t.is_finite()) {
+                found = Some(torque);
+            }
+        }
+        let outcome = match (found, deadline_ns) {
+            (None, _) => TorqueOutcome::Missing,
+            (Some(t), Some(deadline)) if t.stamp_ns > deadline => TorqueOutcome::Late,
+            (Some(_), _) => TorqueOutcome::OnTime,
+        };
+        Ok(Answer {
+            outcome,
+            sample: found,
+        })
+    }
+
+    /// Integrates x_{k−1} → x_k with the answered torque or the fallback.
+    fn advance(&mut self, k: u64, answer: &Answer) {
+        if k == 0 {
+            return;
+        }
+        self.tau_applied = match (answer.outcome, answer.sample) {
+            (TorqueOutcome::OnTime, Some(t)) => Joint::from(t.tau),
+            _ => match self.fallback {
+                Fallback::Hold => self.tau_applied,
+                Fallback::Zero => Joint::zeros(),
+            },
+        };
+        self.state = self.arm.step(&self.state, &self.tau_applied, self.period_s);
+    }
+
+    fn publish(
+        &mut self,
+        ports: &Ports,
+        k: u64,
+        nominal: u64,
+        wake: u64,
+        answer: &Answer,
+        last: bool,
+    ) -> Result<(), Failure> {
+        let flags = if last { FLAG_LAST } else { 0 };
+        let stamp = monotonic_ns();
+        let state = StateSample {
+            seq: k,
+            stamp_ns: stamp,
+            nominal_ns: nominal,
+            sim_time: tick_time(k, self.period_s),
+            theta: self.state.theta.into(),
+            omega: self.state.omega.into(),
+            tau_applied: self.tau_applied.into(),
+            flags,
+            reserved: 0,
+        };
+        protocol::send(&ports.state, state)
+            .map_err(|e| Failure::transport(format!("publishing state {k}: {e:?}")))?;
+        ports
+            .state_ready
+            .notify()
+            .map_err(|e| Failure::transport(format!("notifying state {k}: {e:?}")))?;
+        let report = TickReport {
+            seq: k,
+            nominal_ns: nominal,
+            wake_ns: wake,
+            publish_ns: stamp,
+            torque_stamp_ns: answer.sample.map_or(0, |t| t.stamp_ns),
+            prev_state_stamp_ns: if k == 0 { 0 } else { self.last_state_stamp_ns },
+            tau_applied: self.tau_applied.into(),
+            outcome: answer.outcome as u32,
+            flags,
+        };
+        protocol::send(&ports.tick, report)
+            .map_err(|e| Failure::transport(format!("publishing tick report {k}: {e:?}")))?;
+        self.last_state_stamp_ns = stamp;
+        self.last_nominal_ns = nominal;
+        Ok(())
+    }
+}
+
+/// How a plant loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// All ticks done; the supervisor's Stop is still to come.
+    Completed,
+    /// SIGINT/SIGTERM between ticks.
+    Signal,
+    /// The supervisor's Stop arrived during the run.
+    StopCommand,
+}
+
+/// A signal or the supervisor's Stop ends the run between ticks.
+fn stop_requested(ports: &Ports, stop: &AtomicBool) -> Option<Ended> {
+    if stop.load(Ordering::Relaxed) {
+        return Some(Ended::Signal);
+    }
+    while let Ok(Some(sample)) = ports.control.receive() {
+        if sample.payload().kind == CONTROL_STOP {
+            return Some(Ended::StopCommand);
+        }
+    }
+    None
+}

@@ -1,0 +1,134 @@
+#!/usr/bin/env bash
+# Launch one armrt run: plant, controller and supervisor as three processes over iceoryx2.
+#
+#   scripts/run.sh                                  scenario (i), 1 kHz, realtime, 3 s
+#   scripts/run.sh --scenario ii --mode lockstep --duration 5
+#   scripts/run.sh --plant "python3 my_plant.py"    another plant process (gets --run/--rate/--mode/... appended)
+#
+# No child outlives the script: on Ctrl-C, SIGTERM or the failure of any child, the others are stopped
+# (SIGTERM, then SIGKILL after 2 s). The exit status is 0 only if every process exited 0.
+set -uo pipefail
+
+usage() {
+  cat <<'EOF'
+usage: scripts/run.sh [options]
+  --scenario i|ii        seed scenario (default i)
+  --theta0 A,B           initial joint angles, rad (overrides the scenario)
+  --theta-d A,B          reference joint angles, rad (overrides the scenario)
+  --duration S           simulated seconds (default 3)
+  --rate HZ              tick rate (default 1000)
+  --mode realtime|lockstep  (default realtime)
+  --deadline-us US       torque deadline after its state (default: one period)
+  --fallback hold|zero   torque when the answer is late or missing (default hold)
+  --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
+  --run NAME             run name (default: a fresh one)
+  --plant CMD            start CMD instead of the built-in plant
+  --no-build             do not run cargo build first
+  -h, --help             this text
+EOF
+}
+
+here=$(cd "$(dirname "$0")/.." && pwd)
+scenario=i theta0="" theta_d="" duration=3 rate=1000 mode=realtime deadline="" fallback=hold
+out=runs run="" plant_cmd="" build=1
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --scenario) scenario=$2; shift 2 ;;
+    --theta0) theta0=$2; shift 2 ;;
+    --theta-d) theta_d=$2; shift 2 ;;
+    --duration) duration=$2; shift 2 ;;
+    --rate) rate=$2; shift 2 ;;
+    --mode) mode=$2; shift 2 ;;
+    --deadline-us) deadline=$2; shift 2 ;;
+    --fallback) fallback=$2; shift 2 ;;
+    --out) out=$2; shift 2 ;;
+    --run) run=$2; shift 2 ;;
+    --plant) plant_cmd=$2; shift 2 ;;
+    --no-build) build=0; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "run.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+[ -n "$run" ] || run="run-$(date +%Y%m%d-%H%M%S)-$$"
+
+if [ "$build" = 1 ]; then
+  (cd "$here" && cargo build --release --quiet -p armrt-plant -p armrt-controller -p armrt-supervisor) || {
+    echo "run.sh: build failed" >&2; exit 1; }
+fi
+bin="${CARGO_TARGET_DIR:-$here/target}/release"
+
+common=(--run "$run" --scenario "$scenario")
+[ -n "$theta0" ] && common+=(--theta0 "$theta0")
+[ -n "$theta_d" ] && common+=(--theta-d "$theta_d")
+plant_args=("${common[@]}" --rate "$rate" --mode "$mode" --fallback "$fallback")
+[ -n "$deadline" ] && plant_args+=(--deadline-us "$deadline")
+
+pids=() names=()
+launch() {
+  local name=$1; shift
+  "$@" &
+  pids+=($!) names+=("$name")
+}
+
+stop_all() {
+  local p
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
+  local waited=0
+  while [ $waited -lt 20 ]; do
+    local alive=0
+    for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
+    [ $alive = 0 ] && return
+    sleep 0.1; waited=$((waited + 1))
+  done
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null; done
+}
+
+interrupted=0
+trap 'interrupted=1' INT TERM
+
+launch supervisor "$bin/armrt-supervisor" --run "$run" --duration "$duration" --out "$out"
+launch controller "$bin/armrt-controller" "${common[@]}"
+if [ -n "$plant_cmd" ]; then
+  launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${plant_args[@]}"
+else
+  launch plant "$bin/armrt-plant" "${plant_args[@]}"
+fi
+
+status=0 failed=""
+remaining=${#pids[@]}
+declare -A done_pids=()
+while [ "$remaining" -gt 0 ]; do
+  wait -n -p finished "${pids[@]}" 2>/dev/null
+  rc=$?
+  if [ "$interrupted" = 1 ]; then
+    stop_all
+    break
+  fi
+  [ -n "${finished:-}" ] || continue
+  [ -n "${done_pids[$finished]:-}" ] && continue
+  done_pids[$finished]=1
+  remaining=$((remaining - 1))
+  if [ "$rc" -ne 0 ]; then
+    for i in "${!pids[@]}"; do [ "${pids[$i]}" = "$finished" ] && failed="${names[$i]} (exit $rc)"; done
+    status=$rc
+    stop_all
+    break
+  fi
+done
+# Collect the exit codes of whatever was stopped.
+for i in "${!pids[@]}"; do
+  p=${pids[$i]}
+  [ -n "${done_pids[$p]:-}" ] && continue
+  wait "$p" 2>/dev/null
+  rc=$?
+  if [ "$rc" -ne 0 ] && [ "$status" = 0 ]; then
+    status=$rc failed="${names[$i]} (exit $rc)"
+  fi
+done
+
+if [ "$status" -ne 0 ]; then
+  echo "run.sh: run $run failed: $failed" >&2
+  exit "$status"
+fi
+[ "$interrupted" = 1 ] && echo "run.sh: run $run stopped by signal; log and report are complete up to the stop" >&2
+exit 0

@@ -1,0 +1,98 @@
+//! The start-up handshake every peer (plant, controller) runs before its loop.
+//!
+//! iceoryx2 connects ports lazily and a service with no history drops samples sent before a subscriber
+//! exists, so a peer first opens all its ports, then says hello until the supervisor, having heard both
+//! peers, sends Start. Whatever the start order, no sample of the run is lost.
+
+use crate::cli::Failure;
+use crate::protocol::{self, ControlCommand, Hello, CONTROL_START, CONTROL_STOP};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ipc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+const HELLO_INTERVAL: Duration = Duration::from_millis(20);
+
+/// How the wait for Start ended.
+pub enum StartOutcome {
+    Start {
+        ticks: u64,
+    },
+    /// Stop command or signal before the run started.
+    Stopped,
+}
+
+/// Installs the SIGINT/SIGTERM handler: it only sets a flag that the loops poll.
+pub fn install_stop_flag() -> Result<Arc<AtomicBool>, Failure> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let handler_flag = Arc::clone(&flag);
+    ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst)).map_err(|e| {
+        Failure::transport(format!("cannot install the SIGINT/SIGTERM handler: {e}"))
+    })?;
+    Ok(flag)
+}
+
+/// Says hello until Start (or Stop, or a signal, or the timeout).
+pub fn await_start(
+    hello_pub: &Publisher<ipc::Service, Hello, ()>,
+    control_sub: &Subscriber<ipc::Service, ControlCommand, ()>,
+    hello: Hello,
+    stop: &AtomicBool,
+    timeout: Duration,
+) -> Result<StartOutcome, Failure> {
+    let began = Instant::now();
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(StartOutcome::Stopped);
+        }
+        protocol::send(hello_pub, hello)
+            .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))?;
+        while let Some(sample) = control_sub
+            .receive()
+            .map_err(|e| Failure::transport(format!("cannot receive control commands: {e:?}")))?
+        {
+            match sample.payload().kind {
+                CONTROL_START => {
+                    return Ok(StartOutcome::Start {
+                        ticks: sample.payload().ticks,
+                    })
+                }
+                CONTROL_STOP => return Ok(StartOutcome::Stopped),
+                _ => {}
+            }
+        }
+        if began.elapsed() > timeout {
+            return Err(Failure::peer(format!(
+                "no supervisor started the run within {:.1} s (is armrt-supervisor running with the same --run?)",
+                timeout.as_secs_f64()
+            )));
+        }
+        std::thread::sleep(HELLO_INTERVAL);
+    }
+}
+
+/// Waits (bounded) for the supervisor's Stop after the run, so that samples already in flight stay
+/// readable until the logger has them. Signals do not cut this short: the wait is the clean part of
+/// shutting down, and it is bounded.
+pub fn await_stop(control_sub: &Subscriber<ipc::Service, ControlCommand, ()>, timeout: Duration) {
+    let began = Instant::now();
+    while began.elapsed() < timeout {
+        while let Ok(Some(sample)) = control_sub.receive() {
+            if sample.payload().kind == CONTROL_STOP {
+                return;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// How long a peer lingers for Stop: long after a completed run, short after a signal.
+pub fn linger(stop: &AtomicBool) -> Duration {
+    if stop.load(Ordering::SeqCst) {
+        Duration::from_millis(1000)
+    } else {
+        Duration::from_secs(5)
+    }
+}

@@ -1,0 +1,318 @@
+//! The wire contract between plant, controller and supervisor (docs/protocol.md is its prose form).
+//!
+//! Payloads are fixed-size `#[repr(C)]` structs with explicit padding and an explicit iceoryx2 type name
+//! that carries the protocol version: a peer built against another layout or version is refused by
+//! iceoryx2 when it opens the service (`IncompatibleTypes`), it cannot silently misread the bytes.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::fmt::Debug;
+
+/// Bumped whenever a payload layout or the tick protocol changes; also part of every type name.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Largest subscriber queue: the supervisor drains every few milliseconds and must lose nothing.
+pub const LOGGER_BUFFER: usize = 16384;
+
+/// The run name is part of every service name; kept to a safe set so it can never act as a path.
+pub const RUN_NAME_MAX: usize = 64;
+
+/// Marks the last state of a run (`StateSample::flags`, `TickReport::flags`).
+pub const FLAG_LAST: u32 = 1;
+
+/// Joint state x_k published by the plant at tick k.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.StateSample.v1")]
+#[repr(C)]
+pub struct StateSample {
+    /// Tick number k.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when the sample was published, ns.
+    pub stamp_ns: u64,
+    /// Nominal tick time t_k on CLOCK_MONOTONIC, ns; 0 in lockstep mode.
+    pub nominal_ns: u64,
+    /// Simulated time k·T, s.
+    pub sim_time: f64,
+    pub theta: [f64; 2],
+    pub omega: [f64; 2],
+    /// Torque that was held over the step that ended in this state (N·m).
+    pub tau_applied: [f64; 2],
+    pub flags: u32,
+    pub reserved: u32,
+}
+
+/// The controller's answer to one state.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.TorqueSample.v1")]
+#[repr(C)]
+pub struct TorqueSample {
+    /// Echo of the answered state's `seq`.
+    pub seq: u64,
+    /// Echo of the answered state's `stamp_ns`.
+    pub state_stamp_ns: u64,
+    /// CLOCK_MONOTONIC when the controller took the state, ns.
+    pub receive_ns: u64,
+    /// CLOCK_MONOTONIC when this torque was published, ns.
+    pub stamp_ns: u64,
+    pub tau: [f64; 2],
+    /// Synthetic input v (the MPC output before feedback linearization).
+    pub v: [f64; 2],
+    /// Reference the controller used.
+    pub theta_d: [f64; 2],
+}
+
+/// What the plant did with the torque that should have answered state k−1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u32)]
+pub enum TorqueOutcome {
+    /// Tick 0: no torque is due yet.
+    Initial = 0,
+    OnTime = 1,
+    /// Arrived, but published after the deadline: the fallback was applied.
+    Late = 2,
+    /// Not there at all: the fallback was applied.
+    Missing = 3,
+}
+
+impl TorqueOutcome {
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Initial),
+            1 => Some(Self::OnTime),
+            2 => Some(Self::Late),
+            3 => Some(Self::Missing),
+            _ => None,
+        }
+    }
+
+    pub fn is_miss(self) -> bool {
+        matches!(self, Self::Late | Self::Missing)
+    }
+}
+
+/// The plant's timing report for tick k, published right after state k.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.TickReport.v1")]
+#[repr(C)]
+pub struct TickReport {
+    pub seq: u64,
+    /// Nominal t_k, ns (0 in lockstep).
+    pub nominal_ns: u64,
+    /// When the plant woke for tick k, ns.
+    pub wake_ns: u64,
+    /// When state k was published, ns.
+    pub publish_ns: u64,
+    /// Stamp of the torque that answered state k−1 (0 if missing).
+    pub torque_stamp_ns: u64,
+    /// Stamp of state k−1 (0 at tick 0).
+    pub prev_state_stamp_ns: u64,
+    /// Torque held over the step k−1 → k.
+    pub tau_applied: [f64; 2],
+    /// A [`TorqueOutcome`] as u32.
+    pub outcome: u32,
+    pub flags: u32,
+}
+
+/// Supervisor → peers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.Control.v1")]
+#[repr(C)]
+pub struct ControlCommand {
+    /// One of the `CONTROL_*` constants.
+    pub kind: u32,
+    pub reserved: u32,
+    /// Start: number of ticks to run (states 0 … ticks−1).
+    pub ticks: u64,
+    /// Setpoint: new reference, applied from state `apply_at_seq` on.
+    pub theta_d: [f64; 2],
+    pub apply_at_seq: u64,
+}
+
+pub const CONTROL_START: u32 = 1;
+pub const CONTROL_STOP: u32 = 2;
+pub const CONTROL_SETPOINT: u32 = 3;
+
+/// Peer → supervisor, repeated until the run starts: "I am here, with these ports open".
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.Hello.v1")]
+#[repr(C)]
+pub struct Hello {
+    /// [`ROLE_PLANT`] or [`ROLE_CONTROLLER`].
+    pub role: u32,
+    pub protocol_version: u32,
+    pub pid: u32,
+    /// [`MODE_REALTIME`] or [`MODE_LOCKSTEP`] (plant only).
+    pub mode: u32,
+    /// Tick period, ns (plant only).
+    pub period_ns: u64,
+}
+
+pub const ROLE_PLANT: u32 = 1;
+pub const ROLE_CONTROLLER: u32 = 2;
+pub const MODE_REALTIME: u32 = 0;
+pub const MODE_LOCKSTEP: u32 = 1;
+
+/// Invalid `--run` name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("run name {0:?} is invalid: use 1 to {RUN_NAME_MAX} characters from A-Z a-z 0-9 _ - (no path separators)")]
+pub struct RunNameError(pub String);
+
+/// Checks a run name: it becomes part of iceoryx2 service names and of file names.
+pub fn validate_run_name(run: &str) -> Result<&str, RunNameError> {
+    let ok = !run.is_empty()
+        && run.len() <= RUN_NAME_MAX
+        && run
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(run)
+    } else {
+        Err(RunNameError(run.to_owned()))
+    }
+}
+
+/// Service names of one run.
+pub fn service_name(run: &str, topic: &str) -> String {
+    format!("armrt/{run}/{topic}")
+}
+
+pub const TOPIC_STATE: &str = "state";
+pub const TOPIC_TORQUE: &str = "torque";
+pub const TOPIC_TICK: &str = "tick";
+pub const TOPIC_CONTROL: &str = "control";
+pub const TOPIC_HELLO: &str = "hello";
+pub const EVENT_STATE: &str = "state-ready";
+pub const EVENT_TORQUE: &str = "torque-ready";
+
+pub type Error = Box<dyn std::error::Error + Send + Sync>;
+
+/// Opens (or creates) one run's publish-subscribe service with the QoS every armrt process uses.
+///
+/// Every peer must ask for the same settings or lower: iceoryx2 treats them as minimum requirements.
+pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+) -> Result<PubSubFactory<ipc::Service, T, ()>, Error> {
+    let name = service_name(run, topic);
+    let service_name: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(0)
+        .subscriber_max_buffer_size(LOGGER_BUFFER)
+        .subscriber_max_borrowed_samples(4)
+        .max_publishers(2)
+        .max_subscribers(8)
+        .max_nodes(8)
+        .open_or_create()
+        .map_err(|e| {
+            format!(
+                "cannot open service {name:?} for {}: {e:?} (a peer built against another armrt protocol \
+                 version or payload layout shows up as IncompatibleTypes)",
+                core::any::type_name::<T>()
+            )
+            .into()
+        })
+}
+
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+) -> Result<Publisher<ipc::Service, T, ()>, Error> {
+    let service = open_topic::<T>(node, run, topic)?;
+    service
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .create()
+        .map_err(|e| format!("cannot create publisher on {topic}: {e:?}").into())
+}
+
+pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+    buffer: usize,
+) -> Result<Subscriber<ipc::Service, T, ()>, Error> {
+    let service = open_topic::<T>(node, run, topic)?;
+    service
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| format!("cannot create subscriber on {topic}: {e:?}").into())
+}
+
+fn open_event(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, Error> {
+    let name = service_name(run, topic);
+    let service_name: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .event()
+        .max_notifiers(4)
+        .max_listeners(4)
+        .max_nodes(8)
+        .open_or_create()
+        .map_err(|e| format!("cannot open event service {name:?}: {e:?}").into())
+}
+
+pub fn notifier(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+) -> Result<Notifier<ipc::Service>, Error> {
+    open_event(node, run, topic)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| format!("cannot create notifier on {topic}: {e:?}").into())
+}
+
+pub fn listener(
+    node: &Node<ipc::Service>,
+    run: &str,
+    topic: &str,
+) -> Result<Listener<ipc::Service>, Error> {
+    open_event(node, run, topic)?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("cannot create listener on {topic}: {e:?}").into())
+}
+
+/// A node for one armrt process. Signal handling stays with the process (ctrlc), and iceoryx2 only
+/// logs errors, so its start-up warning about a missing config file does not look like a fault.
+pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
+    set_log_level(LogLevel::Error);
+    let name = format!("armrt-{role}-{run}");
+    let node_name: NodeName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| format!("node name {name:?}: {e:?}"))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
+}
+
+/// Publishes one sample by copy (the payloads are small and `Copy`); no allocation.
+#[inline]
+pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(
+    publisher: &Publisher<ipc::Service, T, ()>,
+    value: T,
+) -> Result<(), iceoryx2::port::SendError> {
+    publisher.send_copy(value).map(|_| ())
+}

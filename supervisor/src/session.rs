@@ -1,0 +1,286 @@
+//! One supervised run: handshake, Start, drain and record, Stop.
+
+use crate::recorder::Recorder;
+use crate::report::{Report, ReportHead, RunStats};
+use crate::Args;
+use armrt::cdr::TickTiming;
+use armrt::cli::Failure;
+use armrt::protocol::{
+    self, ControlCommand, Hello, StateSample, TickReport, TorqueSample, CONTROL_SETPOINT,
+    CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP, PROTOCOL_VERSION,
+    ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How often the logger drains its queues; the queues hold [`LOGGER_BUFFER`] samples each.
+const POLL: Duration = Duration::from_millis(1);
+
+/// After the last state, how long to wait for its torque before closing the log.
+const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
+
+pub struct Session {
+    run: String,
+    _node: Node<ipc::Service>,
+    hello: Subscriber<ipc::Service, Hello, ()>,
+    control: Publisher<ipc::Service, ControlCommand, ()>,
+    state: Subscriber<ipc::Service, StateSample, ()>,
+    torque: Subscriber<ipc::Service, TorqueSample, ()>,
+    tick: Subscriber<ipc::Service, TickReport, ()>,
+}
+
+/// The two peers, as they introduced themselves.
+pub struct Peers {
+    pub plant: Hello,
+    pub controller: Hello,
+}
+
+impl Session {
+    pub fn open(run: &str) -> Result<Self, protocol::Error> {
+        let node = protocol::node("supervisor", run)?;
+        Ok(Self {
+            run: run.to_owned(),
+            hello: protocol::subscriber(&node, run, TOPIC_HELLO, 64)?,
+            control: protocol::publisher(&node, run, TOPIC_CONTROL)?,
+            state: protocol::subscriber(&node, run, TOPIC_STATE, LOGGER_BUFFER)?,
+            torque: protocol::subscriber(&node, run, TOPIC_TORQUE, LOGGER_BUFFER)?,
+            tick: protocol::subscriber(&node, run, TOPIC_TICK, LOGGER_BUFFER)?,
+            _node: node,
+        })
+    }
+
+    /// Waits until both the plant and the controller have said hello; `None` on a signal.
+    pub fn await_peers(
+        &mut self,
+        timeout: Duration,
+        stop: &AtomicBool,
+    ) -> Result<Option<Peers>, Failure> {
+        let began = Instant::now();
+        let (mut plant, mut controller) = (None, None);
+        loop {
+            while let Some(sample) = self
+                .hello
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving hello: {e:?}")))?
+            {
+                let hello = *sample.payload();
+                if hello.protocol_version != PROTOCOL_VERSION {
+                    return Err(Failure::peer(format!(
+                        "process {} speaks armrt protocol version {}, this supervisor version {PROTOCOL_VERSION}",
+                        hello.pid, hello.protocol_version
+                    )));
+                }
+                match hello.role {
+                    ROLE_PLANT => plant = Some(hello),
+                    ROLE_CONTROLLER => controller = Some(hello),
+                    other => {
+                        return Err(Failure::peer(format!(
+                            "process {} introduced itself with unknown role {other}",
+                            hello.pid
+                        )))
+                    }
+                }
+            }
+            if let (Some(plant), Some(controller)) = (plant, controller) {
+                if plant.period_ns == 0 {
+                    return Err(Failure::peer(format!(
+                        "the plant (pid {}) announced a tick period of 0 ns",
+                        plant.pid
+                    )));
+                }
+                return Ok(Some(Peers { plant, controller }));
+            }
+            if stop.load(Ordering::SeqCst) {
+                return Ok(None);
+            }
+            if began.elapsed() > timeout {
+                let missing: Vec<&str> = [
+                    ("plant (armrt-plant)", plant.is_none()),
+                    ("controller (armrt-controller)", controller.is_none()),
+                ]
+                .into_iter()
+                .filter_map(|(name, absent)| absent.then_some(name))
+                .collect();
+                return Err(Failure::peer(format!(
+                    "no {} appeared for run {:?} within {:.1} s",
+                    missing.join(" and no "),
+                    self.run,
+                    timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn send_control(&self, cmd: ControlCommand) -> Result<(), Failure> {
+        protocol::send(&self.control, cmd)
+            .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
+    }
+
+    /// Starts the run, records it until it ends, stops the peers and returns the report.
+    pub fn record(
+        &mut self,
+        args: &Args,
+        peers: &Peers,
+        stop: &AtomicBool,
+    ) -> Result<Report, Failure> {
+        let period_ns = peers.plant.period_ns;
+        let rate_hz = 1e9 / period_ns as f64;
+        let ticks = ((args.duration * 1e9) / period_ns as f64).round().max(1.0) as u64;
+        let mode = if peers.plant.mode == MODE_LOCKSTEP {
+            "lockstep"
+        } else {
+            "realtime"
+        };
+        let mcap_path = args.out.join(format!("{}.mcap", self.run));
+        let metadata = BTreeMap::from([
+            ("run".to_owned(), self.run.clone()),
+            ("mode".to_owned(), mode.to_owned()),
+            ("period_ns".to_owned(), period_ns.to_string()),
+            ("ticks".to_owned(), ticks.to_string()),
+            ("plant_pid".to_owned(), peers.plant.pid.to_string()),
+            (
+                "controller_pid".to_owned(),
+                peers.controller.pid.to_string(),
+            ),
+            ("protocol_version".to_owned(), PROTOCOL_VERSION.to_string()),
+        ]);
+        let mut recorder =
+            Recorder::create(&mcap_path, period_ns, metadata).map_err(Failure::io)?;
+
+        for &(at, theta_d) in &args.setpoints {
+            self.send_control(ControlCommand {
+                kind: CONTROL_SETPOINT,
+                theta_d,
+                apply_at_seq: (at * rate_hz).round() as u64,
+                ..Default::default()
+            })?;
+        }
+        self.send_control(ControlCommand {
+            kind: CONTROL_START,
+            ticks,
+            ..Default::default()
+        })?;
+        if !args.quiet {
+            eprintln!(
+                "armrt-supervisor: run {} started: {mode}, {rate_hz} Hz, {ticks} ticks (plant pid {}, controller pid {})",
+                self.run, peers.plant.pid, peers.controller.pid
+            );
+        }
+
+        let mut stats = RunStats::default();
+        let mut drain = Drain::default();
+        let mut last_progress = Instant::now();
+        let mut last_state_at: Option<Instant> = None;
+        let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
+        let ended_by = loop {
+            let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
+            recorder.flush_if_due().map_err(Failure::io)?;
+            if progressed {
+                last_progress = Instant::now();
+            }
+            if drain.last_state_seen && last_state_at.is_none() {
+                last_state_at = Some(Instant::now());
+            }
+            if let Some(at) = last_state_at {
+                let answered = drain.last_torque_seq == Some(ticks - 1);
+                if answered || at.elapsed() > LAST_TORQUE_GRACE {
+                    break "completed";
+                }
+            }
+            if stop.load(Ordering::SeqCst) {
+                break "signal";
+            }
+            if last_progress.elapsed() > peer_timeout {
+                break "plant-stopped";
+            }
+            std::thread::sleep(POLL);
+        };
+        // Whatever arrived before Stop is part of the run.
+        self.drain(&mut recorder, &mut stats, &mut drain)?;
+        self.send_control(ControlCommand {
+            kind: CONTROL_STOP,
+            ..Default::default()
+        })?;
+
+        let head = ReportHead {
+            run: self.run.clone(),
+            mode: mode.to_owned(),
+            rate_hz,
+            period_ns,
+            ticks_expected: ticks,
+            ended_by: ended_by.to_owned(),
+            mcap: mcap_path.display().to_string(),
+        };
+        let report = stats.report(head);
+        let summary = BTreeMap::from([
+            (
+                "ticks_recorded".to_owned(),
+                report.ticks_recorded.to_string(),
+            ),
+            (
+                "deadline_misses".to_owned(),
+                report.deadline_misses.to_string(),
+            ),
+            (
+                "samples_lost".to_owned(),
+                report.logger.samples_lost.to_string(),
+            ),
+            ("ended_by".to_owned(), ended_by.to_owned()),
+        ]);
+        recorder.finish(summary).map_err(Failure::io)?;
+        Ok(report)
+    }
+
+    /// Moves everything queued into the log and the statistics; true if anything arrived.
+    fn drain(
+        &self,
+        recorder: &mut Recorder,
+        stats: &mut RunStats,
+        drain: &mut Drain,
+    ) -> Result<bool, Failure> {
+        let mut progressed = false;
+        let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
+            Failure::transport(format!("receiving {what}: {e:?}"))
+        };
+        while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
+            let timing = TickTiming::from_report(sample.payload());
+            stats.on_tick(&timing);
+            recorder.tick(&timing).map_err(Failure::io)?;
+            progressed = true;
+        }
+        while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
+            let state = *sample.payload();
+            stats.on_state(state.seq);
+            recorder.state(&state).map_err(Failure::io)?;
+            drain.last_state_seen |= state.flags & FLAG_LAST != 0;
+            progressed = true;
+        }
+        while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
+            let torque = *sample.payload();
+            stats.on_torque(torque.seq, torque.state_stamp_ns, torque.stamp_ns);
+            if drain.theta_d != Some(torque.theta_d) {
+                drain.theta_d = Some(torque.theta_d);
+                recorder
+                    .setpoint(torque.seq, &torque.theta_d, torque.stamp_ns)
+                    .map_err(Failure::io)?;
+            }
+            recorder.torque(&torque).map_err(Failure::io)?;
+            drain.last_torque_seq = Some(torque.seq);
+            progressed = true;
+        }
+        Ok(progressed)
+    }
+}
+
+/// What the drain loop has seen so far that decides when the run is over.
+#[derive(Default)]
+struct Drain {
+    last_state_seen: bool,
+    last_torque_seq: Option<u64>,
+    theta_d: Option<[f64; 2]>,
+}

@@ -198,7 +198,7 @@ impl GainArgs {
     }
 }
 
-/// Tick rate → period in ns, refusing rates the loop cannot represent.
+/// Tick rate → period in whole ns (the plant's clock unit), refusing rates the loop cannot represent.
 pub fn period_ns_from_rate(rate_hz: f64) -> Result<u64, Failure> {
     if !rate_hz.is_finite() || rate_hz <= 0.0 {
         return Err(Failure::bad_input(format!(
@@ -210,11 +210,6 @@ pub fn period_ns_from_rate(rate_hz: f64) -> Result<u64, Failure> {
     if !(1_000.0..=10e9).contains(&rounded) {
         return Err(Failure::bad_input(format!(
             "--rate {rate_hz} Hz gives a period of {period} ns; armrt supports 0.1 Hz to 1 MHz"
-        )));
-    }
-    if (rounded - period).abs() > 1e-6 * period {
-        return Err(Failure::bad_input(format!(
-            "--rate {rate_hz} Hz has no whole-nanosecond period ({period} ns); choose a rate that divides 1e9"
         )));
     }
     Ok(rounded as u64)

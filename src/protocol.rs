@@ -316,3 +316,17 @@ pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(
 ) -> Result<(), iceoryx2::port::SendError> {
     publisher.send_copy(value).map(|_| ())
 }
+
+/// Waits (bounded) for an event and drains it. A signal interrupting the wait is a normal wake-up:
+/// the caller's loop then sees its stop flag.
+#[inline]
+pub fn wait_event(
+    listener: &Listener<ipc::Service>,
+    timeout: core::time::Duration,
+) -> Result<(), iceoryx2::port::listener::ListenerWaitError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(e),
+    }
+}

@@ -61,9 +61,7 @@ impl Answerer {
     /// Answers states until Stop (returns true) or a signal (returns false).
     pub fn serve(&mut self, ports: &Ports, stop: &AtomicBool) -> Result<bool, Failure> {
         loop {
-            ports
-                .state_ready
-                .timed_wait(|_| {}, WAIT_SLICE)
+            protocol::wait_event(&ports.state_ready, WAIT_SLICE)
                 .map_err(|e| Failure::transport(format!("waiting for state: {e:?}")))?;
             // Answer every state in order; in steady state there is exactly one.
             loop {

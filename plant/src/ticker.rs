@@ -158,9 +158,7 @@ impl Plant {
                         peer_timeout.as_secs_f64()
                     )));
                 }
-                ports
-                    .torque_ready
-                    .timed_wait(|_| {}, Duration::from_millis(50))
+                protocol::wait_event(&ports.torque_ready, Duration::from_millis(50))
                     .map_err(|e| Failure::transport(format!("waiting for torque: {e:?}")))?;
             }
         }

@@ -1,0 +1,252 @@
+//! Helpers for tests that launch the real binaries as separate processes.
+#![allow(dead_code)]
+
+use armrt::cdr::{self, JointStateMsg, TickTiming};
+use armrt::protocol::TorqueSample;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The workspace's target folder (tests run from target/<profile>/deps/).
+fn target_dir() -> PathBuf {
+    if let Ok(dir) = std::env::var("CARGO_TARGET_DIR") {
+        return PathBuf::from(dir);
+    }
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.ancestors().nth(3).expect("target folder").to_path_buf()
+}
+
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Builds the three release binaries once per test process and returns their folder.
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(repo_root())
+            .args([
+                "build",
+                "--release",
+                "--quiet",
+                "-p",
+                "armrt-plant",
+                "-p",
+                "armrt-controller",
+                "-p",
+                "armrt-supervisor",
+            ])
+            .status()
+            .expect("run cargo build");
+        assert!(status.success(), "building the binaries failed");
+        target_dir().join("release")
+    })
+}
+
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// A run name no other test (or test process) uses.
+pub fn unique_run(tag: &str) -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::SeqCst);
+    format!("t{}-{tag}-{n}", std::process::id())
+}
+
+/// A fresh output folder under the target folder.
+pub fn out_dir(run: &str) -> PathBuf {
+    let dir = target_dir().join("test-runs").join(run);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create output folder");
+    dir
+}
+
+/// One of the three processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Plant,
+    Controller,
+    Supervisor,
+}
+
+pub struct RunSpec {
+    pub run: String,
+    pub out: PathBuf,
+    pub plant: Vec<String>,
+    pub controller: Vec<String>,
+    pub supervisor: Vec<String>,
+}
+
+impl RunSpec {
+    /// Lockstep or realtime run of a seed scenario at 1 kHz.
+    pub fn new(tag: &str, scenario: &str, mode: &str, duration: f64) -> Self {
+        let run = unique_run(tag);
+        let out = out_dir(&run);
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        Self {
+            plant: s(&[
+                "--run",
+                &run,
+                "--scenario",
+                scenario,
+                "--mode",
+                mode,
+                "--rate",
+                "1000",
+            ]),
+            controller: s(&["--run", &run, "--scenario", scenario]),
+            supervisor: s(&[
+                "--run",
+                &run,
+                "--duration",
+                &duration.to_string(),
+                "--out",
+                out.to_str().expect("utf-8 path"),
+                "--quiet",
+            ]),
+            run,
+            out,
+        }
+    }
+
+    pub fn mcap(&self) -> PathBuf {
+        self.out.join(format!("{}.mcap", self.run))
+    }
+
+    pub fn report(&self) -> serde_json::Value {
+        let path = self.out.join(format!("{}.report.json", self.run));
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+        serde_json::from_str(&text).expect("report is JSON")
+    }
+
+    pub fn spawn(&self, role: Role) -> Child {
+        let (name, args) = match role {
+            Role::Plant => ("armrt-plant", &self.plant),
+            Role::Controller => ("armrt-controller", &self.controller),
+            Role::Supervisor => ("armrt-supervisor", &self.supervisor),
+        };
+        Command::new(bin(name))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {name}: {e}"))
+    }
+
+    /// Starts the three processes in the given order (with a short pause between) and waits for all.
+    pub fn run_in_order(&self, order: [Role; 3]) -> Outcome {
+        let mut children = Vec::new();
+        for role in order {
+            children.push((role, self.spawn(role)));
+            std::thread::sleep(Duration::from_millis(150));
+        }
+        let mut outcome = Outcome::default();
+        for (role, child) in children {
+            let output = wait_with_timeout(child, Duration::from_secs(60));
+            outcome.outputs.push((role, output));
+        }
+        outcome
+    }
+
+    pub fn run_all(&self) -> Outcome {
+        self.run_in_order([Role::Supervisor, Role::Controller, Role::Plant])
+    }
+}
+
+#[derive(Default)]
+pub struct Outcome {
+    pub outputs: Vec<(Role, Output)>,
+}
+
+impl Outcome {
+    pub fn of(&self, role: Role) -> &Output {
+        &self
+            .outputs
+            .iter()
+            .find(|(r, _)| *r == role)
+            .expect("role ran")
+            .1
+    }
+
+    pub fn assert_success(&self) {
+        for (role, out) in &self.outputs {
+            assert!(
+                out.status.success(),
+                "{role:?} failed with {:?}\nstdout:\n{}\nstderr:\n{}",
+                out.status,
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+}
+
+/// Waits for a child, killing it if it outlives the timeout (the test then fails on its status).
+pub fn wait_with_timeout(mut child: Child, timeout: Duration) -> Output {
+    let began = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(_)) => break,
+            Ok(None) if began.elapsed() > timeout => {
+                let _ = child.kill();
+                break;
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => panic!("wait: {e}"),
+        }
+    }
+    child.wait_with_output().expect("collect output")
+}
+
+pub fn exited_with(status: &ExitStatus, code: i32) -> bool {
+    status.code() == Some(code)
+}
+
+/// Everything an MCAP log holds, decoded.
+#[derive(Default, Debug)]
+pub struct Log {
+    pub states: Vec<(u64, JointStateMsg)>,
+    pub torques: Vec<(u64, TorqueSample)>,
+    pub ticks: Vec<(u64, TickTiming)>,
+    pub setpoints: Vec<(u64, (u64, [f64; 2]))>,
+    pub has_summary: bool,
+    pub summary_message_count: u64,
+}
+
+/// Reads a log back with the mcap crate, checking that it is complete (has its summary).
+pub fn read_log(path: &Path) -> Log {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let mut log = Log::default();
+    if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+        log.has_summary = true;
+        log.summary_message_count = summary.stats.map_or(0, |s| s.message_count);
+    }
+    for message in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
+        let message = message.expect("valid message");
+        let t = message.log_time;
+        match message.channel.topic.as_str() {
+            "/joint_state" => log.states.push((
+                t,
+                cdr::decode_joint_state(&message.data).expect("JointState"),
+            )),
+            "/armrt/torque" => log
+                .torques
+                .push((t, cdr::decode_torque(&message.data).expect("torque"))),
+            "/armrt/tick" => log
+                .ticks
+                .push((t, cdr::decode_tick(&message.data).expect("tick"))),
+            "/armrt/setpoint" => log
+                .setpoints
+                .push((t, cdr::decode_setpoint(&message.data).expect("setpoint"))),
+            other => panic!("unexpected topic {other}"),
+        }
+    }
+    log
+}

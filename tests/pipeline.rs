@@ -1,0 +1,342 @@
+//! The three real processes over real iceoryx2 shared memory, checked against the in-process reference.
+
+mod common;
+
+use armrt::sim::run as reference_run;
+use armrt::{Scenario, SimConfig, TickRecord};
+use common::{read_log, Log, Role, RunSpec};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TICKS_3S: u64 = 3000;
+
+fn reference(scenario: &str, ticks: u64) -> Vec<TickRecord> {
+    let s = Scenario::preset(scenario).expect("preset");
+    reference_run(&SimConfig::seed(&s, 1e-3, ticks))
+}
+
+/// First tick at which the logged state or torque differs from the reference in any bit.
+fn first_difference(log: &Log, reference: &[TickRecord]) -> Option<u64> {
+    for (k, r) in reference.iter().enumerate() {
+        let Some((_, state)) = log.states.get(k) else {
+            return Some(k as u64);
+        };
+        let Some((_, torque)) = log.torques.get(k) else {
+            return Some(k as u64);
+        };
+        let same = (0..2).all(|j| {
+            state.position[j].to_bits() == r.theta[j].to_bits()
+                && state.velocity[j].to_bits() == r.omega[j].to_bits()
+                && torque.tau[j].to_bits() == r.tau[j].to_bits()
+                && torque.v[j].to_bits() == r.v[j].to_bits()
+        });
+        if !same || torque.seq != k as u64 {
+            return Some(k as u64);
+        }
+    }
+    None
+}
+
+fn assert_complete_log(log: &Log, ticks: u64) {
+    assert!(log.has_summary, "the MCAP file has no summary");
+    assert_eq!(log.states.len() as u64, ticks, "joint states");
+    assert_eq!(log.torques.len() as u64, ticks, "torques");
+    assert_eq!(log.ticks.len() as u64, ticks, "tick reports");
+    for (k, (log_time, tick)) in log.ticks.iter().enumerate() {
+        assert_eq!(
+            tick.seq, k as u64,
+            "tick reports have a gap or are out of order"
+        );
+        assert_eq!(
+            *log_time,
+            k as u64 * 1_000_000,
+            "log time is the simulated tick time"
+        );
+    }
+    for (k, (log_time, _)) in log.states.iter().enumerate() {
+        assert_eq!(*log_time, k as u64 * 1_000_000, "state log time");
+    }
+    for (k, (_, torque)) in log.torques.iter().enumerate() {
+        assert_eq!(
+            torque.seq, k as u64,
+            "torques have a gap or are out of order"
+        );
+    }
+}
+
+fn lockstep_matches_reference(scenario: &str) {
+    let spec = RunSpec::new(&format!("lock-{scenario}"), scenario, "lockstep", 3.0);
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    assert_complete_log(&log, TICKS_3S);
+    assert_eq!(first_difference(&log, &reference(scenario, TICKS_3S)), None);
+    let report = spec.report();
+    assert_eq!(report["ticks_recorded"], TICKS_3S);
+    assert_eq!(report["deadline_misses"], 0);
+    assert_eq!(report["logger"]["samples_lost"], 0);
+}
+
+#[test]
+fn lockstep_scenario_i_equals_the_reference_bit_for_bit() {
+    lockstep_matches_reference("i");
+}
+
+#[test]
+fn lockstep_scenario_ii_equals_the_reference_bit_for_bit() {
+    lockstep_matches_reference("ii");
+}
+
+#[test]
+fn every_start_order_reaches_the_same_lockstep_result() {
+    use Role::{Controller as C, Plant as P, Supervisor as S};
+    let orders = [
+        [P, C, S],
+        [P, S, C],
+        [C, P, S],
+        [C, S, P],
+        [S, P, C],
+        [S, C, P],
+    ];
+    let ticks = 500;
+    let expected = reference("ii", ticks);
+    for order in orders {
+        let spec = RunSpec::new("order", "ii", "lockstep", 0.5);
+        spec.run_in_order(order).assert_success();
+        let log = read_log(&spec.mcap());
+        assert_complete_log(&log, ticks);
+        assert_eq!(
+            first_difference(&log, &expected),
+            None,
+            "start order {order:?}"
+        );
+    }
+}
+
+#[test]
+fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() {
+    let spec = RunSpec::new("rt", "i", "realtime", 2.0);
+    spec.run_all().assert_success();
+    let report = spec.report();
+    let ticks = report["ticks_recorded"].as_u64().expect("ticks");
+    assert!(
+        (1999..=2001).contains(&ticks),
+        "{ticks} ticks in 2 s at 1 kHz"
+    );
+    for series in ["wake_latency_ns", "sense_to_actuate_ns"] {
+        let p = &report[series];
+        assert_eq!(p["count"].as_u64(), Some(ticks), "{series} count");
+        for q in ["min", "p50", "p90", "p99", "p999", "max"] {
+            assert!(
+                p[q].as_u64().is_some_and(|v| v > 0),
+                "{series}.{q} = {}",
+                p[q]
+            );
+        }
+        assert!(p["p50"].as_u64() <= p["p99"].as_u64() && p["p99"].as_u64() <= p["max"].as_u64());
+    }
+    assert_eq!(report["logger"]["samples_lost"], 0);
+
+    let log = read_log(&spec.mcap());
+    let lockstep = reference("i", ticks);
+    let missed: Vec<u64> = report["missed_ticks"]
+        .as_array()
+        .expect("missed_ticks")
+        .iter()
+        .map(|v| v.as_u64().expect("tick number"))
+        .collect();
+    assert_eq!(
+        missed.len() as u64,
+        report["deadline_misses"].as_u64().expect("misses")
+    );
+    match missed.first() {
+        None => assert_eq!(
+            first_difference(&log, &lockstep),
+            None,
+            "a run without misses is bit-exact"
+        ),
+        Some(&first_miss) => {
+            // The torque answering state `first_miss` was not applied, so state first_miss + 1 differs.
+            let diff = first_difference(&log, &lockstep).expect("a miss changes the trajectory");
+            assert_eq!(
+                diff,
+                first_miss + 1,
+                "first difference vs first miss {first_miss}"
+            );
+        }
+    }
+}
+
+#[test]
+fn supervisor_without_peers_fails_within_its_timeout_naming_them() {
+    let mut spec = RunSpec::new("lonely", "i", "lockstep", 1.0);
+    spec.supervisor
+        .extend(["--peer-timeout".into(), "1".into()]);
+    let began = Instant::now();
+    let out = common::wait_with_timeout(spec.spawn(Role::Supervisor), Duration::from_secs(20));
+    let elapsed = began.elapsed();
+    assert!(
+        common::exited_with(&out.status, 3),
+        "exit status {:?}",
+        out.status
+    );
+    assert!(elapsed < Duration::from_secs(5), "took {elapsed:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("plant") && stderr.contains("controller"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn supervisor_names_only_the_peer_that_is_missing() {
+    let mut spec = RunSpec::new("half", "i", "lockstep", 1.0);
+    spec.supervisor
+        .extend(["--peer-timeout".into(), "1".into()]);
+    spec.controller
+        .extend(["--peer-timeout".into(), "3".into()]);
+    let controller = spec.spawn(Role::Controller);
+    let out = common::wait_with_timeout(spec.spawn(Role::Supervisor), Duration::from_secs(20));
+    let _ = common::wait_with_timeout(controller, Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        common::exited_with(&out.status, 3),
+        "exit status {:?}",
+        out.status
+    );
+    assert!(stderr.contains("no plant"), "{stderr}");
+    assert!(
+        !stderr.contains("controller (armrt-controller)"),
+        "{stderr}"
+    );
+}
+
+fn process_alive(pid: u32) -> bool {
+    std::path::Path::new(&format!("/proc/{pid}")).exists()
+        && std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map(|s| !s.contains(") Z "))
+            .unwrap_or(false)
+}
+
+/// The pids of the armrt processes whose command line mentions this run.
+fn pids_of_run(run: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let cmdline = String::from_utf8_lossy(&cmdline);
+        if cmdline.contains("armrt-") && cmdline.contains(run) && !cmdline.contains("run.sh") {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+#[test]
+fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
+    let run = common::unique_run("sigint");
+    let out = common::out_dir(&run);
+    common::bin_dir();
+    let script = common::repo_root().join("scripts/run.sh");
+    let child = Command::new("bash")
+        .arg(&script)
+        .args([
+            "--no-build",
+            "--mode",
+            "realtime",
+            "--duration",
+            "30",
+            "--run",
+            &run,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .env(
+            "CARGO_TARGET_DIR",
+            common::bin_dir().parent().expect("target"),
+        )
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start run.sh");
+    // Let the run get going: wait until the log has data.
+    let mcap = out.join(format!("{run}.mcap"));
+    let began = Instant::now();
+    while began.elapsed() < Duration::from_secs(15) {
+        if std::fs::metadata(&mcap)
+            .map(|m| m.len() > 50_000)
+            .unwrap_or(false)
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let pids = pids_of_run(&run);
+    assert_eq!(pids.len(), 3, "three armrt processes run: {pids:?}");
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let stopped = Instant::now();
+    let output = common::wait_with_timeout(child, Duration::from_secs(10));
+    while stopped.elapsed() < Duration::from_secs(2) && pids.iter().any(|&p| process_alive(p)) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let alive: Vec<u32> = pids.iter().copied().filter(|&p| process_alive(p)).collect();
+    assert!(
+        alive.is_empty(),
+        "still running 2 s after SIGINT: {alive:?}"
+    );
+    assert!(
+        output.status.success(),
+        "run.sh exit {:?}: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+
+    let log = read_log(&mcap);
+    assert!(log.has_summary, "the MCAP file was finished");
+    let n = log.states.len();
+    assert!(n > 100, "only {n} states before the stop");
+    assert_eq!(log.ticks.len(), n, "a tick report for every state");
+    for (k, (_, tick)) in log.ticks.iter().enumerate() {
+        assert_eq!(
+            tick.seq, k as u64,
+            "every tick up to the stop is in the log"
+        );
+    }
+    assert!(n < 30_000, "the run was stopped early");
+}
+
+#[test]
+fn concurrent_runs_with_different_names_do_not_see_each_other() {
+    let a = RunSpec::new("pair-a", "i", "lockstep", 1.0);
+    let b = RunSpec::new("pair-b", "ii", "lockstep", 1.0);
+    let mut children = Vec::new();
+    for spec in [&a, &b] {
+        for role in [Role::Supervisor, Role::Controller, Role::Plant] {
+            children.push(spec.spawn(role));
+        }
+    }
+    for child in children {
+        let out = common::wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    for (spec, scenario) in [(&a, "i"), (&b, "ii")] {
+        let log = read_log(&spec.mcap());
+        assert_complete_log(&log, 1000);
+        assert_eq!(
+            first_difference(&log, &reference(scenario, 1000)),
+            None,
+            "run {}",
+            spec.run
+        );
+    }
+}

@@ -34,13 +34,15 @@ pub fn install_stop_flag() -> Result<Arc<AtomicBool>, Failure> {
     Ok(flag)
 }
 
-/// Says hello until Start (or Stop, or a signal, or the timeout).
+/// Says hello until Start (or Stop, or a signal, or the timeout). Other commands that arrive first
+/// (setpoints sent before Start) go to `on_command`.
 pub fn await_start(
     hello_pub: &Publisher<ipc::Service, Hello, ()>,
     control_sub: &Subscriber<ipc::Service, ControlCommand, ()>,
     hello: Hello,
     stop: &AtomicBool,
     timeout: Duration,
+    mut on_command: impl FnMut(&ControlCommand),
 ) -> Result<StartOutcome, Failure> {
     let began = Instant::now();
     loop {
@@ -60,7 +62,7 @@ pub fn await_start(
                     })
                 }
                 CONTROL_STOP => return Ok(StartOutcome::Stopped),
-                _ => {}
+                _ => on_command(sample.payload()),
             }
         }
         if began.elapsed() > timeout {

@@ -21,6 +21,9 @@ pub const LOGGER_BUFFER: usize = 16384;
 /// The run name is part of every service name; kept to a safe set so it can never act as a path.
 pub const RUN_NAME_MAX: usize = 64;
 
+/// Reference changes a controller must be able to queue (sent before Start or during the run).
+pub const MAX_SETPOINTS: usize = 64;
+
 /// Marks the last state of a run (`StateSample::flags`, `TickReport::flags`).
 pub const FLAG_LAST: u32 = 1;
 

@@ -340,3 +340,44 @@ fn concurrent_runs_with_different_names_do_not_see_each_other() {
         );
     }
 }
+
+#[test]
+fn setpoint_change_applies_from_its_tick_and_is_logged() {
+    let mut spec = RunSpec::new("setpoint", "i", "lockstep", 0.5);
+    spec.supervisor
+        .extend(["--setpoint".into(), "0.25:0.5,-0.5".into()]);
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    assert_complete_log(&log, 500);
+    let changes: Vec<(u64, [f64; 2])> = log.setpoints.iter().map(|(_, s)| *s).collect();
+    let scenario = Scenario::preset("i").expect("preset");
+    assert_eq!(
+        changes,
+        vec![(0, scenario.theta_d.into()), (250, [0.5, -0.5])]
+    );
+    for (_, torque) in &log.torques {
+        let expected = if torque.seq < 250 {
+            scenario.theta_d.into()
+        } else {
+            [0.5, -0.5]
+        };
+        assert_eq!(
+            torque.theta_d, expected,
+            "reference used for state {}",
+            torque.seq
+        );
+    }
+    // Before the change the run is the unchanged reference, bit for bit.
+    let unchanged = reference("i", 250);
+    assert_eq!(
+        first_difference(
+            &Log {
+                states: log.states[..250].to_vec(),
+                torques: log.torques[..250].to_vec(),
+                ..Default::default()
+            },
+            &unchanged
+        ),
+        None
+    );
+}

@@ -43,9 +43,11 @@ impl Ports {
 pub struct Answerer {
     controller: Controller,
     theta_d: Joint,
-    /// A setpoint change that takes effect at a given state (deterministic in lockstep).
-    pending_setpoint: Option<(u64, Joint)>,
+    /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
+    /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
+    setpoints: Vec<(u64, Joint)>,
     pub rejected_states: u64,
+    pub refused_setpoints: u64,
 }
 
 impl Answerer {
@@ -53,8 +55,9 @@ impl Answerer {
         Self {
             controller,
             theta_d,
-            pending_setpoint: None,
+            setpoints: Vec::with_capacity(protocol::MAX_SETPOINTS),
             rejected_states: 0,
+            refused_setpoints: 0,
         }
     }
 
@@ -90,11 +93,12 @@ impl Answerer {
             self.rejected_states += 1;
             return Ok(());
         }
-        if let Some((from_seq, theta_d)) = self.pending_setpoint {
-            if state.seq >= from_seq {
-                self.theta_d = theta_d;
-                self.pending_setpoint = None;
+        while let Some(&(from_seq, theta_d)) = self.setpoints.first() {
+            if state.seq < from_seq {
+                break;
             }
+            self.theta_d = theta_d;
+            self.setpoints.remove(0);
         }
         let cmd = self.controller.command(&x, &self.theta_d);
         let torque = TorqueSample {
@@ -115,18 +119,30 @@ impl Answerer {
         Ok(())
     }
 
-    /// Applies setpoint commands; true on Stop.
+    /// Handles control commands; true on Stop.
     fn poll_control(&mut self, ports: &Ports) -> bool {
         while let Ok(Some(sample)) = ports.control.receive() {
-            let cmd = *sample.payload();
-            match cmd.kind {
-                CONTROL_STOP => return true,
-                CONTROL_SETPOINT if cmd.theta_d.iter().all(|t| t.is_finite()) => {
-                    self.pending_setpoint = Some((cmd.apply_at_seq, Joint::from(cmd.theta_d)));
-                }
-                _ => {}
+            if sample.payload().kind == CONTROL_STOP {
+                return true;
             }
+            self.on_command(sample.payload());
         }
         false
+    }
+
+    /// Queues a setpoint change in seq order (no allocation: the capacity is reserved up front).
+    pub fn on_command(&mut self, cmd: &ControlCommand) {
+        if cmd.kind != CONTROL_SETPOINT || !cmd.theta_d.iter().all(|t| t.is_finite()) {
+            return;
+        }
+        if self.setpoints.len() == self.setpoints.capacity() {
+            self.refused_setpoints += 1;
+            return;
+        }
+        let at = self
+            .setpoints
+            .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
+        self.setpoints
+            .insert(at, (cmd.apply_at_seq, Joint::from(cmd.theta_d)));
     }
 }

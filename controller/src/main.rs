@@ -53,11 +53,20 @@ fn run(args: Args) -> Result<(), Failure> {
         mode: 0,
         period_ns: 0,
     };
-    match peer::await_start(&ports.hello, &ports.control, hello, &stop, peer_timeout)? {
-        StartOutcome::Start { .. } => {}
-        StartOutcome::Stopped => return Ok(()),
-    }
     let mut answerer = Answerer::new(controller, theta_d);
+    let started = peer::await_start(
+        &ports.hello,
+        &ports.control,
+        hello,
+        &stop,
+        peer_timeout,
+        |cmd| {
+            answerer.on_command(cmd);
+        },
+    )?;
+    if let StartOutcome::Stopped = started {
+        return Ok(());
+    }
     let stopped_by_supervisor = answerer.serve(&ports, &stop)?;
     if !stopped_by_supervisor {
         peer::await_stop(&ports.control, peer::linger(&stop));
@@ -66,6 +75,13 @@ fn run(args: Args) -> Result<(), Failure> {
         eprintln!(
             "armrt-controller: refused {} non-finite states (no torque was computed from them)",
             answerer.rejected_states
+        );
+    }
+    if answerer.refused_setpoints > 0 {
+        eprintln!(
+            "armrt-controller: refused {} setpoint changes beyond the {} that can be queued",
+            answerer.refused_setpoints,
+            protocol::MAX_SETPOINTS
         );
     }
     Ok(())

@@ -72,7 +72,14 @@ fn run(args: Args) -> Result<(), Failure> {
         },
         period_ns,
     };
-    let ticks = match peer::await_start(&ports.hello, &ports.control, hello, &stop, peer_timeout)? {
+    let ticks = match peer::await_start(
+        &ports.hello,
+        &ports.control,
+        hello,
+        &stop,
+        peer_timeout,
+        |_| {},
+    )? {
         StartOutcome::Start { ticks } => ticks,
         StartOutcome::Stopped => return Ok(()),
     };

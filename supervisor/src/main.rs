@@ -63,6 +63,13 @@ fn run(args: Args) -> Result<(), Failure> {
             args.duration
         )));
     }
+    if args.setpoints.len() > armrt::protocol::MAX_SETPOINTS {
+        return Err(Failure::bad_input(format!(
+            "{} --setpoint options: at most {} per run",
+            args.setpoints.len(),
+            armrt::protocol::MAX_SETPOINTS
+        )));
+    }
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
         Failure::io(format!(

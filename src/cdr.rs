@@ -25,7 +25,7 @@ pub const SETPOINT_SCHEMA_NAME: &str = "armrt_msgs/msg/Setpoint";
 
 pub const TORQUE_SCHEMA: &str =
     "uint64 seq\nuint64 state_stamp_ns\nuint64 receive_ns\nuint64 stamp_ns\n\
-float64[2] tau\nfloat64[2] v\nfloat64[2] theta_d\n";
+float64[2] tau\nfloat64[2] v\nfloat64[2] theta_d\nuint64 count\nuint64 states_skipped\n";
 
 pub const TICK_SCHEMA: &str = "uint64 seq\nuint64 nominal_ns\nuint64 wake_ns\nuint64 publish_ns\n\
 int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_applied\n";
@@ -246,6 +246,8 @@ pub fn encode_torque(buf: &mut Vec<u8>, t: &TorqueSample) {
     w.f64_array(&t.tau);
     w.f64_array(&t.v);
     w.f64_array(&t.theta_d);
+    w.u64(t.count);
+    w.u64(t.states_skipped);
 }
 
 pub fn decode_torque(data: &[u8]) -> Result<TorqueSample, CdrError> {
@@ -258,6 +260,8 @@ pub fn decode_torque(data: &[u8]) -> Result<TorqueSample, CdrError> {
         tau: r.f64_pair()?,
         v: r.f64_pair()?,
         theta_d: r.f64_pair()?,
+        count: r.u64()?,
+        states_skipped: r.u64()?,
     })
 }
 

@@ -4,12 +4,14 @@
 //! The math lives here with no I/O, so the plant and controller processes and the in-process
 //! reference ([`sim`]) run the same functions and can be compared bit for bit.
 
+pub mod alloc_count;
 pub mod cdr;
 pub mod cli;
 pub mod control;
 pub mod model;
 pub mod peer;
 pub mod protocol;
+pub mod rt;
 pub mod sim;
 pub mod timing;
 

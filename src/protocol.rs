@@ -66,6 +66,10 @@ pub struct TorqueSample {
     pub v: [f64; 2],
     /// Reference the controller used.
     pub theta_d: [f64; 2],
+    /// Torques this controller published before this one (0, 1, 2, …): gaps are samples a reader lost.
+    pub count: u64,
+    /// States the controller skipped so far because a newer one was already queued (realtime catch-up).
+    pub states_skipped: u64,
 }
 
 /// What the plant did with the torque that should have answered state k−1.
@@ -80,6 +84,9 @@ pub enum TorqueOutcome {
     Late = 2,
     /// Not there at all: the fallback was applied.
     Missing = 3,
+    /// Late or missing, but the plant itself published state k−1 more than D/2 after t_{k−1}: the
+    /// controller had less than half its budget, so the miss is the plant's (the OS woke it late).
+    PlantLate = 4,
 }
 
 impl TorqueOutcome {
@@ -89,12 +96,13 @@ impl TorqueOutcome {
             1 => Some(Self::OnTime),
             2 => Some(Self::Late),
             3 => Some(Self::Missing),
+            4 => Some(Self::PlantLate),
             _ => None,
         }
     }
 
     pub fn is_miss(self) -> bool {
-        matches!(self, Self::Late | Self::Missing)
+        matches!(self, Self::Late | Self::Missing | Self::PlantLate)
     }
 }
 
@@ -309,6 +317,18 @@ pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
+}
+
+/// Establishes every pending connection now, before the tick loop, so that connection set-up (which
+/// allocates and maps memory) is not paid inside the first ticks.
+pub fn connect_now(
+    ports: &[&dyn iceoryx2::port::update_connections::UpdateConnections],
+) -> Result<(), Error> {
+    for port in ports {
+        port.update_connections()
+            .map_err(|e| format!("cannot connect to the peers' ports: {e:?}"))?;
+    }
+    Ok(())
 }
 
 /// Publishes one sample by copy (the payloads are small and `Copy`); no allocation.

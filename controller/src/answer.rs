@@ -28,6 +28,10 @@ pub struct Ports {
 }
 
 impl Ports {
+    pub fn connect_now(&self) -> Result<(), protocol::Error> {
+        protocol::connect_now(&[&self.state, &self.torque, &self.control, &self.torque_ready])
+    }
+
     pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
         Ok(Self {
             state: protocol::subscriber(node, run, TOPIC_STATE, 16)?,
@@ -40,42 +44,68 @@ impl Ports {
     }
 }
 
+/// How the controller waits for the next state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Wait {
+    /// Sleep on the plant's state-ready event (default; no CPU use while idle).
+    Block,
+    /// Poll the state queue in a tight loop: lowest latency, one CPU fully busy.
+    Spin,
+}
+
+/// Polls between checks of the stop flag and the control queue in spin mode.
+const SPIN_CHECK_EVERY: u32 = 4096;
+
 pub struct Answerer {
     controller: Controller,
     theta_d: Joint,
     /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
     /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
     setpoints: Vec<(u64, Joint)>,
+    /// Fault injection: (state seq, extra delay ns) sorted by seq; the answer to that state is held back.
+    delays: Vec<(u64, u64)>,
+    pub published: u64,
+    pub states_skipped: u64,
     pub rejected_states: u64,
     pub refused_setpoints: u64,
 }
 
 impl Answerer {
-    pub fn new(controller: Controller, theta_d: Joint) -> Self {
+    pub fn new(controller: Controller, theta_d: Joint, mut delays: Vec<(u64, u64)>) -> Self {
+        delays.sort_unstable();
         Self {
             controller,
             theta_d,
             setpoints: Vec::with_capacity(protocol::MAX_SETPOINTS),
+            delays,
+            published: 0,
+            states_skipped: 0,
             rejected_states: 0,
             refused_setpoints: 0,
         }
     }
 
     /// Answers states until Stop (returns true) or a signal (returns false).
-    pub fn serve(&mut self, ports: &Ports, stop: &AtomicBool) -> Result<bool, Failure> {
+    pub fn serve(&mut self, ports: &Ports, stop: &AtomicBool, wait: Wait) -> Result<bool, Failure> {
+        let mut spins: u32 = 0;
         loop {
-            protocol::wait_event(&ports.state_ready, WAIT_SLICE)
-                .map_err(|e| Failure::transport(format!("waiting for state: {e:?}")))?;
-            // Answer every state in order; in steady state there is exactly one.
-            loop {
-                let received = ports
-                    .state
-                    .receive()
-                    .map_err(|e| Failure::transport(format!("receiving state: {e:?}")))?;
-                let Some(sample) = received else { break };
-                let state = *sample.payload();
-                drop(sample);
-                self.answer(ports, &state)?;
+            if wait == Wait::Block {
+                protocol::wait_event(&ports.state_ready, WAIT_SLICE)
+                    .map_err(|e| Failure::transport(format!("waiting for state: {e:?}")))?;
+            }
+            let answered = self.answer_newest(ports)?;
+            if wait == Wait::Spin {
+                if answered {
+                    // Keep the event queue empty: nobody sleeps on it in spin mode.
+                    let _ = ports.state_ready.try_wait(|_| {});
+                } else {
+                    core::hint::spin_loop();
+                    spins += 1;
+                    if spins < SPIN_CHECK_EVERY {
+                        continue;
+                    }
+                }
+                spins = 0;
             }
             if self.poll_control(ports) {
                 return Ok(true);
@@ -83,6 +113,30 @@ impl Answerer {
             if stop.load(Ordering::Relaxed) {
                 return Ok(false);
             }
+        }
+    }
+
+    /// Takes every queued state and answers the newest: an older one's deadline has passed already.
+    /// In lockstep there is never more than one.
+    fn answer_newest(&mut self, ports: &Ports) -> Result<bool, Failure> {
+        let mut newest: Option<StateSample> = None;
+        loop {
+            let received = ports
+                .state
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving state: {e:?}")))?;
+            let Some(sample) = received else { break };
+            if newest.is_some() {
+                self.states_skipped += 1;
+            }
+            newest = Some(*sample.payload());
+        }
+        match newest {
+            Some(state) => {
+                self.answer(ports, &state)?;
+                Ok(true)
+            }
+            None => Ok(false),
         }
     }
 
@@ -101,6 +155,7 @@ impl Answerer {
             self.setpoints.remove(0);
         }
         let cmd = self.controller.command(&x, &self.theta_d);
+        self.injected_delay(state.seq);
         let torque = TorqueSample {
             seq: state.seq,
             state_stamp_ns: state.stamp_ns,
@@ -109,14 +164,35 @@ impl Answerer {
             tau: cmd.tau.into(),
             v: cmd.v.into(),
             theta_d: self.theta_d.into(),
+            count: self.published,
+            states_skipped: self.states_skipped,
         };
         protocol::send(&ports.torque, torque)
             .map_err(|e| Failure::transport(format!("publishing torque {}: {e:?}", state.seq)))?;
+        self.published += 1;
         ports
             .torque_ready
             .notify()
             .map_err(|e| Failure::transport(format!("notifying torque {}: {e:?}", state.seq)))?;
         Ok(())
+    }
+
+    /// Holds the answer to a scheduled state back by spinning on the clock (no syscall, no sleep
+    /// granularity), as a slow computation would.
+    fn injected_delay(&mut self, seq: u64) {
+        while let Some(&(at, delay_ns)) = self.delays.first() {
+            if at > seq {
+                return;
+            }
+            self.delays.remove(0);
+            if at == seq {
+                let until = monotonic_ns() + delay_ns;
+                while monotonic_ns() < until {
+                    core::hint::spin_loop();
+                }
+                return;
+            }
+        }
     }
 
     /// Handles control commands; true on Stop.

@@ -5,17 +5,22 @@
 
 mod answer;
 
-use answer::{Answerer, Ports};
+use answer::{Answerer, Ports, Wait};
+use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cli::{self, ArmArgs, Failure, GainArgs, RunArgs, ScenarioArgs};
 use armrt::peer::{self, StartOutcome};
 use armrt::protocol::{self, Hello, ROLE_CONTROLLER};
+use armrt::rt::RtArgs;
 use clap::Parser;
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// The armrt controller process: answers every joint state with a torque.
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Example:\n  armrt-controller --run demo --scenario ii --zeta 0.7071 --omega0 4\n\n\
+    after_help = "Example:\n  armrt-controller --run demo --scenario ii --zeta 0.7071 --omega0 4 --priority 79 --cpu 1\n\n\
                   The nominal model (--m1 … --g) defaults to the plant's defaults; set it to model a mismatch."
 )]
 struct Args {
@@ -29,9 +34,38 @@ struct Args {
     scenario: ScenarioArgs,
     #[command(flatten)]
     gains: GainArgs,
+    #[command(flatten)]
+    rt: RtArgs,
+    /// How to wait for the next state.
+    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    wait: Wait,
+    /// Fault injection: hold the answer to state SEQ back by US microseconds ("SEQ:US", repeatable).
+    #[arg(long = "inject-delay", value_parser = parse_delay)]
+    inject_delays: Vec<(u64, u64)>,
+    /// Print the heap allocations made inside the answer loop at exit (expected: 0).
+    #[arg(long)]
+    report_allocations: bool,
     /// How long to wait for the supervisor's Start, s.
     #[arg(long, default_value_t = 10.0)]
     peer_timeout: f64,
+}
+
+fn parse_delay(s: &str) -> Result<(u64, u64), String> {
+    let (seq, us) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected SEQ:US, got {s:?}"))?;
+    let seq = seq
+        .trim()
+        .parse()
+        .map_err(|_| format!("{seq:?} is not a tick number"))?;
+    let us: u64 = us
+        .trim()
+        .parse()
+        .map_err(|_| format!("{us:?} is not a whole number of µs"))?;
+    if us > 10_000_000 {
+        return Err(format!("delay {us} µs is longer than 10 s"));
+    }
+    Ok((seq, us * 1_000))
 }
 
 fn main() -> std::process::ExitCode {
@@ -46,6 +80,7 @@ fn run(args: Args) -> Result<(), Failure> {
 
     let node = protocol::node("controller", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
+    args.rt.apply()?;
     let hello = Hello {
         role: ROLE_CONTROLLER,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -53,7 +88,7 @@ fn run(args: Args) -> Result<(), Failure> {
         mode: 0,
         period_ns: 0,
     };
-    let mut answerer = Answerer::new(controller, theta_d);
+    let mut answerer = Answerer::new(controller, theta_d, args.inject_delays.clone());
     let started = peer::await_start(
         &ports.hello,
         &ports.control,
@@ -67,9 +102,20 @@ fn run(args: Args) -> Result<(), Failure> {
     if let StartOutcome::Stopped = started {
         return Ok(());
     }
-    let stopped_by_supervisor = answerer.serve(&ports, &stop)?;
+
+    ports.connect_now().map_err(Failure::transport)?;
+    let window = alloc_count::start_counting();
+    let served = answerer.serve(&ports, &stop, args.wait);
+    let allocations = window.finish();
+    let stopped_by_supervisor = served?;
     if !stopped_by_supervisor {
         peer::await_stop(&ports.control, peer::linger(&stop));
+    }
+    if args.report_allocations {
+        eprintln!(
+            "armrt-controller: {allocations} heap allocations in the answer loop, {} samples published",
+            answerer.published
+        );
     }
     if answerer.rejected_states > 0 {
         eprintln!(

@@ -5,11 +5,16 @@
 
 mod ticker;
 
+use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cli::{self, ArmArgs, Failure, RunArgs, ScenarioArgs};
 use armrt::peer::{self, StartOutcome};
 use armrt::protocol::{self, Hello, MODE_LOCKSTEP, MODE_REALTIME, ROLE_PLANT};
+use armrt::rt::RtArgs;
 use clap::{Parser, ValueEnum};
-use ticker::{Ended, Fallback, Plant, Ports};
+use ticker::{Clock, Ended, Fallback, Plant, Ports, Strategy, Wait};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
@@ -43,6 +48,20 @@ struct Args {
     /// Torque applied when the answer to the last state is late or missing.
     #[arg(long, value_enum, default_value_t = Fallback::Hold)]
     fallback: Fallback,
+    #[command(flatten)]
+    rt: RtArgs,
+    /// Realtime: how to wait for each tick time.
+    #[arg(long, value_enum, default_value_t = Clock::Sleep)]
+    clock: Clock,
+    /// Hybrid clock: wake this many µs early and spin to the tick time.
+    #[arg(long, default_value_t = 100.0)]
+    spin_margin_us: f64,
+    /// Lockstep: how to wait for each torque.
+    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    wait: Wait,
+    /// Print the heap allocations made inside the tick loop at exit (expected: 0).
+    #[arg(long)]
+    report_allocations: bool,
     /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
     #[arg(long, default_value_t = 10.0)]
     peer_timeout: f64,
@@ -58,10 +77,12 @@ fn run(args: Args) -> Result<(), Failure> {
     let period_ns = cli::period_ns_from_rate(args.rate)?;
     let deadline_ns = deadline_ns(args.deadline_us, period_ns)?;
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    let spin_margin_ns = spin_margin_ns(args.spin_margin_us, period_ns)?;
     let stop = peer::install_stop_flag()?;
 
     let node = protocol::node("plant", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
+    args.rt.apply()?;
     let hello = Hello {
         role: ROLE_PLANT,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -84,15 +105,48 @@ fn run(args: Args) -> Result<(), Failure> {
         StartOutcome::Stopped => return Ok(()),
     };
 
-    let mut plant = Plant::new(arm, initial, period_ns, deadline_ns, args.fallback);
-    let ended = match args.mode {
-        Mode::Realtime => plant.run_realtime(&ports, ticks, &stop)?,
-        Mode::Lockstep => plant.run_lockstep(&ports, ticks, &stop, peer_timeout)?,
+    let strategy = Strategy {
+        clock: args.clock,
+        spin_margin_ns,
+        wait: args.wait,
     };
+    let mut plant = Plant::new(
+        arm,
+        initial,
+        period_ns,
+        deadline_ns,
+        args.fallback,
+        strategy,
+    );
+    ports.connect_now().map_err(Failure::transport)?;
+    let window = alloc_count::start_counting();
+    let ended = match args.mode {
+        Mode::Realtime => plant.run_realtime(&ports, ticks, &stop),
+        Mode::Lockstep => plant.run_lockstep(&ports, ticks, &stop, peer_timeout),
+    };
+    let allocations = window.finish();
+    let ended = ended?;
+    if args.report_allocations {
+        eprintln!(
+            "armrt-plant: {allocations} heap allocations in the tick loop, {} samples published",
+            plant.published
+        );
+    }
     if ended != Ended::StopCommand {
         peer::await_stop(&ports.control, peer::linger(&stop));
     }
     Ok(())
+}
+
+fn spin_margin_ns(us: f64, period_ns: u64) -> Result<u64, Failure> {
+    let ns = us * 1e3;
+    if !ns.is_finite() || ns < 0.0 || ns.round() as u64 >= period_ns {
+        return Err(Failure::bad_input(format!(
+            "--spin-margin-us {us} must be at least 0 and shorter than the period ({} µs)",
+            period_ns as f64 / 1e3
+        )));
+    }
+    Ok(ns.round() as u64)
 }
 
 fn deadline_ns(deadline_us: Option<f64>, period_ns: u64) -> Result<u64, Failure> {

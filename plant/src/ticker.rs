@@ -27,6 +27,32 @@ pub enum Fallback {
     Zero,
 }
 
+/// How the realtime plant waits for t_k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Clock {
+    /// clock_nanosleep to t_k (absolute).
+    Sleep,
+    /// clock_nanosleep to t_k − spin margin, then spin on the clock to t_k: trades CPU for jitter.
+    Hybrid,
+}
+
+/// How the lockstep plant waits for each torque.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Wait {
+    /// Sleep on the controller's torque-ready event.
+    Block,
+    /// Poll the torque queue in a tight loop.
+    Spin,
+}
+
+/// Timing strategy of one plant.
+#[derive(Debug, Clone, Copy)]
+pub struct Strategy {
+    pub clock: Clock,
+    pub spin_margin_ns: u64,
+    pub wait: Wait,
+}
+
 /// Every port the plant uses, opened before the handshake.
 pub struct Ports {
     pub state: Publisher<ipc::Service, StateSample, ()>,
@@ -39,6 +65,16 @@ pub struct Ports {
 }
 
 impl Ports {
+    pub fn connect_now(&self) -> Result<(), protocol::Error> {
+        protocol::connect_now(&[
+            &self.state,
+            &self.tick,
+            &self.torque,
+            &self.control,
+            &self.state_ready,
+        ])
+    }
+
     pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
         Ok(Self {
             state: protocol::publisher(node, run, TOPIC_STATE)?,
@@ -66,9 +102,12 @@ pub struct Plant {
     period_s: f64,
     deadline_ns: u64,
     fallback: Fallback,
+    strategy: Strategy,
     /// Stamp of the last published state (for the round-trip figure of the next tick).
     last_state_stamp_ns: u64,
     last_nominal_ns: u64,
+    /// Samples published by the tick loop (for the allocation report: iceoryx2 0.10 allocates per loan).
+    pub published: u64,
 }
 
 impl Plant {
@@ -78,6 +117,7 @@ impl Plant {
         period_ns: u64,
         deadline_ns: u64,
         fallback: Fallback,
+        strategy: Strategy,
     ) -> Self {
         Self {
             arm,
@@ -87,8 +127,10 @@ impl Plant {
             period_s: period_s(period_ns),
             deadline_ns,
             fallback,
+            strategy,
             last_state_stamp_ns: 0,
             last_nominal_ns: 0,
+            published: 0,
         }
     }
 
@@ -104,8 +146,7 @@ impl Plant {
         let t0 = monotonic_ns() + self.period_ns;
         for k in 0..ticks {
             let nominal = t0 + k * self.period_ns;
-            sleep_until_ns(nominal);
-            let wake = monotonic_ns();
+            let wake = self.wait_until(nominal);
             let answer = if k == 0 {
                 Answer {
                     outcome: TorqueOutcome::Initial,
@@ -147,10 +188,20 @@ impl Plant {
             loop {
                 answer = self.collect_answer(ports, k, None)?;
                 if answer.sample.is_some() {
+                    if self.strategy.wait == Wait::Spin {
+                        // Nobody sleeps on the event in spin mode: keep its queue empty.
+                        let _ = ports.torque_ready.try_wait(|_| {});
+                    }
                     break;
                 }
                 if let Some(ended) = stop_requested(ports, stop) {
                     return Ok(ended);
+                }
+                if self.strategy.wait == Wait::Spin {
+                    core::hint::spin_loop();
+                    if waited.elapsed() <= peer_timeout {
+                        continue;
+                    }
                 }
                 if waited.elapsed() > peer_timeout {
                     return Err(Failure::peer(format!(
@@ -163,6 +214,21 @@ impl Plant {
             }
         }
         Ok(Ended::Completed)
+    }
+
+    /// Waits for the absolute time `nominal` with the configured clock strategy; returns the wake time.
+    #[inline]
+    fn wait_until(&self, nominal: u64) -> u64 {
+        match self.strategy.clock {
+            Clock::Sleep => sleep_until_ns(nominal),
+            Clock::Hybrid => {
+                sleep_until_ns(nominal.saturating_sub(self.strategy.spin_margin_ns));
+                while monotonic_ns() < nominal {
+                    core::hint::spin_loop();
+                }
+            }
+        }
+        monotonic_ns()
     }
 
     /// Drains the torque queue and keeps the answer to state `want`; older or newer answers are dropped.
@@ -184,11 +250,21 @@ impl Plant {
                 found = Some(torque);
             }
         }
-        let outcome = match (found, deadline_ns) {
+        let mut outcome = match (found, deadline_ns) {
             (None, _) => TorqueOutcome::Missing,
             (Some(t), Some(deadline)) if t.stamp_ns > deadline => TorqueOutcome::Late,
             (Some(_), _) => TorqueOutcome::OnTime,
         };
+        // Blame the plant when it published the state so late that the controller had less than half
+        // of its budget: that is the OS's miss, not the pipeline's.
+        if outcome.is_miss() && deadline_ns.is_some() {
+            let state_lateness = self
+                .last_state_stamp_ns
+                .saturating_sub(self.last_nominal_ns);
+            if state_lateness > self.deadline_ns / 2 {
+                outcome = TorqueOutcome::PlantLate;
+            }
+        }
         Ok(Answer {
             outcome,
             sample: found,
@@ -251,6 +327,7 @@ impl Plant {
         };
         protocol::send(&ports.tick, report)
             .map_err(|e| Failure::transport(format!("publishing tick report {k}: {e:?}")))?;
+        self.published += 2;
         self.last_state_stamp_ns = stamp;
         self.last_nominal_ns = nominal;
         Ok(())

@@ -1,7 +1,7 @@
 //! The run's figures: every sample the logger saw goes through here once.
 
 use armrt::cdr::TickTiming;
-use armrt::protocol::TorqueOutcome;
+use armrt::protocol::{TorqueOutcome, TorqueSample};
 use armrt::timing::{LatencyHistogram, Percentiles};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -34,11 +34,17 @@ pub struct RunStats {
     pub torque: StreamCount,
     pub tick: StreamCount,
     wake_latency: LatencyHistogram,
+    period_deviation: LatencyHistogram,
+    transport: LatencyHistogram,
+    compute: LatencyHistogram,
     sense_to_actuate: LatencyHistogram,
     missed_ticks: Vec<u64>,
     late: u64,
     missing: u64,
-    pub last_tick: Option<u64>,
+    plant_late: u64,
+    states_skipped: u64,
+    last_wake_ns: Option<u64>,
+    period_ns: u64,
 }
 
 impl RunStats {
@@ -46,42 +52,62 @@ impl RunStats {
         self.state.see(seq);
     }
 
-    pub fn on_torque(&mut self, seq: u64, state_stamp_ns: u64, stamp_ns: u64) {
-        self.torque.see(seq);
+    pub fn new(period_ns: u64) -> Self {
+        Self {
+            period_ns,
+            ..Self::default()
+        }
+    }
+
+    /// Torque loss is counted on the controller's publication counter, not on the answered seq: a
+    /// controller that skips a stale state in realtime has not lost a sample.
+    pub fn on_torque(&mut self, t: &TorqueSample) {
+        self.torque.see(t.count);
+        self.states_skipped = self.states_skipped.max(t.states_skipped);
+        self.transport
+            .record(t.receive_ns.saturating_sub(t.state_stamp_ns));
+        self.compute.record(t.stamp_ns.saturating_sub(t.receive_ns));
         self.sense_to_actuate
-            .record(stamp_ns.saturating_sub(state_stamp_ns));
+            .record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
     }
 
     pub fn on_tick(&mut self, t: &TickTiming) {
         self.tick.see(t.seq);
-        self.last_tick = Some(t.seq);
         if t.nominal_ns != 0 {
             self.wake_latency.record(t.wake_latency_ns.max(0) as u64);
-        }
-        match t.outcome() {
-            Some(TorqueOutcome::Late) => {
-                self.late += 1;
-                self.missed_ticks.push(t.seq - 1);
+            if let Some(prev) = self.last_wake_ns {
+                let actual = t.wake_ns as i64 - prev as i64;
+                self.period_deviation
+                    .record((actual - self.period_ns as i64).unsigned_abs());
             }
-            Some(TorqueOutcome::Missing) => {
-                self.missing += 1;
-                self.missed_ticks.push(t.seq - 1);
-            }
-            _ => {}
+            self.last_wake_ns = Some(t.wake_ns);
         }
+        let counter = match t.outcome() {
+            Some(TorqueOutcome::Late) => &mut self.late,
+            Some(TorqueOutcome::Missing) => &mut self.missing,
+            Some(TorqueOutcome::PlantLate) => &mut self.plant_late,
+            _ => return,
+        };
+        *counter += 1;
+        self.missed_ticks.push(t.seq.saturating_sub(1));
     }
 
     pub fn report(&self, head: ReportHead) -> Report {
         Report {
             head,
             ticks_recorded: self.state.received,
-            deadline_misses: self.late + self.missing,
+            deadline_misses: self.late + self.missing + self.plant_late,
             misses_by_cause: MissCauses {
                 torque_late: self.late,
                 torque_missing: self.missing,
+                plant_woke_late: self.plant_late,
             },
+            controller_states_skipped: self.states_skipped,
             missed_ticks: self.missed_ticks.clone(),
             wake_latency_ns: self.wake_latency.percentiles(),
+            period_deviation_ns: self.period_deviation.percentiles(),
+            transport_ns: self.transport.percentiles(),
+            compute_ns: self.compute.percentiles(),
             sense_to_actuate_ns: self.sense_to_actuate.percentiles(),
             logger: LoggerCounts {
                 state: self.state,
@@ -108,8 +134,12 @@ pub struct ReportHead {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct MissCauses {
+    /// The torque arrived after its deadline.
     pub torque_late: u64,
+    /// No torque for the state when the plant needed it.
     pub torque_missing: u64,
+    /// Late or missing because the plant published the state more than D/2 late (the OS's miss).
+    pub plant_woke_late: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -127,9 +157,19 @@ pub struct Report {
     pub ticks_recorded: u64,
     pub deadline_misses: u64,
     pub misses_by_cause: MissCauses,
+    /// States the controller did not answer because a newer one was already queued.
+    pub controller_states_skipped: u64,
     /// States whose torque missed its deadline (the trajectory differs from the next tick on).
     pub missed_ticks: Vec<u64>,
+    /// Plant wake-up lateness against t_k (cyclictest's latency).
     pub wake_latency_ns: Percentiles,
+    /// |actual period − T| between consecutive wake-ups.
+    pub period_deviation_ns: Percentiles,
+    /// State publish → controller took it.
+    pub transport_ns: Percentiles,
+    /// Controller took the state → torque published.
+    pub compute_ns: Percentiles,
+    /// State publish → torque publish.
     pub sense_to_actuate_ns: Percentiles,
     pub logger: LoggerCounts,
 }
@@ -178,10 +218,11 @@ impl Report {
         };
         let _ = writeln!(
             out,
-            "  deadline misses: {} (torque late {}, torque missing {}){}",
+            "  deadline misses: {} (torque late {}, torque missing {}, plant woke late {}){}",
             self.deadline_misses,
             self.misses_by_cause.torque_late,
             self.misses_by_cause.torque_missing,
+            self.misses_by_cause.plant_woke_late,
             if shown.is_empty() {
                 String::new()
             } else {
@@ -194,6 +235,9 @@ impl Report {
             "latency (µs)", "min", "p50", "p90", "p99", "p99.9", "max", "count"
         );
         row(&mut out, "wake-up (vs t_k)", &self.wake_latency_ns);
+        row(&mut out, "period deviation", &self.period_deviation_ns);
+        row(&mut out, "state transport", &self.transport_ns);
+        row(&mut out, "controller compute", &self.compute_ns);
         row(&mut out, "sense-to-actuate", &self.sense_to_actuate_ns);
         let _ = writeln!(
             out,

@@ -172,7 +172,7 @@ impl Session {
             );
         }
 
-        let mut stats = RunStats::default();
+        let mut stats = RunStats::new(period_ns);
         let mut drain = Drain::default();
         let mut last_progress = Instant::now();
         let mut last_state_at: Option<Instant> = None;
@@ -262,7 +262,7 @@ impl Session {
         }
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
             let torque = *sample.payload();
-            stats.on_torque(torque.seq, torque.state_stamp_ns, torque.stamp_ns);
+            stats.on_torque(&torque);
             if drain.theta_d != Some(torque.theta_d) {
                 drain.theta_d = Some(torque.theta_d);
                 recorder

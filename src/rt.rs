@@ -1,0 +1,117 @@
+//! Real-time set-up of a process: SCHED_FIFO priority, CPU affinity, locked memory.
+//!
+//! Every request either takes effect or is an error that says why: a silent downgrade would make a
+//! benchmark lie about the configuration it measured.
+
+use crate::cli::Failure;
+
+fn os_error(what: &str) -> String {
+    format!("{what}: {}", std::io::Error::last_os_error())
+}
+
+/// Number of CPUs this process may run on (the affinity mask, not the machine's total).
+pub fn available_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Pins the calling process to one CPU.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), Failure> {
+    // SAFETY: sysconf has no preconditions.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if cpu >= online.max(1) as usize || cpu >= libc::CPU_SETSIZE as usize {
+        return Err(Failure::bad_input(format!(
+            "--cpu {cpu}: this machine has CPUs 0 to {}",
+            online.max(1) - 1
+        )));
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET stays within it (checked above).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(Failure::bad_input(os_error(&format!(
+                "--cpu {cpu}: sched_setaffinity refused"
+            ))));
+        }
+    }
+    Ok(())
+}
+
+/// Switches the calling process to SCHED_FIFO at `priority` (1-99).
+pub fn set_fifo_priority(priority: i32) -> Result<(), Failure> {
+    if !(1..=99).contains(&priority) {
+        return Err(Failure::bad_input(format!(
+            "--priority {priority}: SCHED_FIFO priorities are 1 to 99"
+        )));
+    }
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: valid sched_param for pid 0 (this process).
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(Failure::bad_input(os_error(&format!(
+            "--priority {priority}: SCHED_FIFO refused (needs root or CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least {priority})"
+        ))));
+    }
+    Ok(())
+}
+
+/// Locks all current and future pages in RAM so that no tick waits for a page fault.
+pub fn lock_memory() -> Result<(), Failure> {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(Failure::bad_input(os_error(
+            "--mlock: mlockall refused (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)",
+        )));
+    }
+    Ok(())
+}
+
+/// The real-time options every tick loop accepts.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RtArgs {
+    /// Run under SCHED_FIFO at this priority (1-99).
+    #[arg(long)]
+    pub priority: Option<i32>,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Lock all memory (mlockall) before the loop.
+    #[arg(long)]
+    pub mlock: bool,
+}
+
+impl RtArgs {
+    /// Applies the options in an order that cannot half-succeed silently: affinity, memory, priority.
+    pub fn apply(&self) -> Result<(), Failure> {
+        if let Some(cpu) = self.cpu {
+            pin_to_cpu(cpu)?;
+        }
+        if self.mlock {
+            lock_memory()?;
+        }
+        if let Some(priority) = self.priority {
+            set_fifo_priority(priority)?;
+        }
+        Ok(())
+    }
+
+    /// A short description for the report ("fifo:80 cpu:1 mlock" or "default").
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(p) = self.priority {
+            parts.push(format!("fifo:{p}"));
+        }
+        if let Some(c) = self.cpu {
+            parts.push(format!("cpu:{c}"));
+        }
+        if self.mlock {
+            parts.push("mlock".to_owned());
+        }
+        if parts.is_empty() {
+            "default".to_owned()
+        } else {
+            parts.join(" ")
+        }
+    }
+}

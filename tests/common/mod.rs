@@ -250,3 +250,13 @@ pub fn read_log(path: &Path) -> Log {
     }
     log
 }
+
+/// Sets `flag value` in an argument list, replacing an earlier value of the same flag.
+pub fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
+    if let Some(i) = args.iter().position(|a| a == flag) {
+        args[i + 1] = value.to_owned();
+    } else {
+        args.push(flag.to_owned());
+        args.push(value.to_owned());
+    }
+}

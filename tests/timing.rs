@@ -1,0 +1,162 @@
+//! Detection and the real-time path: injected faults are reported exactly, the loops allocate nothing of
+//! their own, every wait strategy stays deterministic, refused real-time requests are errors.
+
+mod common;
+
+use armrt::sim::run as reference_run;
+use armrt::{Scenario, SimConfig};
+use common::{read_log, set_arg, Role, RunSpec};
+
+/// "N heap allocations in the … loop, M samples published" → (N, M).
+fn allocation_report(stderr: &str, process: &str) -> (u64, u64) {
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with(process) && l.contains("heap allocations"))
+        .unwrap_or_else(|| panic!("{process} printed no allocation report:\n{stderr}"));
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    (numbers[0], numbers[1])
+}
+
+fn check_loops_allocate_only_in_iceoryx2_loans(mode: &str) {
+    let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, 1.0);
+    spec.plant.push("--report-allocations".into());
+    spec.controller.push("--report-allocations".into());
+    let outcome = spec.run_all();
+    outcome.assert_success();
+    for (role, process) in [(Role::Plant, "armrt-plant"), (Role::Controller, "armrt-controller")] {
+        let stderr = String::from_utf8_lossy(&outcome.of(role).stderr).into_owned();
+        let (allocations, published) = allocation_report(&stderr, process);
+        assert!(published > 0, "{process} published nothing");
+        // iceoryx2 0.10 allocates one 48-byte Rc per loaned sample; anything beyond that is ours.
+        assert_eq!(allocations, published, "{process}: allocations beyond one per published sample");
+    }
+}
+
+#[test]
+fn lockstep_loops_allocate_nothing_beyond_iceoryx2s_one_per_loan() {
+    check_loops_allocate_only_in_iceoryx2_loans("lockstep");
+}
+
+#[test]
+fn realtime_loops_allocate_nothing_beyond_iceoryx2s_one_per_loan() {
+    check_loops_allocate_only_in_iceoryx2_loans("realtime");
+}
+
+/// A realtime run at 100 Hz with a 5 ms deadline: slow enough that this VM's jitter causes no misses,
+/// so every miss is an injected one. A 7 ms delay makes the torque late but still there before t_{k+1}.
+fn faulty_run(tag: &str, delays: &[u64], seconds: f64, fallback: &str) -> RunSpec {
+    let mut spec = RunSpec::new(tag, "ii", "realtime", seconds);
+    set_arg(&mut spec.plant, "--rate", "100");
+    set_arg(&mut spec.plant, "--deadline-us", "5000");
+    set_arg(&mut spec.plant, "--fallback", fallback);
+    for tick in delays {
+        spec.controller.extend(["--inject-delay".into(), format!("{tick}:7000")]);
+    }
+    spec.run_all().assert_success();
+    spec
+}
+
+fn missed_ticks(report: &serde_json::Value) -> Vec<u64> {
+    report["missed_ticks"]
+        .as_array()
+        .expect("missed_ticks")
+        .iter()
+        .map(|v| v.as_u64().expect("tick"))
+        .collect()
+}
+
+#[test]
+fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
+    let spec = faulty_run("inject", &[30, 80], 1.5, "hold");
+    let report = spec.report();
+    assert_eq!(missed_ticks(&report), vec![30, 80]);
+    assert_eq!(report["misses_by_cause"]["torque_late"], 2);
+    assert_eq!(report["misses_by_cause"]["torque_missing"], 0);
+    assert_eq!(report["misses_by_cause"]["plant_woke_late"], 0);
+
+    // Up to the first miss the realtime run is the lockstep (reference) run, bit for bit.
+    let log = read_log(&spec.mcap());
+    let scenario = Scenario::preset("ii").expect("preset");
+    let reference = reference_run(&SimConfig::seed(&scenario, 0.01, 150));
+    for (k, r) in reference.iter().enumerate().take(31) {
+        let state = &log.states[k].1;
+        for j in 0..2 {
+            assert_eq!(state.position[j].to_bits(), r.theta[j].to_bits(), "tick {k}");
+            assert_eq!(state.velocity[j].to_bits(), r.omega[j].to_bits(), "tick {k}");
+        }
+    }
+    let after = &log.states[31].1;
+    assert_ne!(after.position[0].to_bits(), reference[31].theta[0].to_bits(), "state 31 used the fallback");
+}
+
+#[test]
+fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
+    let delays: Vec<u64> = (20..=200).step_by(20).collect();
+    let spec = faulty_run("hold", &delays, 4.0, "hold");
+    let report = spec.report();
+    assert_eq!(report["ticks_recorded"], 400);
+    assert_eq!(missed_ticks(&report), delays);
+    let log = read_log(&spec.mcap());
+    let scenario = Scenario::preset("ii").expect("preset");
+    let last = &log.states.last().expect("states").1;
+    for j in 0..2 {
+        let error = (scenario.theta_d[j] - last.position[j]).abs();
+        assert!(error < 1e-2, "joint {j} error {error} rad after 4 s");
+    }
+}
+
+#[test]
+fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
+    let mut spec = RunSpec::new("spin", "ii", "lockstep", 1.0);
+    set_arg(&mut spec.plant, "--wait", "spin");
+    set_arg(&mut spec.controller, "--wait", "spin");
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    let scenario = Scenario::preset("ii").expect("preset");
+    let reference = reference_run(&SimConfig::seed(&scenario, 1e-3, 1000));
+    assert_eq!(log.states.len(), 1000);
+    for (k, r) in reference.iter().enumerate() {
+        assert_eq!(log.states[k].1.position[0].to_bits(), r.theta[0].to_bits(), "tick {k}");
+        assert_eq!(log.torques[k].1.tau[1].to_bits(), r.tau[1].to_bits(), "tick {k}");
+    }
+}
+
+#[test]
+fn hybrid_clock_run_completes_with_wake_figures() {
+    let mut spec = RunSpec::new("hybrid", "i", "realtime", 0.5);
+    set_arg(&mut spec.plant, "--clock", "hybrid");
+    set_arg(&mut spec.plant, "--spin-margin-us", "200");
+    spec.run_all().assert_success();
+    let report = spec.report();
+    assert_eq!(report["wake_latency_ns"]["count"], report["ticks_recorded"]);
+    assert_eq!(report["logger"]["samples_lost"], 0);
+}
+
+fn refused(binary: &str, args: &[&str], needle: &str) {
+    let out = std::process::Command::new(common::bin(binary))
+        .args(args)
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains(needle), "{stderr:?} should mention {needle:?}");
+}
+
+#[test]
+fn pinning_to_a_cpu_that_does_not_exist_is_an_error_at_start_up() {
+    refused("armrt-plant", &["--run", "rt-bad", "--cpu", "4096"], "--cpu 4096");
+    refused("armrt-controller", &["--run", "rt-bad", "--cpu", "999"], "this machine has CPUs 0 to");
+}
+
+#[test]
+fn an_out_of_range_fifo_priority_is_an_error_at_start_up() {
+    refused("armrt-plant", &["--run", "rt-bad", "--priority", "0"], "1 to 99");
+}
+
+#[test]
+fn a_spin_margin_not_shorter_than_the_period_is_refused() {
+    refused("armrt-plant", &["--run", "rt-bad", "--spin-margin-us", "1000"], "--spin-margin-us 1000");
+}

@@ -13,12 +13,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-const HELLO_INTERVAL: Duration = Duration::from_millis(20);
+/// How often a waiting peer repeats its hello.
+const HELLO_REPEAT: Duration = Duration::from_millis(20);
+
+/// How often a waiting peer looks for Start (well inside the start lead time).
+const HELLO_INTERVAL: Duration = Duration::from_millis(2);
 
 /// How the wait for Start ended.
 pub enum StartOutcome {
     Start {
         ticks: u64,
+        start_at_ns: u64,
     },
     /// Stop command or signal before the run started.
     Stopped,
@@ -45,12 +50,16 @@ pub fn await_start(
     mut on_command: impl FnMut(&ControlCommand),
 ) -> Result<StartOutcome, Failure> {
     let began = Instant::now();
+    let mut last_hello: Option<Instant> = None;
     loop {
         if stop.load(Ordering::SeqCst) {
             return Ok(StartOutcome::Stopped);
         }
-        protocol::send(hello_pub, hello)
-            .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))?;
+        if last_hello.is_none_or(|t| t.elapsed() >= HELLO_REPEAT) {
+            protocol::send(hello_pub, hello)
+                .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))?;
+            last_hello = Some(Instant::now());
+        }
         while let Some(sample) = control_sub
             .receive()
             .map_err(|e| Failure::transport(format!("cannot receive control commands: {e:?}")))?
@@ -59,6 +68,7 @@ pub fn await_start(
                 CONTROL_START => {
                     return Ok(StartOutcome::Start {
                         ticks: sample.payload().ticks,
+                        start_at_ns: sample.payload().start_at_ns,
                     })
                 }
                 CONTROL_STOP => return Ok(StartOutcome::Stopped),

@@ -142,6 +142,8 @@ pub struct ControlCommand {
     /// Setpoint: new reference, applied from state `apply_at_seq` on.
     pub theta_d: [f64; 2],
     pub apply_at_seq: u64,
+    /// Start: CLOCK_MONOTONIC time of tick 0 (ns), far enough ahead that every peer is in its loop.
+    pub start_at_ns: u64,
 }
 
 pub const CONTROL_START: u32 = 1;

@@ -79,21 +79,53 @@ pub struct RtArgs {
     /// Lock all memory (mlockall) before the loop.
     #[arg(long)]
     pub mlock: bool,
+    /// Hold /dev/cpu_dma_latency at this many µs while running (0: keep CPUs out of deep idle states,
+    /// as cyclictest does by default; waking an idle vCPU is what costs most on a VM).
+    #[arg(long)]
+    pub cpu_dma_latency: Option<u32>,
+}
+
+/// Keeps real-time settings that last only while a file stays open (the PM QoS request).
+#[derive(Debug)]
+pub struct RtGuard {
+    _dma_latency: Option<std::fs::File>,
+}
+
+/// Opens a PM QoS request for at most `us` µs of CPU wake-up latency; it holds while the file is open.
+pub fn hold_cpu_dma_latency(us: u32) -> Result<std::fs::File, Failure> {
+    use std::io::Write;
+    let path = "/dev/cpu_dma_latency";
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| {
+            Failure::bad_input(format!("--cpu-dma-latency {us}: cannot open {path}: {e}"))
+        })?;
+    let value = i32::try_from(us)
+        .map_err(|_| Failure::bad_input(format!("--cpu-dma-latency {us}: too large")))?;
+    file.write_all(&value.to_ne_bytes()).map_err(|e| {
+        Failure::bad_input(format!("--cpu-dma-latency {us}: cannot write {path}: {e}"))
+    })?;
+    Ok(file)
 }
 
 impl RtArgs {
-    /// Applies the options in an order that cannot half-succeed silently: affinity, memory, priority.
-    pub fn apply(&self) -> Result<(), Failure> {
+    /// Applies the options in an order that cannot half-succeed silently: affinity, memory, idle
+    /// states, priority. Keep the guard for as long as the settings should hold.
+    pub fn apply(&self) -> Result<RtGuard, Failure> {
         if let Some(cpu) = self.cpu {
             pin_to_cpu(cpu)?;
         }
         if self.mlock {
             lock_memory()?;
         }
+        let dma_latency = self.cpu_dma_latency.map(hold_cpu_dma_latency).transpose()?;
         if let Some(priority) = self.priority {
             set_fifo_priority(priority)?;
         }
-        Ok(())
+        Ok(RtGuard {
+            _dma_latency: dma_latency,
+        })
     }
 
     /// A short description for the report ("fifo:80 cpu:1 mlock" or "default").
@@ -107,6 +139,9 @@ impl RtArgs {
         }
         if self.mlock {
             parts.push("mlock".to_owned());
+        }
+        if let Some(us) = self.cpu_dma_latency {
+            parts.push(format!("dma-latency:{us}us"));
         }
         if parts.is_empty() {
             "default".to_owned()

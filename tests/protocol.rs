@@ -83,8 +83,9 @@ fn control_and_hello_layouts_match_the_contract() {
             offset_of!(ControlCommand, ticks),
             offset_of!(ControlCommand, theta_d),
             offset_of!(ControlCommand, apply_at_seq),
+            offset_of!(ControlCommand, start_at_ns),
         ],
-        [0, 4, 8, 16, 32]
+        [0, 4, 8, 16, 32, 40]
     );
     assert_eq!(type_name::<Hello>(), "armrt.Hello.v1");
     assert_eq!((size_of::<Hello>(), align_of::<Hello>()), (24, 8));

@@ -26,12 +26,18 @@ fn check_loops_allocate_only_in_iceoryx2_loans(mode: &str) {
     spec.controller.push("--report-allocations".into());
     let outcome = spec.run_all();
     outcome.assert_success();
-    for (role, process) in [(Role::Plant, "armrt-plant"), (Role::Controller, "armrt-controller")] {
+    for (role, process) in [
+        (Role::Plant, "armrt-plant"),
+        (Role::Controller, "armrt-controller"),
+    ] {
         let stderr = String::from_utf8_lossy(&outcome.of(role).stderr).into_owned();
         let (allocations, published) = allocation_report(&stderr, process);
         assert!(published > 0, "{process} published nothing");
         // iceoryx2 0.10 allocates one 48-byte Rc per loaned sample; anything beyond that is ours.
-        assert_eq!(allocations, published, "{process}: allocations beyond one per published sample");
+        assert_eq!(
+            allocations, published,
+            "{process}: allocations beyond one per published sample"
+        );
     }
 }
 
@@ -53,7 +59,8 @@ fn faulty_run(tag: &str, delays: &[u64], seconds: f64, fallback: &str) -> RunSpe
     set_arg(&mut spec.plant, "--deadline-us", "5000");
     set_arg(&mut spec.plant, "--fallback", fallback);
     for tick in delays {
-        spec.controller.extend(["--inject-delay".into(), format!("{tick}:7000")]);
+        spec.controller
+            .extend(["--inject-delay".into(), format!("{tick}:7000")]);
     }
     spec.run_all().assert_success();
     spec
@@ -84,12 +91,24 @@ fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
     for (k, r) in reference.iter().enumerate().take(31) {
         let state = &log.states[k].1;
         for j in 0..2 {
-            assert_eq!(state.position[j].to_bits(), r.theta[j].to_bits(), "tick {k}");
-            assert_eq!(state.velocity[j].to_bits(), r.omega[j].to_bits(), "tick {k}");
+            assert_eq!(
+                state.position[j].to_bits(),
+                r.theta[j].to_bits(),
+                "tick {k}"
+            );
+            assert_eq!(
+                state.velocity[j].to_bits(),
+                r.omega[j].to_bits(),
+                "tick {k}"
+            );
         }
     }
     let after = &log.states[31].1;
-    assert_ne!(after.position[0].to_bits(), reference[31].theta[0].to_bits(), "state 31 used the fallback");
+    assert_ne!(
+        after.position[0].to_bits(),
+        reference[31].theta[0].to_bits(),
+        "state 31 used the fallback"
+    );
 }
 
 #[test]
@@ -119,8 +138,16 @@ fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
     let reference = reference_run(&SimConfig::seed(&scenario, 1e-3, 1000));
     assert_eq!(log.states.len(), 1000);
     for (k, r) in reference.iter().enumerate() {
-        assert_eq!(log.states[k].1.position[0].to_bits(), r.theta[0].to_bits(), "tick {k}");
-        assert_eq!(log.torques[k].1.tau[1].to_bits(), r.tau[1].to_bits(), "tick {k}");
+        assert_eq!(
+            log.states[k].1.position[0].to_bits(),
+            r.theta[0].to_bits(),
+            "tick {k}"
+        );
+        assert_eq!(
+            log.torques[k].1.tau[1].to_bits(),
+            r.tau[1].to_bits(),
+            "tick {k}"
+        );
     }
 }
 
@@ -142,21 +169,47 @@ fn refused(binary: &str, args: &[&str], needle: &str) {
         .expect("run");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains(needle), "{stderr:?} should mention {needle:?}");
+    assert!(
+        stderr.contains(needle),
+        "{stderr:?} should mention {needle:?}"
+    );
 }
 
 #[test]
 fn pinning_to_a_cpu_that_does_not_exist_is_an_error_at_start_up() {
-    refused("armrt-plant", &["--run", "rt-bad", "--cpu", "4096"], "--cpu 4096");
-    refused("armrt-controller", &["--run", "rt-bad", "--cpu", "999"], "this machine has CPUs 0 to");
+    refused(
+        "armrt-plant",
+        &["--run", "rt-bad", "--cpu", "4096"],
+        "--cpu 4096",
+    );
+    refused(
+        "armrt-controller",
+        &["--run", "rt-bad", "--cpu", "999"],
+        "this machine has CPUs 0 to",
+    );
 }
 
 #[test]
 fn an_out_of_range_fifo_priority_is_an_error_at_start_up() {
-    refused("armrt-plant", &["--run", "rt-bad", "--priority", "0"], "1 to 99");
+    refused(
+        "armrt-plant",
+        &["--run", "rt-bad", "--priority", "0"],
+        "1 to 99",
+    );
 }
 
 #[test]
 fn a_spin_margin_not_shorter_than_the_period_is_refused() {
-    refused("armrt-plant", &["--run", "rt-bad", "--spin-margin-us", "1000"], "--spin-margin-us 1000");
+    refused(
+        "armrt-plant",
+        &[
+            "--run",
+            "rt-bad",
+            "--clock",
+            "hybrid",
+            "--spin-margin-us",
+            "1000",
+        ],
+        "--spin-margin-us 1000",
+    );
 }

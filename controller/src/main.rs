@@ -80,7 +80,7 @@ fn run(args: Args) -> Result<(), Failure> {
 
     let node = protocol::node("controller", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
-    args.rt.apply()?;
+    let _rt = args.rt.apply()?;
     let hello = Hello {
         role: ROLE_CONTROLLER,
         protocol_version: protocol::PROTOCOL_VERSION,

@@ -77,12 +77,15 @@ fn run(args: Args) -> Result<(), Failure> {
     let period_ns = cli::period_ns_from_rate(args.rate)?;
     let deadline_ns = deadline_ns(args.deadline_us, period_ns)?;
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
-    let spin_margin_ns = spin_margin_ns(args.spin_margin_us, period_ns)?;
+    let spin_margin_ns = match args.clock {
+        Clock::Hybrid => spin_margin_ns(args.spin_margin_us, period_ns)?,
+        Clock::Sleep => 0,
+    };
     let stop = peer::install_stop_flag()?;
 
     let node = protocol::node("plant", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
-    args.rt.apply()?;
+    let _rt = args.rt.apply()?;
     let hello = Hello {
         role: ROLE_PLANT,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -93,7 +96,7 @@ fn run(args: Args) -> Result<(), Failure> {
         },
         period_ns,
     };
-    let ticks = match peer::await_start(
+    let (ticks, start_at_ns) = match peer::await_start(
         &ports.hello,
         &ports.control,
         hello,
@@ -101,7 +104,7 @@ fn run(args: Args) -> Result<(), Failure> {
         peer_timeout,
         |_| {},
     )? {
-        StartOutcome::Start { ticks } => ticks,
+        StartOutcome::Start { ticks, start_at_ns } => (ticks, start_at_ns),
         StartOutcome::Stopped => return Ok(()),
     };
 
@@ -121,7 +124,7 @@ fn run(args: Args) -> Result<(), Failure> {
     ports.connect_now().map_err(Failure::transport)?;
     let window = alloc_count::start_counting();
     let ended = match args.mode {
-        Mode::Realtime => plant.run_realtime(&ports, ticks, &stop),
+        Mode::Realtime => plant.run_realtime(&ports, ticks, start_at_ns, &stop),
         Mode::Lockstep => plant.run_lockstep(&ports, ticks, &stop, peer_timeout),
     };
     let allocations = window.finish();

@@ -140,10 +140,11 @@ impl Plant {
         &mut self,
         ports: &Ports,
         ticks: u64,
+        start_at_ns: u64,
         stop: &AtomicBool,
     ) -> Result<Ended, Failure> {
-        // Start one period from now so the first sleep is a real one.
-        let t0 = monotonic_ns() + self.period_ns;
+        // Tick 0 at the supervisor's start time, so the controller is already waiting; never in the past.
+        let t0 = start_at_ns.max(monotonic_ns() + self.period_ns);
         for k in 0..ticks {
             let nominal = t0 + k * self.period_ns;
             let wake = self.wait_until(nominal);

@@ -31,6 +31,9 @@ pub struct Args {
     /// Change the reference at a simulated time: "T:θ1d,θ2d", e.g. 1.5:0.3,-0.2 (repeatable).
     #[arg(long = "setpoint", value_parser = parse_setpoint, allow_hyphen_values = true)]
     setpoints: Vec<(f64, [f64; 2])>,
+    /// Do not write the MCAP log (the report is still computed from every sample): for benchmarks.
+    #[arg(long)]
+    no_record: bool,
     /// Print only the final report.
     #[arg(long)]
     quiet: bool,

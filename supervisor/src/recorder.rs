@@ -19,7 +19,8 @@ pub const TOPIC_TICK: &str = "/armrt/tick";
 pub const TOPIC_SETPOINT: &str = "/armrt/setpoint";
 
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
+    writer: Option<mcap::Writer<BufWriter<File>>>,
     path: PathBuf,
     period_ns: u64,
     joint_state: u16,
@@ -73,7 +74,7 @@ impl Recorder {
             })
             .map_err(|e| io_err(path, "cannot write metadata to", e))?;
         Ok(Self {
-            writer,
+            writer: Some(writer),
             path: path.to_owned(),
             period_ns,
             joint_state,
@@ -86,6 +87,22 @@ impl Recorder {
         })
     }
 
+    /// A recorder that writes nothing.
+    pub fn disabled(period_ns: u64) -> Self {
+        Self {
+            writer: None,
+            path: PathBuf::new(),
+            period_ns,
+            joint_state: 0,
+            torque: 0,
+            tick: 0,
+            setpoint: 0,
+            sequence: [0; 4],
+            buf: Vec::with_capacity(256),
+            last_flush: Instant::now(),
+        }
+    }
+
     fn write(
         &mut self,
         slot: usize,
@@ -93,6 +110,9 @@ impl Recorder {
         seq: u64,
         publish_ns: u64,
     ) -> Result<(), String> {
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
         let header = MessageHeader {
             channel_id,
             sequence: self.sequence[slot],
@@ -100,12 +120,15 @@ impl Recorder {
             publish_time: publish_ns,
         };
         self.sequence[slot] = self.sequence[slot].wrapping_add(1);
-        self.writer
+        writer
             .write_to_known_channel(&header, &self.buf)
             .map_err(|e| io_err(&self.path, "cannot write to", e))
     }
 
     pub fn state(&mut self, s: &StateSample) -> Result<(), String> {
+        if self.writer.is_none() {
+            return Ok(());
+        }
         cdr::encode_joint_state(
             &mut self.buf,
             s.stamp_ns,
@@ -117,6 +140,9 @@ impl Recorder {
     }
 
     pub fn torque(&mut self, t: &TorqueSample) -> Result<(), String> {
+        if self.writer.is_none() {
+            return Ok(());
+        }
         cdr::encode_torque(&mut self.buf, t);
         self.write(1, self.torque, t.seq, t.stamp_ns)
     }
@@ -138,9 +164,12 @@ impl Recorder {
 
     /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`].
     pub fn flush_if_due(&mut self) -> Result<(), String> {
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
         if self.last_flush.elapsed() >= FLUSH_INTERVAL {
             self.last_flush = Instant::now();
-            self.writer
+            writer
                 .flush()
                 .map_err(|e| io_err(&self.path, "cannot flush", e))?;
         }
@@ -149,13 +178,16 @@ impl Recorder {
 
     /// Writes the summary (and with it the index): the file is complete after this.
     pub fn finish(mut self, metadata: BTreeMap<String, String>) -> Result<PathBuf, String> {
-        self.writer
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(self.path);
+        };
+        writer
             .write_metadata(&mcap::records::Metadata {
                 name: "armrt.report".into(),
                 metadata,
             })
             .map_err(|e| io_err(&self.path, "cannot write metadata to", e))?;
-        self.writer
+        writer
             .finish()
             .map_err(|e| io_err(&self.path, "cannot finish", e))?;
         Ok(self.path)

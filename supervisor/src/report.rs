@@ -129,7 +129,10 @@ pub struct ReportHead {
     pub ticks_expected: u64,
     /// "completed", "signal" (Ctrl-C/SIGTERM) or "plant-stopped".
     pub ended_by: String,
+    /// Empty when recording was off.
     pub mcap: String,
+    /// Wall time from Start to the last state, s (lockstep throughput = ticks / wall_s).
+    pub wall_s: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -247,7 +250,15 @@ impl Report {
             self.logger.tick.received,
             self.logger.samples_lost
         );
-        let _ = writeln!(out, "  log: {}", h.mcap);
+        let _ = writeln!(
+            out,
+            "  wall time {:.3} s ({:.0} ticks/s)",
+            h.wall_s,
+            self.ticks_recorded as f64 / h.wall_s.max(1e-9)
+        );
+        if !h.mcap.is_empty() {
+            let _ = writeln!(out, "  log: {}", h.mcap);
+        }
         out
     }
 }

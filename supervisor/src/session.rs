@@ -20,6 +20,9 @@ use std::time::{Duration, Instant};
 /// How often the logger drains its queues; the queues hold [`LOGGER_BUFFER`] samples each.
 const POLL: Duration = Duration::from_millis(1);
 
+/// Tick 0 is this far after Start: peers look for Start every 2 ms, so all are in their loops by then.
+const START_LEAD: Duration = Duration::from_millis(50);
+
 /// After the last state, how long to wait for its torque before closing the log.
 const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
 
@@ -149,8 +152,11 @@ impl Session {
             ),
             ("protocol_version".to_owned(), PROTOCOL_VERSION.to_string()),
         ]);
-        let mut recorder =
-            Recorder::create(&mcap_path, period_ns, metadata).map_err(Failure::io)?;
+        let mut recorder = if args.no_record {
+            Recorder::disabled(period_ns)
+        } else {
+            Recorder::create(&mcap_path, period_ns, metadata).map_err(Failure::io)?
+        };
 
         for &(at, theta_d) in &args.setpoints {
             self.send_control(ControlCommand {
@@ -163,6 +169,7 @@ impl Session {
         self.send_control(ControlCommand {
             kind: CONTROL_START,
             ticks,
+            start_at_ns: armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64,
             ..Default::default()
         })?;
         if !args.quiet {
@@ -173,6 +180,7 @@ impl Session {
         }
 
         let mut stats = RunStats::new(period_ns);
+        let started = Instant::now();
         let mut drain = Drain::default();
         let mut last_progress = Instant::now();
         let mut last_state_at: Option<Instant> = None;
@@ -214,7 +222,12 @@ impl Session {
             period_ns,
             ticks_expected: ticks,
             ended_by: ended_by.to_owned(),
-            mcap: mcap_path.display().to_string(),
+            mcap: if args.no_record {
+                String::new()
+            } else {
+                mcap_path.display().to_string()
+            },
+            wall_s: wall_s(started, last_state_at),
         };
         let report = stats.report(head);
         let summary = BTreeMap::from([
@@ -275,6 +288,14 @@ impl Session {
         }
         Ok(progressed)
     }
+}
+
+/// From Start to the last state (the run itself, without the wait for the last torque).
+fn wall_s(started: Instant, last_state_at: Option<Instant>) -> f64 {
+    last_state_at
+        .unwrap_or_else(Instant::now)
+        .duration_since(started)
+        .as_secs_f64()
 }
 
 /// What the drain loop has seen so far that decides when the run is over.

@@ -1,0 +1,298 @@
+#!/usr/bin/env python3
+"""armrt benchmark: the pipeline against baselines measured in the same run on the same machine.
+
+Run through scripts/bench.sh (which builds and installs cyclictest and stress-ng). Standard library only.
+Prints one Markdown table (plus the target checks) and writes the same figures as JSON.
+
+Every row runs as cyclictest does by default: mlockall and /dev/cpu_dma_latency held at 0.
+Placement on a 2-CPU machine (the recommended configuration, see README):
+  plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 79
+  supervisor CPU 0, normal priority     controller (spin)  CPU 0, normal priority (a FIFO spinner would
+                                                            starve the logger on a 2-CPU machine)
+"""
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release"
+OUT = ROOT / "target" / "bench"
+
+PLANT_CPU, OTHER_CPU = 1, 0
+PLANT_PRIO, CTRL_PRIO = 80, 79
+
+
+def us(ns):
+    return None if ns is None else round(ns / 1000.0, 1)
+
+
+def percentiles_from_histogram(hist):
+    """cyclictest histogram {µs: count} → percentiles in ns."""
+    total = sum(hist.values())
+    if total == 0:
+        return {}
+    keys = sorted(hist)
+    out = {"count": total, "min": keys[0] * 1000, "max": keys[-1] * 1000}
+    for name, q in [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p999", 0.999)]:
+        target, acc = q * total, 0
+        for k in keys:
+            acc += hist[k]
+            if acc >= target:
+                out[name] = k * 1000
+                break
+    return out
+
+
+def cyclictest(period_us, seconds):
+    loops = int(seconds * 1e6 / period_us)
+    cmd = ["cyclictest", "-q", "-m", "-p", str(PLANT_PRIO), "-a", str(PLANT_CPU), "-t", "1",
+           "-i", str(period_us), "-l", str(loops), "-h", "20000"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    hist = {}
+    max_us = None
+    for line in out.splitlines():
+        m = re.match(r"^(\d{6})\s+(\d+)", line)
+        if m:
+            if int(m.group(2)):
+                hist[int(m.group(1))] = int(m.group(2))
+        m = re.match(r"^# Max Latencies:\s+(\d+)", line)
+        if m:
+            max_us = int(m.group(1))
+    p = percentiles_from_histogram(hist)
+    if max_us is not None:
+        p["max"] = max_us * 1000
+    return p
+
+
+def run_procs(specs, timeout=120):
+    """Start processes, wait for all; returns [(returncode, stdout, stderr, cpu_s)]."""
+    procs = []
+    for cmd in specs:
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        time.sleep(0.05)
+    results = {}
+    deadline = time.time() + timeout
+    pending = {p.pid: p for p in procs}
+    while pending and time.time() < deadline:
+        pid, status, rusage = os.wait4(-1, os.WNOHANG)
+        if pid == 0:
+            time.sleep(0.01)
+            continue
+        if pid in pending:
+            results[pid] = (os.waitstatus_to_exitcode(status), rusage.ru_utime + rusage.ru_stime)
+            del pending[pid]
+    for p in pending.values():
+        p.kill()
+        results[p.pid] = (-9, 0.0)
+    out = []
+    for p in procs:
+        stdout, stderr = p.communicate()
+        rc, cpu = results[p.pid]
+        out.append((rc, stdout, stderr, cpu))
+    return out
+
+
+def pingpong(tag, wait, ping_cpu, pong_cpu, samples, period_us, fifo):
+    run = f"bench-pp-{tag}-{os.getpid()}"
+    pp = str(BIN / "examples" / "pingpong")
+    pong = [pp, "--role", "pong", "--run", run, "--wait", wait, "--cpu", str(pong_cpu), "--samples", str(samples),
+            "--cpu-dma-latency", "0"]
+    ping = [pp, "--role", "ping", "--run", run, "--wait", wait, "--cpu", str(ping_cpu), "--samples", str(samples),
+            "--period-us", str(period_us), "--cpu-dma-latency", "0"]
+    if fifo:
+        pong += ["--priority", str(CTRL_PRIO)]
+        ping += ["--priority", str(PLANT_PRIO)]
+    (rc1, _, e1, cpu_pong), (rc2, o2, e2, cpu_ping) = run_procs([pong, ping])
+    if rc1 or rc2:
+        raise RuntimeError(f"pingpong {tag} failed: {e1} {e2}")
+    result = json.loads(o2.strip().splitlines()[-1])
+    result["cpu_s"] = {"ping": round(cpu_ping, 3), "pong": round(cpu_pong, 3)}
+    return result
+
+
+def armrt(tag, mode, rate, wait, seconds, record=True, load=False):
+    run = f"bench-{tag}-{os.getpid()}"
+    out_dir = OUT / "runs"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plant = [str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
+             "--cpu", str(PLANT_CPU), "--priority", str(PLANT_PRIO), "--mlock", "--wait", wait,
+             "--cpu-dma-latency", "0"]
+    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", "--cpu-dma-latency", "0"]
+    if wait == "block":
+        controller += ["--cpu", str(PLANT_CPU), "--priority", str(CTRL_PRIO)]
+    else:
+        controller += ["--cpu", str(OTHER_CPU)]
+    supervisor = ["taskset", "-c", str(OTHER_CPU), str(BIN / "armrt-supervisor"), "--run", run,
+                  "--duration", str(seconds), "--out", str(out_dir), "--quiet"]
+    if not record:
+        supervisor.append("--no-record")
+    stress = None
+    if load:
+        stress = subprocess.Popen(["stress-ng", "--cpu", "2", "--timeout", f"{int(seconds) + 5}s", "--quiet"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(0.5)
+    try:
+        results = run_procs([supervisor, controller, plant])
+    finally:
+        if stress:
+            stress.terminate()
+            stress.wait()
+    failed = [f"{name} exited {rc}: {err.strip()}" for (rc, _, err, _), name
+              in zip(results, ["supervisor", "controller", "plant"]) if rc != 0]
+    if failed:
+        raise RuntimeError(f"{tag}: " + "; ".join(failed))
+    report = json.loads((out_dir / f"{run}.report.json").read_text())
+    report["cpu_s"] = {n: round(r[3], 3) for n, r in zip(["supervisor", "controller", "plant"], results)}
+    mcap = out_dir / f"{run}.mcap"
+    if mcap.exists():
+        mcap.unlink()
+    return report
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
+    args = ap.parse_args()
+    scale = 0.2 if args.quick else 1.0
+    rt_seconds = max(1.0, 3.0 * scale)
+    long_seconds = max(2.0, 60.0 * scale)
+    OUT.mkdir(parents=True, exist_ok=True)
+    rows, data = [], {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": machine()}
+
+    def row(name, wake=None, s2a=None, misses="", cpu="", rate="", note=""):
+        rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
+                     fmt(s2a, "max"), misses, cpu, rate, note])
+
+    # Baselines.
+    data["cyclictest"] = {}
+    for rate in (1000, 5000, 10000):
+        c = cyclictest(int(1e6 / rate), rt_seconds)
+        data["cyclictest"][rate] = c
+        row(f"baseline: cyclictest {rate // 1000} kHz (FIFO {PLANT_PRIO}, CPU {PLANT_CPU})", wake=c)
+    data["pingpong"] = {}
+    samples = int(3000 * scale) + 500
+    for tag, wait, ping_cpu, pong_cpu, fifo in [
+        ("block-same-cpu", "block", PLANT_CPU, PLANT_CPU, True),
+        ("block-across-cpus", "block", PLANT_CPU, OTHER_CPU, True),
+        ("spin-across-cpus", "spin", PLANT_CPU, OTHER_CPU, False),
+    ]:
+        p = pingpong(tag, wait, ping_cpu, pong_cpu, samples, 1000, fifo)
+        data["pingpong"][tag] = p
+        row(f"baseline: iceoryx2 ping-pong 1 kHz, {tag}", s2a=p["one_way_ns"], cpu=cpu_text(p["cpu_s"]),
+            note="one-way latency in the sense-to-actuate columns")
+    p = pingpong("spin-back-to-back", "spin", PLANT_CPU, OTHER_CPU, int(50000 * scale) + 5000, 0, False)
+    data["pingpong"]["spin-back-to-back"] = p
+    row("baseline: iceoryx2 ping-pong back to back, spin", s2a=p["one_way_ns"],
+        rate=f"{p['round_trips_per_s']:.0f} rt/s", cpu=cpu_text(p["cpu_s"]))
+    ref = json.loads(subprocess.run([str(BIN / "examples" / "reference_rate")], capture_output=True, text=True,
+                                    check=True).stdout)
+    data["reference_ticks_per_s"] = ref["ticks_per_s"]
+    row("baseline: in-process reference loop", rate=f"{ref['ticks_per_s']:.0f} ticks/s")
+
+    # The pipeline, realtime.
+    data["realtime"] = {}
+    for rate in (1000, 5000, 10000):
+        for wait in ("block", "spin"):
+            for load in (False, True):
+                tag = f"rt-{rate}-{wait}-{'load' if load else 'idle'}"
+                r = armrt(tag, "realtime", rate, wait, rt_seconds, load=load)
+                data["realtime"][tag] = r
+                row(f"armrt realtime {rate // 1000} kHz, {wait}{', stress-ng' if load else ''}",
+                    wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r),
+                    cpu=cpu_text(r["cpu_s"]))
+    r = armrt("rt-long", "realtime", 1000, "block", long_seconds)
+    data["realtime"]["rt-1000-block-long"] = r
+    row(f"armrt realtime 1 kHz, block, {long_seconds:.0f} s (recommended)", wake=r["wake_latency_ns"],
+        s2a=r["sense_to_actuate_ns"], misses=miss_text(r), cpu=cpu_text(r["cpu_s"]))
+
+    # The pipeline, lockstep throughput.
+    data["lockstep"] = {}
+    for wait in ("block", "spin"):
+        for record in (True, False):
+            tag = f"lock-{wait}-{'log' if record else 'nolog'}"
+            r = armrt(tag, "lockstep", 1000, wait, 20.0 * max(scale, 0.5), record=record)
+            r["ticks_per_s"] = r["ticks_recorded"] / r["wall_s"]
+            data["lockstep"][tag] = r
+            row(f"armrt lockstep, {wait}, {'full logging' if record else 'logging off'}", s2a=r["sense_to_actuate_ns"],
+                misses=f"lost {r['logger']['samples_lost']}", cpu=cpu_text(r["cpu_s"]),
+                rate=f"{r['ticks_per_s']:.0f} ticks/s")
+
+    data["targets"] = targets(data)
+    header = ["run", "wake p50 µs", "wake p99 µs", "wake max µs", "s2a p50 µs", "s2a p99 µs", "s2a max µs",
+              "misses (late/missing/plant)", "CPU s (per process)", "rate", "note"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    lines.append("")
+    lines.append("| target | measured | limit | met |")
+    lines.append("|---|---|---|---|")
+    for t in data["targets"]:
+        lines.append(f"| {t['target']} | {t['measured']} | {t['limit']} | {'yes' if t['met'] else 'no'} |")
+    table = "\n".join(lines)
+    print(f"armrt benchmark, {data['date']}, {data['machine']}\n")
+    print(table)
+    (OUT / "bench.json").write_text(json.dumps(data, indent=2) + "\n")
+    (OUT / "bench.md").write_text(table + "\n")
+    print(f"\nJSON: {OUT / 'bench.json'}")
+    return 0
+
+
+def targets(d):
+    out = []
+    for wait, placement in (("block", "block-same-cpu"), ("spin", "spin-across-cpus")):
+        base = d["pingpong"][placement]["one_way_ns"]
+        run = d["realtime"][f"rt-1000-{wait}-idle"]["sense_to_actuate_ns"]
+        for q in ("p50", "p99"):
+            limit = 1.2 * base[q] + 500
+            out.append({"target": f"s2a {q} 1 kHz {wait} ≤ 1.2 × ping-pong one-way ({placement}) + 0.5 µs",
+                        "measured": f"{us(run[q])} µs", "limit": f"{us(limit)} µs", "met": run[q] <= limit})
+    for rate in (1000, 5000, 10000):
+        base = d["cyclictest"][rate]["p99"]
+        run = d["realtime"][f"rt-{rate}-block-idle"]["wake_latency_ns"]["p99"]
+        out.append({"target": f"wake p99 {rate // 1000} kHz ≤ 1.1 × cyclictest p99", "measured": f"{us(run)} µs",
+                    "limit": f"{us(1.1 * base)} µs", "met": run <= 1.1 * base})
+    rt_rate = d["pingpong"]["spin-back-to-back"]["round_trips_per_s"]
+    lock = d["lockstep"]["lock-spin-nolog"]["ticks_per_s"]
+    out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
+                "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
+    lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
+    out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
+                "met": lost == 0})
+    long = d["realtime"]["rt-1000-block-long"]["misses_by_cause"]
+    pipeline = long["torque_late"] + long["torque_missing"]
+    out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",
+                "measured": f"{pipeline} (plant woke late: {long['plant_woke_late']})", "limit": "0",
+                "met": pipeline == 0})
+    return out
+
+
+def fmt(p, key):
+    if not p or p.get(key) is None or p.get("count", 1) == 0:
+        return ""
+    return f"{p[key] / 1000:.1f}"
+
+
+def miss_text(r):
+    c = r["misses_by_cause"]
+    return f"{r['deadline_misses']} ({c['torque_late']}/{c['torque_missing']}/{c['plant_woke_late']})"
+
+
+def cpu_text(cpu):
+    return " ".join(f"{k[:4]} {v:.2f}" for k, v in cpu.items())
+
+
+def machine():
+    try:
+        model = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        model = platform.processor()
+    return f"{os.cpu_count()} vCPU {model}, Linux {platform.release()}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

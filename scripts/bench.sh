@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# The benchmark: builds, installs its baselines' tools (cyclictest, stress-ng) if missing, then runs
+# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 3 minutes on 2 vCPUs.
+#   scripts/bench.sh            full run (table + target/bench/bench.json)
+#   scripts/bench.sh --quick    shorter runs, for a smoke test
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then
+  apt-get update -qq && apt-get install -y -qq rt-tests stress-ng >/dev/null
+fi
+cargo build --release --quiet --workspace --bins --examples
+exec python3 scripts/bench.py "$@"

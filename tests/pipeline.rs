@@ -2,6 +2,7 @@
 
 mod common;
 
+use armrt::protocol::TorqueSample;
 use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig, TickRecord};
 use common::{read_log, Log, Role, RunSpec};
@@ -15,22 +16,28 @@ fn reference(scenario: &str, ticks: u64) -> Vec<TickRecord> {
     reference_run(&SimConfig::seed(&s, 1e-3, ticks))
 }
 
-/// First tick at which the logged state or torque differs from the reference in any bit.
+/// First tick at which the logged state, or a logged torque, differs from the reference in any bit.
+/// Torques are matched by the state they answer; a torque that is absent (in realtime a controller skips
+/// a stale state) is not a difference by itself, its effect shows in the next state. Completeness is
+/// checked separately by `assert_complete_log`.
 fn first_difference(log: &Log, reference: &[TickRecord]) -> Option<u64> {
+    let torques: std::collections::HashMap<u64, &TorqueSample> =
+        log.torques.iter().map(|(_, t)| (t.seq, t)).collect();
     for (k, r) in reference.iter().enumerate() {
         let Some((_, state)) = log.states.get(k) else {
             return Some(k as u64);
         };
-        let Some((_, torque)) = log.torques.get(k) else {
-            return Some(k as u64);
-        };
-        let same = (0..2).all(|j| {
+        let same_state = (0..2).all(|j| {
             state.position[j].to_bits() == r.theta[j].to_bits()
                 && state.velocity[j].to_bits() == r.omega[j].to_bits()
-                && torque.tau[j].to_bits() == r.tau[j].to_bits()
-                && torque.v[j].to_bits() == r.v[j].to_bits()
         });
-        if !same || torque.seq != k as u64 {
+        let same_torque = torques.get(&(k as u64)).is_none_or(|t| {
+            (0..2).all(|j| {
+                t.tau[j].to_bits() == r.tau[j].to_bits() && t.v[j].to_bits() == r.v[j].to_bits()
+            })
+        });
+        let same = same_state && same_torque;
+        if !same {
             return Some(k as u64);
         }
     }
@@ -122,9 +129,15 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
         (1999..=2001).contains(&ticks),
         "{ticks} ticks in 2 s at 1 kHz"
     );
-    for series in ["wake_latency_ns", "sense_to_actuate_ns"] {
+    let skipped = report["controller_states_skipped"]
+        .as_u64()
+        .expect("skipped");
+    for (series, count) in [
+        ("wake_latency_ns", ticks),
+        ("sense_to_actuate_ns", ticks - skipped),
+    ] {
         let p = &report[series];
-        assert_eq!(p["count"].as_u64(), Some(ticks), "{series} count");
+        assert_eq!(p["count"].as_u64(), Some(count), "{series} count");
         for q in ["min", "p50", "p90", "p99", "p999", "max"] {
             assert!(
                 p[q].as_u64().is_some_and(|v| v > 0),

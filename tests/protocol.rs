@@ -37,7 +37,7 @@ fn torque_sample_layout_matches_the_contract() {
     assert_eq!(type_name::<TorqueSample>(), "armrt.TorqueSample.v1");
     assert_eq!(
         (size_of::<TorqueSample>(), align_of::<TorqueSample>()),
-        (80, 8)
+        (96, 8)
     );
     let offsets = [
         offset_of!(TorqueSample, seq),
@@ -47,8 +47,10 @@ fn torque_sample_layout_matches_the_contract() {
         offset_of!(TorqueSample, tau),
         offset_of!(TorqueSample, v),
         offset_of!(TorqueSample, theta_d),
+        offset_of!(TorqueSample, count),
+        offset_of!(TorqueSample, states_skipped),
     ];
-    assert_eq!(offsets, [0, 8, 16, 24, 32, 48, 64]);
+    assert_eq!(offsets, [0, 8, 16, 24, 32, 48, 64, 80, 88]);
 }
 
 #[test]
@@ -74,7 +76,7 @@ fn control_and_hello_layouts_match_the_contract() {
     assert_eq!(type_name::<ControlCommand>(), "armrt.Control.v1");
     assert_eq!(
         (size_of::<ControlCommand>(), align_of::<ControlCommand>()),
-        (40, 8)
+        (48, 8)
     );
     assert_eq!(
         [

@@ -51,16 +51,17 @@ fn realtime_loops_allocate_nothing_beyond_iceoryx2s_one_per_loan() {
     check_loops_allocate_only_in_iceoryx2_loans("realtime");
 }
 
-/// A realtime run at 100 Hz with a 5 ms deadline: slow enough that this VM's jitter causes no misses,
-/// so every miss is an injected one. A 7 ms delay makes the torque late but still there before t_{k+1}.
+/// A realtime run at 20 Hz with a 25 ms deadline: slow enough that neither this VM's jitter nor the other
+/// tests running in parallel cause a miss, so every miss is an injected one. A 35 ms delay makes the
+/// torque late but still there before t_{k+1} = t_k + 50 ms.
 fn faulty_run(tag: &str, delays: &[u64], seconds: f64, fallback: &str) -> RunSpec {
     let mut spec = RunSpec::new(tag, "ii", "realtime", seconds);
-    set_arg(&mut spec.plant, "--rate", "100");
-    set_arg(&mut spec.plant, "--deadline-us", "5000");
+    set_arg(&mut spec.plant, "--rate", "20");
+    set_arg(&mut spec.plant, "--deadline-us", "25000");
     set_arg(&mut spec.plant, "--fallback", fallback);
     for tick in delays {
         spec.controller
-            .extend(["--inject-delay".into(), format!("{tick}:7000")]);
+            .extend(["--inject-delay".into(), format!("{tick}:35000")]);
     }
     spec.run_all().assert_success();
     spec
@@ -77,9 +78,9 @@ fn missed_ticks(report: &serde_json::Value) -> Vec<u64> {
 
 #[test]
 fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
-    let spec = faulty_run("inject", &[30, 80], 1.5, "hold");
+    let spec = faulty_run("inject", &[12, 30], 2.0, "hold");
     let report = spec.report();
-    assert_eq!(missed_ticks(&report), vec![30, 80]);
+    assert_eq!(missed_ticks(&report), vec![12, 30]);
     assert_eq!(report["misses_by_cause"]["torque_late"], 2);
     assert_eq!(report["misses_by_cause"]["torque_missing"], 0);
     assert_eq!(report["misses_by_cause"]["plant_woke_late"], 0);
@@ -87,8 +88,8 @@ fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
     // Up to the first miss the realtime run is the lockstep (reference) run, bit for bit.
     let log = read_log(&spec.mcap());
     let scenario = Scenario::preset("ii").expect("preset");
-    let reference = reference_run(&SimConfig::seed(&scenario, 0.01, 150));
-    for (k, r) in reference.iter().enumerate().take(31) {
+    let reference = reference_run(&SimConfig::seed(&scenario, 0.05, 40));
+    for (k, r) in reference.iter().enumerate().take(13) {
         let state = &log.states[k].1;
         for j in 0..2 {
             assert_eq!(
@@ -113,17 +114,17 @@ fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
 
 #[test]
 fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
-    let delays: Vec<u64> = (20..=200).step_by(20).collect();
-    let spec = faulty_run("hold", &delays, 4.0, "hold");
+    let delays: Vec<u64> = (4..=40).step_by(4).collect();
+    let spec = faulty_run("hold", &delays, 5.0, "hold");
     let report = spec.report();
-    assert_eq!(report["ticks_recorded"], 400);
+    assert_eq!(report["ticks_recorded"], 100);
     assert_eq!(missed_ticks(&report), delays);
     let log = read_log(&spec.mcap());
     let scenario = Scenario::preset("ii").expect("preset");
     let last = &log.states.last().expect("states").1;
     for j in 0..2 {
         let error = (scenario.theta_d[j] - last.position[j]).abs();
-        assert!(error < 1e-2, "joint {j} error {error} rad after 4 s");
+        assert!(error < 1e-2, "joint {j} error {error} rad after 5 s");
     }
 }
 

@@ -23,6 +23,8 @@ usage: scripts/run.sh [options]
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant
+  --rt                   recommended real-time configuration (root): plant and controller on the last CPU
+                         under SCHED_FIFO 80/79 with mlock and cpu_dma_latency 0, supervisor on CPU 0
   --no-build             do not run cargo build first
   -h, --help             this text
 EOF
@@ -30,7 +32,7 @@ EOF
 
 here=$(cd "$(dirname "$0")/.." && pwd)
 scenario=i theta0="" theta_d="" duration=3 rate=1000 mode=realtime deadline="" fallback=hold
-out=runs run="" plant_cmd="" build=1
+out=runs run="" plant_cmd="" build=1 rt=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -45,6 +47,7 @@ while [ $# -gt 0 ]; do
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
     --no-build) build=0; shift ;;
+    --rt) rt=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -62,6 +65,14 @@ common=(--run "$run" --scenario "$scenario")
 [ -n "$theta_d" ] && common+=(--theta-d "$theta_d")
 plant_args=("${common[@]}" --rate "$rate" --mode "$mode" --fallback "$fallback")
 [ -n "$deadline" ] && plant_args+=(--deadline-us "$deadline")
+
+supervisor_prefix=() controller_rt=() plant_rt=()
+if [ "$rt" = 1 ]; then
+  last_cpu=$(( $(nproc) - 1 ))
+  supervisor_prefix=(taskset -c 0)
+  controller_rt=(--cpu "$last_cpu" --priority 79 --mlock --cpu-dma-latency 0)
+  plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-dma-latency 0)
+fi
 
 pids=() names=()
 launch() {
@@ -86,12 +97,12 @@ stop_all() {
 interrupted=0
 trap 'interrupted=1' INT TERM
 
-launch supervisor "$bin/armrt-supervisor" --run "$run" --duration "$duration" --out "$out"
-launch controller "$bin/armrt-controller" "${common[@]}"
+launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" --run "$run" --duration "$duration" --out "$out"
+launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}"
 if [ -n "$plant_cmd" ]; then
   launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${plant_args[@]}"
 else
-  launch plant "$bin/armrt-plant" "${plant_args[@]}"
+  launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}"
 fi
 
 status=0 failed=""

@@ -155,7 +155,7 @@ impl Plant {
                 }
             } else {
                 let deadline = self.last_nominal_ns + self.deadline_ns;
-                self.collect_answer(ports, k - 1, Some(deadline))?
+                self.collect_answer(ports, k - 1, Some(deadline), wake.saturating_sub(nominal))?
             };
             self.advance(k, &answer);
             self.publish(ports, k, nominal, wake, &answer, k + 1 == ticks)?;
@@ -187,7 +187,7 @@ impl Plant {
             }
             let waited = Instant::now();
             loop {
-                answer = self.collect_answer(ports, k, None)?;
+                answer = self.collect_answer(ports, k, None, 0)?;
                 if answer.sample.is_some() {
                     if self.strategy.wait == Wait::Spin {
                         // Nobody sleeps on the event in spin mode: keep its queue empty.
@@ -238,6 +238,7 @@ impl Plant {
         ports: &Ports,
         want: u64,
         deadline_ns: Option<u64>,
+        wake_lateness_ns: u64,
     ) -> Result<Answer, Failure> {
         let mut found: Option<TorqueSample> = None;
         loop {
@@ -256,13 +257,15 @@ impl Plant {
             (Some(t), Some(deadline)) if t.stamp_ns > deadline => TorqueOutcome::Late,
             (Some(_), _) => TorqueOutcome::OnTime,
         };
-        // Blame the plant when it published the state so late that the controller had less than half
-        // of its budget: that is the OS's miss, not the pipeline's.
+        // Blame the OS, not the pipeline, when the plant itself was late by more than half the budget:
+        // it published state k−1 that late (the controller had less than half its budget), or it woke
+        // for tick k that late (the CPU was not running it; in the recommended placement the controller
+        // shares that CPU at a lower priority, so it was not running either).
         if outcome.is_miss() && deadline_ns.is_some() {
             let state_lateness = self
                 .last_state_stamp_ns
                 .saturating_sub(self.last_nominal_ns);
-            if state_lateness > self.deadline_ns / 2 {
+            if state_lateness > self.deadline_ns / 2 || wake_lateness_ns > self.deadline_ns / 2 {
                 outcome = TorqueOutcome::PlantLate;
             }
         }

@@ -6,7 +6,8 @@ Prints one Markdown table (plus the target checks) and writes the same figures a
 
 Every row runs as cyclictest does by default: mlockall and /dev/cpu_dma_latency held at 0.
 Placement on a 2-CPU machine (the recommended configuration, see README):
-  plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 79
+  plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 81 (above the plant, so
+                                        a state is answered the moment it is published)
   supervisor CPU 0, normal priority     controller (spin)  CPU 0, normal priority (a FIFO spinner would
                                                             starve the logger on a 2-CPU machine)
 """
@@ -25,7 +26,7 @@ BIN = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release"
 OUT = ROOT / "target" / "bench"
 
 PLANT_CPU, OTHER_CPU = 1, 0
-PLANT_PRIO, CTRL_PRIO = 80, 79
+PLANT_PRIO, CTRL_PRIO = 80, 81
 
 
 def us(ns):

@@ -24,7 +24,7 @@ usage: scripts/run.sh [options]
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant
   --rt                   recommended real-time configuration (root): plant and controller on the last CPU
-                         under SCHED_FIFO 80/79 with mlock and cpu_dma_latency 0, supervisor on CPU 0
+                         under SCHED_FIFO 80 (plant) and 81 (controller) with mlock and cpu_dma_latency 0, supervisor on CPU 0
   --no-build             do not run cargo build first
   -h, --help             this text
 EOF
@@ -70,7 +70,7 @@ supervisor_prefix=() controller_rt=() plant_rt=()
 if [ "$rt" = 1 ]; then
   last_cpu=$(( $(nproc) - 1 ))
   supervisor_prefix=(taskset -c 0)
-  controller_rt=(--cpu "$last_cpu" --priority 79 --mlock --cpu-dma-latency 0)
+  controller_rt=(--cpu "$last_cpu" --priority 81 --mlock --cpu-dma-latency 0)
   plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-dma-latency 0)
 fi
 

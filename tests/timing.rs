@@ -7,8 +7,8 @@ use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig};
 use common::{read_log, set_arg, Role, RunSpec};
 
-/// "N heap allocations in the … loop, M samples published" → (N, M).
-fn allocation_report(stderr: &str, process: &str) -> (u64, u64) {
+/// "N heap allocations in the … loop (P pool blocks, M samples published)" → (N, P, M).
+fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
     let line = stderr
         .lines()
         .find(|l| l.starts_with(process) && l.contains("heap allocations"))
@@ -17,10 +17,10 @@ fn allocation_report(stderr: &str, process: &str) -> (u64, u64) {
         .split(|c: char| !c.is_ascii_digit())
         .filter_map(|w| w.parse().ok())
         .collect();
-    (numbers[0], numbers[1])
+    (numbers[0], numbers[1], numbers[2])
 }
 
-fn check_loops_allocate_only_in_iceoryx2_loans(mode: &str) {
+fn check_loops_make_no_heap_allocation(mode: &str) {
     let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, 1.0);
     spec.plant.push("--report-allocations".into());
     spec.controller.push("--report-allocations".into());
@@ -31,24 +31,28 @@ fn check_loops_allocate_only_in_iceoryx2_loans(mode: &str) {
         (Role::Controller, "armrt-controller"),
     ] {
         let stderr = String::from_utf8_lossy(&outcome.of(role).stderr).into_owned();
-        let (allocations, published) = allocation_report(&stderr, process);
+        let (heap, pool, published) = allocation_report(&stderr, process);
         assert!(published > 0, "{process} published nothing");
-        // iceoryx2 0.10 allocates one 48-byte Rc per loaned sample; anything beyond that is ours.
         assert_eq!(
-            allocations, published,
-            "{process}: allocations beyond one per published sample"
+            heap, 0,
+            "{process}: system-heap allocations inside the loop"
+        );
+        // iceoryx2 0.10 takes one small block per loaned sample; the pool serves those and nothing else.
+        assert!(
+            pool <= published,
+            "{process}: {pool} pool blocks for {published} samples"
         );
     }
 }
 
 #[test]
-fn lockstep_loops_allocate_nothing_beyond_iceoryx2s_one_per_loan() {
-    check_loops_allocate_only_in_iceoryx2_loans("lockstep");
+fn lockstep_loops_make_no_heap_allocation() {
+    check_loops_make_no_heap_allocation("lockstep");
 }
 
 #[test]
-fn realtime_loops_allocate_nothing_beyond_iceoryx2s_one_per_loan() {
-    check_loops_allocate_only_in_iceoryx2_loans("realtime");
+fn realtime_loops_make_no_heap_allocation() {
+    check_loops_make_no_heap_allocation("realtime");
 }
 
 /// A realtime run at 20 Hz with a 25 ms deadline: slow enough that neither this VM's jitter nor the other
@@ -213,4 +217,23 @@ fn a_spin_margin_not_shorter_than_the_period_is_refused() {
         ],
         "--spin-margin-us 1000",
     );
+}
+
+#[test]
+fn fifo_priority_without_permission_is_an_error_not_a_downgrade() {
+    // An unprivileged user (nobody) asking for SCHED_FIFO: the OS refuses, the plant must say so.
+    let out = std::process::Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "--inh-caps=-all",
+        ])
+        .arg(common::bin("armrt-plant"))
+        .args(["--run", "rt-nobody", "--priority", "50"])
+        .output()
+        .expect("run setpriv (util-linux)");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("SCHED_FIFO refused"), "{stderr}");
 }

@@ -77,10 +77,11 @@ fn run(args: Args) -> Result<(), Failure> {
     let (_, theta_d) = args.scenario.resolve()?;
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
     let stop = peer::install_stop_flag()?;
+    // Real-time set-up first: a refused request stops the process before it touches shared memory.
+    let _rt = args.rt.apply()?;
 
     let node = protocol::node("controller", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
-    let _rt = args.rt.apply()?;
     let hello = Hello {
         role: ROLE_CONTROLLER,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -104,16 +105,18 @@ fn run(args: Args) -> Result<(), Failure> {
     }
 
     ports.connect_now().map_err(Failure::transport)?;
-    let window = alloc_count::start_counting();
+    let window = alloc_count::open_realtime_window();
     let served = answerer.serve(&ports, &stop, args.wait);
-    let allocations = window.finish();
+    let allocations = window.close();
     let stopped_by_supervisor = served?;
     if !stopped_by_supervisor {
         peer::await_stop(&ports.control, peer::linger(&stop));
     }
     if args.report_allocations {
         eprintln!(
-            "armrt-controller: {allocations} heap allocations in the answer loop, {} samples published",
+            "armrt-controller: {} heap allocations in the answer loop ({} pool blocks, {} samples published)",
+            allocations.heap,
+            allocations.pool,
             answerer.published
         );
     }

@@ -82,10 +82,11 @@ fn run(args: Args) -> Result<(), Failure> {
         Clock::Sleep => 0,
     };
     let stop = peer::install_stop_flag()?;
+    // Real-time set-up first: a refused request stops the process before it touches shared memory.
+    let _rt = args.rt.apply()?;
 
     let node = protocol::node("plant", &args.run.run).map_err(Failure::transport)?;
     let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
-    let _rt = args.rt.apply()?;
     let hello = Hello {
         role: ROLE_PLANT,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -122,16 +123,18 @@ fn run(args: Args) -> Result<(), Failure> {
         strategy,
     );
     ports.connect_now().map_err(Failure::transport)?;
-    let window = alloc_count::start_counting();
+    let window = alloc_count::open_realtime_window();
     let ended = match args.mode {
         Mode::Realtime => plant.run_realtime(&ports, ticks, start_at_ns, &stop),
         Mode::Lockstep => plant.run_lockstep(&ports, ticks, &stop, peer_timeout),
     };
-    let allocations = window.finish();
+    let allocations = window.close();
     let ended = ended?;
     if args.report_allocations {
         eprintln!(
-            "armrt-plant: {allocations} heap allocations in the tick loop, {} samples published",
+            "armrt-plant: {} heap allocations in the tick loop ({} pool blocks, {} samples published)",
+            allocations.heap,
+            allocations.pool,
             plant.published
         );
     }

@@ -20,6 +20,7 @@ usage: scripts/run.sh [options]
   --mode realtime|lockstep  (default realtime)
   --deadline-us US       torque deadline after its state (default: one period)
   --fallback hold|zero   torque when the answer is late or missing (default hold)
+  --max-misses N         exit 6 if the run has more than N deadline misses
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant
@@ -32,7 +33,7 @@ EOF
 
 here=$(cd "$(dirname "$0")/.." && pwd)
 scenario=i theta0="" theta_d="" duration=3 rate=1000 mode=realtime deadline="" fallback=hold
-out=runs run="" plant_cmd="" build=1 rt=0
+out=runs run="" plant_cmd="" build=1 rt=0 max_misses=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -44,6 +45,7 @@ while [ $# -gt 0 ]; do
     --deadline-us) deadline=$2; shift 2 ;;
     --fallback) fallback=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
+    --max-misses) max_misses=$2; shift 2 ;;
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
     --no-build) build=0; shift ;;
@@ -74,6 +76,9 @@ if [ "$rt" = 1 ]; then
   plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-dma-latency 0)
 fi
 
+supervisor_args=(--run "$run" --duration "$duration" --out "$out")
+[ -n "$max_misses" ] && supervisor_args+=(--max-misses "$max_misses")
+
 pids=() names=()
 launch() {
   local name=$1; shift
@@ -97,7 +102,7 @@ stop_all() {
 interrupted=0
 trap 'interrupted=1' INT TERM
 
-launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" --run "$run" --duration "$duration" --out "$out"
+launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}"
 if [ -n "$plant_cmd" ]; then
   launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${plant_args[@]}"

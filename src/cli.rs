@@ -17,6 +17,8 @@ pub mod exit {
     pub const IO: u8 = 4;
     /// Shared-memory transport failure.
     pub const TRANSPORT: u8 = 5;
+    /// The run completed but had more deadline misses than `--max-misses` allows.
+    pub const DEADLINE_BUDGET: u8 = 6;
 }
 
 /// An error with the exit status it maps to.

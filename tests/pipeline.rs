@@ -394,3 +394,26 @@ fn setpoint_change_applies_from_its_tick_and_is_logged() {
         None
     );
 }
+
+#[test]
+fn supervisor_prints_plain_status_lines_when_not_on_a_terminal() {
+    let mut spec = RunSpec::new("status", "i", "realtime", 2.5);
+    spec.supervisor.retain(|a| a != "--quiet");
+    let outcome = spec.run_all();
+    outcome.assert_success();
+    let stderr = String::from_utf8_lossy(&outcome.of(Role::Supervisor).stderr).into_owned();
+    let status: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("ticks/s  s2a p99"))
+        .collect();
+    assert!(status.len() >= 2, "{stderr}");
+    assert!(
+        !stderr.contains('\r'),
+        "no carriage returns when stderr is not a terminal"
+    );
+    assert!(
+        status[0].contains("/ 2.50 s") && status[0].contains("misses"),
+        "{}",
+        status[0]
+    );
+}

@@ -237,3 +237,28 @@ fn fifo_priority_without_permission_is_an_error_not_a_downgrade() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("SCHED_FIFO refused"), "{stderr}");
 }
+
+#[test]
+fn more_misses_than_max_misses_fail_the_run_with_status_6() {
+    let mut spec = RunSpec::new("budget", "ii", "realtime", 1.5);
+    set_arg(&mut spec.plant, "--rate", "20");
+    set_arg(&mut spec.plant, "--deadline-us", "25000");
+    for tick in [5, 10] {
+        spec.controller
+            .extend(["--inject-delay".into(), format!("{tick}:35000")]);
+    }
+    set_arg(&mut spec.supervisor, "--max-misses", "1");
+    let outcome = spec.run_all();
+    let supervisor = outcome.of(Role::Supervisor);
+    let stderr = String::from_utf8_lossy(&supervisor.stderr);
+    assert_eq!(supervisor.status.code(), Some(6), "{stderr}");
+    assert!(
+        stderr.contains("2 deadline misses exceed the budget --max-misses 1"),
+        "{stderr}"
+    );
+    assert_eq!(
+        spec.report()["deadline_misses"],
+        2,
+        "the report is written all the same"
+    );
+}

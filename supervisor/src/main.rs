@@ -31,6 +31,9 @@ pub struct Args {
     /// Change the reference at a simulated time: "T:θ1d,θ2d", e.g. 1.5:0.3,-0.2 (repeatable).
     #[arg(long = "setpoint", value_parser = parse_setpoint, allow_hyphen_values = true)]
     setpoints: Vec<(f64, [f64; 2])>,
+    /// Fail the run (exit status 6) if it has more deadline misses than this, whatever their cause.
+    #[arg(long)]
+    max_misses: Option<u64>,
     /// Do not write the MCAP log (the report is still computed from every sample): for benchmarks.
     #[arg(long)]
     no_record: bool,
@@ -96,6 +99,17 @@ fn run(args: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
     print!("{}", report.text());
     println!("  report: {}", json_path.display());
+    if let Some(budget) = args.max_misses {
+        if report.deadline_misses > budget {
+            return Err(Failure {
+                code: cli::exit::DEADLINE_BUDGET,
+                message: format!(
+                    "{} deadline misses exceed the budget --max-misses {budget}",
+                    report.deadline_misses
+                ),
+            });
+        }
+    }
     if report.head.ended_by == "plant-stopped" {
         return Err(Failure::peer(format!(
             "the plant stopped publishing after tick {} of {}",

@@ -92,6 +92,20 @@ impl RunStats {
         self.missed_ticks.push(t.seq.saturating_sub(1));
     }
 
+    /// One status line: progress, tick rate, p99 sense-to-actuate so far, misses.
+    pub fn status(&self, ticks_expected: u64, period_ns: u64, elapsed_s: f64) -> String {
+        let done = self.state.received;
+        let sim_s = done as f64 * period_ns as f64 / 1e9;
+        let total_s = ticks_expected as f64 * period_ns as f64 / 1e9;
+        let p99 = self.sense_to_actuate.percentiles().p99;
+        format!(
+            "{sim_s:6.2} / {total_s:.2} s  {:7.0} ticks/s  s2a p99 {:7.1} µs  misses {}",
+            done as f64 / elapsed_s.max(1e-9),
+            p99 as f64 / 1e3,
+            self.late + self.missing + self.plant_late
+        )
+    }
+
     pub fn report(&self, head: ReportHead) -> Report {
         Report {
             head,

@@ -185,9 +185,11 @@ impl Session {
         let mut last_progress = Instant::now();
         let mut last_state_at: Option<Instant> = None;
         let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
+        let mut status = StatusLine::new(!args.quiet);
         let ended_by = loop {
             let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
             recorder.flush_if_due().map_err(Failure::io)?;
+            status.maybe_show(|| stats.status(ticks, period_ns, started.elapsed().as_secs_f64()));
             if progressed {
                 last_progress = Instant::now();
             }
@@ -208,6 +210,7 @@ impl Session {
             }
             std::thread::sleep(POLL);
         };
+        status.finish();
         // Whatever arrived before Stop is part of the run.
         self.drain(&mut recorder, &mut stats, &mut drain)?;
         self.send_control(ControlCommand {
@@ -287,6 +290,55 @@ impl Session {
             progressed = true;
         }
         Ok(progressed)
+    }
+}
+
+/// The live status: one updating line on a terminal, a plain line per second otherwise (stderr).
+struct StatusLine {
+    enabled: bool,
+    terminal: bool,
+    last: Option<Instant>,
+    shown: bool,
+}
+
+impl StatusLine {
+    fn new(enabled: bool) -> Self {
+        use std::io::IsTerminal;
+        Self {
+            enabled,
+            terminal: std::io::stderr().is_terminal(),
+            last: None,
+            shown: false,
+        }
+    }
+
+    fn maybe_show(&mut self, line: impl FnOnce() -> String) {
+        let every = if self.terminal {
+            Duration::from_millis(250)
+        } else {
+            Duration::from_secs(1)
+        };
+        if !self.enabled || self.last.is_some_and(|t| t.elapsed() < every) {
+            return;
+        }
+        if self.last.is_none() {
+            // First call: start the clock, show nothing yet.
+            self.last = Some(Instant::now());
+            return;
+        }
+        self.last = Some(Instant::now());
+        if self.terminal {
+            eprint!("\r{}\x1b[K", line());
+        } else {
+            eprintln!("armrt-supervisor: {}", line());
+        }
+        self.shown = true;
+    }
+
+    fn finish(&self) {
+        if self.enabled && self.terminal && self.shown {
+            eprintln!();
+        }
     }
 }
 

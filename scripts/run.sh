@@ -27,13 +27,14 @@ usage: scripts/run.sh [options]
   --rt                   recommended real-time configuration (root): plant and controller on the last CPU
                          under SCHED_FIFO 80 (plant) and 81 (controller) with mlock and cpu_dma_latency 0, supervisor on CPU 0
   --no-build             do not run cargo build first
+  --no-plot              do not render the figures (armrt-plot) after the run
   -h, --help             this text
 EOF
 }
 
 here=$(cd "$(dirname "$0")/.." && pwd)
 scenario=i theta0="" theta_d="" duration=3 rate=1000 mode=realtime deadline="" fallback=hold
-out=runs run="" plant_cmd="" build=1 rt=0 max_misses=""
+out=runs run="" plant_cmd="" build=1 rt=0 max_misses="" plot=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -49,6 +50,7 @@ while [ $# -gt 0 ]; do
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
     --no-build) build=0; shift ;;
+    --no-plot) plot=0; shift ;;
     --rt) rt=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
@@ -142,6 +144,9 @@ for i in "${!pids[@]}"; do
   fi
 done
 
+if [ "$plot" = 1 ] && [ -f "$out/$run.mcap" ]; then
+  "$bin/armrt-plot" "$out/$run.mcap" --out "$out/$run-figures" || echo "run.sh: figures could not be rendered" >&2
+fi
 if [ "$status" -ne 0 ]; then
   echo "run.sh: run $run failed: $failed" >&2
   exit "$status"

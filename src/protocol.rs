@@ -163,6 +163,8 @@ pub struct Hello {
     pub mode: u32,
     /// Tick period, ns (plant only).
     pub period_ns: u64,
+    /// Torque deadline D after each state, ns (plant only).
+    pub deadline_ns: u64,
 }
 
 pub const ROLE_PLANT: u32 = 1;

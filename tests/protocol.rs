@@ -90,7 +90,7 @@ fn control_and_hello_layouts_match_the_contract() {
         [0, 4, 8, 16, 32, 40]
     );
     assert_eq!(type_name::<Hello>(), "armrt.Hello.v1");
-    assert_eq!((size_of::<Hello>(), align_of::<Hello>()), (24, 8));
+    assert_eq!((size_of::<Hello>(), align_of::<Hello>()), (32, 8));
     assert_eq!(
         [
             offset_of!(Hello, role),
@@ -98,8 +98,9 @@ fn control_and_hello_layouts_match_the_contract() {
             offset_of!(Hello, pid),
             offset_of!(Hello, mode),
             offset_of!(Hello, period_ns),
+            offset_of!(Hello, deadline_ns),
         ],
-        [0, 4, 8, 12, 16]
+        [0, 4, 8, 12, 16, 24]
     );
 }
 

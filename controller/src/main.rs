@@ -88,6 +88,7 @@ fn run(args: Args) -> Result<(), Failure> {
         pid: std::process::id(),
         mode: 0,
         period_ns: 0,
+        deadline_ns: 0,
     };
     let mut answerer = Answerer::new(controller, theta_d, args.inject_delays.clone());
     let started = peer::await_start(

@@ -96,6 +96,7 @@ fn run(args: Args) -> Result<(), Failure> {
             Mode::Lockstep => MODE_LOCKSTEP,
         },
         period_ns,
+        deadline_ns,
     };
     let (ticks, start_at_ns) = match peer::await_start(
         &ports.hello,

@@ -144,6 +144,10 @@ impl Session {
             ("run".to_owned(), self.run.clone()),
             ("mode".to_owned(), mode.to_owned()),
             ("period_ns".to_owned(), period_ns.to_string()),
+            (
+                "deadline_ns".to_owned(),
+                peers.plant.deadline_ns.to_string(),
+            ),
             ("ticks".to_owned(), ticks.to_string()),
             ("plant_pid".to_owned(), peers.plant.pid.to_string()),
             (

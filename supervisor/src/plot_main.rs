@@ -1,0 +1,310 @@
+//! armrt-plot: the seed report's figures (θ with θd, τ, e) and the latency histograms, from an MCAP log
+//! alone. Pure-Rust rendering with an embedded font: no system font or library is needed.
+
+mod logread;
+
+use armrt::cli::{self, Failure};
+use clap::Parser;
+use plotters::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+pub const SIZE: (u32, u32) = (1000, 600);
+
+/// Renders PNG figures from an armrt MCAP log.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Example:\n  armrt-plot runs/demo.mcap --out runs/demo-figures"
+)]
+struct Args {
+    /// The MCAP file a run wrote.
+    log: PathBuf,
+    /// Folder for the PNG files and figures.json (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// What each figure shows, so a test (or a person) can check it against the log.
+#[derive(Debug, Serialize)]
+struct FigureInfo {
+    file: String,
+    series: Vec<SeriesInfo>,
+}
+
+#[derive(Debug, Serialize)]
+struct SeriesInfo {
+    name: String,
+    points: usize,
+    x_min: f64,
+    x_max: f64,
+    y_min: f64,
+    y_max: f64,
+}
+
+fn main() -> std::process::ExitCode {
+    cli::report_failure("armrt-plot", run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let log = logread::read(&args.log).map_err(Failure::io)?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| Failure::io("the embedded font cannot be loaded"))?;
+
+    let mut figures = Vec::new();
+    for joint in 0..2 {
+        let n = joint + 1;
+        let theta: Vec<(f64, f64)> = log.states.iter().map(|s| (s.0, s.1[joint])).collect();
+        let theta_d: Vec<(f64, f64)> = log
+            .states
+            .iter()
+            .filter_map(|s| log.theta_d_at(s.0).map(|d| (s.0, d[joint])))
+            .collect();
+        figures.push(lines(
+            &args.out,
+            &format!("theta{n}.png"),
+            &format!("θ{n} and θ{n}d"),
+            "rad",
+            &[(format!("θ{n}"), theta), (format!("θ{n}d"), theta_d)],
+        )?);
+    }
+    let tau: Vec<(String, Vec<(f64, f64)>)> = (0..2)
+        .map(|j| {
+            (
+                format!("τ{}", j + 1),
+                log.torques.iter().map(|(t, q)| (*t, q.tau[j])).collect(),
+            )
+        })
+        .collect();
+    figures.push(lines(
+        &args.out,
+        "torque.png",
+        "commanded torques τ1, τ2",
+        "N·m",
+        &tau,
+    )?);
+    let errors: Vec<(String, Vec<(f64, f64)>)> = (0..2)
+        .map(|j| {
+            let e = log
+                .states
+                .iter()
+                .filter_map(|s| log.theta_d_at(s.0).map(|d| (s.0, d[j] - s.1[j])))
+                .collect();
+            (format!("e{}", j + 1), e)
+        })
+        .collect();
+    figures.push(lines(
+        &args.out,
+        "error.png",
+        "joint errors e = θd − θ",
+        "rad",
+        &errors,
+    )?);
+
+    let deadline_us = log.deadline_ns().map(|d| d as f64 / 1e3);
+    let wake: Vec<f64> = log
+        .ticks
+        .iter()
+        .filter(|t| t.nominal_ns != 0)
+        .map(|t| t.wake_latency_ns.max(0) as f64 / 1e3)
+        .collect();
+    figures.push(histogram(
+        &args.out,
+        "wake_latency.png",
+        "plant wake-up latency",
+        &wake,
+        None,
+    )?);
+    let s2a: Vec<f64> = log
+        .torques
+        .iter()
+        .map(|(_, q)| q.stamp_ns.saturating_sub(q.state_stamp_ns) as f64 / 1e3)
+        .collect();
+    figures.push(histogram(
+        &args.out,
+        "sense_to_actuate.png",
+        "sense-to-actuate latency",
+        &s2a,
+        deadline_us,
+    )?);
+
+    let json = serde_json::to_string_pretty(&figures).map_err(|e| Failure::io(e.to_string()))?;
+    let index = args.out.join("figures.json");
+    std::fs::write(&index, json + "\n")
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", index.display())))?;
+    println!(
+        "armrt-plot: {} figures in {}",
+        figures.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    })
+}
+
+fn padded(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    if !lo.is_finite() || !hi.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad)..(hi + pad)
+}
+
+fn draw_err(path: &Path, e: impl std::fmt::Display) -> Failure {
+    Failure::io(format!("cannot render {}: {e}", path.display()))
+}
+
+const COLORS: [RGBColor; 4] = [BLUE, RED, GREEN, MAGENTA];
+
+fn lines(
+    dir: &Path,
+    file: &str,
+    title: &str,
+    unit: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<FigureInfo, Failure> {
+    let path = dir.join(file);
+    let (x0, x1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
+    let (y0, y1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.1)));
+    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(padded(x0, x1), padded(y0, y1))
+        .map_err(|e| draw_err(&path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("simulated time (s)")
+        .y_desc(unit)
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| draw_err(&path, e))?;
+    let mut info = FigureInfo {
+        file: file.to_owned(),
+        series: Vec::new(),
+    };
+    for (i, (name, points)) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| draw_err(&path, e))?
+            .label(name.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        let (sx0, sx1) = range(points.iter().map(|p| p.0));
+        let (sy0, sy1) = range(points.iter().map(|p| p.1));
+        info.series.push(SeriesInfo {
+            name: name.clone(),
+            points: points.len(),
+            x_min: sx0,
+            x_max: sx1,
+            y_min: sy0,
+            y_max: sy1,
+        });
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| draw_err(&path, e))?;
+    root.present().map_err(|e| draw_err(&path, e))?;
+    Ok(info)
+}
+
+/// Histogram in µs with 200 bins up to the largest value (or the deadline, if larger), deadline in red.
+fn histogram(
+    dir: &Path,
+    file: &str,
+    title: &str,
+    values_us: &[f64],
+    deadline_us: Option<f64>,
+) -> Result<FigureInfo, Failure> {
+    let path = dir.join(file);
+    let (lo, hi) = range(values_us.iter().copied());
+    let top = deadline_us.map_or(hi, |d| hi.max(d * 1.05)).max(1.0);
+    const BINS: usize = 200;
+    let width = top / BINS as f64;
+    let mut counts = [0u64; BINS];
+    for &v in values_us {
+        counts[((v / width) as usize).min(BINS - 1)] += 1;
+    }
+    let max_count = counts.iter().copied().max().unwrap_or(0).max(1);
+    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&path, e))?;
+    let caption = if values_us.is_empty() {
+        format!("{title} (no samples: lockstep run)")
+    } else {
+        format!("{title}, {} samples", values_us.len())
+    };
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..top, (0.5f64..max_count as f64 * 2.0).log_scale())
+        .map_err(|e| draw_err(&path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("µs")
+        .y_desc("ticks")
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| draw_err(&path, e))?;
+    chart
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .map(|(i, &c)| {
+                    let x0 = i as f64 * width;
+                    Rectangle::new([(x0, 0.5), (x0 + width, c as f64)], BLUE.mix(0.7).filled())
+                }),
+        )
+        .map_err(|e| draw_err(&path, e))?;
+    if let Some(d) = deadline_us {
+        chart
+            .draw_series(LineSeries::new(
+                [(d, 0.5), (d, max_count as f64 * 2.0)],
+                RED.stroke_width(3),
+            ))
+            .map_err(|e| draw_err(&path, e))?
+            .label(format!("deadline {d:.0} µs"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 18))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| draw_err(&path, e))?;
+    }
+    root.present().map_err(|e| draw_err(&path, e))?;
+    Ok(FigureInfo {
+        file: file.to_owned(),
+        series: vec![SeriesInfo {
+            name: title.to_owned(),
+            points: values_us.len(),
+            x_min: lo,
+            x_max: hi,
+            y_min: 0.0,
+            y_max: max_count as f64,
+        }],
+    })
+}

@@ -6,10 +6,17 @@ use armrt::protocol::TorqueSample;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// One logged joint state.
+#[derive(Debug, Clone, Copy)]
+pub struct LoggedState {
+    /// Simulated time, s.
+    pub t: f64,
+    pub theta: [f64; 2],
+}
+
 #[derive(Debug, Default)]
 pub struct RunLog {
-    /// (simulated time s, θ, θ̇, applied τ)
-    pub states: Vec<(f64, [f64; 2], [f64; 2], [f64; 2])>,
+    pub states: Vec<LoggedState>,
     /// (simulated time s of the answered state, torque)
     pub torques: Vec<(f64, TorqueSample)>,
     pub ticks: Vec<TickTiming>,
@@ -71,12 +78,10 @@ fn parse(bytes: &[u8]) -> Result<RunLog, String> {
                     v.try_into()
                         .map_err(|_| format!("joint state with {} joints, expected 2", v.len()))
                 };
-                log.states.push((
+                log.states.push(LoggedState {
                     t,
-                    pair(&js.position)?,
-                    pair(&js.velocity)?,
-                    pair(&js.effort)?,
-                ));
+                    theta: pair(&js.position)?,
+                });
             }
             "/armrt/torque" => log
                 .torques

@@ -57,11 +57,11 @@ fn run(args: Args) -> Result<(), Failure> {
     let mut figures = Vec::new();
     for joint in 0..2 {
         let n = joint + 1;
-        let theta: Vec<(f64, f64)> = log.states.iter().map(|s| (s.0, s.1[joint])).collect();
+        let theta: Vec<(f64, f64)> = log.states.iter().map(|s| (s.t, s.theta[joint])).collect();
         let theta_d: Vec<(f64, f64)> = log
             .states
             .iter()
-            .filter_map(|s| log.theta_d_at(s.0).map(|d| (s.0, d[joint])))
+            .filter_map(|s| log.theta_d_at(s.t).map(|d| (s.t, d[joint])))
             .collect();
         figures.push(lines(
             &args.out,
@@ -91,7 +91,7 @@ fn run(args: Args) -> Result<(), Failure> {
             let e = log
                 .states
                 .iter()
-                .filter_map(|s| log.theta_d_at(s.0).map(|d| (s.0, d[j] - s.1[j])))
+                .filter_map(|s| log.theta_d_at(s.t).map(|d| (s.t, d[j] - s.theta[j])))
                 .collect();
             (format!("e{}", j + 1), e)
         })

@@ -21,6 +21,8 @@ usage: scripts/run.sh [options]
   --deadline-us US       torque deadline after its state (default: one period)
   --fallback hold|zero   torque when the answer is late or missing (default hold)
   --max-misses N         exit 6 if the run has more than N deadline misses
+  --config FILE          TOML config with [plant], [controller], [supervisor] sections (see configs/);
+                         options given here override it
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant
@@ -33,7 +35,8 @@ EOF
 }
 
 here=$(cd "$(dirname "$0")/.." && pwd)
-scenario=i theta0="" theta_d="" duration=3 rate=1000 mode=realtime deadline="" fallback=hold
+# Empty means "not given": the binaries' defaults (or the config file) apply.
+scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
 out=runs run="" plant_cmd="" build=1 rt=0 max_misses="" plot=1
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -46,6 +49,7 @@ while [ $# -gt 0 ]; do
     --deadline-us) deadline=$2; shift 2 ;;
     --fallback) fallback=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
+    --config) config=$2; shift 2 ;;
     --max-misses) max_misses=$2; shift 2 ;;
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
@@ -64,10 +68,15 @@ if [ "$build" = 1 ]; then
 fi
 bin="${CARGO_TARGET_DIR:-$here/target}/release"
 
-common=(--run "$run" --scenario "$scenario")
+common=(--run "$run")
+[ -n "$config" ] && common+=(--config "$config")
+[ -n "$scenario" ] && common+=(--scenario "$scenario")
 [ -n "$theta0" ] && common+=(--theta0 "$theta0")
 [ -n "$theta_d" ] && common+=(--theta-d "$theta_d")
-plant_args=("${common[@]}" --rate "$rate" --mode "$mode" --fallback "$fallback")
+plant_args=("${common[@]}")
+[ -n "$rate" ] && plant_args+=(--rate "$rate")
+[ -n "$mode" ] && plant_args+=(--mode "$mode")
+[ -n "$fallback" ] && plant_args+=(--fallback "$fallback")
 [ -n "$deadline" ] && plant_args+=(--deadline-us "$deadline")
 
 supervisor_prefix=() controller_rt=() plant_rt=()
@@ -78,7 +87,9 @@ if [ "$rt" = 1 ]; then
   plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-dma-latency 0)
 fi
 
-supervisor_args=(--run "$run" --duration "$duration" --out "$out")
+supervisor_args=(--run "$run" --out "$out")
+[ -n "$config" ] && supervisor_args+=(--config "$config")
+[ -n "$duration" ] && supervisor_args+=(--duration "$duration")
 [ -n "$max_misses" ] && supervisor_args+=(--max-misses "$max_misses")
 
 pids=() names=()

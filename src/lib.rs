@@ -7,6 +7,7 @@
 pub mod alloc_count;
 pub mod cdr;
 pub mod cli;
+pub mod config;
 pub mod control;
 pub mod model;
 pub mod peer;

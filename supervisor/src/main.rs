@@ -19,6 +19,12 @@ use std::path::PathBuf;
 pub struct Args {
     #[command(flatten)]
     run: RunArgs,
+    /// TOML file with any of these options under [supervisor]; the command line overrides it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    /// Print the parsed options and exit (for checking a config file).
+    #[arg(long, hide = true)]
+    dump_args: bool,
     /// Length of the run in simulated seconds (ticks = duration × the plant's rate).
     #[arg(long, default_value_t = 3.0)]
     duration: f64,
@@ -59,7 +65,18 @@ fn parse_setpoint(s: &str) -> Result<(f64, [f64; 2]), String> {
 }
 
 fn main() -> std::process::ExitCode {
-    cli::report_failure("armrt-supervisor", run(Args::parse()))
+    let (mut args, origin) = armrt::config::parse::<Args>("supervisor");
+    if args.dump_args {
+        args.config = None;
+        args.dump_args = false;
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), "{args:#?}");
+        return std::process::ExitCode::SUCCESS;
+    }
+    cli::report_failure(
+        "armrt-supervisor",
+        run(args).map_err(|f| origin.annotate(f)),
+    )
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -97,8 +114,11 @@ fn run(args: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::io(format!("cannot encode the report: {e}")))?;
     std::fs::write(&json_path, json + "\n")
         .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
-    print!("{}", report.text());
-    println!("  report: {}", json_path.display());
+    // A closed stdout (a pager quit early) must not turn a finished run into a failure.
+    use std::io::Write as _;
+    let mut stdout = std::io::stdout();
+    let _ = write!(stdout, "{}", report.text());
+    let _ = writeln!(stdout, "  report: {}", json_path.display());
     if let Some(budget) = args.max_misses {
         if report.deadline_misses > budget {
             return Err(Failure {

@@ -1,0 +1,268 @@
+//! Config files: a TOML file holds any command-line option of any of the three processes, one section
+//! per process, and the command line overrides it.
+//!
+//! ```toml
+//! [plant]
+//! scenario = "ii"
+//! rate = 1000
+//! theta0 = [1.5707963267948966, -1.5707963267948966]
+//! [controller]
+//! zeta = 0.8
+//! [supervisor]
+//! duration = 5
+//! setpoint = ["1.5:0.3,-0.2"]
+//! ```
+//!
+//! Each key is the long option name (`deadline-us` or `deadline_us`). A value becomes exactly the command-line
+//! argument the user would have typed, so a config value goes through the same parser and validation as the
+//! option; an error names the file and the line of the entry.
+
+use crate::cli::Failure;
+use clap::{CommandFactory, FromArgMatches};
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+/// Where the arguments of one process came from, for error messages.
+#[derive(Debug, Default)]
+pub struct Origin {
+    file: Option<PathBuf>,
+    /// (option name without dashes, line number) of every config entry that was used.
+    entries: Vec<(String, usize)>,
+}
+
+impl Origin {
+    /// Adds "(from FILE line N)" to a failure that names an option set by the config file.
+    pub fn annotate(&self, mut failure: Failure) -> Failure {
+        if let Some(file) = &self.file {
+            let snake = |k: &str| k.replace('-', "_");
+            let hit = self.entries.iter().find(|(key, _)| {
+                let names = [key.clone(), snake(key)];
+                names.iter().any(|n| mentions(&failure.message, n))
+            });
+            if let Some((key, line)) = hit {
+                failure.message = format!(
+                    "{} (set by {key} in {} line {line})",
+                    failure.message,
+                    file.display()
+                );
+            }
+        }
+        failure
+    }
+}
+
+/// True if `text` contains `name` as a whole word (letters, digits, '_' and '-' are word characters).
+fn mentions(text: &str, name: &str) -> bool {
+    let is_word = |c: char| c.is_alphanumeric() || c == '_' || c == '-';
+    text.match_indices(name).any(|(i, _)| {
+        let before = text[..i].chars().next_back();
+        let after = text[i + name.len()..].chars().next();
+        let dashes_before = text[..i].ends_with("--");
+        (before.is_none_or(|c| !is_word(c)) || dashes_before) && after.is_none_or(|c| !is_word(c))
+    })
+}
+
+/// Parses this process's arguments: `[section]` of `--config FILE` first, then the command line.
+/// Help and version print and exit 0; any other problem prints one message and exits 2.
+pub fn parse<T: CommandFactory + FromArgMatches>(section: &str) -> (T, Origin) {
+    let cli: Vec<OsString> = std::env::args_os().collect();
+    match parse_from::<T>(section, &cli) {
+        Ok(parsed) => parsed,
+        Err(ParseError::Clap(e)) => e.exit(),
+        Err(ParseError::Config(message)) => {
+            eprintln!("{}: error: {message}", T::command().get_name());
+            std::process::exit(i32::from(crate::cli::exit::BAD_INPUT));
+        }
+    }
+}
+
+pub enum ParseError {
+    Clap(clap::Error),
+    Config(String),
+}
+
+/// `parse` without touching the process: for tests.
+pub fn parse_from<T: CommandFactory + FromArgMatches>(
+    section: &str,
+    cli: &[OsString],
+) -> Result<(T, Origin), ParseError> {
+    let mut origin = Origin::default();
+    let mut from_config = Vec::new();
+    if let Some(path) = config_path(cli) {
+        let (args, entries) = load(&path, section, &T::command()).map_err(ParseError::Config)?;
+        from_config = args;
+        origin = Origin {
+            file: Some(path),
+            entries,
+        };
+    }
+    let mut argv: Vec<OsString> = cli.iter().take(1).cloned().collect();
+    argv.extend(from_config.into_iter().map(OsString::from));
+    argv.extend(cli.iter().skip(1).cloned());
+    let matches = T::command()
+        .args_override_self(true)
+        .try_get_matches_from(argv)
+        .map_err(|e| ParseError::Clap(with_config_line(e, &origin)))?;
+    let parsed = T::from_arg_matches(&matches).map_err(ParseError::Clap)?;
+    Ok((parsed, origin))
+}
+
+fn with_config_line(e: clap::Error, origin: &Origin) -> clap::Error {
+    use clap::error::{ContextKind, ContextValue};
+    let (Some(file), Some(ContextValue::String(arg))) =
+        (&origin.file, e.get(ContextKind::InvalidArg))
+    else {
+        return e;
+    };
+    let Some((key, line)) = origin
+        .entries
+        .iter()
+        .find(|(key, _)| arg.starts_with(&format!("--{key} ")) || arg == &format!("--{key}"))
+    else {
+        return e;
+    };
+    let rendered = e.render().to_string();
+    let message = format!(
+        "{}\nnote: {key} comes from {} line {line}",
+        rendered.trim_start_matches("error: ").trim_end(),
+        file.display()
+    );
+    clap::Error::raw(e.kind(), message + "\n")
+}
+
+fn config_path(cli: &[OsString]) -> Option<PathBuf> {
+    let mut args = cli.iter().skip(1);
+    while let Some(arg) = args.next() {
+        let text = arg.to_string_lossy();
+        if text == "--config" {
+            return args.next().map(PathBuf::from);
+        }
+        if let Some(value) = text.strip_prefix("--config=") {
+            return Some(PathBuf::from(value));
+        }
+    }
+    None
+}
+
+/// Line (1-based) of `key = …` inside `[section]`.
+fn line_of(text: &str, section: &str, key: &str) -> usize {
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.starts_with('[') {
+            current = t.trim_matches(|c| c == '[' || c == ']').trim().to_owned();
+        } else if current == section {
+            if let Some((k, _)) = t.split_once('=') {
+                if k.trim().trim_matches('"') == key {
+                    return i + 1;
+                }
+            }
+        }
+    }
+    0
+}
+
+/// The section's entries as command-line arguments, after checking each key is an option of `command`.
+fn load(
+    path: &Path,
+    section: &str,
+    command: &clap::Command,
+) -> Result<(Vec<String>, Vec<(String, usize)>), String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read config {}: {e}", path.display()))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        format!(
+            "config {} is not valid TOML: {}",
+            path.display(),
+            e.message()
+        )
+    })?;
+    for (name, value) in &table {
+        if !value.is_table() {
+            return Err(format!(
+                "config {} line {}: {name} is outside a section; put it under [plant], [controller] or [supervisor]",
+                path.display(),
+                line_of(&text, "", name)
+            ));
+        }
+    }
+    let Some(entries) = table.get(section).and_then(toml::Value::as_table) else {
+        return Ok((Vec::new(), Vec::new()));
+    };
+    let mut args = Vec::new();
+    let mut used = Vec::new();
+    for (raw_key, value) in entries {
+        let key = raw_key.replace('_', "-");
+        let line = line_of(&text, section, raw_key);
+        let at = || format!("config {} line {line}", path.display());
+        if key == "config" {
+            return Err(format!(
+                "{}: a config file cannot name another config file",
+                at()
+            ));
+        }
+        let Some(option) = command
+            .get_arguments()
+            .find(|a| a.get_long() == Some(key.as_str()))
+        else {
+            let mut known: Vec<&str> = command
+                .get_arguments()
+                .filter_map(|a| a.get_long())
+                .filter(|l| !matches!(*l, "config" | "help" | "version" | "dump-args"))
+                .collect();
+            known.sort_unstable();
+            return Err(format!(
+                "{}: [{section}] has no option {raw_key:?}; known: {}",
+                at(),
+                known.join(", ")
+            ));
+        };
+        let takes_value = option.get_action().takes_values();
+        let flag = format!("--{key}");
+        match value {
+            toml::Value::Boolean(true) if !takes_value => args.push(flag),
+            toml::Value::Boolean(false) if !takes_value => {}
+            toml::Value::Array(items) if items.iter().all(|v| v.is_str()) && !items.is_empty() => {
+                for item in items {
+                    args.push(flag.clone());
+                    args.push(
+                        scalar(item)
+                            .ok_or_else(|| format!("{}: {raw_key} has an unusable value", at()))?,
+                    );
+                }
+            }
+            toml::Value::Array(items) => {
+                let parts: Option<Vec<String>> = items.iter().map(scalar).collect();
+                let parts = parts
+                    .ok_or_else(|| format!("{}: {raw_key} must be a list of numbers", at()))?;
+                args.push(flag);
+                args.push(parts.join(","));
+            }
+            other => {
+                if !takes_value {
+                    return Err(format!(
+                        "{}: {raw_key} is a switch: write {raw_key} = true or false",
+                        at()
+                    ));
+                }
+                args.push(flag);
+                args.push(
+                    scalar(other)
+                        .ok_or_else(|| format!("{}: {raw_key} has an unusable value", at()))?,
+                );
+            }
+        }
+        used.push((key, line));
+    }
+    Ok((args, used))
+}
+
+fn scalar(v: &toml::Value) -> Option<String> {
+    match v {
+        toml::Value::String(s) => Some(s.clone()),
+        toml::Value::Integer(i) => Some(i.to_string()),
+        toml::Value::Float(f) => Some(format!("{f:?}")),
+        toml::Value::Boolean(b) => Some(b.to_string()),
+        _ => None,
+    }
+}

@@ -22,12 +22,15 @@ use clap::{CommandFactory, FromArgMatches};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
+/// (option name without dashes, line number) of config entries.
+type Entries = Vec<(String, usize)>;
+
 /// Where the arguments of one process came from, for error messages.
 #[derive(Debug, Default)]
 pub struct Origin {
     file: Option<PathBuf>,
-    /// (option name without dashes, line number) of every config entry that was used.
-    entries: Vec<(String, usize)>,
+    /// Every config entry that was used.
+    entries: Entries,
 }
 
 impl Origin {
@@ -167,7 +170,7 @@ fn load(
     path: &Path,
     section: &str,
     command: &clap::Command,
-) -> Result<(Vec<String>, Vec<(String, usize)>), String> {
+) -> Result<(Vec<String>, Entries), String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read config {}: {e}", path.display()))?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {

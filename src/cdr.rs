@@ -32,6 +32,10 @@ int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_
 
 pub const SETPOINT_SCHEMA: &str = "uint64 from_seq\nfloat64[2] theta_d\n";
 
+pub const ERROR_SCHEMA_NAME: &str = "armrt_msgs/msg/JointError";
+/// e = θd − θ of one state, with the reference its torque used.
+pub const ERROR_SCHEMA: &str = "uint64 seq\nfloat64[2] error\n";
+
 /// Appends CDR-encoded fields to a reusable buffer (alignment is relative to the end of the header).
 pub struct CdrWriter<'a> {
     buf: &'a mut Vec<u8>,
@@ -342,6 +346,17 @@ pub fn encode_setpoint(buf: &mut Vec<u8>, from_seq: u64, theta_d: &[f64; 2]) {
 }
 
 pub fn decode_setpoint(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
+    let mut r = CdrReader::new(data)?;
+    Ok((r.u64()?, r.f64_pair()?))
+}
+
+pub fn encode_error(buf: &mut Vec<u8>, seq: u64, error: &[f64; 2]) {
+    let mut w = CdrWriter::new(buf);
+    w.u64(seq);
+    w.f64_array(error);
+}
+
+pub fn decode_error(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
     let mut r = CdrReader::new(data)?;
     Ok((r.u64()?, r.f64_pair()?))
 }

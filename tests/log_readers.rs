@@ -32,7 +32,12 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
         topics["/joint_state"]["schema"],
         "sensor_msgs/msg/JointState"
     );
-    for topic in ["/joint_state", "/armrt/torque", "/armrt/tick"] {
+    for topic in [
+        "/joint_state",
+        "/armrt/torque",
+        "/armrt/tick",
+        "/armrt/error",
+    ] {
         assert_eq!(topics[topic]["encoding"], "cdr");
         assert_eq!(topics[topic]["count"], 500, "{topic}");
         assert_eq!(topics[topic]["last_log_time"], 499_000_000u64, "{topic}");
@@ -54,4 +59,57 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
         );
     }
     assert_eq!(py_state["header"]["frame_id"], "arm");
+}
+
+#[test]
+fn foxglove_layout_plots_only_fields_the_log_has() {
+    let spec = RunSpec::new("layout", "i", "lockstep", 0.2);
+    spec.run_all().assert_success();
+    let python = common::repo_root().join(".venv/bin/python");
+    let out = Command::new(&python)
+        .arg(common::repo_root().join("scripts/mcap_check.py"))
+        .arg(spec.mcap())
+        .output()
+        .expect("run mcap_check.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let decoded: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(common::repo_root().join("docs/foxglove-layout.json"))
+            .expect("layout"),
+    )
+    .expect("layout is JSON");
+    let mut checked = 0;
+    for (panel, config) in layout["configById"].as_object().expect("panels") {
+        for path in config["paths"].as_array().expect("paths") {
+            // "/topic.field[index]" → the topic's first decoded message must have that field and index.
+            let value = path["value"].as_str().expect("path");
+            let (topic, field) = value.rsplit_once('.').expect("topic.field");
+            let (name, index) = match field.split_once('[') {
+                Some((n, i)) => (
+                    n,
+                    Some(i.trim_end_matches(']').parse::<usize>().expect("index")),
+                ),
+                None => (field, None),
+            };
+            let first = &decoded["topics"][topic]["first"];
+            assert!(!first.is_null(), "{panel}: topic {topic} is not in the log");
+            let v = &first[name];
+            let v = index.map_or(v, |i| &v[i]);
+            assert!(
+                v.is_number(),
+                "{panel}: {value} is not a number in the log ({first})"
+            );
+            checked += 1;
+        }
+        let layout_text = layout["layout"].to_string();
+        assert!(
+            layout_text.contains(panel.as_str()),
+            "{panel} is not placed in the layout"
+        );
+    }
+    assert_eq!(checked, 10);
 }

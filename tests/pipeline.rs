@@ -76,7 +76,24 @@ fn lockstep_matches_reference(scenario: &str) {
     spec.run_all().assert_success();
     let log = read_log(&spec.mcap());
     assert_complete_log(&log, TICKS_3S);
-    assert_eq!(first_difference(&log, &reference(scenario, TICKS_3S)), None);
+    let expected = reference(scenario, TICKS_3S);
+    assert_eq!(first_difference(&log, &expected), None);
+    let theta_d = Scenario::preset(scenario).expect("preset").theta_d;
+    assert_eq!(
+        log.errors.len() as u64,
+        TICKS_3S,
+        "one error sample per tick"
+    );
+    for ((_, (seq, error)), r) in log.errors.iter().zip(&expected) {
+        assert_eq!(*seq, r.tick);
+        for j in 0..2 {
+            assert_eq!(
+                error[j].to_bits(),
+                (theta_d[j] - r.theta[j]).to_bits(),
+                "e{j} at tick {seq}"
+            );
+        }
+    }
     let report = spec.report();
     assert_eq!(report["ticks_recorded"], TICKS_3S);
     assert_eq!(report["deadline_misses"], 0);

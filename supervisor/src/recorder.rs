@@ -17,6 +17,7 @@ pub const TOPIC_JOINT_STATE: &str = "/joint_state";
 pub const TOPIC_TORQUE: &str = "/armrt/torque";
 pub const TOPIC_TICK: &str = "/armrt/tick";
 pub const TOPIC_SETPOINT: &str = "/armrt/setpoint";
+pub const TOPIC_ERROR: &str = "/armrt/error";
 
 pub struct Recorder {
     /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
@@ -27,7 +28,8 @@ pub struct Recorder {
     torque: u16,
     tick: u16,
     setpoint: u16,
-    sequence: [u32; 4],
+    error: u16,
+    sequence: [u32; 5],
     buf: Vec<u8>,
     last_flush: Instant,
 }
@@ -67,6 +69,7 @@ impl Recorder {
             cdr::SETPOINT_SCHEMA,
             TOPIC_SETPOINT,
         )?;
+        let error = channel(cdr::ERROR_SCHEMA_NAME, cdr::ERROR_SCHEMA, TOPIC_ERROR)?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "armrt.run".into(),
@@ -81,7 +84,8 @@ impl Recorder {
             torque,
             tick,
             setpoint,
-            sequence: [0; 4],
+            error,
+            sequence: [0; 5],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
         })
@@ -97,7 +101,8 @@ impl Recorder {
             torque: 0,
             tick: 0,
             setpoint: 0,
-            sequence: [0; 4],
+            error: 0,
+            sequence: [0; 5],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
         }
@@ -160,6 +165,14 @@ impl Recorder {
     ) -> Result<(), String> {
         cdr::encode_setpoint(&mut self.buf, from_seq, theta_d);
         self.write(3, self.setpoint, from_seq, publish_ns)
+    }
+
+    pub fn error(&mut self, seq: u64, error: &[f64; 2], publish_ns: u64) -> Result<(), String> {
+        if self.writer.is_none() {
+            return Ok(());
+        }
+        cdr::encode_error(&mut self.buf, seq, error);
+        self.write(4, self.error, seq, publish_ns)
     }
 
     /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`].

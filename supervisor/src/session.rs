@@ -277,6 +277,15 @@ impl Session {
             let state = *sample.payload();
             stats.on_state(state.seq);
             recorder.state(&state).map_err(Failure::io)?;
+            let slot = (state.seq % RECENT as u64) as usize;
+            drain.recent_theta[slot] = Some((state.seq, state.theta));
+            // Its torque may have been drained first (published between the two drain loops).
+            if let Some((seq, theta_d, stamp_ns)) = drain.waiting_ref[slot].take() {
+                if seq == state.seq {
+                    let error = [theta_d[0] - state.theta[0], theta_d[1] - state.theta[1]];
+                    recorder.error(seq, &error, stamp_ns).map_err(Failure::io)?;
+                }
+            }
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
             progressed = true;
         }
@@ -290,6 +299,16 @@ impl Session {
                     .map_err(Failure::io)?;
             }
             recorder.torque(&torque).map_err(Failure::io)?;
+            let slot = (torque.seq % RECENT as u64) as usize;
+            match drain.recent_theta[slot] {
+                Some((seq, theta)) if seq == torque.seq => {
+                    let error = [torque.theta_d[0] - theta[0], torque.theta_d[1] - theta[1]];
+                    recorder
+                        .error(torque.seq, &error, torque.stamp_ns)
+                        .map_err(Failure::io)?;
+                }
+                _ => drain.waiting_ref[slot] = Some((torque.seq, torque.theta_d, torque.stamp_ns)),
+            }
             drain.last_torque_seq = Some(torque.seq);
             progressed = true;
         }
@@ -354,10 +373,28 @@ fn wall_s(started: Instant, last_state_at: Option<Instant>) -> f64 {
         .as_secs_f64()
 }
 
+/// States kept for pairing with their torque (which arrives at most a few ticks later).
+const RECENT: usize = 1024;
+
 /// What the drain loop has seen so far that decides when the run is over.
-#[derive(Default)]
 struct Drain {
     last_state_seen: bool,
     last_torque_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
+    /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
+    recent_theta: Box<[Option<(u64, [f64; 2])>; RECENT]>,
+    /// (seq, θd, stamp) of torques that arrived before their state.
+    waiting_ref: Box<[Option<(u64, [f64; 2], u64)>; RECENT]>,
+}
+
+impl Default for Drain {
+    fn default() -> Self {
+        Self {
+            last_state_seen: false,
+            last_torque_seq: None,
+            theta_d: None,
+            recent_theta: Box::new([None; RECENT]),
+            waiting_ref: Box::new([None; RECENT]),
+        }
+    }
 }

@@ -216,6 +216,7 @@ pub struct Log {
     pub torques: Vec<(u64, TorqueSample)>,
     pub ticks: Vec<(u64, TickTiming)>,
     pub setpoints: Vec<(u64, (u64, [f64; 2]))>,
+    pub errors: Vec<(u64, (u64, [f64; 2]))>,
     pub has_summary: bool,
     pub summary_message_count: u64,
 }
@@ -245,6 +246,9 @@ pub fn read_log(path: &Path) -> Log {
             "/armrt/setpoint" => log
                 .setpoints
                 .push((t, cdr::decode_setpoint(&message.data).expect("setpoint"))),
+            "/armrt/error" => log
+                .errors
+                .push((t, cdr::decode_error(&message.data).expect("error"))),
             other => panic!("unexpected topic {other}"),
         }
     }

@@ -373,6 +373,11 @@ fn wall_s(started: Instant, last_state_at: Option<Instant>) -> f64 {
         .as_secs_f64()
 }
 
+/// (seq, θ) of a state seen.
+type Seen = (u64, [f64; 2]);
+/// (seq, θd, stamp) of a torque still waiting for its state.
+type Waiting = (u64, [f64; 2], u64);
+
 /// States kept for pairing with their torque (which arrives at most a few ticks later).
 const RECENT: usize = 1024;
 
@@ -382,9 +387,9 @@ struct Drain {
     last_torque_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
     /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
-    recent_theta: Box<[Option<(u64, [f64; 2])>; RECENT]>,
+    recent_theta: Box<[Option<Seen>; RECENT]>,
     /// (seq, θd, stamp) of torques that arrived before their state.
-    waiting_ref: Box<[Option<(u64, [f64; 2], u64)>; RECENT]>,
+    waiting_ref: Box<[Option<Waiting>; RECENT]>,
 }
 
 impl Default for Drain {

@@ -118,7 +118,13 @@ trap 'interrupted=1' INT TERM
 launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}"
 if [ -n "$plant_cmd" ]; then
-  launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${plant_args[@]}"
+  # Another plant gets every choice spelled out, defaults included, so it needs no armrt defaults of its own.
+  custom=(--run "$run" --scenario "${scenario:-i}" --rate "${rate:-1000}" --mode "${mode:-realtime}"
+          --fallback "${fallback:-hold}")
+  [ -n "$theta0" ] && custom+=(--theta0 "$theta0")
+  [ -n "$theta_d" ] && custom+=(--theta-d "$theta_d")
+  [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")
+  launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${custom[@]}"
 else
   launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}"
 fi

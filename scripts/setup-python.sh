@@ -4,7 +4,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
-  "$python" -m venv .venv
+  if ! "$python" -m venv .venv; then
+    rm -rf .venv
+    echo "setup-python.sh: '$python -m venv' failed; on Debian/Ubuntu install it with: apt-get install python3-venv" >&2
+    exit 1
+  fi
 fi
 stamp=.venv/.armrt-requirements
 if ! cmp -s scripts/requirements.txt "$stamp" 2>/dev/null; then

@@ -22,6 +22,43 @@ use clap::{CommandFactory, FromArgMatches};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
+/// The options every process has for config files; flatten it into the process's arguments.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ConfigArgs {
+    /// TOML file with any of these options under this process's section ([plant], [controller] or
+    /// [supervisor]); the command line overrides it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the parsed options and exit (for checking a config file).
+    #[arg(long, hide = true)]
+    pub dump_args: bool,
+}
+
+/// A process's arguments that include [`ConfigArgs`].
+pub trait WithConfig {
+    fn config_args(&mut self) -> &mut ConfigArgs;
+}
+
+/// The whole `main` of a process: parse (config file, then command line), then `--dump-args` or `run`,
+/// with failures annotated by the config line they came from.
+pub fn main<T>(
+    section: &str,
+    process: &str,
+    run: impl FnOnce(T) -> Result<(), Failure>,
+) -> std::process::ExitCode
+where
+    T: CommandFactory + FromArgMatches + std::fmt::Debug + WithConfig,
+{
+    let (mut args, origin) = parse::<T>(section);
+    if args.config_args().dump_args {
+        *args.config_args() = ConfigArgs::default();
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), "{args:#?}");
+        return std::process::ExitCode::SUCCESS;
+    }
+    crate::cli::report_failure(process, run(args).map_err(|f| origin.annotate(f)))
+}
+
 /// (option name without dashes, line number) of config entries.
 type Entries = Vec<(String, usize)>;
 

@@ -26,12 +26,8 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 struct Args {
     #[command(flatten)]
     run: RunArgs,
-    /// TOML file with any of these options under [controller]; the command line overrides it.
-    #[arg(long, value_name = "FILE")]
-    config: Option<std::path::PathBuf>,
-    /// Print the parsed options and exit (for checking a config file).
-    #[arg(long, hide = true)]
-    dump_args: bool,
+    #[command(flatten)]
+    config: armrt::config::ConfigArgs,
     /// The controller's nominal arm model.
     #[command(flatten)]
     nominal: ArmArgs,
@@ -75,18 +71,13 @@ fn parse_delay(s: &str) -> Result<(u64, u64), String> {
 }
 
 fn main() -> std::process::ExitCode {
-    let (mut args, origin) = armrt::config::parse::<Args>("controller");
-    if args.dump_args {
-        args.config = None;
-        args.dump_args = false;
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), "{args:#?}");
-        return std::process::ExitCode::SUCCESS;
+    armrt::config::main::<Args>("controller", "armrt-controller", run)
+}
+
+impl armrt::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut armrt::config::ConfigArgs {
+        &mut self.config
     }
-    cli::report_failure(
-        "armrt-controller",
-        run(args).map_err(|f| origin.annotate(f)),
-    )
 }
 
 fn run(args: Args) -> Result<(), Failure> {

@@ -33,12 +33,8 @@ enum Mode {
 struct Args {
     #[command(flatten)]
     run: RunArgs,
-    /// TOML file with any of these options under [plant]; the command line overrides it.
-    #[arg(long, value_name = "FILE")]
-    config: Option<std::path::PathBuf>,
-    /// Print the parsed options and exit (for checking a config file).
-    #[arg(long, hide = true)]
-    dump_args: bool,
+    #[command(flatten)]
+    config: armrt::config::ConfigArgs,
     #[command(flatten)]
     arm: ArmArgs,
     #[command(flatten)]
@@ -74,15 +70,13 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    let (mut args, origin) = armrt::config::parse::<Args>("plant");
-    if args.dump_args {
-        args.config = None;
-        args.dump_args = false;
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), "{args:#?}");
-        return std::process::ExitCode::SUCCESS;
+    armrt::config::main::<Args>("plant", "armrt-plant", run)
+}
+
+impl armrt::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut armrt::config::ConfigArgs {
+        &mut self.config
     }
-    cli::report_failure("armrt-plant", run(args).map_err(|f| origin.annotate(f)))
 }
 
 fn run(args: Args) -> Result<(), Failure> {

@@ -19,12 +19,8 @@ use std::path::PathBuf;
 pub struct Args {
     #[command(flatten)]
     run: RunArgs,
-    /// TOML file with any of these options under [supervisor]; the command line overrides it.
-    #[arg(long, value_name = "FILE")]
-    config: Option<std::path::PathBuf>,
-    /// Print the parsed options and exit (for checking a config file).
-    #[arg(long, hide = true)]
-    dump_args: bool,
+    #[command(flatten)]
+    config: armrt::config::ConfigArgs,
     /// Length of the run in simulated seconds (ticks = duration × the plant's rate).
     #[arg(long, default_value_t = 3.0)]
     duration: f64,
@@ -65,18 +61,13 @@ fn parse_setpoint(s: &str) -> Result<(f64, [f64; 2]), String> {
 }
 
 fn main() -> std::process::ExitCode {
-    let (mut args, origin) = armrt::config::parse::<Args>("supervisor");
-    if args.dump_args {
-        args.config = None;
-        args.dump_args = false;
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), "{args:#?}");
-        return std::process::ExitCode::SUCCESS;
+    armrt::config::main::<Args>("supervisor", "armrt-supervisor", run)
+}
+
+impl armrt::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut armrt::config::ConfigArgs {
+        &mut self.config
     }
-    cli::report_failure(
-        "armrt-supervisor",
-        run(args).map_err(|f| origin.annotate(f)),
-    )
 }
 
 fn run(args: Args) -> Result<(), Failure> {

@@ -26,6 +26,8 @@ pub const MAX_SETPOINTS: usize = 64;
 
 /// Marks the last state of a run (`StateSample::flags`, `TickReport::flags`).
 pub const FLAG_LAST: u32 = 1;
+/// The plant is in safe mode: it ignores torques and brakes the arm to rest, gravity compensated.
+pub const FLAG_SAFE_MODE: u32 = 2;
 
 /// Joint state x_k published by the plant at tick k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

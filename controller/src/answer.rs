@@ -86,14 +86,31 @@ impl Answerer {
     }
 
     /// Answers states until Stop (returns true) or a signal (returns false).
-    pub fn serve(&mut self, ports: &Ports, stop: &AtomicBool, wait: Wait) -> Result<bool, Failure> {
+    pub fn serve(
+        &mut self,
+        ports: &Ports,
+        stop: &AtomicBool,
+        wait: Wait,
+        stale_after: Duration,
+    ) -> Result<bool, Failure> {
         let mut spins: u32 = 0;
+        let stale_ns = stale_after.as_nanos() as u64;
+        let mut last_state_ns = monotonic_ns();
         loop {
             if wait == Wait::Block {
                 protocol::wait_event(&ports.state_ready, WAIT_SLICE)
                     .map_err(|e| Failure::transport(format!("waiting for state: {e:?}")))?;
             }
             let answered = self.answer_newest(ports)?;
+            if answered {
+                last_state_ns = monotonic_ns();
+            } else if monotonic_ns().saturating_sub(last_state_ns) > stale_ns {
+                return Err(Failure::peer(format!(
+                    "the plant is stale: no state for {:.1} s (after {} answered)",
+                    stale_after.as_secs_f64(),
+                    self.published
+                )));
+            }
             if wait == Wait::Spin {
                 if answered {
                     // Keep the event queue empty: nobody sleeps on it in spin mode.

@@ -47,7 +47,8 @@ struct Args {
     /// Print the heap allocations made inside the answer loop at exit (expected: 0).
     #[arg(long)]
     report_allocations: bool,
-    /// How long to wait for the supervisor's Start, s.
+    /// How long to wait for the supervisor's Start, and the longest gap between states before the
+    /// plant is reported stale (exit status 3), s.
     #[arg(long, default_value_t = 10.0)]
     peer_timeout: f64,
 }
@@ -115,7 +116,7 @@ fn run(args: Args) -> Result<(), Failure> {
 
     ports.connect_now().map_err(Failure::transport)?;
     let window = alloc_count::open_realtime_window();
-    let served = answerer.serve(&ports, &stop, args.wait);
+    let served = answerer.serve(&ports, &stop, args.wait, peer_timeout);
     let allocations = window.close();
     let stopped_by_supervisor = served?;
     if !stopped_by_supervisor {

@@ -11,7 +11,7 @@ use armrt::peer::{self, StartOutcome};
 use armrt::protocol::{self, Hello, MODE_LOCKSTEP, MODE_REALTIME, ROLE_PLANT};
 use armrt::rt::RtArgs;
 use clap::{Parser, ValueEnum};
-use ticker::{Clock, Ended, Fallback, Plant, Ports, Strategy, Wait};
+use ticker::{Clock, Ended, Fallback, Plant, Ports, Strategy, Wait, Watchdog};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -61,6 +61,12 @@ struct Args {
     /// Lockstep: how to wait for each torque.
     #[arg(long, value_enum, default_value_t = Wait::Block)]
     wait: Wait,
+    /// Enter safe mode after this many consecutive late or missing torques (0: never).
+    #[arg(long, default_value_t = 20)]
+    safe_after: u32,
+    /// Safe mode's braking gain Kd in τ = G(θ) − Kd θ̇, N·m·s/rad.
+    #[arg(long, default_value_t = 5.0)]
+    safe_damping: f64,
     /// Print the heap allocations made inside the tick loop at exit (expected: 0).
     #[arg(long)]
     report_allocations: bool,
@@ -85,6 +91,12 @@ fn run(args: Args) -> Result<(), Failure> {
     let period_ns = cli::period_ns_from_rate(args.rate)?;
     let deadline_ns = deadline_ns(args.deadline_us, period_ns)?;
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    if !args.safe_damping.is_finite() || args.safe_damping <= 0.0 {
+        return Err(Failure::bad_input(format!(
+            "--safe-damping {} must be a positive number of N·m·s/rad",
+            args.safe_damping
+        )));
+    }
     let spin_margin_ns = match args.clock {
         Clock::Hybrid => spin_margin_ns(args.spin_margin_us, period_ns)?,
         Clock::Sleep => 0,
@@ -123,6 +135,10 @@ fn run(args: Args) -> Result<(), Failure> {
         spin_margin_ns,
         wait: args.wait,
     };
+    let watchdog = Watchdog {
+        safe_after: (args.safe_after > 0).then_some(args.safe_after),
+        damping: args.safe_damping,
+    };
     let mut plant = Plant::new(
         arm,
         initial,
@@ -130,6 +146,7 @@ fn run(args: Args) -> Result<(), Failure> {
         deadline_ns,
         args.fallback,
         strategy,
+        watchdog,
     );
     ports.connect_now().map_err(Failure::transport)?;
     let window = alloc_count::open_realtime_window();

@@ -4,8 +4,8 @@
 use armrt::cli::Failure;
 use armrt::protocol::{
     self, ControlCommand, Hello, StateSample, TickReport, TorqueOutcome, TorqueSample,
-    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE,
-    TOPIC_TICK, TOPIC_TORQUE,
+    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE, TOPIC_CONTROL, TOPIC_HELLO,
+    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use armrt::sim::tick_time;
 use armrt::timing::{monotonic_ns, period_s, sleep_until_ns};
@@ -94,6 +94,15 @@ struct Answer {
     sample: Option<TorqueSample>,
 }
 
+/// The plant's watchdog: after `safe_after` consecutive misses it brakes the arm to rest.
+#[derive(Debug, Clone, Copy)]
+pub struct Watchdog {
+    /// Consecutive late or missing torques that trigger safe mode; None: never.
+    pub safe_after: Option<u32>,
+    /// Braking gain Kd of the safe-mode torque τ = G(θ) − Kd θ̇, N·m·s/rad.
+    pub damping: f64,
+}
+
 pub struct Plant {
     arm: ArmParams,
     state: JointState,
@@ -103,6 +112,10 @@ pub struct Plant {
     deadline_ns: u64,
     fallback: Fallback,
     strategy: Strategy,
+    watchdog: Watchdog,
+    consecutive_misses: u32,
+    /// Safe mode: entered after too many consecutive misses, left only by a new run.
+    safe: bool,
     /// Stamp of the last published state (for the round-trip figure of the next tick).
     last_state_stamp_ns: u64,
     last_nominal_ns: u64,
@@ -118,6 +131,7 @@ impl Plant {
         deadline_ns: u64,
         fallback: Fallback,
         strategy: Strategy,
+        watchdog: Watchdog,
     ) -> Self {
         Self {
             arm,
@@ -128,6 +142,9 @@ impl Plant {
             deadline_ns,
             fallback,
             strategy,
+            watchdog,
+            consecutive_misses: 0,
+            safe: false,
             last_state_stamp_ns: 0,
             last_nominal_ns: 0,
             published: 0,
@@ -280,12 +297,29 @@ impl Plant {
         if k == 0 {
             return;
         }
-        self.tau_applied = match (answer.outcome, answer.sample) {
-            (TorqueOutcome::OnTime, Some(t)) => Joint::from(t.tau),
-            _ => match self.fallback {
-                Fallback::Hold => self.tau_applied,
-                Fallback::Zero => Joint::zeros(),
-            },
+        if answer.outcome.is_miss() {
+            self.consecutive_misses = self.consecutive_misses.saturating_add(1);
+        } else {
+            self.consecutive_misses = 0;
+        }
+        if self
+            .watchdog
+            .safe_after
+            .is_some_and(|n| self.consecutive_misses >= n)
+        {
+            self.safe = true;
+        }
+        self.tau_applied = if self.safe {
+            // Gravity-compensated braking: M θ̈ + C = −Kd θ̇, so the energy falls as Kd |θ̇|² until rest.
+            self.arm.gravity(&self.state.theta) - self.state.omega * self.watchdog.damping
+        } else {
+            match (answer.outcome, answer.sample) {
+                (TorqueOutcome::OnTime, Some(t)) => Joint::from(t.tau),
+                _ => match self.fallback {
+                    Fallback::Hold => self.tau_applied,
+                    Fallback::Zero => Joint::zeros(),
+                },
+            }
         };
         self.state = self.arm.step(&self.state, &self.tau_applied, self.period_s);
     }
@@ -299,7 +333,7 @@ impl Plant {
         answer: &Answer,
         last: bool,
     ) -> Result<(), Failure> {
-        let flags = if last { FLAG_LAST } else { 0 };
+        let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
         let stamp = monotonic_ns();
         let state = StateSample {
             seq: k,

@@ -33,6 +33,9 @@ pub struct Args {
     /// Change the reference at a simulated time: "T:θ1d,θ2d", e.g. 1.5:0.3,-0.2 (repeatable).
     #[arg(long = "setpoint", value_parser = parse_setpoint, allow_hyphen_values = true)]
     setpoints: Vec<(f64, [f64; 2])>,
+    /// When the plant or controller dies mid-run: keep recording or end the run (a dead plant always ends it).
+    #[arg(long, value_enum, default_value_t = session::OnPeerDeath::Continue)]
+    on_peer_death: session::OnPeerDeath,
     /// Fail the run (exit status 6) if it has more deadline misses than this, whatever their cause.
     #[arg(long)]
     max_misses: Option<u64>,
@@ -120,6 +123,18 @@ fn run(args: Args) -> Result<(), Failure> {
                 ),
             });
         }
+    }
+    if !report.head.dead_peers.is_empty() {
+        let peers: Vec<String> = report
+            .head
+            .dead_peers
+            .iter()
+            .map(|d| d["peer"].as_str().unwrap_or("peer").to_owned())
+            .collect();
+        return Err(Failure::peer(format!(
+            "the {} died during the run (the log and the report are complete up to that point)",
+            peers.join(" and the ")
+        )));
     }
     if report.head.ended_by == "plant-stopped" {
         return Err(Failure::peer(format!(

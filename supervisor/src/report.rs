@@ -45,6 +45,7 @@ pub struct RunStats {
     states_skipped: u64,
     last_wake_ns: Option<u64>,
     period_ns: u64,
+    safe_mode_from: Option<u64>,
 }
 
 impl RunStats {
@@ -71,8 +72,11 @@ impl RunStats {
             .record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
     }
 
-    pub fn on_tick(&mut self, t: &TickTiming) {
+    pub fn on_tick(&mut self, t: &TickTiming, flags: u32) {
         self.tick.see(t.seq);
+        if flags & armrt::protocol::FLAG_SAFE_MODE != 0 && self.safe_mode_from.is_none() {
+            self.safe_mode_from = Some(t.seq);
+        }
         if t.nominal_ns != 0 {
             self.wake_latency.record(t.wake_latency_ns.max(0) as u64);
             if let Some(prev) = self.last_wake_ns {
@@ -117,6 +121,7 @@ impl RunStats {
                 plant_woke_late: self.plant_late,
             },
             controller_states_skipped: self.states_skipped,
+            safe_mode_from_tick: self.safe_mode_from,
             missed_ticks: self.missed_ticks.clone(),
             wake_latency_ns: self.wake_latency.percentiles(),
             period_deviation_ns: self.period_deviation.percentiles(),
@@ -141,12 +146,14 @@ pub struct ReportHead {
     pub rate_hz: f64,
     pub period_ns: u64,
     pub ticks_expected: u64,
-    /// "completed", "signal" (Ctrl-C/SIGTERM) or "plant-stopped".
+    /// "completed", "signal" (Ctrl-C/SIGTERM), "plant-stopped" or "peer-died".
     pub ended_by: String,
     /// Empty when recording was off.
     pub mcap: String,
     /// Wall time from Start to the last state, s (lockstep throughput = ticks / wall_s).
     pub wall_s: f64,
+    /// Peers whose process died during the run (detected through iceoryx2 node liveness).
+    pub dead_peers: Vec<serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -176,6 +183,8 @@ pub struct Report {
     pub misses_by_cause: MissCauses,
     /// States the controller did not answer because a newer one was already queued.
     pub controller_states_skipped: u64,
+    /// First tick the plant spent in safe mode (too many consecutive misses), if any.
+    pub safe_mode_from_tick: Option<u64>,
     /// States whose torque missed its deadline (the trajectory differs from the next tick on).
     pub missed_ticks: Vec<u64>,
     /// Plant wake-up lateness against t_k (cyclictest's latency).
@@ -246,6 +255,12 @@ impl Report {
                 format!(" at ticks {}{more}", shown.join(", "))
             }
         );
+        if let Some(k) = self.safe_mode_from_tick {
+            let _ = writeln!(
+                out,
+                "  SAFE MODE from tick {k}: the plant braked the arm to rest after too many consecutive misses"
+            );
+        }
         let _ = writeln!(
             out,
             "  {:<22} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",

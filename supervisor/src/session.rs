@@ -10,12 +10,16 @@ use armrt::protocol::{
     CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP, PROTOCOL_VERSION,
     ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
+use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// How often the supervisor looks for dead peers in iceoryx2's node list.
+const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
 /// How often the logger drains its queues; the queues hold [`LOGGER_BUFFER`] samples each.
 const POLL: Duration = Duration::from_millis(1);
@@ -119,6 +123,30 @@ impl Session {
         }
     }
 
+    /// Peers of this run whose process died without cleaning up (SIGKILL): their nodes are `Dead` in
+    /// iceoryx2's node list. Their stale resources are removed, so a restarted peer finds a clean run.
+    fn dead_peers(&self) -> Vec<&'static str> {
+        let plant = format!("armrt-plant-{}", self.run);
+        let controller = format!("armrt-controller-{}", self.run);
+        let mut dead = Vec::new();
+        let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                let role = view.details().as_ref().and_then(|d| {
+                    let name = d.name().as_str();
+                    (name == plant)
+                        .then_some("plant")
+                        .or((name == controller).then_some("controller"))
+                });
+                if let Some(role) = role {
+                    dead.push(role);
+                    let _ = view.try_remove_stale_resources();
+                }
+            }
+            CallbackProgression::Continue
+        });
+        dead
+    }
+
     fn send_control(&self, cmd: ControlCommand) -> Result<(), Failure> {
         protocol::send(&self.control, cmd)
             .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
@@ -190,7 +218,34 @@ impl Session {
         let mut last_state_at: Option<Instant> = None;
         let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
         let mut status = StatusLine::new(!args.quiet);
+        let mut last_liveness = Instant::now();
+        let mut deaths: Vec<PeerDeath> = Vec::new();
         let ended_by = loop {
+            if last_liveness.elapsed() >= LIVENESS_EVERY {
+                last_liveness = Instant::now();
+                for role in self.dead_peers() {
+                    if deaths.iter().any(|d| d.peer == role) {
+                        continue;
+                    }
+                    let death = PeerDeath {
+                        peer: role,
+                        detected_after_s: started.elapsed().as_secs_f64(),
+                        last_tick_seen: stats.state.received.checked_sub(1),
+                    };
+                    eprintln!(
+                        "armrt-supervisor: the {role} of run {} died (its iceoryx2 node is dead) {:.3} s into the run, \
+                         after tick {}; its stale resources were removed",
+                        self.run,
+                        death.detected_after_s,
+                        death.last_tick_seen.map_or("none".into(), |k| k.to_string())
+                    );
+                    deaths.push(death);
+                }
+                let plant_dead = deaths.iter().any(|d| d.peer == "plant");
+                if plant_dead || (!deaths.is_empty() && args.on_peer_death == OnPeerDeath::End) {
+                    break "peer-died";
+                }
+            }
             let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
             recorder.flush_if_due().map_err(Failure::io)?;
             status.maybe_show(|| stats.status(ticks, period_ns, started.elapsed().as_secs_f64()));
@@ -235,6 +290,16 @@ impl Session {
                 mcap_path.display().to_string()
             },
             wall_s: wall_s(started, last_state_at),
+            dead_peers: deaths
+                .iter()
+                .map(|d| {
+                    serde_json::json!({
+                        "peer": d.peer,
+                        "detected_after_s": d.detected_after_s,
+                        "last_tick_seen": d.last_tick_seen,
+                    })
+                })
+                .collect(),
         };
         let report = stats.report(head);
         let summary = BTreeMap::from([
@@ -269,7 +334,7 @@ impl Session {
         };
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let timing = TickTiming::from_report(sample.payload());
-            stats.on_tick(&timing);
+            stats.on_tick(&timing, sample.payload().flags);
             recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;
         }
@@ -371,6 +436,22 @@ fn wall_s(started: Instant, last_state_at: Option<Instant>) -> f64 {
         .unwrap_or_else(Instant::now)
         .duration_since(started)
         .as_secs_f64()
+}
+
+/// A peer found dead during the run.
+struct PeerDeath {
+    peer: &'static str,
+    detected_after_s: f64,
+    last_tick_seen: Option<u64>,
+}
+
+/// What the supervisor does when a peer dies mid-run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnPeerDeath {
+    /// Keep recording (a dead controller leaves the plant braking in safe mode); exit status 3 at the end.
+    Continue,
+    /// End the run at once; exit status 3.
+    End,
 }
 
 /// (seq, θ) of a state seen.

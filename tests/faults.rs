@@ -1,0 +1,160 @@
+//! Faults with real processes and real signals.
+
+mod common;
+
+use common::{read_log, set_arg, Role, RunSpec};
+use std::time::Duration;
+
+fn kill9(child: &std::process::Child) {
+    // SAFETY: kill(2) on our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+}
+
+#[test]
+fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_rest() {
+    let safe_after = 20;
+    let mut spec = RunSpec::new("kill-ctrl", "ii", "realtime", 4.0);
+    set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
+    set_arg(&mut spec.plant, "--safe-damping", "20");
+    let supervisor = spec.spawn(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    std::thread::sleep(Duration::from_millis(1500));
+    kill9(&controller);
+    let _ = common::wait_with_timeout(controller, Duration::from_secs(5));
+    let plant_out = common::wait_with_timeout(plant, Duration::from_secs(30));
+    let supervisor_out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
+    assert!(
+        plant_out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant_out.stderr)
+    );
+    let supervisor_err = String::from_utf8_lossy(&supervisor_out.stderr);
+    assert_eq!(
+        supervisor_out.status.code(),
+        Some(3),
+        "a dead peer is a peer failure: {supervisor_err}"
+    );
+    assert!(
+        supervisor_err.contains("the controller of run"),
+        "{supervisor_err}"
+    );
+
+    let report = spec.report();
+    let missed: std::collections::BTreeSet<u64> = report["missed_ticks"]
+        .as_array()
+        .expect("missed_ticks")
+        .iter()
+        .map(|v| v.as_u64().expect("tick"))
+        .collect();
+    let safe_from = report["safe_mode_from_tick"]
+        .as_u64()
+        .expect("safe mode was entered");
+    // The streak of consecutive misses that the kill started (a VM stall may add isolated misses earlier).
+    let mut first_miss = safe_from - 1;
+    while first_miss > 0 && missed.contains(&(first_miss - 1)) {
+        first_miss -= 1;
+    }
+    // The torque for state m is missing at tick m+1; the n-th consecutive miss is at tick m+n.
+    assert!(
+        safe_from >= first_miss + safe_after && safe_from <= first_miss + safe_after + 1,
+        "safe mode at tick {safe_from}, streak of misses from state {first_miss}"
+    );
+    assert!(String::from_utf8_lossy(&supervisor_out.stdout).contains("SAFE MODE from tick"));
+    // The supervisor saw the controller's node dead within 500 ms (500 ticks) of its last answer.
+    let death = &report["dead_peers"][0];
+    assert_eq!(death["peer"], "controller");
+    let seen = death["last_tick_seen"].as_u64().expect("tick at detection");
+    assert!(
+        seen >= first_miss && seen <= first_miss + 500,
+        "detected at tick {seen}, first miss {first_miss}"
+    );
+
+    let log = read_log(&spec.mcap());
+    assert_eq!(
+        log.states.len(),
+        4000,
+        "every tick is logged, before and after the kill"
+    );
+    let last = &log.states.last().expect("states").1;
+    let speed = last.velocity[0].abs().max(last.velocity[1].abs());
+    assert!(speed < 1e-3, "the arm is at rest at the end: |θ̇| = {speed}");
+}
+
+/// A lockstep run of 0.3 s under `run` must succeed and equal the reference bit for bit.
+fn clean_run_under(run: &str) {
+    let mut spec = RunSpec::new("again", "i", "lockstep", 0.3);
+    let old = spec.run.clone();
+    for args in [&mut spec.plant, &mut spec.controller, &mut spec.supervisor] {
+        for a in args.iter_mut() {
+            if *a == old {
+                *a = run.to_owned();
+            }
+        }
+    }
+    spec.run = run.to_owned();
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    let scenario = armrt::Scenario::preset("i").expect("preset");
+    let reference = armrt::sim::run(&armrt::SimConfig::seed(&scenario, 1e-3, 300));
+    assert_eq!(log.states.len(), 300);
+    for (k, r) in reference.iter().enumerate() {
+        assert_eq!(
+            log.states[k].1.position[0].to_bits(),
+            r.theta[0].to_bits(),
+            "tick {k}"
+        );
+    }
+}
+
+/// Starts a long lockstep run, SIGKILLs `victim` after 300 ms, lets the others end.
+fn kill_mid_run(tag: &str, victim: Role) -> String {
+    let mut spec = RunSpec::new(tag, "i", "lockstep", 60.0);
+    set_arg(&mut spec.plant, "--peer-timeout", "1");
+    set_arg(&mut spec.controller, "--peer-timeout", "1");
+    set_arg(&mut spec.supervisor, "--peer-timeout", "1");
+    set_arg(&mut spec.supervisor, "--on-peer-death", "end");
+    let mut children = vec![
+        (Role::Supervisor, spec.spawn(Role::Supervisor)),
+        (Role::Controller, spec.spawn(Role::Controller)),
+        (Role::Plant, spec.spawn(Role::Plant)),
+    ];
+    std::thread::sleep(Duration::from_millis(300));
+    for (role, child) in &children {
+        if *role == victim {
+            kill9(child);
+        }
+    }
+    for (role, child) in children.drain(..) {
+        let out = common::wait_with_timeout(child, Duration::from_secs(20));
+        if role != victim {
+            assert!(
+                out.status.code().is_some(),
+                "{role:?} did not exit by itself after the {victim:?} was killed"
+            );
+        }
+    }
+    spec.run
+}
+
+#[test]
+fn after_sigkill_of_the_controller_a_new_run_under_the_same_name_works_ten_times() {
+    let mut run = None;
+    for i in 0..10 {
+        let name = kill_mid_run(&format!("kill10-{i}"), Role::Controller);
+        clean_run_under(&name);
+        run.get_or_insert(name);
+    }
+}
+
+#[test]
+fn after_sigkill_of_the_plant_a_new_run_under_the_same_name_works() {
+    let run = kill_mid_run("kill-plant", Role::Plant);
+    clean_run_under(&run);
+}
+
+#[test]
+fn after_sigkill_of_the_supervisor_a_new_run_under_the_same_name_works() {
+    let run = kill_mid_run("kill-sup", Role::Supervisor);
+    clean_run_under(&run);
+}

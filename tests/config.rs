@@ -78,6 +78,9 @@ fn example_value(option: &str) -> &'static str {
         "out" => "\"/tmp/armrt-cfg\"",
         "setpoint" => "[\"1.5:0.3,-0.2\"]",
         "max-misses" => "7",
+        "safe-after" => "7",
+        "safe-damping" => "12.5",
+        "on-peer-death" => "\"end\"",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

@@ -158,3 +158,89 @@ fn after_sigkill_of_the_supervisor_a_new_run_under_the_same_name_works() {
     let run = kill_mid_run("kill-sup", Role::Supervisor);
     clean_run_under(&run);
 }
+
+/// A tmpfs of `size` mounted on `dir` for the life of the guard (the test runs as root, as CI does).
+struct TmpfsMount(std::path::PathBuf);
+
+impl TmpfsMount {
+    fn new(dir: &std::path::Path, size: &str) -> Self {
+        std::fs::create_dir_all(dir).expect("mount point");
+        let status = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .expect("run mount");
+        assert!(
+            status.success(),
+            "mounting a {size} tmpfs on {} needs root",
+            dir.display()
+        );
+        Self(dir.to_owned())
+    }
+}
+
+impl Drop for TmpfsMount {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_disk_that_fills_mid_run_stops_recording_at_once_while_the_control_loop_runs_on() {
+    let mut spec = RunSpec::new("full-disk", "i", "realtime", 2.0);
+    let small = spec.out.join("small");
+    let _mount = TmpfsMount::new(&small, "128k");
+    set_arg(
+        &mut spec.supervisor,
+        "--out",
+        small.to_str().expect("utf-8"),
+    );
+    let outcome = spec.run_in_order([Role::Supervisor, Role::Controller, Role::Plant]);
+    let supervisor = outcome.of(Role::Supervisor);
+    let stderr = String::from_utf8_lossy(&supervisor.stderr);
+    let stdout = String::from_utf8_lossy(&supervisor.stdout);
+    assert_eq!(
+        supervisor.status.code(),
+        Some(4),
+        "an I/O failure is exit status 4: {stderr}"
+    );
+    assert!(
+        stderr.contains("No space left on device") && stderr.contains("the run goes on"),
+        "{stderr}"
+    );
+    assert!(
+        stdout.contains("2000 of 2000 ticks recorded"),
+        "the run completed: {stdout}"
+    );
+    for role in [Role::Plant, Role::Controller] {
+        let out = outcome.of(role);
+        assert!(
+            out.status.success(),
+            "{role:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+#[test]
+fn an_unwritable_log_is_refused_before_the_run_and_the_peers_are_released() {
+    let spec = RunSpec::new("dev-full", "i", "realtime", 2.0);
+    // The log file is /dev/full: its first write fails with ENOSPC.
+    std::os::unix::fs::symlink("/dev/full", spec.mcap()).expect("symlink to /dev/full");
+    let began = std::time::Instant::now();
+    let outcome = spec.run_in_order([Role::Supervisor, Role::Controller, Role::Plant]);
+    let supervisor = outcome.of(Role::Supervisor);
+    let stderr = String::from_utf8_lossy(&supervisor.stderr);
+    assert_eq!(supervisor.status.code(), Some(4), "{stderr}");
+    assert!(stderr.contains("the run was not started"), "{stderr}");
+    for role in [Role::Plant, Role::Controller] {
+        assert!(
+            outcome.of(role).status.success(),
+            "{role:?} is released by Stop"
+        );
+    }
+    assert!(
+        began.elapsed() < Duration::from_secs(8),
+        "the peers did not wait for their timeout"
+    );
+}

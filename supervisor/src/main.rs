@@ -101,18 +101,24 @@ fn run(args: Args) -> Result<(), Failure> {
     let Some(peers) = peers else {
         return Ok(());
     };
-    let report = session.record(&args, &peers, &stop)?;
+    let (report, log_failure) = session.record(&args, &peers, &stop)?;
 
     let json_path = args.out.join(format!("{}.report.json", args.run.run));
-    let json = serde_json::to_string_pretty(&report)
-        .map_err(|e| Failure::io(format!("cannot encode the report: {e}")))?;
-    std::fs::write(&json_path, json + "\n")
-        .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
+    // The text report first: it must reach the user even when the output folder cannot take the JSON.
     // A closed stdout (a pager quit early) must not turn a finished run into a failure.
     use std::io::Write as _;
     let mut stdout = std::io::stdout();
     let _ = write!(stdout, "{}", report.text());
+    let json = serde_json::to_string_pretty(&report)
+        .map_err(|e| Failure::io(format!("cannot encode the report: {e}")))?;
+    std::fs::write(&json_path, json + "\n")
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
     let _ = writeln!(stdout, "  report: {}", json_path.display());
+    if let Some(failure) = log_failure {
+        return Err(Failure::io(format!(
+            "the log is incomplete: {failure} (the run itself completed; the report above is whole)"
+        )));
+    }
     if let Some(budget) = args.max_misses {
         if report.deadline_misses > budget {
             return Err(Failure {

@@ -32,6 +32,8 @@ pub struct Recorder {
     sequence: [u32; 5],
     buf: Vec<u8>,
     last_flush: Instant,
+    /// The first write failure (disk full, file gone): recording stops, the run goes on.
+    failure: Option<String>,
 }
 
 fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
@@ -88,6 +90,7 @@ impl Recorder {
             sequence: [0; 5],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
+            failure: None,
         })
     }
 
@@ -105,7 +108,15 @@ impl Recorder {
             sequence: [0; 5],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
+            failure: None,
         }
+    }
+
+    /// Stops recording after a write failure and says so at once; the control loop is not affected.
+    fn fail(&mut self, message: String) {
+        eprintln!("armrt-supervisor: error: {message}; recording stopped, the run goes on");
+        self.writer = None;
+        self.failure.get_or_insert(message);
     }
 
     fn write(
@@ -125,9 +136,11 @@ impl Recorder {
             publish_time: publish_ns,
         };
         self.sequence[slot] = self.sequence[slot].wrapping_add(1);
-        writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|e| io_err(&self.path, "cannot write to", e))
+        if let Err(e) = writer.write_to_known_channel(&header, &self.buf) {
+            let message = io_err(&self.path, "cannot write to", e);
+            self.fail(message);
+        }
+        Ok(())
     }
 
     pub fn state(&mut self, s: &StateSample) -> Result<(), String> {
@@ -182,15 +195,19 @@ impl Recorder {
         };
         if self.last_flush.elapsed() >= FLUSH_INTERVAL {
             self.last_flush = Instant::now();
-            writer
-                .flush()
-                .map_err(|e| io_err(&self.path, "cannot flush", e))?;
+            if let Err(e) = writer.flush() {
+                let message = io_err(&self.path, "cannot flush", e);
+                self.fail(message);
+            }
         }
         Ok(())
     }
 
     /// Writes the summary (and with it the index): the file is complete after this.
     pub fn finish(mut self, metadata: BTreeMap<String, String>) -> Result<PathBuf, String> {
+        if let Some(failure) = self.failure.take() {
+            return Err(failure);
+        }
         let Some(writer) = self.writer.as_mut() else {
             return Ok(self.path);
         };

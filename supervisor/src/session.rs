@@ -152,13 +152,14 @@ impl Session {
             .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
     }
 
-    /// Starts the run, records it until it ends, stops the peers and returns the report.
+    /// Starts the run, records it until it ends, stops the peers and returns the report, and the write
+    /// failure that stopped recording, if there was one (the run itself went on).
     pub fn record(
         &mut self,
         args: &Args,
         peers: &Peers,
         stop: &AtomicBool,
-    ) -> Result<Report, Failure> {
+    ) -> Result<(Report, Option<String>), Failure> {
         let period_ns = peers.plant.period_ns;
         let rate_hz = 1e9 / period_ns as f64;
         let ticks = ((args.duration * 1e9) / period_ns as f64).round().max(1.0) as u64;
@@ -184,10 +185,21 @@ impl Session {
             ),
             ("protocol_version".to_owned(), PROTOCOL_VERSION.to_string()),
         ]);
-        let mut recorder = if args.no_record {
-            Recorder::disabled(period_ns)
+        let recorder = if args.no_record {
+            Ok(Recorder::disabled(period_ns))
         } else {
-            Recorder::create(&mcap_path, period_ns, metadata).map_err(Failure::io)?
+            Recorder::create(&mcap_path, period_ns, metadata)
+        };
+        let mut recorder = match recorder {
+            Ok(r) => r,
+            Err(e) => {
+                // Nothing has started: release the peers instead of leaving them waiting for Start.
+                let _ = self.send_control(ControlCommand {
+                    kind: CONTROL_STOP,
+                    ..Default::default()
+                });
+                return Err(Failure::io(format!("{e}; the run was not started")));
+            }
         };
 
         for &(at, theta_d) in &args.setpoints {
@@ -317,8 +329,8 @@ impl Session {
             ),
             ("ended_by".to_owned(), ended_by.to_owned()),
         ]);
-        recorder.finish(summary).map_err(Failure::io)?;
-        Ok(report)
+        let log_failure = recorder.finish(summary).err();
+        Ok((report, log_failure))
     }
 
     /// Moves everything queued into the log and the statistics; true if anything arrived.

@@ -91,3 +91,145 @@ fn supervisor_refuses_a_non_positive_duration() {
         "--duration 0",
     );
 }
+
+/// (program, arguments, what the message must name). Each must exit 2 before anything starts.
+const BAD_INPUTS: &[(&str, &[&str], &str)] = &[
+    ("armrt-plant", &["--run", "b", "--m1", "0"], "m1 = 0"),
+    ("armrt-plant", &["--run", "b", "--l2", "nan"], "l2 = NaN"),
+    ("armrt-plant", &["--run", "b", "--g", "-9.81"], "g = -9.81"),
+    (
+        "armrt-plant",
+        &["--run", "b", "--rate", "-1000"],
+        "--rate -1000",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--rate", "inf"],
+        "--rate inf",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--deadline-us", "0"],
+        "--deadline-us 0",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--theta0", "1,2,3"],
+        "two comma-separated numbers",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--theta0", "1,inf"],
+        "not a finite number",
+    ),
+    ("armrt-plant", &["--run", "b", "--mode", "fast"], "--mode"),
+    (
+        "armrt-plant",
+        &["--run", "b", "--fallback", "brake"],
+        "--fallback",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--safe-damping", "0"],
+        "--safe-damping 0",
+    ),
+    ("armrt-plant", &["--run", "a b"], "no path separators"),
+    (
+        "armrt-plant",
+        &["--run", "b", "--peer-timeout", "0"],
+        "--peer-timeout 0",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--omega0", "0"],
+        "omega0 = 0",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--zeta", "nan"],
+        "zeta = NaN",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--gains", "16,-1"],
+        "k2 = -1",
+    ),
+    ("armrt-controller", &["--run", "b", "--m2", "-3"], "m2 = -3"),
+    (
+        "armrt-controller",
+        &["--run", "b", "--inject-delay", "5"],
+        "SEQ:US",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--scenario", "x"],
+        "unknown scenario",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--duration", "-1"],
+        "--duration -1",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--setpoint", "x:1,2"],
+        "not a time",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--setpoint", "1.0"],
+        "T:θ1d,θ2d",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--out", "/proc/armrt-cannot"],
+        "cannot create output folder",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "/etc/passwd"],
+        "no path separators",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--max-misses", "many"],
+        "--max-misses",
+    ),
+];
+
+#[test]
+fn a_table_of_bad_inputs_is_refused_with_a_message_naming_the_problem() {
+    assert!(BAD_INPUTS.len() >= 20);
+    for (binary, args, needle) in BAD_INPUTS {
+        refused(binary, args, needle);
+    }
+}
+
+#[test]
+fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused() {
+    common::bin_dir();
+    let script = common::repo_root().join("scripts/run.sh");
+    let target = common::bin_dir().parent().expect("target");
+    for (args, needle) in [
+        (
+            &["--no-build", "--speed", "3"][..],
+            "unknown option --speed",
+        ),
+        (&["--no-build", "--rate", "0", "--no-plot"][..], "--rate 0"),
+        (
+            &["--no-build", "--scenario", "iii", "--no-plot"][..],
+            "unknown scenario",
+        ),
+    ] {
+        let out = Command::new("bash")
+            .arg(&script)
+            .args(args)
+            .env("CARGO_TARGET_DIR", target)
+            .output()
+            .expect("run.sh");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "run.sh {args:?} succeeded");
+        assert!(stderr.contains(needle), "run.sh {args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}

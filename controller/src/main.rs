@@ -49,7 +49,7 @@ struct Args {
     report_allocations: bool,
     /// How long to wait for the supervisor's Start, and the longest gap between states before the
     /// plant is reported stale (exit status 3), s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     peer_timeout: f64,
 }
 

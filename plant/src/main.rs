@@ -40,10 +40,10 @@ struct Args {
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, allow_negative_numbers = true)]
     rate: f64,
     /// Deadline for the torque after its state, µs (default: one period; must not exceed it).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     deadline_us: Option<f64>,
     #[arg(long, value_enum, default_value_t = Mode::Realtime)]
     mode: Mode,
@@ -56,7 +56,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = Clock::Sleep)]
     clock: Clock,
     /// Hybrid clock: wake this many µs early and spin to the tick time.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
     spin_margin_us: f64,
     /// Lockstep: how to wait for each torque.
     #[arg(long, value_enum, default_value_t = Wait::Block)]
@@ -65,13 +65,13 @@ struct Args {
     #[arg(long, default_value_t = 20)]
     safe_after: u32,
     /// Safe mode's braking gain Kd in τ = G(θ) − Kd θ̇, N·m·s/rad.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     safe_damping: f64,
     /// Print the heap allocations made inside the tick loop at exit (expected: 0).
     #[arg(long)]
     report_allocations: bool,
     /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     peer_timeout: f64,
 }
 

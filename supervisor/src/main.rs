@@ -22,13 +22,13 @@ pub struct Args {
     #[command(flatten)]
     config: armrt::config::ConfigArgs,
     /// Length of the run in simulated seconds (ticks = duration × the plant's rate).
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     duration: f64,
     /// Folder for the MCAP log and the JSON report (created if missing).
     #[arg(long, default_value = "runs")]
     out: PathBuf,
     /// How long to wait for the plant and the controller to appear, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     peer_timeout: f64,
     /// Change the reference at a simulated time: "T:θ1d,θ2d", e.g. 1.5:0.3,-0.2 (repeatable).
     #[arg(long = "setpoint", value_parser = parse_setpoint, allow_hyphen_values = true)]
@@ -89,8 +89,8 @@ fn run(args: Args) -> Result<(), Failure> {
     }
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
-        Failure::io(format!(
-            "cannot create output folder {}: {e}",
+        Failure::bad_input(format!(
+            "--out: cannot create output folder {}: {e}",
             args.out.display()
         ))
     })?;

@@ -244,3 +244,37 @@ fn an_unwritable_log_is_refused_before_the_run_and_the_peers_are_released() {
         "the peers did not wait for their timeout"
     );
 }
+
+#[test]
+fn a_runs_shared_memory_is_accessible_only_to_its_user() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let mut spec = RunSpec::new("perm", "i", "realtime", 1.5);
+    set_arg(&mut spec.plant, "--rate", "100");
+    let children = [
+        spec.spawn(Role::Supervisor),
+        spec.spawn(Role::Controller),
+        spec.spawn(Role::Plant),
+    ];
+    std::thread::sleep(Duration::from_millis(800));
+    let uid = unsafe { libc::geteuid() };
+    let mut segments = 0;
+    for entry in std::fs::read_dir("/dev/shm").expect("/dev/shm").flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !(name.starts_with("iox2_") && name.ends_with(".data")) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        segments += 1;
+        assert_eq!(meta.permissions().mode() & 0o777, 0o600, "{name}");
+        assert_eq!(meta.uid(), uid, "{name}");
+    }
+    assert!(segments > 0, "the run's data segments are in /dev/shm");
+    for child in children {
+        let out = common::wait_with_timeout(child, Duration::from_secs(30));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

@@ -278,3 +278,51 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
         );
     }
 }
+
+#[test]
+fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flush_interval() {
+    let spec = RunSpec::new("kill-sup-log", "i", "realtime", 10.0);
+    let supervisor = spec.spawn(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    std::thread::sleep(Duration::from_millis(1500));
+    let kill_ns = armrt::timing::monotonic_ns();
+    kill9(&supervisor);
+    let _ = common::wait_with_timeout(supervisor, Duration::from_secs(5));
+    for child in [&controller, &plant] {
+        // SAFETY: kill(2) on our own children.
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    }
+    let _ = common::wait_with_timeout(controller, Duration::from_secs(10));
+    let _ = common::wait_with_timeout(plant, Duration::from_secs(10));
+
+    let recovered = spec.out.join("recovered.mcap");
+    let out = std::process::Command::new(common::bin("armrt-recover"))
+        .arg(spec.mcap())
+        .arg("--out")
+        .arg(&recovered)
+        .output()
+        .expect("run armrt-recover");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let log = read_log(&recovered);
+    assert!(log.has_summary, "the recovered file is complete");
+    let n = log.states.len();
+    assert!(n > 500, "{n} states recovered");
+    // No gaps: the recovered states are exactly ticks 0 … n−1.
+    for (k, (log_time, _)) in log.states.iter().enumerate() {
+        assert_eq!(*log_time, k as u64 * 1_000_000, "state {k}");
+    }
+    // Loss by sequence numbers: states published before the kill that are not in the file.
+    let last = &log.states[n - 1].1;
+    let last_stamp_ns = last.sec as u64 * 1_000_000_000 + u64::from(last.nanosec);
+    let lost_ms = kill_ns.saturating_sub(last_stamp_ns) as f64 / 1e6;
+    eprintln!("recovered {n} states; the last one was published {lost_ms:.1} ms before the SIGKILL");
+    assert!(
+        lost_ms <= 100.0 + 20.0,
+        "the last recovered state was published {lost_ms:.1} ms before the kill (flush interval 100 ms)"
+    );
+}

@@ -320,7 +320,9 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
     let last = &log.states[n - 1].1;
     let last_stamp_ns = last.sec as u64 * 1_000_000_000 + u64::from(last.nanosec);
     let lost_ms = kill_ns.saturating_sub(last_stamp_ns) as f64 / 1e6;
-    eprintln!("recovered {n} states; the last one was published {lost_ms:.1} ms before the SIGKILL");
+    eprintln!(
+        "recovered {n} states; the last one was published {lost_ms:.1} ms before the SIGKILL"
+    );
     assert!(
         lost_ms <= 100.0 + 20.0,
         "the last recovered state was published {lost_ms:.1} ms before the kill (flush interval 100 ms)"

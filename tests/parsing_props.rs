@@ -32,3 +32,45 @@ proptest! {
         prop_assert_eq!(s.is_finite(), values.iter().all(|v| v.is_finite()));
     }
 }
+
+#[derive(Debug, clap::Parser)]
+struct ToyArgs {
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    rate: f64,
+    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
+    theta0: Option<[f64; 2]>,
+    #[arg(long)]
+    mlock: bool,
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn config_parsing_never_panics_on_any_file(text in "(\\[plant\\]\n)?([a-z0-9_ =\\[\\],.\"-]{0,30}\n){0,6}") {
+        let dir = std::env::temp_dir().join(format!("armrt-prop-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("cfg.toml");
+        std::fs::write(&path, &text).expect("write");
+        let argv: Vec<std::ffi::OsString> = vec!["toy".into(), "--config".into(), path.into_os_string()];
+        // Any outcome is fine except a panic: Ok, a config error, or a clap error.
+        let _ = armrt::config::parse_from::<ToyArgs>("plant", &argv);
+    }
+
+    #[test]
+    fn a_config_value_means_what_the_same_option_means(rate in -1e6..1e6f64, a in -10.0..10.0f64, b in -10.0..10.0f64) {
+        let dir = std::env::temp_dir().join(format!("armrt-prop2-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("cfg.toml");
+        std::fs::write(&path, format!("[plant]\nrate = {rate:?}\ntheta0 = [{a:?}, {b:?}]\nmlock = true\n")).expect("write");
+        let argv: Vec<std::ffi::OsString> = vec!["toy".into(), "--config".into(), path.into_os_string()];
+        let Ok((parsed, _)) = armrt::config::parse_from::<ToyArgs>("plant", &argv) else {
+            return Err(TestCaseError::fail("a valid config was refused"));
+        };
+        prop_assert_eq!(parsed.rate, rate);
+        prop_assert_eq!(parsed.theta0, Some([a, b]));
+        prop_assert!(parsed.mlock);
+    }
+}

@@ -5,4 +5,5 @@ cd "$(dirname "$0")/.."
 scripts/setup-python.sh
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets -- -D warnings
-cargo test --workspace --release
+# Four test threads: the integration tests run three processes each, and the machine has two cores.
+cargo test --workspace --release -- --test-threads=4

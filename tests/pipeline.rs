@@ -146,13 +146,18 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
         (1999..=2001).contains(&ticks),
         "{ticks} ticks in 2 s at 1 kHz"
     );
+    let log = read_log(&spec.mcap());
     let skipped = report["controller_states_skipped"]
         .as_u64()
         .expect("skipped");
-    for (series, count) in [
-        ("wake_latency_ns", ticks),
-        ("sense_to_actuate_ns", ticks - skipped),
-    ] {
+    let torques = log.torques.len() as u64;
+    // Every state is answered or skipped; under heavy load the answer to the very last state may come
+    // after the supervisor's grace period and is then not in the run.
+    assert!(
+        torques + skipped == ticks || torques + skipped + 1 == ticks,
+        "{torques} torques + {skipped} skipped for {ticks} states"
+    );
+    for (series, count) in [("wake_latency_ns", ticks), ("sense_to_actuate_ns", torques)] {
         let p = &report[series];
         assert_eq!(p["count"].as_u64(), Some(count), "{series} count");
         for q in ["min", "p50", "p90", "p99", "p999", "max"] {
@@ -166,7 +171,6 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
     }
     assert_eq!(report["logger"]["samples_lost"], 0);
 
-    let log = read_log(&spec.mcap());
     let lockstep = reference("i", ticks);
     let missed: Vec<u64> = report["missed_ticks"]
         .as_array()

@@ -125,26 +125,57 @@ impl Session {
 
     /// Peers of this run whose process died without cleaning up (SIGKILL): their nodes are `Dead` in
     /// iceoryx2's node list. Their stale resources are removed, so a restarted peer finds a clean run.
-    fn dead_peers(&self) -> Vec<&'static str> {
+    fn dead_peers(&self) -> Vec<(&'static str, &'static str)> {
         let plant = format!("armrt-plant-{}", self.run);
         let controller = format!("armrt-controller-{}", self.run);
-        let mut dead = Vec::new();
-        let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-            if let NodeState::Dead(view) = state {
-                let role = view.details().as_ref().and_then(|d| {
-                    let name = d.name().as_str();
-                    (name == plant)
-                        .then_some("plant")
-                        .or((name == controller).then_some("controller"))
-                });
-                if let Some(role) = role {
-                    dead.push(role);
-                    let _ = view.try_remove_stale_resources();
+        let role_of = |name: &str| {
+            (name == plant)
+                .then_some("plant")
+                .or((name == controller).then_some("controller"))
+        };
+        let (mut alive, mut dead) = (Vec::new(), Vec::new());
+        let listed = Node::<ipc::Service>::list(Config::global_config(), |state| {
+            match state {
+                NodeState::Alive(view) => {
+                    if let Some(role) = view
+                        .details()
+                        .as_ref()
+                        .and_then(|d| role_of(d.name().as_str()))
+                    {
+                        alive.push(role);
+                    }
                 }
+                NodeState::Dead(view) => {
+                    if let Some(role) = view
+                        .details()
+                        .as_ref()
+                        .and_then(|d| role_of(d.name().as_str()))
+                    {
+                        dead.push(role);
+                        let _ = view.try_remove_stale_resources();
+                    }
+                }
+                _ => {}
             }
             CallbackProgression::Continue
         });
-        dead
+        if listed.is_err() {
+            return Vec::new();
+        }
+        // A peer stays alive until the supervisor's Stop, so a node that is gone means its process ended:
+        // dead (SIGKILL), or dead and already cleaned up by another process's new node.
+        ["plant", "controller"]
+            .into_iter()
+            .filter(|role| !alive.contains(role))
+            .map(|role| {
+                let how = if dead.contains(&role) {
+                    "died (its iceoryx2 node is dead; its stale resources were removed)"
+                } else {
+                    "is gone (its iceoryx2 node disappeared: the process ended without the supervisor's Stop)"
+                };
+                (role, how)
+            })
+            .collect()
     }
 
     fn send_control(&self, cmd: ControlCommand) -> Result<(), Failure> {
@@ -235,7 +266,7 @@ impl Session {
         let ended_by = loop {
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
-                for role in self.dead_peers() {
+                for (role, how) in self.dead_peers() {
                     if deaths.iter().any(|d| d.peer == role) {
                         continue;
                     }
@@ -245,8 +276,7 @@ impl Session {
                         last_tick_seen: stats.state.received.checked_sub(1),
                     };
                     eprintln!(
-                        "armrt-supervisor: the {role} of run {} died (its iceoryx2 node is dead) {:.3} s into the run, \
-                         after tick {}; its stale resources were removed",
+                        "armrt-supervisor: the {role} of run {} {how}, {:.3} s into the run, after tick {}",
                         self.run,
                         death.detected_after_s,
                         death.last_tick_seen.map_or("none".into(), |k| k.to_string())

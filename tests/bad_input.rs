@@ -4,19 +4,7 @@ mod common;
 
 use std::process::Command;
 
-fn refused(binary: &str, args: &[&str], needle: &str) {
-    let out = Command::new(common::bin(binary))
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| panic!("run {binary}: {e}"));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{binary} {args:?}: {stderr}");
-    assert!(
-        stderr.contains(needle),
-        "{binary} {args:?}: {stderr:?} should mention {needle:?}"
-    );
-    assert!(!stderr.contains("panicked"), "{stderr}");
-}
+use common::refused;
 
 #[test]
 fn plant_refuses_a_negative_mass() {

@@ -5,7 +5,7 @@ mod common;
 
 use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig};
-use common::{read_log, set_arg, Role, RunSpec};
+use common::{read_log, refused, set_arg, Role, RunSpec};
 
 /// "N heap allocations in the … loop (P pool blocks, M samples published)" → (N, P, M).
 fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
@@ -165,19 +165,6 @@ fn hybrid_clock_run_completes_with_wake_figures() {
     let report = spec.report();
     assert_eq!(report["wake_latency_ns"]["count"], report["ticks_recorded"]);
     assert_eq!(report["logger"]["samples_lost"], 0);
-}
-
-fn refused(binary: &str, args: &[&str], needle: &str) {
-    let out = std::process::Command::new(common::bin(binary))
-        .args(args)
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(needle),
-        "{stderr:?} should mention {needle:?}"
-    );
 }
 
 #[test]

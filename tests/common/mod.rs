@@ -264,3 +264,19 @@ pub fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
         args.push(value.to_owned());
     }
 }
+
+/// Runs a binary that must refuse its arguments before starting anything: exit status 2, a message that
+/// names the problem (`needle`), no panic.
+pub fn refused(binary: &str, args: &[&str], needle: &str) {
+    let out = Command::new(bin(binary))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("run {binary}: {e}"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{binary} {args:?}: {stderr}");
+    assert!(
+        stderr.contains(needle),
+        "{binary} {args:?}: {stderr:?} should mention {needle:?}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -208,6 +208,16 @@ pub const EVENT_TORQUE: &str = "torque-ready";
 
 pub type Error = Box<dyn std::error::Error + Send + Sync>;
 
+/// The run's service name for `topic`, as text (for messages) and as iceoryx2's type.
+fn iceoryx2_service_name(run: &str, topic: &str) -> Result<(String, ServiceName), Error> {
+    let name = service_name(run, topic);
+    let parsed = name
+        .as_str()
+        .try_into()
+        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+    Ok((name, parsed))
+}
+
 /// Opens (or creates) one run's publish-subscribe service with the QoS every armrt process uses.
 ///
 /// Every peer must ask for the same settings or lower: iceoryx2 treats them as minimum requirements.
@@ -216,11 +226,7 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     run: &str,
     topic: &str,
 ) -> Result<PubSubFactory<ipc::Service, T, ()>, Error> {
-    let name = service_name(run, topic);
-    let service_name: ServiceName = name
-        .as_str()
-        .try_into()
-        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+    let (name, service_name) = iceoryx2_service_name(run, topic)?;
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
@@ -273,11 +279,7 @@ fn open_event(
     run: &str,
     topic: &str,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, Error> {
-    let name = service_name(run, topic);
-    let service_name: ServiceName = name
-        .as_str()
-        .try_into()
-        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+    let (name, service_name) = iceoryx2_service_name(run, topic)?;
     node.service_builder(&service_name)
         .event()
         .max_notifiers(4)

@@ -2,8 +2,6 @@
 
 mod common;
 
-use std::process::Command;
-
 use common::refused;
 
 #[test]
@@ -195,26 +193,12 @@ fn a_table_of_bad_inputs_is_refused_with_a_message_naming_the_problem() {
 
 #[test]
 fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused() {
-    common::bin_dir();
-    let script = common::repo_root().join("scripts/run.sh");
-    let target = common::bin_dir().parent().expect("target");
     for (args, needle) in [
-        (
-            &["--no-build", "--speed", "3"][..],
-            "unknown option --speed",
-        ),
-        (&["--no-build", "--rate", "0", "--no-plot"][..], "--rate 0"),
-        (
-            &["--no-build", "--scenario", "iii", "--no-plot"][..],
-            "unknown scenario",
-        ),
+        (&["--speed", "3"][..], "unknown option --speed"),
+        (&["--rate", "0", "--no-plot"][..], "--rate 0"),
+        (&["--scenario", "iii", "--no-plot"][..], "unknown scenario"),
     ] {
-        let out = Command::new("bash")
-            .arg(&script)
-            .args(args)
-            .env("CARGO_TARGET_DIR", target)
-            .output()
-            .expect("run.sh");
+        let out = common::run_script(args).output().expect("run.sh");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "run.sh {args:?} succeeded");
         assert!(stderr.contains(needle), "run.sh {args:?}: {stderr}");

@@ -3,30 +3,12 @@
 mod common;
 
 use common::{read_log, RunSpec};
-use std::process::Command;
 
 #[test]
 fn python_mcap_ros2_reader_decodes_every_channel() {
     let spec = RunSpec::new("pyread", "ii", "lockstep", 0.5);
     spec.run_all().assert_success();
-    let python = common::repo_root().join(".venv/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run scripts/setup-python.sh (scripts/test.sh does)",
-        python.display()
-    );
-    let out = Command::new(&python)
-        .arg(common::repo_root().join("scripts/mcap_check.py"))
-        .arg(spec.mcap())
-        .output()
-        .expect("run mcap_check.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let decoded: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("JSON from mcap_check.py");
+    let decoded = common::python_decode(&spec.mcap());
     let topics = &decoded["topics"];
     assert_eq!(
         topics["/joint_state"]["schema"],
@@ -65,18 +47,7 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
 fn foxglove_layout_plots_only_fields_the_log_has() {
     let spec = RunSpec::new("layout", "i", "lockstep", 0.2);
     spec.run_all().assert_success();
-    let python = common::repo_root().join(".venv/bin/python");
-    let out = Command::new(&python)
-        .arg(common::repo_root().join("scripts/mcap_check.py"))
-        .arg(spec.mcap())
-        .output()
-        .expect("run mcap_check.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let decoded: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let decoded = common::python_decode(&spec.mcap());
     let layout: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(common::repo_root().join("docs/foxglove-layout.json"))
             .expect("layout"),

@@ -6,7 +6,7 @@ use armrt::protocol::TorqueSample;
 use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig, TickRecord};
 use common::{read_log, Log, Role, RunSpec};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 const TICKS_3S: u64 = 3000;
@@ -274,25 +274,9 @@ fn pids_of_run(run: &str) -> Vec<u32> {
 fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
     let run = common::unique_run("sigint");
     let out = common::out_dir(&run);
-    common::bin_dir();
-    let script = common::repo_root().join("scripts/run.sh");
-    let child = Command::new("bash")
-        .arg(&script)
-        .args([
-            "--no-build",
-            "--mode",
-            "realtime",
-            "--duration",
-            "30",
-            "--run",
-            &run,
-        ])
+    let child = common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run])
         .arg("--out")
         .arg(&out)
-        .env(
-            "CARGO_TARGET_DIR",
-            common::bin_dir().parent().expect("target"),
-        )
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -101,24 +101,9 @@ fn plot_of_a_truncated_log_is_an_error_not_a_panic() {
 fn run_script_renders_the_figures_by_default() {
     let run = common::unique_run("runsh-plot");
     let out = common::out_dir(&run);
-    common::bin_dir();
-    let status = Command::new("bash")
-        .arg(common::repo_root().join("scripts/run.sh"))
-        .args([
-            "--no-build",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.5",
-            "--run",
-            &run,
-        ])
+    let status = common::run_script(&["--mode", "lockstep", "--duration", "0.5", "--run", &run])
         .arg("--out")
         .arg(&out)
-        .env(
-            "CARGO_TARGET_DIR",
-            common::bin_dir().parent().expect("target"),
-        )
         .output()
         .expect("run.sh");
     assert!(

@@ -161,6 +161,23 @@ fn draw_err(path: &Path, e: impl std::fmt::Display) -> Failure {
     Failure::io(format!("cannot render {}: {e}", path.display()))
 }
 
+/// The legend box every figure uses.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    path: &Path,
+) -> Result<(), Failure>
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| draw_err(path, e))
+}
+
 const COLORS: [RGBColor; 4] = [BLUE, RED, GREEN, MAGENTA];
 
 fn lines(
@@ -216,13 +233,7 @@ fn lines(
             y_max: sy1,
         });
     }
-    chart
-        .configure_series_labels()
-        .label_font(("sans-serif", 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| draw_err(&path, e))?;
+    draw_legend(&mut chart, &path)?;
     root.present().map_err(|e| draw_err(&path, e))?;
     Ok(info)
 }
@@ -287,13 +298,7 @@ fn histogram(
             .map_err(|e| draw_err(&path, e))?
             .label(format!("deadline {d:.0} µs"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 18))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| draw_err(&path, e))?;
+        draw_legend(&mut chart, &path)?;
     }
     root.present().map_err(|e| draw_err(&path, e))?;
     Ok(FigureInfo {

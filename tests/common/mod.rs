@@ -280,3 +280,36 @@ pub fn refused(binary: &str, args: &[&str], needle: &str) {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// `scripts/run.sh` with `args`, using the binaries `bin_dir()` built (run.sh is told not to build).
+pub fn run_script(args: &[&str]) -> Command {
+    let target = bin_dir().parent().expect("target folder").to_path_buf();
+    let mut command = Command::new("bash");
+    command
+        .arg(repo_root().join("scripts/run.sh"))
+        .arg("--no-build")
+        .args(args)
+        .env("CARGO_TARGET_DIR", target);
+    command
+}
+
+/// A log decoded by the official Python readers (`scripts/mcap_check.py` in `.venv`), as JSON.
+pub fn python_decode(log: &Path) -> serde_json::Value {
+    let python = repo_root().join(".venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/setup-python.sh (scripts/test.sh does)",
+        python.display()
+    );
+    let out = Command::new(&python)
+        .arg(repo_root().join("scripts/mcap_check.py"))
+        .arg(log)
+        .output()
+        .expect("run mcap_check.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON from mcap_check.py")
+}

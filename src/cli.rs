@@ -47,6 +47,14 @@ impl Failure {
             message: message.into(),
         }
     }
+    /// Opening ports failed: a type mismatch is the peer's fault (3), anything else the transport's (5).
+    pub fn open_ports(e: crate::protocol::Error) -> Self {
+        if e.downcast_ref::<crate::protocol::TypeMismatch>().is_some() {
+            Self::peer(e.to_string())
+        } else {
+            Self::transport(e)
+        }
+    }
     pub fn transport(message: impl fmt::Display) -> Self {
         Self {
             code: exit::TRANSPORT,

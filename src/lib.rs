@@ -11,6 +11,7 @@ pub mod config;
 pub mod control;
 pub mod model;
 pub mod peer;
+pub mod plant_model;
 pub mod protocol;
 pub mod rt;
 pub mod sim;

@@ -5,7 +5,7 @@
 //! peers, sends Start. Whatever the start order, no sample of the run is lost.
 
 use crate::cli::Failure;
-use crate::protocol::{self, ControlCommand, Hello, CONTROL_START, CONTROL_STOP};
+use crate::protocol::{self, ControlCommand, Hello, PeerInfo, CONTROL_START, CONTROL_STOP};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
@@ -39,12 +39,29 @@ pub fn install_stop_flag() -> Result<Arc<AtomicBool>, Failure> {
     Ok(flag)
 }
 
+/// What a peer says while it waits: its description first, then its hello (so the description is
+/// there when the supervisor has heard the hello).
+pub struct Greeting<'a> {
+    pub info_pub: &'a Publisher<ipc::Service, PeerInfo, ()>,
+    pub info: PeerInfo,
+    pub hello_pub: &'a Publisher<ipc::Service, Hello, ()>,
+    pub hello: Hello,
+}
+
+impl Greeting<'_> {
+    fn send(&self) -> Result<(), Failure> {
+        protocol::send(self.info_pub, self.info)
+            .map_err(|e| Failure::transport(format!("cannot send the peer description: {e:?}")))?;
+        protocol::send(self.hello_pub, self.hello)
+            .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))
+    }
+}
+
 /// Says hello until Start (or Stop, or a signal, or the timeout). Other commands that arrive first
 /// (setpoints sent before Start) go to `on_command`.
 pub fn await_start(
-    hello_pub: &Publisher<ipc::Service, Hello, ()>,
+    greeting: &Greeting<'_>,
     control_sub: &Subscriber<ipc::Service, ControlCommand, ()>,
-    hello: Hello,
     stop: &AtomicBool,
     timeout: Duration,
     mut on_command: impl FnMut(&ControlCommand),
@@ -56,8 +73,7 @@ pub fn await_start(
             return Ok(StartOutcome::Stopped);
         }
         if last_hello.is_none_or(|t| t.elapsed() >= HELLO_REPEAT) {
-            protocol::send(hello_pub, hello)
-                .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))?;
+            greeting.send()?;
             last_hello = Some(Instant::now());
         }
         while let Some(sample) = control_sub

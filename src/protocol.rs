@@ -169,6 +169,46 @@ pub struct Hello {
     pub deadline_ns: u64,
 }
 
+/// Bytes of text in a [`PeerInfo`].
+pub const PEER_INFO_TEXT: usize = 248;
+
+/// Peer to supervisor, sent with every hello: what this peer is and which options it runs with, as
+/// one line of UTF-8 (NUL-padded), so the report and the log can say which plant and controller ran.
+/// Optional: a peer that never sends one is reported as "not described".
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("armrt.PeerInfo.v1")]
+#[repr(C)]
+pub struct PeerInfo {
+    /// `ROLE_PLANT` or `ROLE_CONTROLLER`.
+    pub role: u32,
+    /// Bytes of `text` in use.
+    pub len: u32,
+    pub text: [u8; PEER_INFO_TEXT],
+}
+
+impl PeerInfo {
+    /// Cuts the description at a character boundary if it is longer than the payload holds.
+    pub fn new(role: u32, description: &str) -> Self {
+        let mut end = description.len().min(PEER_INFO_TEXT);
+        while !description.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut text = [0u8; PEER_INFO_TEXT];
+        text[..end].copy_from_slice(&description.as_bytes()[..end]);
+        Self {
+            role,
+            len: end as u32,
+            text,
+        }
+    }
+
+    /// The description; invalid UTF-8 from a foreign peer is replaced, never trusted.
+    pub fn description(&self) -> String {
+        let len = (self.len as usize).min(PEER_INFO_TEXT);
+        String::from_utf8_lossy(&self.text[..len]).into_owned()
+    }
+}
+
 pub const ROLE_PLANT: u32 = 1;
 pub const ROLE_CONTROLLER: u32 = 2;
 pub const MODE_REALTIME: u32 = 0;
@@ -203,6 +243,7 @@ pub const TOPIC_TORQUE: &str = "torque";
 pub const TOPIC_TICK: &str = "tick";
 pub const TOPIC_CONTROL: &str = "control";
 pub const TOPIC_HELLO: &str = "hello";
+pub const TOPIC_INFO: &str = "info";
 pub const EVENT_STATE: &str = "state-ready";
 pub const EVENT_TORQUE: &str = "torque-ready";
 
@@ -238,13 +279,98 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
         .max_nodes(8)
         .open_or_create()
         .map_err(|e| {
+            use iceoryx2::service::builder::publish_subscribe::{
+                PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+            };
+            if let PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::IncompatibleTypes,
+            ) = e
+            {
+                let mismatch: Error =
+                    Box::new(TypeMismatch(type_mismatch::<T>(&name, &service_name)));
+                return mismatch;
+            }
             format!(
-                "cannot open service {name:?} for {}: {e:?} (a peer built against another armrt protocol \
-                 version or payload layout shows up as IncompatibleTypes)",
+                "cannot open service {name:?} for {}: {e:?}",
                 core::any::type_name::<T>()
             )
             .into()
         })
+}
+
+/// A service exists with another payload type: a peer of another protocol version or layout.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{0}")]
+pub struct TypeMismatch(pub String);
+
+/// Explains an `IncompatibleTypes` refusal: which payload or header differs from what this process
+/// expects, read from the existing service's static configuration.
+fn type_mismatch<T: ZeroCopySend>(name: &str, service_name: &ServiceName) -> String {
+    use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
+    let expected_payload = TypeDetail::new::<T>(TypeVariant::FixedSize);
+    let expected_header = TypeDetail::new::<()>(TypeVariant::FixedSize);
+    let describe = |d: &TypeDetail| {
+        format!(
+            "{:?} ({} bytes, alignment {}{})",
+            d.type_name().to_string(),
+            d.size(),
+            d.alignment(),
+            if d.variant() == TypeVariant::Dynamic {
+                ", dynamic slice"
+            } else {
+                ""
+            }
+        )
+    };
+    let found = <ipc::Service as iceoryx2::service::Service>::details(
+        service_name,
+        Config::global_config(),
+        iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
+    );
+    let mut diffs = Vec::new();
+    if let Ok(Some(details)) = found {
+        let existing = details
+            .static_details
+            .publish_subscribe()
+            .message_type_details();
+        for (what, theirs, ours) in [
+            ("payload", &existing.payload, &expected_payload),
+            ("user header", &existing.user_header, &expected_header),
+        ] {
+            if theirs != ours {
+                let mut how = Vec::new();
+                if theirs.type_name() != ours.type_name() {
+                    how.push("type name");
+                }
+                if theirs.size() != ours.size() {
+                    how.push("size");
+                }
+                if theirs.alignment() != ours.alignment() {
+                    how.push("alignment");
+                }
+                if theirs.variant() != ours.variant() {
+                    how.push("fixed-size/slice");
+                }
+                diffs.push(format!(
+                    "its {what} is {}, this process expects {} (differs in {})",
+                    describe(theirs),
+                    describe(ours),
+                    how.join(", ")
+                ));
+            }
+        }
+    }
+    if diffs.is_empty() {
+        diffs.push(format!(
+            "this process expects the payload {}",
+            describe(&expected_payload)
+        ));
+    }
+    format!(
+        "service {name:?} exists with another message type: {}. A peer built against another armrt protocol \
+         version or payload layout created it; see docs/protocol.md for the types of protocol version {PROTOCOL_VERSION}",
+        diffs.join("; ")
+    )
 }
 
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(

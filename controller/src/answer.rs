@@ -2,8 +2,9 @@
 
 use armrt::cli::Failure;
 use armrt::protocol::{
-    self, ControlCommand, Hello, StateSample, TorqueSample, CONTROL_SETPOINT, CONTROL_STOP,
-    EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE, TOPIC_TORQUE,
+    self, ControlCommand, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
+    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE,
+    TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
 use armrt::{Controller, Joint, JointState};
@@ -23,6 +24,7 @@ pub struct Ports {
     pub torque: Publisher<ipc::Service, TorqueSample, ()>,
     pub control: Subscriber<ipc::Service, ControlCommand, ()>,
     pub hello: Publisher<ipc::Service, Hello, ()>,
+    pub info: Publisher<ipc::Service, PeerInfo, ()>,
     pub state_ready: Listener<ipc::Service>,
     pub torque_ready: Notifier<ipc::Service>,
 }
@@ -38,6 +40,7 @@ impl Ports {
             torque: protocol::publisher(node, run, TOPIC_TORQUE)?,
             control: protocol::subscriber(node, run, TOPIC_CONTROL, 16)?,
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
+            info: protocol::publisher(node, run, TOPIC_INFO)?,
             state_ready: protocol::listener(node, run, EVENT_STATE)?,
             torque_ready: protocol::notifier(node, run, EVENT_TORQUE)?,
         })

@@ -9,7 +9,7 @@ use answer::{Answerer, Ports, Wait};
 use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cli::{self, ArmArgs, Failure, GainArgs, RunArgs, ScenarioArgs};
 use armrt::peer::{self, StartOutcome};
-use armrt::protocol::{self, Hello, ROLE_CONTROLLER};
+use armrt::protocol::{self, Hello, PeerInfo, ROLE_CONTROLLER};
 use armrt::rt::RtArgs;
 use clap::Parser;
 
@@ -90,7 +90,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let _rt = args.rt.apply()?;
 
     let node = protocol::node("controller", &args.run.run).map_err(Failure::transport)?;
-    let ports = Ports::open(&node, &args.run.run).map_err(Failure::transport)?;
+    let ports = Ports::open(&node, &args.run.run).map_err(Failure::open_ports)?;
     let hello = Hello {
         role: ROLE_CONTROLLER,
         protocol_version: protocol::PROTOCOL_VERSION,
@@ -100,16 +100,15 @@ fn run(args: Args) -> Result<(), Failure> {
         deadline_ns: 0,
     };
     let mut answerer = Answerer::new(controller, theta_d, args.inject_delays.clone());
-    let started = peer::await_start(
-        &ports.hello,
-        &ports.control,
+    let greeting = peer::Greeting {
+        info_pub: &ports.info,
+        info: PeerInfo::new(ROLE_CONTROLLER, &describe(&controller)),
+        hello_pub: &ports.hello,
         hello,
-        &stop,
-        peer_timeout,
-        |cmd| {
-            answerer.on_command(cmd);
-        },
-    )?;
+    };
+    let started = peer::await_start(&greeting, &ports.control, &stop, peer_timeout, |cmd| {
+        answerer.on_command(cmd);
+    })?;
     if let StartOutcome::Stopped = started {
         return Ok(());
     }
@@ -144,4 +143,21 @@ fn run(args: Args) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// One line for the report: which law, which gains, which nominal model.
+fn describe(controller: &armrt::Controller) -> String {
+    let (g, a) = (&controller.gains, &controller.nominal);
+    format!(
+        "armrt-controller {}: FL + one-step MPC, k1 {:.6} k2 {:.6} k3 {:.6}; nominal m1 {} kg, m2 {} kg, l1 {} m, l2 {} m, g {}",
+        env!("CARGO_PKG_VERSION"),
+        g.k1,
+        g.k2,
+        g.k3,
+        a.m1(),
+        a.m2(),
+        a.l1(),
+        a.l2(),
+        a.g()
+    )
 }

@@ -2,14 +2,15 @@
 //! the library's RK4 step, non-blocking receives and one absolute sleep.
 
 use armrt::cli::Failure;
+use armrt::plant_model::{PlantModel, SensorNoise};
 use armrt::protocol::{
-    self, ControlCommand, Hello, StateSample, TickReport, TorqueOutcome, TorqueSample,
+    self, ControlCommand, Hello, PeerInfo, StateSample, TickReport, TorqueOutcome, TorqueSample,
     CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE, TOPIC_CONTROL, TOPIC_HELLO,
-    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use armrt::sim::tick_time;
 use armrt::timing::{monotonic_ns, period_s, sleep_until_ns};
-use armrt::{ArmParams, Joint, JointState};
+use armrt::{Joint, JointState};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -60,6 +61,7 @@ pub struct Ports {
     pub torque: Subscriber<ipc::Service, TorqueSample, ()>,
     pub control: Subscriber<ipc::Service, ControlCommand, ()>,
     pub hello: Publisher<ipc::Service, Hello, ()>,
+    pub info: Publisher<ipc::Service, PeerInfo, ()>,
     pub state_ready: Notifier<ipc::Service>,
     pub torque_ready: Listener<ipc::Service>,
 }
@@ -82,6 +84,7 @@ impl Ports {
             torque: protocol::subscriber(node, run, TOPIC_TORQUE, 16)?,
             control: protocol::subscriber(node, run, TOPIC_CONTROL, 16)?,
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
+            info: protocol::publisher(node, run, TOPIC_INFO)?,
             state_ready: protocol::notifier(node, run, EVENT_STATE)?,
             torque_ready: protocol::listener(node, run, EVENT_TORQUE)?,
         })
@@ -104,7 +107,9 @@ pub struct Watchdog {
 }
 
 pub struct Plant {
-    arm: ArmParams,
+    model: PlantModel,
+    /// Noise on the published state; the integrated state stays exact.
+    noise: Option<SensorNoise>,
     state: JointState,
     tau_applied: Joint,
     period_ns: u64,
@@ -124,8 +129,10 @@ pub struct Plant {
 }
 
 impl Plant {
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
-        arm: ArmParams,
+        model: PlantModel,
+        noise: Option<SensorNoise>,
         initial: JointState,
         period_ns: u64,
         deadline_ns: u64,
@@ -134,7 +141,8 @@ impl Plant {
         watchdog: Watchdog,
     ) -> Self {
         Self {
-            arm,
+            model,
+            noise,
             state: initial,
             tau_applied: Joint::zeros(),
             period_ns,
@@ -309,9 +317,9 @@ impl Plant {
         {
             self.safe = true;
         }
-        self.tau_applied = if self.safe {
+        let commanded = if self.safe {
             // Gravity-compensated braking: M θ̈ + C = −Kd θ̇, so the energy falls as Kd |θ̇|² until rest.
-            self.arm.gravity(&self.state.theta) - self.state.omega * self.watchdog.damping
+            self.model.arm.gravity(&self.state.theta) - self.state.omega * self.watchdog.damping
         } else {
             match (answer.outcome, answer.sample) {
                 (TorqueOutcome::OnTime, Some(t)) => Joint::from(t.tau),
@@ -321,7 +329,11 @@ impl Plant {
                 },
             }
         };
-        self.state = self.arm.step(&self.state, &self.tau_applied, self.period_s);
+        // The actuators deliver at most their limits, whoever commanded the torque.
+        self.tau_applied = self.model.saturate(&commanded);
+        self.state = self
+            .model
+            .step(&self.state, &self.tau_applied, self.period_s);
     }
 
     fn publish(
@@ -334,14 +346,18 @@ impl Plant {
         last: bool,
     ) -> Result<(), Failure> {
         let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
+        let measured = match self.noise.as_mut() {
+            Some(noise) => noise.measure(&self.state),
+            None => self.state,
+        };
         let stamp = monotonic_ns();
         let state = StateSample {
             seq: k,
             stamp_ns: stamp,
             nominal_ns: nominal,
             sim_time: tick_time(k, self.period_s),
-            theta: self.state.theta.into(),
-            omega: self.state.omega.into(),
+            theta: measured.theta.into(),
+            omega: measured.omega.into(),
             tau_applied: self.tau_applied.into(),
             flags,
             reserved: 0,

@@ -96,7 +96,7 @@ fn run(args: Args) -> Result<(), Failure> {
     })?;
     let stop = armrt::peer::install_stop_flag()?;
 
-    let mut session = session::Session::open(&args.run.run).map_err(Failure::transport)?;
+    let mut session = session::Session::open(&args.run.run).map_err(Failure::open_ports)?;
     let peers = session.await_peers(peer_timeout, &stop)?;
     let Some(peers) = peers else {
         return Ok(());
@@ -129,6 +129,15 @@ fn run(args: Args) -> Result<(), Failure> {
                 ),
             });
         }
+    }
+    let contract = &report.plant_contract;
+    if contract.violations() > 0 {
+        let (seq, what) = contract.first_violation.clone().unwrap_or_default();
+        return Err(Failure::peer(format!(
+            "the plant broke the contract of docs/protocol.md: {} repeated, {} out-of-order and {} non-finite states \
+             (first at tick {seq}: {what})",
+            contract.repeated_ticks, contract.out_of_order_ticks, contract.non_finite_states
+        )));
     }
     if !report.head.dead_peers.is_empty() {
         let peers: Vec<String> = report

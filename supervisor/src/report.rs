@@ -1,7 +1,7 @@
 //! The run's figures: every sample the logger saw goes through here once.
 
 use armrt::cdr::TickTiming;
-use armrt::protocol::{TorqueOutcome, TorqueSample};
+use armrt::protocol::{StateSample, TorqueOutcome, TorqueSample};
 use armrt::timing::{LatencyHistogram, Percentiles};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -11,7 +11,10 @@ use std::fmt::Write as _;
 pub struct StreamCount {
     pub received: u64,
     pub lost: u64,
+    /// Samples whose number was below the last one seen.
     pub out_of_order: u64,
+    /// Samples with the same number as the one before.
+    pub repeated: u64,
     #[serde(skip)]
     next: u64,
 }
@@ -20,7 +23,11 @@ impl StreamCount {
     fn see(&mut self, seq: u64) {
         self.received += 1;
         if seq < self.next {
-            self.out_of_order += 1;
+            if seq + 1 == self.next {
+                self.repeated += 1;
+            } else {
+                self.out_of_order += 1;
+            }
             return;
         }
         self.lost += seq - self.next;
@@ -46,11 +53,72 @@ pub struct RunStats {
     last_wake_ns: Option<u64>,
     period_ns: u64,
     safe_mode_from: Option<u64>,
+    contract: PlantContract,
+    /// e = θd − θ of every tick, in seq order of arrival.
+    errors: Vec<[f64; 2]>,
+    peak_tau_applied: [f64; 2],
+}
+
+/// How the plant kept the contract of docs/protocol.md (seq order, finite values).
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct PlantContract {
+    pub repeated_ticks: u64,
+    pub out_of_order_ticks: u64,
+    pub non_finite_states: u64,
+    /// The first offending state's seq and what was wrong with it.
+    pub first_violation: Option<(u64, String)>,
+}
+
+impl PlantContract {
+    pub fn violations(&self) -> u64 {
+        self.repeated_ticks + self.out_of_order_ticks + self.non_finite_states
+    }
+
+    fn note(&mut self, seq: u64, what: &str) {
+        if self.first_violation.is_none() {
+            self.first_violation = Some((seq, what.to_owned()));
+        }
+    }
+}
+
+/// Tracking figures over the whole run: e = θd − θ per joint.
+#[derive(Debug, Clone, Serialize)]
+pub struct Tracking {
+    pub rms_error: [f64; 2],
+    pub max_abs_error: [f64; 2],
+    /// e at the last tick (the steady-state error of a run long enough to settle).
+    pub final_error: [f64; 2],
+    /// Largest |τ| the plant applied.
+    pub peak_tau_applied: [f64; 2],
 }
 
 impl RunStats {
-    pub fn on_state(&mut self, seq: u64) {
-        self.state.see(seq);
+    pub fn on_state(&mut self, state: &StateSample) {
+        let before = self.state;
+        self.state.see(state.seq);
+        if self.state.repeated > before.repeated {
+            self.contract.repeated_ticks += 1;
+            self.contract.note(state.seq, "repeated tick number");
+        }
+        if self.state.out_of_order > before.out_of_order {
+            self.contract.out_of_order_ticks += 1;
+            self.contract.note(state.seq, "tick number out of order");
+        }
+        let finite = state
+            .theta
+            .iter()
+            .chain(&state.omega)
+            .chain(&state.tau_applied)
+            .chain([&state.sim_time])
+            .all(|v| v.is_finite());
+        if !finite {
+            self.contract.non_finite_states += 1;
+            self.contract.note(state.seq, "non-finite value");
+        }
+    }
+
+    pub fn on_error(&mut self, error: &[f64; 2]) {
+        self.errors.push(*error);
     }
 
     pub fn new(period_ns: u64) -> Self {
@@ -74,6 +142,11 @@ impl RunStats {
 
     pub fn on_tick(&mut self, t: &TickTiming, flags: u32) {
         self.tick.see(t.seq);
+        for (peak, tau) in self.peak_tau_applied.iter_mut().zip(t.tau_applied) {
+            if tau.is_finite() {
+                *peak = peak.max(tau.abs());
+            }
+        }
         if flags & armrt::protocol::FLAG_SAFE_MODE != 0 && self.safe_mode_from.is_none() {
             self.safe_mode_from = Some(t.seq);
         }
@@ -110,8 +183,29 @@ impl RunStats {
         )
     }
 
+    fn tracking(&self) -> Option<Tracking> {
+        let last = *self.errors.last()?;
+        let n = self.errors.len() as f64;
+        let mut sum_sq = [0.0; 2];
+        let mut max_abs = [0.0f64; 2];
+        for e in &self.errors {
+            for i in 0..2 {
+                sum_sq[i] += e[i] * e[i];
+                max_abs[i] = max_abs[i].max(e[i].abs());
+            }
+        }
+        Some(Tracking {
+            rms_error: sum_sq.map(|s| (s / n).sqrt()),
+            max_abs_error: max_abs,
+            final_error: last,
+            peak_tau_applied: self.peak_tau_applied,
+        })
+    }
+
     pub fn report(&self, head: ReportHead) -> Report {
         Report {
+            tracking: self.tracking(),
+            plant_contract: self.contract.clone(),
             head,
             ticks_recorded: self.state.received,
             deadline_misses: self.late + self.missing + self.plant_late,
@@ -154,6 +248,9 @@ pub struct ReportHead {
     pub wall_s: f64,
     /// Peers whose process died during the run (detected through iceoryx2 node liveness).
     pub dead_peers: Vec<serde_json::Value>,
+    /// The plant's and the controller's own description of themselves (their `PeerInfo`).
+    pub plant: String,
+    pub controller: String,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -180,6 +277,10 @@ pub struct Report {
     pub head: ReportHead,
     pub ticks_recorded: u64,
     pub deadline_misses: u64,
+    /// Repeated, out-of-order or non-finite states: the plant broke the contract (exit status 3).
+    pub plant_contract: PlantContract,
+    /// None if no tick had both its state and its torque.
+    pub tracking: Option<Tracking>,
     pub misses_by_cause: MissCauses,
     /// States the controller did not answer because a newer one was already queued.
     pub controller_states_skipped: u64,
@@ -255,6 +356,31 @@ impl Report {
                 format!(" at ticks {}{more}", shown.join(", "))
             }
         );
+        let _ = writeln!(out, "  plant: {}", h.plant);
+        let _ = writeln!(out, "  controller: {}", h.controller);
+        let c = &self.plant_contract;
+        if c.violations() > 0 {
+            let (seq, what) = c.first_violation.clone().unwrap_or_default();
+            let _ = writeln!(
+                out,
+                "  PLANT CONTRACT VIOLATED: {} repeated, {} out-of-order, {} non-finite states (first at tick {seq}: {what})",
+                c.repeated_ticks, c.out_of_order_ticks, c.non_finite_states
+            );
+        }
+        if let Some(t) = &self.tracking {
+            let _ = writeln!(
+                out,
+                "  tracking error e = θd − θ (rad): rms {:.3e}, {:.3e}  max |e| {:.3e}, {:.3e}  final {:.3e}, {:.3e}  peak |τ| {:.2}, {:.2} N·m",
+                t.rms_error[0],
+                t.rms_error[1],
+                t.max_abs_error[0],
+                t.max_abs_error[1],
+                t.final_error[0],
+                t.final_error[1],
+                t.peak_tau_applied[0],
+                t.peak_tau_applied[1]
+            );
+        }
         if let Some(k) = self.safe_mode_from_tick {
             let _ = writeln!(
                 out,

@@ -6,9 +6,10 @@ use crate::Args;
 use armrt::cdr::TickTiming;
 use armrt::cli::Failure;
 use armrt::protocol::{
-    self, ControlCommand, Hello, StateSample, TickReport, TorqueSample, CONTROL_SETPOINT,
+    self, ControlCommand, Hello, PeerInfo, StateSample, TickReport, TorqueSample, CONTROL_SETPOINT,
     CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP, PROTOCOL_VERSION,
-    ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK,
+    TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -34,6 +35,7 @@ pub struct Session {
     run: String,
     _node: Node<ipc::Service>,
     hello: Subscriber<ipc::Service, Hello, ()>,
+    info: Subscriber<ipc::Service, PeerInfo, ()>,
     control: Publisher<ipc::Service, ControlCommand, ()>,
     state: Subscriber<ipc::Service, StateSample, ()>,
     torque: Subscriber<ipc::Service, TorqueSample, ()>,
@@ -44,7 +46,12 @@ pub struct Session {
 pub struct Peers {
     pub plant: Hello,
     pub controller: Hello,
+    /// Their self-descriptions ("not described" if a peer sends no `PeerInfo`).
+    pub plant_info: String,
+    pub controller_info: String,
 }
+
+const NOT_DESCRIBED: &str = "(not described: the process sent no armrt.PeerInfo)";
 
 impl Session {
     pub fn open(run: &str) -> Result<Self, protocol::Error> {
@@ -52,6 +59,7 @@ impl Session {
         Ok(Self {
             run: run.to_owned(),
             hello: protocol::subscriber(&node, run, TOPIC_HELLO, 64)?,
+            info: protocol::subscriber(&node, run, TOPIC_INFO, 64)?,
             control: protocol::publisher(&node, run, TOPIC_CONTROL)?,
             state: protocol::subscriber(&node, run, TOPIC_STATE, LOGGER_BUFFER)?,
             torque: protocol::subscriber(&node, run, TOPIC_TORQUE, LOGGER_BUFFER)?,
@@ -68,7 +76,21 @@ impl Session {
     ) -> Result<Option<Peers>, Failure> {
         let began = Instant::now();
         let (mut plant, mut controller) = (None, None);
+        let (mut plant_info, mut controller_info) = (None, None);
         loop {
+            // Descriptions first: a peer sends its description before each hello.
+            while let Some(sample) = self
+                .info
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving peer descriptions: {e:?}")))?
+            {
+                let info = sample.payload();
+                match info.role {
+                    ROLE_PLANT => plant_info = Some(info.description()),
+                    ROLE_CONTROLLER => controller_info = Some(info.description()),
+                    _ => {}
+                }
+            }
             while let Some(sample) = self
                 .hello
                 .receive()
@@ -99,7 +121,12 @@ impl Session {
                         plant.pid
                     )));
                 }
-                return Ok(Some(Peers { plant, controller }));
+                return Ok(Some(Peers {
+                    plant,
+                    controller,
+                    plant_info: plant_info.unwrap_or_else(|| NOT_DESCRIBED.to_owned()),
+                    controller_info: controller_info.unwrap_or_else(|| NOT_DESCRIBED.to_owned()),
+                }));
             }
             if stop.load(Ordering::SeqCst) {
                 return Ok(None);
@@ -215,6 +242,8 @@ impl Session {
                 peers.controller.pid.to_string(),
             ),
             ("protocol_version".to_owned(), PROTOCOL_VERSION.to_string()),
+            ("plant".to_owned(), peers.plant_info.clone()),
+            ("controller".to_owned(), peers.controller_info.clone()),
         ]);
         let recorder = if args.no_record {
             Ok(Recorder::disabled(period_ns))
@@ -342,6 +371,8 @@ impl Session {
                     })
                 })
                 .collect(),
+            plant: peers.plant_info.clone(),
+            controller: peers.controller_info.clone(),
         };
         let report = stats.report(head);
         let summary = BTreeMap::from([
@@ -382,7 +413,7 @@ impl Session {
         }
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
             let state = *sample.payload();
-            stats.on_state(state.seq);
+            stats.on_state(&state);
             recorder.state(&state).map_err(Failure::io)?;
             let slot = (state.seq % RECENT as u64) as usize;
             drain.recent_theta[slot] = Some((state.seq, state.theta));
@@ -390,6 +421,7 @@ impl Session {
             if let Some((seq, theta_d, stamp_ns)) = drain.waiting_ref[slot].take() {
                 if seq == state.seq {
                     let error = [theta_d[0] - state.theta[0], theta_d[1] - state.theta[1]];
+                    stats.on_error(&error);
                     recorder.error(seq, &error, stamp_ns).map_err(Failure::io)?;
                 }
             }
@@ -410,6 +442,7 @@ impl Session {
             match drain.recent_theta[slot] {
                 Some((seq, theta)) if seq == torque.seq => {
                     let error = [torque.theta_d[0] - theta[0], torque.theta_d[1] - theta[1]];
+                    stats.on_error(&error);
                     recorder
                         .error(torque.seq, &error, torque.stamp_ns)
                         .map_err(Failure::io)?;

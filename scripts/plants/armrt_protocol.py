@@ -1,0 +1,353 @@
+"""The armrt plant contract (docs/protocol.md, protocol version 1) for Python processes.
+
+Written from docs/protocol.md alone, not from the Rust sources: the payload layouts, type names,
+service names, QoS settings, the hello/start/stop handshake and the tick's clock. A Python plant (or a
+hardware bridge) imports this module and gets ports that the Rust controller and supervisor accept.
+"""
+
+import ctypes
+import ctypes.util
+import errno
+import os
+import signal
+import sys
+import time
+
+import iceoryx2 as iox2
+
+PROTOCOL_VERSION = 1
+
+# Roles, modes, commands, flags and outcomes (docs/protocol.md, "Payloads").
+ROLE_PLANT = 1
+ROLE_CONTROLLER = 2
+MODE_REALTIME = 0
+MODE_LOCKSTEP = 1
+CONTROL_START = 1
+CONTROL_STOP = 2
+CONTROL_SETPOINT = 3
+FLAG_LAST = 1
+FLAG_SAFE_MODE = 2
+OUTCOME_INITIAL = 0
+OUTCOME_ON_TIME = 1
+OUTCOME_LATE = 2
+OUTCOME_MISSING = 3
+OUTCOME_PLANT_LATE = 4
+
+# QoS every publish-subscribe service is opened with ("Transport").
+SUBSCRIBER_MAX_BUFFER = 16384
+MAX_PUBLISHERS = 2
+MAX_SUBSCRIBERS = 8
+MAX_NODES = 8
+MAX_BORROWED = 4
+MAX_LOANED = 2
+
+F64x2 = ctypes.c_double * 2
+PEER_INFO_TEXT = 248
+
+
+class StateSample(ctypes.Structure):
+    """The plant's state x_k (88 bytes)."""
+
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("nominal_ns", ctypes.c_uint64),
+        ("sim_time", ctypes.c_double),
+        ("theta", F64x2),
+        ("omega", F64x2),
+        ("tau_applied", F64x2),
+        ("flags", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.StateSample.v1"
+
+
+class TorqueSample(ctypes.Structure):
+    """The controller's answer to one state (96 bytes)."""
+
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("state_stamp_ns", ctypes.c_uint64),
+        ("receive_ns", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("tau", F64x2),
+        ("v", F64x2),
+        ("theta_d", F64x2),
+        ("count", ctypes.c_uint64),
+        ("states_skipped", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.TorqueSample.v1"
+
+
+class TickReport(ctypes.Structure):
+    """The plant's timing report of tick k (72 bytes)."""
+
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("nominal_ns", ctypes.c_uint64),
+        ("wake_ns", ctypes.c_uint64),
+        ("publish_ns", ctypes.c_uint64),
+        ("torque_stamp_ns", ctypes.c_uint64),
+        ("prev_state_stamp_ns", ctypes.c_uint64),
+        ("tau_applied", F64x2),
+        ("outcome", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.TickReport.v1"
+
+
+class ControlCommand(ctypes.Structure):
+    """Supervisor to peers (48 bytes)."""
+
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("ticks", ctypes.c_uint64),
+        ("theta_d", F64x2),
+        ("apply_at_seq", ctypes.c_uint64),
+        ("start_at_ns", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.Control.v1"
+
+
+class Hello(ctypes.Structure):
+    """Peer to supervisor, repeated until Start (32 bytes)."""
+
+    _fields_ = [
+        ("role", ctypes.c_uint32),
+        ("protocol_version", ctypes.c_uint32),
+        ("pid", ctypes.c_uint32),
+        ("mode", ctypes.c_uint32),
+        ("period_ns", ctypes.c_uint64),
+        ("deadline_ns", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.Hello.v1"
+
+
+class PeerInfo(ctypes.Structure):
+    """Peer to supervisor with each hello: one line saying what this peer is (256 bytes)."""
+
+    _fields_ = [
+        ("role", ctypes.c_uint32),
+        ("len", ctypes.c_uint32),
+        ("text", ctypes.c_uint8 * PEER_INFO_TEXT),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "armrt.PeerInfo.v1"
+
+    @classmethod
+    def describe(cls, role, text):
+        data = text.encode("utf-8")[:PEER_INFO_TEXT]
+        while data:
+            try:
+                data.decode("utf-8")
+                break
+            except UnicodeDecodeError:
+                data = data[:-1]
+        info = cls(role=role, len=len(data))
+        ctypes.memmove(info.text, data, len(data))
+        return info
+
+
+class ContractError(Exception):
+    """The process cannot take part in the run; the message says why (exit status in .code)."""
+
+    def __init__(self, message, code=3):
+        super().__init__(message)
+        self.code = code
+
+
+def service_name(run, topic):
+    return f"armrt/{run}/{topic}"
+
+
+def _describe_type(cls):
+    name = cls.type_name() if hasattr(cls, "type_name") else cls.__name__
+    return f"{name!r} ({ctypes.sizeof(cls)} bytes, alignment {ctypes.alignment(cls)})"
+
+
+def node(role, run):
+    """The process's iceoryx2 node, named armrt-<role>-<run> (the supervisor watches it by that name)."""
+    iox2.set_log_level(iox2.LogLevel.Error)
+    return (
+        iox2.NodeBuilder.new()
+        .name(iox2.NodeName.new(f"armrt-{role}-{run}"))
+        .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+        .create(iox2.ServiceType.Ipc)
+    )
+
+
+def open_topic(node_, run, topic, payload):
+    """Opens (or creates) a publish-subscribe service with the protocol's QoS and payload type."""
+    name = service_name(run, topic)
+    try:
+        return (
+            node_.service_builder(iox2.ServiceName.new(name))
+            .publish_subscribe(payload)
+            .enable_safe_overflow(True)
+            .history_size(0)
+            .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER)
+            .subscriber_max_borrowed_samples(MAX_BORROWED)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+        )
+    except iox2.PublishSubscribeOpenOrCreateError as e:
+        detail = str(e) or repr(e)
+        if "IncompatibleTypes" in detail:
+            raise ContractError(
+                f"iceoryx2 refused service {name!r}: it exists with another payload type than this "
+                f"process's {payload.__name__} = {_describe_type(payload)} (IncompatibleTypes). "
+                f"docs/protocol.md gives the type name, size and alignment of every payload of protocol "
+                f"version {PROTOCOL_VERSION}; the existing service was created by a peer that uses them"
+            ) from e
+        raise ContractError(f"cannot open service {name!r}: {detail}", code=5) from e
+
+
+def publisher(node_, run, topic, payload):
+    return open_topic(node_, run, topic, payload).publisher_builder().max_loaned_samples(MAX_LOANED).create()
+
+
+def subscriber(node_, run, topic, payload, buffer=16):
+    return open_topic(node_, run, topic, payload).subscriber_builder().buffer_size(buffer).create()
+
+
+def _open_event(node_, run, topic):
+    name = service_name(run, topic)
+    try:
+        return (
+            node_.service_builder(iox2.ServiceName.new(name))
+            .event()
+            .max_notifiers(4)
+            .max_listeners(4)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+        )
+    except iox2.EventOpenOrCreateError as e:
+        raise ContractError(f"cannot open event service {name!r}: {e!r}", code=5) from e
+
+
+def notifier(node_, run, topic):
+    return _open_event(node_, run, topic).notifier_builder().create()
+
+
+def listener(node_, run, topic):
+    return _open_event(node_, run, topic).listener_builder().create()
+
+
+def receive_all(sub, payload):
+    """Every queued sample of `sub`, copied out of shared memory (the loan is returned at once)."""
+    out = []
+    while True:
+        sample = sub.receive()
+        if sample is None:
+            return out
+        out.append(payload.from_buffer_copy(sample.payload().contents))
+        sample.delete()
+
+
+def monotonic_ns():
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+_libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+_CLOCK_MONOTONIC = 1
+_TIMER_ABSTIME = 1
+
+
+def sleep_until_ns(t_ns):
+    """Absolute sleep on CLOCK_MONOTONIC (clock_nanosleep with TIMER_ABSTIME): no drift."""
+    ts = _Timespec(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+    while True:
+        rc = _libc.clock_nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None)
+        if rc != errno.EINTR:
+            return
+
+
+class StopFlag:
+    """SIGINT/SIGTERM only set a flag that the loops poll (docs/protocol.md, "Start and stop" 5)."""
+
+    def __init__(self):
+        self.raised = False
+        signal.signal(signal.SIGINT, self._set)
+        signal.signal(signal.SIGTERM, self._set)
+
+    def _set(self, *_):
+        self.raised = True
+
+
+def await_start(ports, hello, info, stop, timeout_s):
+    """Says hello (description first) every 20 ms until Start; returns (ticks, start_at_ns) or None."""
+    began = time.monotonic()
+    last_hello = None
+    while True:
+        if stop.raised:
+            return None
+        if last_hello is None or time.monotonic() - last_hello >= 0.020:
+            ports.info.send_copy(info)
+            ports.hello.send_copy(hello)
+            last_hello = time.monotonic()
+        for cmd in receive_all(ports.control, ControlCommand):
+            if cmd.kind == CONTROL_START:
+                return cmd.ticks, cmd.start_at_ns
+            if cmd.kind == CONTROL_STOP:
+                return None
+        if time.monotonic() - began > timeout_s:
+            raise ContractError(
+                f"no supervisor started the run within {timeout_s:.1f} s "
+                "(is armrt-supervisor running with the same --run?)"
+            )
+        time.sleep(0.002)
+
+
+def await_stop(control, timeout_s):
+    """Waits (bounded) for the supervisor's Stop so the logger can read the last samples."""
+    began = time.monotonic()
+    while time.monotonic() - began < timeout_s:
+        if any(cmd.kind == CONTROL_STOP for cmd in receive_all(control, ControlCommand)):
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def stop_requested(control, stop):
+    """A signal or the supervisor's Stop ends the run between ticks."""
+    if stop.raised:
+        return True
+    return any(cmd.kind == CONTROL_STOP for cmd in receive_all(control, ControlCommand))
+
+
+def fail(process, error):
+    """One line on stderr and the exit status; never a traceback for a contract or peer problem."""
+    print(f"{process}: error: {error}", file=sys.stderr)
+    sys.exit(getattr(error, "code", 3))
+
+
+def is_finite_pair(values):
+    return all(v == v and v not in (float("inf"), float("-inf")) for v in values)
+
+
+def pid():
+    return os.getpid()

@@ -166,6 +166,12 @@ class PeerInfo(ctypes.Structure):
         return info
 
 
+# Every error class of the iceoryx2 bindings, so a caller can turn any of them into one line.
+IceoryxError = tuple(
+    cls for cls in vars(iox2).values() if isinstance(cls, type) and issubclass(cls, Exception)
+)
+
+
 class ContractError(Exception):
     """The process cannot take part in the run; the message says why (exit status in .code)."""
 

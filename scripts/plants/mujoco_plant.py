@@ -122,7 +122,7 @@ class Plant:
         self.safe = False
         self.last_state_stamp_ns = 0
         self.last_nominal_ns = 0
-        self.faults = Faults(args.fault)
+        self.faults = args.faults
 
     def collect_answer(self, want, deadline_ns, wake_lateness_ns):
         """Drains the torque queue and keeps the finite answer to state `want` (docs: "The tick" 2)."""
@@ -285,6 +285,7 @@ def parse_args(argv):
         raise ap.ContractError(f"--peer-timeout {args.peer_timeout} s must be between 0 and 86400 s", code=2)
     if args.theta0 is None:
         args.theta0 = SCENARIO_START[args.scenario]
+    args.faults = Faults(args.fault)
     return args
 
 
@@ -330,5 +331,7 @@ if __name__ == "__main__":
         sys.exit(main(sys.argv[1:]))
     except ap.ContractError as e:
         ap.fail(PROCESS, e)
+    except ap.IceoryxError as e:
+        ap.fail(PROCESS, ap.ContractError(f"iceoryx2: {type(e).__name__}: {e}", code=5))
     except KeyboardInterrupt:
         sys.exit(0)

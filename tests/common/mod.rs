@@ -77,6 +77,8 @@ pub enum Role {
 pub struct RunSpec {
     pub run: String,
     pub out: PathBuf,
+    /// Another plant program (it gets `plant` as its arguments); None: armrt-plant.
+    pub plant_program: Option<PathBuf>,
     pub plant: Vec<String>,
     pub controller: Vec<String>,
     pub supervisor: Vec<String>,
@@ -111,7 +113,17 @@ impl RunSpec {
             ]),
             run,
             out,
+            plant_program: None,
         }
+    }
+
+    /// The plant is scripts/plants/mujoco_plant.py run by the project's .venv Python.
+    pub fn with_mujoco_plant(mut self) -> Self {
+        self.plant_program = Some(venv_python());
+        let script = repo_root().join("scripts/plants/mujoco_plant.py");
+        self.plant
+            .insert(0, script.to_str().expect("utf-8 path").to_owned());
+        self
     }
 
     pub fn mcap(&self) -> PathBuf {
@@ -131,7 +143,11 @@ impl RunSpec {
             Role::Controller => ("armrt-controller", &self.controller),
             Role::Supervisor => ("armrt-supervisor", &self.supervisor),
         };
-        Command::new(bin(name))
+        let program = match (role, &self.plant_program) {
+            (Role::Plant, Some(program)) => program.clone(),
+            _ => bin(name),
+        };
+        Command::new(program)
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -293,14 +309,20 @@ pub fn run_script(args: &[&str]) -> Command {
     command
 }
 
-/// A log decoded by the official Python readers (`scripts/mcap_check.py` in `.venv`), as JSON.
-pub fn python_decode(log: &Path) -> serde_json::Value {
+/// The project's Python (`.venv`, made by scripts/setup-python.sh, which scripts/test.sh runs).
+pub fn venv_python() -> PathBuf {
     let python = repo_root().join(".venv/bin/python");
     assert!(
         python.exists(),
         "{} is missing: run scripts/setup-python.sh (scripts/test.sh does)",
         python.display()
     );
+    python
+}
+
+/// A log decoded by the official Python readers (`scripts/mcap_check.py` in `.venv`), as JSON.
+pub fn python_decode(log: &Path) -> serde_json::Value {
+    let python = venv_python();
     let out = Command::new(&python)
         .arg(repo_root().join("scripts/mcap_check.py"))
         .arg(log)

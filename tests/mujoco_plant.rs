@@ -1,0 +1,309 @@
+//! The plant swapped for one that shares no code with armrt-plant: scripts/plants/mujoco_plant.py, a
+//! Python process that simulates the arm with MuJoCo and speaks docs/protocol.md over iceoryx2's
+//! Python bindings. Also the contract's enforcement: mismatched types, bad tick numbers, NaN states.
+
+mod common;
+
+use armrt::sim::settling_time;
+use common::{read_log, repo_root, venv_python, wait_with_timeout, Log, Role, RunSpec};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+const TICKS_3S: usize = 3000;
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn max_theta_difference(a: &Log, b: &Log) -> f64 {
+    assert_eq!(a.states.len(), b.states.len());
+    a.states
+        .iter()
+        .zip(&b.states)
+        .flat_map(|((_, x), (_, y))| (0..2).map(move |j| (x.position[j] - y.position[j]).abs()))
+        .fold(0.0, f64::max)
+}
+
+/// Runs the same lockstep scenario with the Rust plant and with the MuJoCo plant.
+fn lockstep_pair(scenario: &str) -> (RunSpec, Log, Log) {
+    let rust = RunSpec::new(&format!("rs-{scenario}"), scenario, "lockstep", 3.0);
+    let mujoco =
+        RunSpec::new(&format!("mj-{scenario}"), scenario, "lockstep", 3.0).with_mujoco_plant();
+    rust.run_all().assert_success();
+    mujoco.run_all().assert_success();
+    let (rust_log, mujoco_log) = (read_log(&rust.mcap()), read_log(&mujoco.mcap()));
+    (mujoco, rust_log, mujoco_log)
+}
+
+fn mujoco_lockstep_settles_and_agrees_with_the_rust_plant(scenario: &str) {
+    let (mujoco, rust_log, log) = lockstep_pair(scenario);
+    let report = mujoco.report();
+    assert!(
+        report["plant"].as_str().unwrap_or("").contains("MuJoCo"),
+        "the report names the plant that ran: {}",
+        report["plant"]
+    );
+    assert_eq!(report["ticks_recorded"], TICKS_3S as u64);
+    assert_eq!(report["deadline_misses"], 0);
+    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(log.states.len(), TICKS_3S);
+    assert_eq!(log.torques.len(), TICKS_3S);
+    assert_eq!(log.errors.len(), TICKS_3S);
+
+    let times: Vec<f64> = log.errors.iter().map(|(t, _)| *t as f64 / 1e9).collect();
+    for joint in 0..2 {
+        let errors: Vec<f64> = log.errors.iter().map(|(_, (_, e))| e[joint]).collect();
+        let settled = settling_time(&times, &errors, 0.02)
+            .unwrap_or_else(|| panic!("joint {joint} did not settle within 3 s"));
+        assert!(settled <= 1.6, "joint {joint} settled (2 %) at {settled} s");
+    }
+    let difference = max_theta_difference(&rust_log, &log);
+    eprintln!("scenario {scenario}: MuJoCo vs armrt-plant, max |Δθ| over 3 s = {difference:e} rad");
+    assert!(difference <= 1e-6, "max |Δθ| = {difference:e} rad");
+    assert!(
+        difference > 0.0,
+        "bit-identical trajectories: the MuJoCo plant cannot have run"
+    );
+}
+
+#[test]
+fn mujoco_plant_scenario_i_settles_and_agrees_with_the_rust_plant_within_1e6_rad() {
+    mujoco_lockstep_settles_and_agrees_with_the_rust_plant("i");
+}
+
+#[test]
+fn mujoco_plant_scenario_ii_settles_and_agrees_with_the_rust_plant_within_1e6_rad() {
+    mujoco_lockstep_settles_and_agrees_with_the_rust_plant("ii");
+}
+
+#[test]
+fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
+    let spec = RunSpec::new("mj-rt", "i", "realtime", 2.0).with_mujoco_plant();
+    spec.run_all().assert_success();
+    let report = spec.report();
+    eprintln!(
+        "MuJoCo plant realtime 1 kHz: wake {}, s2a {}, misses {}",
+        report["wake_latency_ns"], report["sense_to_actuate_ns"], report["deadline_misses"]
+    );
+    assert_eq!(report["ticks_recorded"], 2000);
+    assert_eq!(report["mode"], "realtime");
+    assert_eq!(
+        report["wake_latency_ns"]["count"], 2000,
+        "one wake-up per tick"
+    );
+    assert_eq!(report["period_deviation_ns"]["count"], 1999);
+    // A torque that answers a skipped or late state still has its figure; a loaded machine skips some.
+    let s2a = report["sense_to_actuate_ns"]["count"].as_u64().unwrap_or(0);
+    assert!(s2a >= 1000, "sense-to-actuate has {s2a} samples");
+    for figure in [
+        "wake_latency_ns",
+        "period_deviation_ns",
+        "sense_to_actuate_ns",
+    ] {
+        assert!(report[figure]["p50"].as_u64().unwrap_or(0) > 0, "{figure}");
+    }
+    assert_eq!(report["logger"]["samples_lost"], 0);
+}
+
+/// A Python plant whose StateSample differs from docs/protocol.md (`change`: "name" or "size").
+/// It opens the state service and then waits, so that a Rust peer meets the wrong type.
+fn mismatched_plant(run: &str, change: &str, hold_s: f64) -> Command {
+    let script = format!(
+        r#"
+import ctypes, sys, time
+sys.path.insert(0, {plants:?})
+import armrt_protocol as ap
+
+fields = list(ap.StateSample._fields_)
+name = "armrt.StateSample.v1"
+if {change:?} == "name":
+    name = "armrt.StateSample.v0"
+else:
+    fields.append(("extra", ctypes.c_uint64))
+
+class StateSample(ctypes.Structure):
+    _fields_ = fields
+    @staticmethod
+    def type_name():
+        return name
+
+try:
+    node = ap.node("plant", {run:?})
+    keep = ap.publisher(node, {run:?}, "state", StateSample)
+except ap.ContractError as e:
+    ap.fail("mismatched_plant", e)
+print("opened", flush=True)
+time.sleep({hold_s})
+"#,
+        plants = repo_root().join("scripts/plants").display().to_string(),
+    );
+    let mut command = Command::new(venv_python());
+    command
+        .args(["-c", &script])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    command
+}
+
+/// The mismatched plant creates the service first; the controller then refuses to join it.
+fn controller_refuses_state_type(change: &str, differs_in: &str, shown: &str) {
+    let spec = RunSpec::new(&format!("mismatch-{change}"), "i", "lockstep", 1.0);
+    let mut plant = mismatched_plant(&spec.run, change, 5.0)
+        .spawn()
+        .expect("spawn the mismatched plant");
+    let mut line = String::new();
+    {
+        use std::io::BufRead;
+        let stdout = plant.stdout.as_mut().expect("stdout");
+        std::io::BufReader::new(stdout)
+            .read_line(&mut line)
+            .expect("read");
+    }
+    assert_eq!(
+        line.trim(),
+        "opened",
+        "the mismatched plant created the service"
+    );
+    let controller = wait_with_timeout(spec.spawn(Role::Controller), Duration::from_secs(20));
+    let _ = plant.kill();
+    let _ = plant.wait();
+    let message = stderr(&controller);
+    assert_eq!(controller.status.code(), Some(3), "{message}");
+    for needle in [
+        "armrt/",
+        "/state",
+        shown,
+        "armrt.StateSample.v1",
+        differs_in,
+        "docs/protocol.md",
+    ] {
+        assert!(
+            message.contains(needle),
+            "{message:?} should mention {needle:?}"
+        );
+    }
+    assert!(!message.contains("panicked"), "{message}");
+}
+
+#[test]
+fn controller_refuses_a_plant_whose_state_type_name_differs_and_says_so() {
+    controller_refuses_state_type("name", "differs in type name", "armrt.StateSample.v0");
+}
+
+#[test]
+fn controller_refuses_a_plant_whose_state_size_differs_and_says_so() {
+    controller_refuses_state_type("size", "differs in size", "96 bytes");
+}
+
+#[test]
+fn a_python_plant_with_another_state_type_is_refused_by_a_running_pipeline() {
+    let mut spec = RunSpec::new("mismatch-late", "i", "lockstep", 1.0);
+    common::set_arg(&mut spec.supervisor, "--peer-timeout", "3");
+    let supervisor = spec.spawn(Role::Supervisor);
+    std::thread::sleep(Duration::from_millis(500));
+    let plant = mismatched_plant(&spec.run, "size", 0.0)
+        .output()
+        .expect("run the mismatched plant");
+    let message = stderr(&plant);
+    assert_eq!(plant.status.code(), Some(3), "{message}");
+    assert!(message.contains("IncompatibleTypes"), "{message}");
+    assert!(message.contains("96 bytes"), "{message}");
+    assert!(!message.contains("Traceback"), "{message}");
+    let supervisor = wait_with_timeout(supervisor, Duration::from_secs(20));
+    assert_eq!(supervisor.status.code(), Some(3));
+    assert!(stderr(&supervisor).contains("no plant"));
+}
+
+/// A realtime MuJoCo run at 100 Hz (wide timing margins) with contract-breaking faults injected.
+fn faulty_run(tag: &str, faults: &[&str]) -> (RunSpec, common::Outcome) {
+    let mut spec = RunSpec::new(tag, "i", "realtime", 1.0).with_mujoco_plant();
+    common::set_arg(&mut spec.plant, "--rate", "100");
+    for fault in faults {
+        spec.plant.push("--fault".into());
+        spec.plant.push((*fault).into());
+    }
+    let outcome = spec.run_all();
+    (spec, outcome)
+}
+
+#[test]
+fn a_nan_state_is_refused_by_the_controller_and_reported_by_the_supervisor() {
+    let (spec, outcome) = faulty_run("nan", &["nan:50"]);
+    let supervisor = outcome.of(Role::Supervisor);
+    let controller = outcome.of(Role::Controller);
+    assert_eq!(supervisor.status.code(), Some(3), "{}", stderr(supervisor));
+    assert!(
+        stderr(supervisor).contains("1 non-finite states (first at tick 50"),
+        "{}",
+        stderr(supervisor)
+    );
+    assert!(controller.status.success(), "{}", stderr(controller));
+    assert!(
+        stderr(controller).contains("refused 1 non-finite states"),
+        "{}",
+        stderr(controller)
+    );
+    for (_, out) in &outcome.outputs {
+        assert!(!stderr(out).contains("panicked"), "{}", stderr(out));
+    }
+    let log = read_log(&spec.mcap());
+    assert!(
+        log.torques.iter().all(|(_, t)| t.seq != 50),
+        "no torque answers the NaN state"
+    );
+    assert!(
+        log.torques
+            .iter()
+            .all(|(_, t)| t.tau.iter().all(|x| x.is_finite())),
+        "every torque is finite"
+    );
+    let report = spec.report();
+    assert_eq!(report["plant_contract"]["non_finite_states"], 1);
+    assert!(
+        report["missed_ticks"]
+            .as_array()
+            .is_some_and(|m| m.contains(&50.into())),
+        "the unanswered state is a deadline miss: {}",
+        report["missed_ticks"]
+    );
+}
+
+#[test]
+fn repeated_and_out_of_order_tick_numbers_are_detected_and_reported() {
+    let (spec, outcome) = faulty_run("seq", &["repeat:30", "reorder:60"]);
+    let supervisor = outcome.of(Role::Supervisor);
+    assert_eq!(supervisor.status.code(), Some(3), "{}", stderr(supervisor));
+    let message = stderr(supervisor);
+    assert!(message.contains("1 repeated, 1 out-of-order"), "{message}");
+    assert!(message.contains("first at tick 30: repeated"), "{message}");
+    let report = spec.report();
+    assert_eq!(report["plant_contract"]["repeated_ticks"], 1);
+    assert_eq!(report["plant_contract"]["out_of_order_ticks"], 1);
+    assert_eq!(report["logger"]["state"]["lost"], 0);
+}
+
+#[test]
+fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
+    for (args, needle) in [
+        (
+            &["--run", "x", "--m1", "-1"][..],
+            "--m1 -1.0 must be greater than zero",
+        ),
+        (&["--run", "x", "--rate", "0"][..], "--rate 0.0 Hz"),
+        (&["--run", "x", "--fault", "boom:3"][..], "--fault 'boom:3'"),
+    ] {
+        let out = Command::new(venv_python())
+            .arg(repo_root().join("scripts/plants/mujoco_plant.py"))
+            .args(args)
+            .output()
+            .expect("run mujoco_plant.py");
+        let message = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {message}");
+        assert!(
+            message.contains(needle),
+            "{message:?} should mention {needle:?}"
+        );
+        assert!(!message.contains("Traceback"), "{message}");
+    }
+}

@@ -20,8 +20,9 @@ fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
     (numbers[0], numbers[1], numbers[2])
 }
 
-fn check_loops_make_no_heap_allocation(mode: &str) {
+fn check_loops_make_no_heap_allocation(mode: &str, plant_extra: &[&str]) {
     let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, 1.0);
+    spec.plant.extend(plant_extra.iter().map(|a| a.to_string()));
     spec.plant.push("--report-allocations".into());
     spec.controller.push("--report-allocations".into());
     let outcome = spec.run_all();
@@ -47,12 +48,29 @@ fn check_loops_make_no_heap_allocation(mode: &str) {
 
 #[test]
 fn lockstep_loops_make_no_heap_allocation() {
-    check_loops_make_no_heap_allocation("lockstep");
+    check_loops_make_no_heap_allocation("lockstep", &[]);
+}
+
+#[test]
+fn plant_variants_make_no_heap_allocation_either() {
+    check_loops_make_no_heap_allocation(
+        "lockstep",
+        &[
+            "--payload",
+            "0.2",
+            "--friction",
+            "0.1,0.1",
+            "--torque-limit",
+            "30,30",
+            "--noise",
+            "1e-4,1e-3",
+        ],
+    );
 }
 
 #[test]
 fn realtime_loops_make_no_heap_allocation() {
-    check_loops_make_no_heap_allocation("realtime");
+    check_loops_make_no_heap_allocation("realtime", &[]);
 }
 
 /// A realtime run at 20 Hz with a 25 ms deadline: slow enough that neither this VM's jitter nor the other

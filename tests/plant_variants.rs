@@ -134,8 +134,8 @@ fn sensor_noise_is_reproducible_from_its_seed_and_changes_with_it() {
     assert_ne!(published(&a), published(&c));
     // Tick 0 is the exact initial state plus one draw of noise.
     let start = [std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2];
-    for j in 0..2 {
-        let d = (a.states[0].1.position[j] - start[j]).abs();
+    for (j, start) in start.iter().enumerate() {
+        let d = (a.states[0].1.position[j] - start).abs();
         assert!(d > 0.0 && d < 6e-3, "θ{j} noise at tick 0: {d}");
     }
 }

@@ -1,7 +1,10 @@
 //! The wire layouts and names that docs/protocol.md promises to plants written in other languages.
 
+mod common;
+
 use armrt::protocol::{
-    service_name, validate_run_name, ControlCommand, Hello, StateSample, TickReport, TorqueSample,
+    service_name, validate_run_name, ControlCommand, Hello, PeerInfo, StateSample, TickReport,
+    TorqueSample,
 };
 use iceoryx2::prelude::ZeroCopySend;
 use std::mem::{align_of, offset_of, size_of};
@@ -102,6 +105,75 @@ fn control_and_hello_layouts_match_the_contract() {
         ],
         [0, 4, 8, 12, 16, 24]
     );
+}
+
+#[test]
+fn peer_info_layout_matches_the_contract() {
+    assert_eq!(type_name::<PeerInfo>(), "armrt.PeerInfo.v1");
+    assert_eq!((size_of::<PeerInfo>(), align_of::<PeerInfo>()), (256, 4));
+    assert_eq!(
+        [
+            offset_of!(PeerInfo, role),
+            offset_of!(PeerInfo, len),
+            offset_of!(PeerInfo, text)
+        ],
+        [0, 4, 8]
+    );
+}
+
+#[test]
+fn peer_info_keeps_whole_characters_when_it_cuts_a_long_description() {
+    let long = "é".repeat(200);
+    let info = PeerInfo::new(1, &long);
+    assert_eq!(info.len, 248);
+    assert_eq!(info.description(), "é".repeat(124));
+    assert_eq!(PeerInfo::new(2, "plant x").description(), "plant x");
+}
+
+/// (type name, size, alignment, field offsets) of one payload.
+type Layout = (String, usize, usize, Vec<usize>);
+
+fn rust_layouts() -> Vec<Layout> {
+    fn layout<T: ZeroCopySend>(offsets: Vec<usize>) -> Layout {
+        (
+            type_name::<T>().to_owned(),
+            size_of::<T>(),
+            align_of::<T>(),
+            offsets,
+        )
+    }
+    vec![
+        layout::<StateSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 84]),
+        layout::<TorqueSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 88]),
+        layout::<TickReport>(vec![0, 8, 16, 24, 32, 40, 48, 64, 68]),
+        layout::<ControlCommand>(vec![0, 4, 8, 16, 32, 40]),
+        layout::<Hello>(vec![0, 4, 8, 12, 16, 24]),
+        layout::<PeerInfo>(vec![0, 4, 8]),
+    ]
+}
+
+#[test]
+fn the_python_contract_module_has_the_same_layouts_as_the_rust_payloads() {
+    let script = format!(
+        r#"
+import ctypes, json, sys
+sys.path.insert(0, {plants:?})
+import armrt_protocol as ap
+out = []
+for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, ap.Hello, ap.PeerInfo):
+    offsets = [getattr(cls, name).offset for name, _ in cls._fields_]
+    out.append([cls.type_name(), ctypes.sizeof(cls), ctypes.alignment(cls), offsets])
+print(json.dumps(out))
+"#,
+        plants = common::repo_root().join("scripts/plants").display().to_string()
+    );
+    let out = std::process::Command::new(common::venv_python())
+        .args(["-c", &script])
+        .output()
+        .expect("run python");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let python: Vec<Layout> = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(python, rust_layouts());
 }
 
 #[test]

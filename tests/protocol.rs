@@ -165,13 +165,20 @@ for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, a
     out.append([cls.type_name(), ctypes.sizeof(cls), ctypes.alignment(cls), offsets])
 print(json.dumps(out))
 "#,
-        plants = common::repo_root().join("scripts/plants").display().to_string()
+        plants = common::repo_root()
+            .join("scripts/plants")
+            .display()
+            .to_string()
     );
     let out = std::process::Command::new(common::venv_python())
         .args(["-c", &script])
         .output()
         .expect("run python");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let python: Vec<Layout> = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(python, rust_layouts());
 }

@@ -81,6 +81,11 @@ fn example_value(option: &str) -> &'static str {
         "safe-after" => "7",
         "safe-damping" => "12.5",
         "on-peer-death" => "\"end\"",
+        "payload" => "0.2",
+        "friction" => "[0.5, 0.25]",
+        "torque-limit" => "[50.0, 20.0]",
+        "noise" => "[0.001, 0.01]",
+        "noise-seed" => "7",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

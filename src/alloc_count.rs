@@ -3,7 +3,9 @@
 //!
 //! Why the pool: iceoryx2 0.10 allocates one 48-byte `Rc` per loaned sample inside
 //! `Publisher::loan_uninit` (there is no loan API without it). On the tick path that would be a malloc per
-//! publish. While a [`RealtimeWindow`] is open, blocks of up to [`POOL_BLOCK`] bytes come from a 64-slot
+//! publish; optimization_engine 0.12's PANOC allocates one 16·n-byte workspace per solve (its Lipschitz
+//! estimate, n = decision variables), so the constrained MPC would too. While a [`RealtimeWindow`] is open,
+//! blocks of up to [`POOL_BLOCK`] bytes come from a 64-slot
 //! pool claimed with one atomic compare-and-swap on a bitmap (no lock, no syscall, no page fault: the pool
 //! is static and touched before the loop) and are returned the same way. Everything else, and anything
 //! that does not fit, goes to the system heap and is counted; the loops' test requires that count to be 0.
@@ -12,8 +14,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::UnsafeCell;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-/// Largest block the pool serves, bytes (and its alignment).
-pub const POOL_BLOCK: usize = 64;
+/// Largest block the pool serves, bytes (a PANOC workspace of the longest horizon fits).
+pub const POOL_BLOCK: usize = 1024;
+/// Largest alignment the pool serves (the pool's own).
+const POOL_ALIGN: usize = 64;
 const POOL_SLOTS: usize = 64;
 
 #[repr(C, align(64))]
@@ -73,7 +77,7 @@ impl CountingAllocator {
         if !WINDOW_OPEN.load(Ordering::Relaxed) {
             return None;
         }
-        if layout.size() <= POOL_BLOCK && layout.align() <= POOL_BLOCK {
+        if layout.size() <= POOL_BLOCK && layout.align() <= POOL_ALIGN {
             if let Some(ptr) = claim_slot() {
                 POOL_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
                 return Some(ptr);
@@ -84,7 +88,7 @@ impl CountingAllocator {
     }
 }
 
-// SAFETY: pool blocks are POOL_BLOCK bytes at POOL_BLOCK alignment and are only handed out for layouts
+// SAFETY: pool blocks are POOL_BLOCK bytes at POOL_ALIGN alignment and are only handed out for layouts
 // that fit; every other request is forwarded to the system allocator unchanged.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
@@ -151,7 +155,8 @@ pub fn open_realtime_window() -> RealtimeWindow {
     RealtimeWindow { heap, pool }
 }
 
-/// Writes to every free slot once so that no page of the pool faults inside the loop.
+/// Writes to every free slot once (each page of the pool holds whole slots) so that no page faults inside
+/// the loop.
 fn prefault_pool() {
     let mut claimed = [std::ptr::null_mut::<u8>(); POOL_SLOTS];
     let mut n = 0;

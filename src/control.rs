@@ -64,6 +64,13 @@ impl Gains {
         design(zeta, omega0).map(|d| d.gains)
     }
 
+    /// The one-step MPC law on the tracking error, with the reference's acceleration as feedforward:
+    /// v = θ̈d + k1 (θd − θ) + k2 (θ̇d − θ̇). For a constant reference it is eq 14 with k3 = k1.
+    #[inline]
+    pub fn tracking_input(&self, state: &JointState, r: &crate::trajectory::RefPoint) -> Joint {
+        r.accel + (r.theta - state.theta) * self.k1 + (r.omega - state.omega) * self.k2
+    }
+
     /// The one-step MPC law (eq 14), per joint.
     #[inline]
     pub fn synthetic_input(&self, state: &JointState, theta_d: &Joint) -> Joint {
@@ -106,6 +113,17 @@ pub fn design(zeta: f64, omega0: f64) -> Result<GainDesign, GainError> {
     })
 }
 
+/// The one-step MPC's horizon h and weight ρ that give these gains (eq 15 inverted), for the constrained
+/// law's prediction step. With 4ρ = 2/k1 − h², eq 15 becomes k1 h² − 2 k2 h + 2 = 0; h is its smaller
+/// root, as in [`design`]. Gains with k2² < 2 k1 (no real root: a ζ below 1/√2) get h = k2/k1.
+pub fn horizon_of(gains: &Gains) -> (f64, f64) {
+    let (k1, k2) = (gains.k1, gains.k2);
+    let disc = (k2 * k2 - 2.0 * k1).max(0.0);
+    let h = (k2 - disc.sqrt()) / k1;
+    let rho = ((2.0 / k1 - h * h) / 4.0).max(0.0);
+    (h, rho)
+}
+
 /// Feedback linearization (eq 8): τ = M(θ) v + C(θ, θ̇) + G(θ), with the controller's nominal model.
 #[inline]
 pub fn feedback_linearize(nominal: &ArmParams, state: &JointState, v: &Joint) -> Joint {
@@ -140,11 +158,63 @@ impl Controller {
         Self::new(ArmParams::seed(), gains)
     }
 
+    /// A moving reference: the tracking law with feedforward, then FL.
+    #[inline]
+    pub fn track(&self, state: &JointState, r: &crate::trajectory::RefPoint) -> Command {
+        let v = self.gains.tracking_input(state, r);
+        let tau = feedback_linearize(&self.nominal, state, &v);
+        Command { v, tau }
+    }
+
     /// (state, reference) → (v, τ). Pure and allocation-free: this is the controller's tick.
     #[inline]
     pub fn command(&self, state: &JointState, theta_d: &Joint) -> Command {
         let v = self.gains.synthetic_input(state, theta_d);
         let tau = feedback_linearize(&self.nominal, state, &v);
         Command { v, tau }
+    }
+}
+
+/// The controller's law, chosen by option: the seed's one-step MPC (default, exact seed behaviour), or
+/// the constrained N-step MPC of [`crate::mpc`].
+pub enum Law {
+    OneStep(Controller),
+    Constrained {
+        controller: Controller,
+        mpc: Box<crate::mpc::ConstrainedMpc>,
+    },
+}
+
+impl Law {
+    pub fn controller(&self) -> &Controller {
+        match self {
+            Self::OneStep(c) | Self::Constrained { controller: c, .. } => c,
+        }
+    }
+
+    /// One tick at simulated time t. A step reference keeps the seed's exact law; a moving one adds the
+    /// feedforward. The second value says how the constrained law found its command.
+    #[inline]
+    pub fn command(
+        &mut self,
+        state: &JointState,
+        reference: &crate::trajectory::Trajectory,
+        t: f64,
+    ) -> (Command, Option<crate::mpc::Solve>) {
+        match self {
+            Self::OneStep(c) => {
+                let cmd = if reference.is_step() {
+                    c.command(state, &reference.at(t).theta)
+                } else {
+                    c.track(state, &reference.at(t))
+                };
+                (cmd, None)
+            }
+            Self::Constrained { controller, mpc } => {
+                let (cmd, solve) =
+                    mpc.command(&controller.nominal, &controller.gains, state, reference, t);
+                (cmd, Some(solve))
+            }
+        }
     }
 }

@@ -7,15 +7,18 @@
 pub mod alloc_count;
 pub mod cdr;
 pub mod cli;
+pub mod compare;
 pub mod config;
 pub mod control;
 pub mod model;
+pub mod mpc;
 pub mod peer;
 pub mod plant_model;
 pub mod protocol;
 pub mod rt;
 pub mod sim;
 pub mod timing;
+pub mod trajectory;
 
 pub use control::{Command, Controller, GainDesign, GainError, Gains};
 pub use model::{ArmParams, Joint, JointState, ParamError};

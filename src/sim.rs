@@ -106,6 +106,58 @@ pub fn run(cfg: &SimConfig) -> Vec<TickRecord> {
     out
 }
 
+/// One tick of [`run_law`]: also the torque the plant applied, the reference, and what the law took.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawTick {
+    pub record: TickRecord,
+    pub theta_d: Joint,
+    /// The torque the plant applied over the step into this tick (after saturation).
+    pub tau_applied: Joint,
+    pub solve: Option<crate::mpc::Solve>,
+    /// Wall time of the law's evaluation, ns (for comparisons; not part of the trajectory).
+    pub compute_ns: u64,
+}
+
+/// The reference loop with any law, reference trajectory and plant physics (torque limits, friction,
+/// payload): the same tick model as [`run`] and as the pipeline in lockstep.
+pub fn run_law(
+    plant: &crate::plant_model::PlantModel,
+    law: &mut crate::control::Law,
+    reference: &crate::trajectory::Trajectory,
+    initial: JointState,
+    period: f64,
+    ticks: u64,
+) -> Vec<LawTick> {
+    let mut out: Vec<LawTick> = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    let mut state = initial;
+    let mut tau_applied = Joint::zeros();
+    for tick in 0..ticks {
+        if let Some(last) = out.last() {
+            tau_applied = plant.saturate(&last.record.tau);
+            state = plant.step(&state, &tau_applied, period);
+        }
+        let t = tick_time(tick, period);
+        let began = std::time::Instant::now();
+        let (cmd, solve) = law.command(&state, reference, t);
+        let compute_ns = began.elapsed().as_nanos() as u64;
+        out.push(LawTick {
+            record: TickRecord {
+                tick,
+                time: t,
+                theta: state.theta,
+                omega: state.omega,
+                v: cmd.v,
+                tau: cmd.tau,
+            },
+            theta_d: reference.at(t).theta,
+            tau_applied,
+            solve,
+            compute_ns,
+        });
+    }
+    out
+}
+
 /// 2 % settling time of an error signal: the time after the last sample whose magnitude exceeds
 /// 2 % of the initial error. `None` if the signal is still outside the band at the end.
 pub fn settling_time(times: &[f64], errors: &[f64], fraction: f64) -> Option<f64> {

@@ -1,13 +1,15 @@
 //! The controller's tick: wait for a state, answer it. Allocation-free inside the loop.
 
 use armrt::cli::Failure;
+use armrt::control::Law;
 use armrt::protocol::{
     self, ControlCommand, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
     CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE,
     TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
-use armrt::{Controller, Joint, JointState};
+use armrt::trajectory::Trajectory;
+use armrt::{Joint, JointState};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -60,8 +62,8 @@ pub enum Wait {
 const SPIN_CHECK_EVERY: u32 = 4096;
 
 pub struct Answerer {
-    controller: Controller,
-    theta_d: Joint,
+    pub law: Law,
+    reference: Trajectory,
     /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
     /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
     setpoints: Vec<(u64, Joint)>,
@@ -74,11 +76,11 @@ pub struct Answerer {
 }
 
 impl Answerer {
-    pub fn new(controller: Controller, theta_d: Joint, mut delays: Vec<(u64, u64)>) -> Self {
+    pub fn new(law: Law, reference: Trajectory, mut delays: Vec<(u64, u64)>) -> Self {
         delays.sort_unstable();
         Self {
-            controller,
-            theta_d,
+            law,
+            reference,
             setpoints: Vec::with_capacity(protocol::MAX_SETPOINTS),
             delays,
             published: 0,
@@ -163,7 +165,7 @@ impl Answerer {
     fn answer(&mut self, ports: &Ports, state: &StateSample) -> Result<(), Failure> {
         let receive_ns = monotonic_ns();
         let x = JointState::new(Joint::from(state.theta), Joint::from(state.omega));
-        if !x.is_finite() {
+        if !x.is_finite() || !state.sim_time.is_finite() {
             self.rejected_states += 1;
             return Ok(());
         }
@@ -171,10 +173,11 @@ impl Answerer {
             if state.seq < from_seq {
                 break;
             }
-            self.theta_d = theta_d;
+            // A setpoint change is a step to the new reference, whatever the trajectory was.
+            self.reference = Trajectory::Step { theta_d };
             self.setpoints.remove(0);
         }
-        let cmd = self.controller.command(&x, &self.theta_d);
+        let (cmd, _) = self.law.command(&x, &self.reference, state.sim_time);
         self.injected_delay(state.seq);
         let torque = TorqueSample {
             seq: state.seq,
@@ -183,7 +186,7 @@ impl Answerer {
             stamp_ns: monotonic_ns(),
             tau: cmd.tau.into(),
             v: cmd.v.into(),
-            theta_d: self.theta_d.into(),
+            theta_d: self.reference.at(state.sim_time).theta.into(),
             count: self.published,
             states_skipped: self.states_skipped,
         };

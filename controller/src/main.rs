@@ -8,10 +8,15 @@ mod answer;
 use answer::{Answerer, Ports, Wait};
 use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cli::{self, ArmArgs, Failure, GainArgs, RunArgs, ScenarioArgs};
+use armrt::control::Law;
+use armrt::mpc::ConstrainedMpc;
 use armrt::peer::{self, StartOutcome};
 use armrt::protocol::{self, Hello, PeerInfo, ROLE_CONTROLLER};
 use armrt::rt::RtArgs;
+use armrt::trajectory::Trajectory;
+use armrt::{Controller, Joint};
 use clap::Parser;
+use std::time::Duration;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -37,6 +42,10 @@ struct Args {
     #[command(flatten)]
     gains: GainArgs,
     #[command(flatten)]
+    law: LawArgs,
+    #[command(flatten)]
+    trajectory: TrajectoryArgs,
+    #[command(flatten)]
     rt: RtArgs,
     /// How to wait for the next state.
     #[arg(long, value_enum, default_value_t = Wait::Block)]
@@ -51,6 +60,120 @@ struct Args {
     /// plant is reported stale (exit status 3), s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     peer_timeout: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LawKind {
+    /// The seed's one-step MPC + FL (exact seed behaviour; no limits).
+    OneStep,
+    /// N-step MPC with the torque limits as constraints (QP by Clarabel), within a time budget.
+    Constrained,
+}
+
+#[derive(Debug, clap::Args)]
+struct LawArgs {
+    /// Control law.
+    #[arg(long = "law", value_enum, default_value_t = LawKind::OneStep)]
+    kind: LawKind,
+    /// Constrained law: number of moves N, each held for the seed's horizon h.
+    #[arg(long, default_value_t = 10)]
+    horizon: usize,
+    /// Torque limits "L1,L2", N·m, that the constrained law respects (set them to the plant's).
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
+    torque_limit: Option<[f64; 2]>,
+    /// Constrained law: time budget of one solve, µs; past it the clamped one-step law is used (counted).
+    #[arg(long, default_value_t = 300.0, allow_negative_numbers = true)]
+    solve_budget_us: f64,
+}
+
+impl LawArgs {
+    fn law(&self, controller: Controller) -> Result<Law, Failure> {
+        match self.kind {
+            LawKind::OneStep => {
+                if self.torque_limit.is_some() {
+                    return Err(Failure::bad_input(
+                        "--torque-limit needs --law constrained (the one-step law has no limits)",
+                    ));
+                }
+                Ok(Law::OneStep(controller))
+            }
+            LawKind::Constrained => {
+                if !(self.solve_budget_us.is_finite() && self.solve_budget_us >= 0.0) {
+                    return Err(Failure::bad_input(format!(
+                        "--solve-budget-us {} must be a number of µs ≥ 0",
+                        self.solve_budget_us
+                    )));
+                }
+                // The horizon step is the seed design's h, with its weight ρ (from --zeta/--omega0).
+                let gains = controller.gains;
+                let (h, rho) = armrt::control::horizon_of(&gains);
+                let mpc = ConstrainedMpc::new(
+                    self.horizon,
+                    h,
+                    rho,
+                    self.torque_limit.map(Joint::from),
+                    Duration::from_secs_f64(self.solve_budget_us * 1e-6),
+                )
+                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))?;
+                Ok(Law::Constrained {
+                    controller,
+                    mpc: Box::new(mpc),
+                })
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum TrajectoryKind {
+    /// Constant reference θd (the seed's; setpoint changes are steps too).
+    Step,
+    /// Minimum-jerk move from the scenario's start to θd.
+    MinJerk,
+    /// θd + amplitude · sin(2π t / period).
+    Sine,
+}
+
+#[derive(Debug, clap::Args)]
+struct TrajectoryArgs {
+    /// Reference trajectory (a function of the state's simulated time, so lockstep stays exact).
+    #[arg(long, value_enum, default_value_t = TrajectoryKind::Step)]
+    trajectory: TrajectoryKind,
+    /// Min-jerk: when the move starts, s.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    move_start: f64,
+    /// Min-jerk: how long the move takes, s.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    move_duration: f64,
+    /// Sine: amplitude "a1,a2", rad.
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true, default_value = "0.5,0.5")]
+    amplitude: [f64; 2],
+    /// Sine: period, s.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    sine_period: f64,
+}
+
+impl TrajectoryArgs {
+    fn trajectory(&self, initial: Joint, theta_d: Joint) -> Result<Trajectory, Failure> {
+        let trajectory = match self.trajectory {
+            TrajectoryKind::Step => Trajectory::Step { theta_d },
+            TrajectoryKind::MinJerk => Trajectory::MinJerk {
+                from: initial,
+                to: theta_d,
+                start: self.move_start,
+                duration: self.move_duration,
+            },
+            TrajectoryKind::Sine => Trajectory::Sine {
+                center: theta_d,
+                amplitude: Joint::from(self.amplitude),
+                period: self.sine_period,
+            },
+        };
+        trajectory
+            .validate()
+            .map_err(|e| Failure::bad_input(format!("--trajectory: {e}")))?;
+        Ok(trajectory)
+    }
 }
 
 fn parse_delay(s: &str) -> Result<(u64, u64), String> {
@@ -83,7 +206,10 @@ impl armrt::config::WithConfig for Args {
 
 fn run(args: Args) -> Result<(), Failure> {
     let controller = args.gains.controller(args.nominal.params()?)?;
-    let (_, theta_d) = args.scenario.resolve()?;
+    let (initial, theta_d) = args.scenario.resolve()?;
+    let reference = args.trajectory.trajectory(initial.theta, theta_d)?;
+    let law = args.law.law(controller)?;
+    let description = describe(&law, &reference);
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
     let stop = peer::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.
@@ -99,10 +225,10 @@ fn run(args: Args) -> Result<(), Failure> {
         period_ns: 0,
         deadline_ns: 0,
     };
-    let mut answerer = Answerer::new(controller, theta_d, args.inject_delays.clone());
+    let mut answerer = Answerer::new(law, reference, args.inject_delays.clone());
     let greeting = peer::Greeting {
         info_pub: &ports.info,
-        info: PeerInfo::new(ROLE_CONTROLLER, &describe(&controller)),
+        info: PeerInfo::new(ROLE_CONTROLLER, &description),
         hello_pub: &ports.hello,
         hello,
     };
@@ -129,6 +255,19 @@ fn run(args: Args) -> Result<(), Failure> {
             answerer.published
         );
     }
+    if let Law::Constrained { mpc, .. } = &answerer.law {
+        let s = mpc.stats;
+        eprintln!(
+            "armrt-controller: constrained MPC (N = {}): {} ticks without active limits, {} solved by Clarabel \
+             (at most {} iterations), {} fallbacks to the clamped one-step law (budget {} µs)",
+            mpc.horizon(),
+            s.unconstrained,
+            s.solver,
+            s.max_iterations,
+            s.fallbacks,
+            args.law.solve_budget_us
+        );
+    }
     if answerer.rejected_states > 0 {
         eprintln!(
             "armrt-controller: refused {} non-finite states (no torque was computed from them)",
@@ -145,11 +284,27 @@ fn run(args: Args) -> Result<(), Failure> {
     Ok(())
 }
 
-/// One line for the report: which law, which gains, which nominal model.
-fn describe(controller: &armrt::Controller) -> String {
+/// One line for the report: which law, which gains, which nominal model, which reference.
+fn describe(law: &Law, reference: &Trajectory) -> String {
+    let controller = law.controller();
     let (g, a) = (&controller.gains, &controller.nominal);
+    let name = match law {
+        Law::OneStep(_) => "FL + one-step MPC".to_owned(),
+        Law::Constrained { mpc, .. } => format!(
+            "FL + constrained MPC N = {} (δ {:.4} s{})",
+            mpc.horizon(),
+            mpc.delta(),
+            mpc.limit()
+                .map_or(String::new(), |l| format!(", |τ| ≤ {},{} N·m", l[0], l[1]))
+        ),
+    };
+    let reference = match reference {
+        Trajectory::Step { .. } => "step".to_owned(),
+        Trajectory::MinJerk { duration, .. } => format!("min-jerk {duration} s"),
+        Trajectory::Sine { period, .. } => format!("sine {period} s"),
+    };
     format!(
-        "armrt-controller {}: FL + one-step MPC, k1 {:.6} k2 {:.6} k3 {:.6}; nominal m1 {} kg, m2 {} kg, l1 {} m, l2 {} m, g {}",
+        "armrt-controller {}: {name}, k1 {:.6} k2 {:.6} k3 {:.6}, {reference} reference; nominal m1 {} kg, m2 {} kg, l1 {} m, l2 {} m, g {}",
         env!("CARGO_PKG_VERSION"),
         g.k1,
         g.k2,

@@ -1,0 +1,73 @@
+//! Figures of one law on one scenario, from the ticks of [`crate::sim::run_law`]: what the comparison
+//! command prints side by side and what the tests compare.
+
+use crate::model::Joint;
+use crate::sim::{settling_time, LawTick};
+use crate::timing::{LatencyHistogram, Percentiles};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LawFigures {
+    pub rms_error: Joint,
+    pub max_abs_error: Joint,
+    /// Largest |τ| the law commanded, and the plant applied (after saturation).
+    pub peak_tau_commanded: Joint,
+    pub peak_tau_applied: Joint,
+    /// Ticks whose commanded torque the actuators clipped (either joint).
+    pub saturated_ticks: u64,
+    /// 2 % settling time per joint (None: not settled by the end).
+    pub settling_s: [Option<f64>; 2],
+    pub compute: Percentiles,
+    pub solver_calls: u64,
+    pub fallbacks: u64,
+}
+
+pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
+    let mut sum_sq = Joint::zeros();
+    let mut max_abs = Joint::zeros();
+    let mut peak_cmd = Joint::zeros();
+    let mut peak_applied = Joint::zeros();
+    let mut saturated = 0;
+    let mut compute = LatencyHistogram::new();
+    let (mut solver_calls, mut fallbacks) = (0, 0);
+    let mut errors: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let times: Vec<f64> = ticks.iter().map(|t| t.record.time).collect();
+    for t in ticks {
+        let e = t.theta_d - t.record.theta;
+        for j in 0..2 {
+            sum_sq[j] += e[j] * e[j];
+            max_abs[j] = max_abs[j].max(e[j].abs());
+            peak_cmd[j] = peak_cmd[j].max(t.record.tau[j].abs());
+            peak_applied[j] = peak_applied[j].max(t.tau_applied[j].abs());
+            errors[j].push(e[j]);
+        }
+        if let Some(l) = limit {
+            if t.record.tau[0].abs() > l[0] || t.record.tau[1].abs() > l[1] {
+                saturated += 1;
+            }
+        }
+        compute.record(t.compute_ns);
+        match t.solve {
+            Some(crate::mpc::Solve::Solver { .. }) => solver_calls += 1,
+            Some(crate::mpc::Solve::Fallback) => {
+                solver_calls += 1;
+                fallbacks += 1;
+            }
+            _ => {}
+        }
+    }
+    let n = ticks.len().max(1) as f64;
+    LawFigures {
+        rms_error: sum_sq.map(|s| (s / n).sqrt()),
+        max_abs_error: max_abs,
+        peak_tau_commanded: peak_cmd,
+        peak_tau_applied: peak_applied,
+        saturated_ticks: saturated,
+        settling_s: [
+            settling_time(&times, &errors[0], 0.02),
+            settling_time(&times, &errors[1], 0.02),
+        ],
+        compute: compute.percentiles(),
+        solver_calls,
+        fallbacks,
+    }
+}

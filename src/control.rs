@@ -186,6 +186,22 @@ pub enum Law {
 }
 
 impl Law {
+    /// The constrained law with the prediction step and weight of `controller`'s gains ([`horizon_of`]),
+    /// so the N = 1 law is the one-step law.
+    pub fn constrained(
+        controller: Controller,
+        horizon: usize,
+        limit: Option<Joint>,
+        budget: std::time::Duration,
+    ) -> Result<Self, crate::mpc::MpcError> {
+        let (h, rho) = horizon_of(&controller.gains);
+        let mpc = crate::mpc::ConstrainedMpc::new(horizon, h, rho, limit, budget)?;
+        Ok(Self::Constrained {
+            controller,
+            mpc: Box::new(mpc),
+        })
+    }
+
     pub fn controller(&self) -> &Controller {
         match self {
             Self::OneStep(c) | Self::Constrained { controller: c, .. } => c,

@@ -9,7 +9,9 @@
 //! J = Σ_joints Σ_{i=1..N} (θd(t+iδ) − θ_i)² + ρ (θ̇d(t+iδ) − θ̇_i)²
 //! ```
 //!
-//! For N = 1 this is exactly the seed's cost, so without active limits the law is the seed's. The limits
+//! It is solved in error coordinates, v_i = θ̈d(t + iδ) + u_i (the reference's acceleration as
+//! feedforward, u the correction), so for N = 1 it is exactly the seed's cost and, without active limits,
+//! the one-step law (with its feedforward for a moving reference). The limits
 //! |τ| ≤ L become linear constraints on each move through τ = M(θ) v + C + G, with M, C, G frozen at the
 //! current state (exact for the move that is applied, an approximation for the later ones): 4N linear
 //! inequalities on the 2N moves, solved as a QP by Clarabel.
@@ -92,6 +94,8 @@ pub struct ConstrainedMpc {
     pub stats: MpcStats,
 }
 
+// The loops index several arrays by the same move number; iterators would hide that.
+#[allow(clippy::needless_range_loop)]
 impl ConstrainedMpc {
     /// N moves of δ seconds each; ρ weighs the velocity error (the seed's design gives δ = h and ρ).
     pub fn new(
@@ -183,15 +187,19 @@ impl ConstrainedMpc {
         t: f64,
     ) -> (Command, Solve) {
         let n = self.n;
-        // g_j = Aᵀ e_θ + ρ Bᵀ e_ω, with the errors of the free response against the reference.
+        // In error coordinates e = θd − θ with v_i = θ̈d(t + iδ) + u_i, the error of the free response
+        // (u = 0) is e + sė: g_j = Aᵀ e_θ + ρ Bᵀ e_ω. For a step reference θ̈d = 0 and u = v.
+        let now = reference.at(t);
+        let (e, de) = (now.theta - state.theta, now.omega - state.omega);
         let mut e_theta = [[0.0; MAX_HORIZON]; 2];
         let mut e_omega = [[0.0; MAX_HORIZON]; 2];
+        let mut feedforward = [Joint::zeros(); MAX_HORIZON];
         for row in 0..n {
             let i = (row + 1) as f64;
-            let r = reference.at(t + i * self.delta);
+            feedforward[row] = reference.at(t + row as f64 * self.delta).accel;
             for j in 0..2 {
-                e_theta[j][row] = r.theta[j] - state.theta[j] - i * self.delta * state.omega[j];
-                e_omega[j][row] = r.omega[j] - state.omega[j];
+                e_theta[j][row] = e[j] + i * self.delta * de[j];
+                e_omega[j][row] = de[j];
             }
         }
         for j in 0..2 {
@@ -206,13 +214,15 @@ impl ConstrainedMpc {
         }
         let inertia = nominal.inertia(&state.theta);
         let bias = nominal.coriolis(&state.theta, &state.omega) + nominal.gravity(&state.theta);
-        // Unconstrained optimum v_j = H⁻¹ g_j; its torques τ_i = M v_i + n.
+        // Unconstrained optimum u_j = H⁻¹ g_j; its torques τ_i = M (θ̈d_i + u_i) + n.
         let mut feasible = true;
         let mut first = Joint::zeros();
         for i in 0..n {
-            let mut v = Joint::zeros();
+            let mut v = feedforward[i];
             for j in 0..2 {
-                v[j] = (0..n).map(|m| self.h_inv[(i, m)] * self.g[j][m]).sum();
+                v[j] += (0..n)
+                    .map(|m| self.h_inv[(i, m)] * self.g[j][m])
+                    .sum::<f64>();
             }
             let tau = inertia * v + bias;
             feasible &= self.within_limits(&tau);
@@ -227,7 +237,7 @@ impl ConstrainedMpc {
             let tau = Joint::new(self.plan[0], self.plan[1]);
             return (Command { v: first, tau }, Solve::Unconstrained);
         }
-        match self.solve(&inertia, &bias) {
+        match self.solve(&inertia, &bias, &feedforward) {
             Some(iterations) => {
                 self.stats.solver += 1;
                 self.stats.max_iterations = self.stats.max_iterations.max(iterations);
@@ -256,10 +266,15 @@ impl ConstrainedMpc {
         }
     }
 
-    /// The QP in the moves z = (v_0, v_1, …) (joint-interleaved): min ½ zᵀ(2H ⊗ I₂)z − 2gᵀz subject to
-    /// ±(M v_i + n) ≤ L. Writes the torque plan; returns Clarabel's iterations, or None if it did not
-    /// solve within the budget.
-    fn solve(&mut self, inertia: &Matrix2<f64>, bias: &Joint) -> Option<usize> {
+    /// The QP in the moves z = (u_0, u_1, …) (joint-interleaved): min ½ zᵀ(2H ⊗ I₂)z − 2gᵀz subject to
+    /// ±(M (θ̈d_i + u_i) + n) ≤ L. Writes the torque plan; returns Clarabel's iterations, or None if it
+    /// did not solve within the budget.
+    fn solve(
+        &mut self,
+        inertia: &Matrix2<f64>,
+        bias: &Joint,
+        feedforward: &[Joint; MAX_HORIZON],
+    ) -> Option<usize> {
         let n = self.n;
         let limit = self.limit?;
         for i in 0..n {
@@ -274,9 +289,10 @@ impl ConstrainedMpc {
                 self.a_values[col + 2] = -inertia[(0, c)];
                 self.a_values[col + 3] = -inertia[(1, c)];
             }
+            let offset = inertia * feedforward[i] + bias;
             for r in 0..2 {
-                self.b_values[4 * i + r] = limit[r] - bias[r];
-                self.b_values[4 * i + 2 + r] = limit[r] + bias[r];
+                self.b_values[4 * i + r] = limit[r] - offset[r];
+                self.b_values[4 * i + 2 + r] = limit[r] + offset[r];
             }
         }
         let solver = self.solver.as_mut()?;
@@ -288,8 +304,8 @@ impl ConstrainedMpc {
             return None;
         }
         for i in 0..n {
-            let v = Joint::new(solver.solution.x[2 * i], solver.solution.x[2 * i + 1]);
-            let tau = inertia * v + bias;
+            let u = Joint::new(solver.solution.x[2 * i], solver.solution.x[2 * i + 1]);
+            let tau = inertia * (feedforward[i] + u) + bias;
             // Interior-point solutions sit on the boundary only to within the tolerance.
             let tau = Joint::new(
                 tau[0].clamp(-limit[0], limit[0]),

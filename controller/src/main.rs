@@ -9,7 +9,6 @@ use answer::{Answerer, Ports, Wait};
 use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cli::{self, ArmArgs, Failure, GainArgs, RunArgs, ScenarioArgs};
 use armrt::control::Law;
-use armrt::mpc::ConstrainedMpc;
 use armrt::peer::{self, StartOutcome};
 use armrt::protocol::{self, Hello, PeerInfo, ROLE_CONTROLLER};
 use armrt::rt::RtArgs;
@@ -104,21 +103,13 @@ impl LawArgs {
                         self.solve_budget_us
                     )));
                 }
-                // The horizon step is the seed design's h, with its weight ρ (from --zeta/--omega0).
-                let gains = controller.gains;
-                let (h, rho) = armrt::control::horizon_of(&gains);
-                let mpc = ConstrainedMpc::new(
+                Law::constrained(
+                    controller,
                     self.horizon,
-                    h,
-                    rho,
                     self.torque_limit.map(Joint::from),
                     Duration::from_secs_f64(self.solve_budget_us * 1e-6),
                 )
-                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))?;
-                Ok(Law::Constrained {
-                    controller,
-                    mpc: Box::new(mpc),
-                })
+                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))
             }
         }
     }

@@ -26,6 +26,8 @@ usage: scripts/run.sh [options]
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant
+  --plant-args "ARGS"    more options for the plant, e.g. "--torque-limit 50,50 --payload 0.2"
+  --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
   --rt                   recommended real-time configuration (root): plant and controller on the last CPU
                          under SCHED_FIFO 80 (plant) and 81 (controller) with mlock and cpu_dma_latency 0, supervisor on CPU 0
   --no-build             do not run cargo build first
@@ -38,6 +40,7 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 # Empty means "not given": the binaries' defaults (or the config file) apply.
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
 out=runs run="" plant_cmd="" build=1 rt=0 max_misses="" plot=1
+extra_plant=() extra_controller=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -53,6 +56,8 @@ while [ $# -gt 0 ]; do
     --max-misses) max_misses=$2; shift 2 ;;
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
+    --plant-args) read -r -a extra_plant <<<"$2"; shift 2 ;;
+    --controller-args) read -r -a extra_controller <<<"$2"; shift 2 ;;
     --no-build) build=0; shift ;;
     --no-plot) plot=0; shift ;;
     --rt) rt=1; shift ;;
@@ -116,7 +121,7 @@ interrupted=0
 trap 'interrupted=1' INT TERM
 
 launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
-launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}"
+launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"
 if [ -n "$plant_cmd" ]; then
   # Another plant gets every choice spelled out, defaults included, so it needs no armrt defaults of its own.
   custom=(--run "$run" --scenario "${scenario:-i}" --rate "${rate:-1000}" --mode "${mode:-realtime}"
@@ -124,9 +129,9 @@ if [ -n "$plant_cmd" ]; then
   [ -n "$theta0" ] && custom+=(--theta0 "$theta0")
   [ -n "$theta_d" ] && custom+=(--theta-d "$theta_d")
   [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")
-  launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${custom[@]}"
+  launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${custom[@]}" "${extra_plant[@]}"
 else
-  launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}"
+  launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}" "${extra_plant[@]}"
 fi
 
 status=0 failed=""

@@ -24,12 +24,15 @@
 
 use crate::control::{feedback_linearize, Command, Gains};
 use crate::model::{solve_spd, ArmParams, Joint, JointState};
+use crate::timing::monotonic_ns;
 use crate::trajectory::Trajectory;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    DefaultInfo, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use nalgebra::{DMatrix, Matrix2};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Longest horizon: bounds the stack scratch of the cost and gradient (no heap on the tick path).
@@ -91,6 +94,10 @@ pub struct ConstrainedMpc {
     b_values: Vec<f64>,
     /// The QP solver, built once; None without limits (the unconstrained optimum is always feasible).
     solver: Option<Box<DefaultSolver<f64>>>,
+    /// Per-solve budget, and the CLOCK_MONOTONIC time at which the current solve must stop (read by
+    /// the solver's termination callback).
+    budget_ns: u64,
+    deadline_ns: Arc<AtomicU64>,
     pub stats: MpcStats,
 }
 
@@ -138,8 +145,9 @@ impl ConstrainedMpc {
             .cholesky()
             .expect("AᵀA + ρBᵀB is positive definite")
             .inverse();
+        let deadline_ns = Arc::new(AtomicU64::new(0));
         let solver = match limit {
-            Some(l) => Some(Box::new(build_solver(n, &h, l, budget)?)),
+            Some(l) => Some(Box::new(build_solver(n, &h, l, &deadline_ns)?)),
             None => None,
         };
         Ok(Self {
@@ -156,6 +164,8 @@ impl ConstrainedMpc {
             a_values: vec![0.0; 8 * n],
             b_values: vec![0.0; 4 * n],
             solver,
+            budget_ns: budget.as_nanos().min(u64::MAX as u128) as u64,
+            deadline_ns,
             stats: MpcStats::default(),
         })
     }
@@ -295,6 +305,10 @@ impl ConstrainedMpc {
                 self.b_values[4 * i + 2 + r] = limit[r] + offset[r];
             }
         }
+        self.deadline_ns.store(
+            monotonic_ns().saturating_add(self.budget_ns),
+            Ordering::Relaxed,
+        );
         let solver = self.solver.as_mut()?;
         solver.update_q(&self.q).ok()?;
         solver.update_A(&self.a_values).ok()?;
@@ -324,7 +338,7 @@ fn build_solver(
     n: usize,
     h: &DMatrix<f64>,
     limit: Joint,
-    budget: Duration,
+    deadline_ns: &Arc<AtomicU64>,
 ) -> Result<DefaultSolver<f64>, MpcError> {
     let size = 2 * n;
     let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
@@ -354,10 +368,10 @@ fn build_solver(
         .presolve_enable(false)
         .input_sparse_dropzeros(false)
         .max_iter(MAX_ITERATIONS)
-        .time_limit(budget.as_secs_f64())
+        .iterative_refinement_enable(false)
         .build()
         .map_err(|e| MpcError::Solver(format!("{e:?}")))?;
-    DefaultSolver::new(
+    let mut solver = DefaultSolver::new(
         &p,
         &vec![0.0; size],
         &a,
@@ -365,5 +379,12 @@ fn build_solver(
         &[SupportedConeT::NonnegativeConeT(4 * n)],
         settings,
     )
-    .map_err(|e| MpcError::Solver(format!("{e:?}")))
+    .map_err(|e| MpcError::Solver(format!("{e:?}")))?;
+    // The budget is checked here, not with Clarabel's time_limit: that one counts the setup time and
+    // every data update since the solver was built, so it shrinks tick after tick.
+    let deadline = Arc::clone(deadline_ns);
+    solver.set_termination_callback(move |_info: &DefaultInfo<f64>| {
+        monotonic_ns() > deadline.load(Ordering::Relaxed)
+    });
+    Ok(solver)
 }

@@ -86,6 +86,14 @@ fn example_value(option: &str) -> &'static str {
         "torque-limit" => "[50.0, 20.0]",
         "noise" => "[0.001, 0.01]",
         "noise-seed" => "7",
+        "law" => "\"constrained\"",
+        "horizon" => "5",
+        "solve-budget-us" => "250",
+        "trajectory" => "\"sine\"",
+        "move-start" => "0.5",
+        "move-duration" => "1.5",
+        "amplitude" => "[0.25, 0.1]",
+        "sine-period" => "3.0",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }
@@ -207,8 +215,13 @@ fn an_unknown_key_or_a_key_outside_a_section_is_refused() {
 
 #[test]
 fn the_shipped_configs_are_valid_for_all_three_processes() {
-    for file in ["seed_i.toml", "seed_ii.toml", "fast_10khz.toml"] {
-        let path = common::repo_root().join("configs").join(file);
+    let mut files: Vec<_> = std::fs::read_dir(common::repo_root().join("configs"))
+        .expect("configs/")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= 5, "{files:?}");
+    for path in &files {
         let path = path.to_str().expect("utf-8");
         for binary in ["armrt-plant", "armrt-controller", "armrt-supervisor"] {
             dump(binary, &["--run", "cfgcheck", "--config", path]);

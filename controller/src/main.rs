@@ -81,7 +81,7 @@ struct LawArgs {
     #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
     torque_limit: Option<[f64; 2]>,
     /// Constrained law: time budget of one solve, µs; past it the clamped one-step law is used (counted).
-    #[arg(long, default_value_t = 300.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 500.0, allow_negative_numbers = true)]
     solve_budget_us: f64,
 }
 

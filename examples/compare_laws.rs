@@ -113,9 +113,9 @@ fn main() {
     let header = [
         "law",
         "rms e1,e2 (rad)",
-        "max |e1|,|e2|",
-        "peak |τ| cmd",
-        "peak |τ| applied",
+        "max abs e1,e2",
+        "peak τ cmd",
+        "peak τ applied",
         "sat. ticks",
         "settle 2 % (s)",
         "compute p50/p99/max (µs)",

@@ -33,6 +33,25 @@ fn step(scenario: &Scenario) -> Trajectory {
     }
 }
 
+/// Largest |θd − θ| over both joints and all ticks.
+fn max_error(ticks: &[LawTick]) -> f64 {
+    ticks
+        .iter()
+        .map(|t| (t.theta_d - t.record.theta).abs().max())
+        .fold(0.0, f64::max)
+}
+
+/// Scenario (i)'s move as a 2 s minimum-jerk motion.
+fn min_jerk_i() -> Trajectory {
+    let s = Scenario::preset("i").expect("preset");
+    Trajectory::MinJerk {
+        from: s.initial.theta,
+        to: s.theta_d,
+        start: 0.0,
+        duration: 2.0,
+    }
+}
+
 fn simulate(
     law: &mut Law,
     plant: &PlantModel,
@@ -140,12 +159,7 @@ fn with_limits_scenario_ii_exceeds_the_one_step_law_saturates_and_tracks_worse_t
 #[test]
 fn a_min_jerk_move_is_tracked_closely_thanks_to_the_feedforward() {
     let s = Scenario::preset("i").expect("preset");
-    let reference = Trajectory::MinJerk {
-        from: s.initial.theta,
-        to: s.theta_d,
-        start: 0.0,
-        duration: 2.0,
-    };
+    let reference = min_jerk_i();
     let plant = limited_plant(None);
     let ticks = simulate(
         &mut Law::OneStep(Controller::seed()),
@@ -154,10 +168,7 @@ fn a_min_jerk_move_is_tracked_closely_thanks_to_the_feedforward() {
         "i",
         3.0,
     );
-    let worst = ticks
-        .iter()
-        .map(|t| (t.theta_d - t.record.theta).abs().max())
-        .fold(0.0, f64::max);
+    let worst = max_error(&ticks);
     eprintln!("min-jerk, one-step law with feedforward: max |e| = {worst:e} rad");
     assert!(worst < 1e-3, "max |e| = {worst}");
     // Without the feedforward (the constant-reference law fed θd(t)) the error is far larger.
@@ -189,10 +200,7 @@ fn a_sine_reference_is_tracked_with_bounded_error_once_the_start_transient_has_g
         constrained(10, None, Duration::from_secs(1)),
     ] {
         let ticks = simulate(&mut law, &limited_plant(None), &reference, "i", 6.0);
-        let late = ticks[3000..]
-            .iter()
-            .map(|t| (t.theta_d - t.record.theta).abs().max())
-            .fold(0.0, f64::max);
+        let late = max_error(&ticks[3000..]);
         eprintln!(
             "sine, {}: max |e| after 3 s = {late:e} rad",
             law.controller().gains.k1
@@ -316,13 +324,7 @@ fn a_moving_reference_through_the_pipeline_equals_the_in_process_loop_bit_for_bi
         .extend(["--trajectory", "min-jerk", "--move-duration", "2"].map(String::from));
     spec.run_all().assert_success();
     let log = read_log(&spec.mcap());
-    let s = Scenario::preset("i").expect("preset");
-    let reference = Trajectory::MinJerk {
-        from: s.initial.theta,
-        to: s.theta_d,
-        start: 0.0,
-        duration: 2.0,
-    };
+    let reference = min_jerk_i();
     let expected = simulate(
         &mut Law::OneStep(Controller::seed()),
         &limited_plant(None),

@@ -1,0 +1,105 @@
+//! The plant's robustness variants as options: what the real arm has that the controller's nominal model
+//! does not, and the one-line description the report shows.
+
+use crate::Mode;
+use armrt::cli::{self, Failure};
+use armrt::plant_model::{PlantModel, SensorNoise};
+use armrt::{ArmParams, Joint};
+
+/// Robustness variants: what the real arm has that the controller's nominal model does not.
+#[derive(Debug, clap::Args)]
+pub struct VariantArgs {
+    /// Extra point mass at the tip of link 2, kg (the plant's M2 = --m2 + payload).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    payload: f64,
+    /// Viscous joint friction "b1,b2", N·m·s/rad (τ_f = −b θ̇).
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
+    friction: Option<[f64; 2]>,
+    /// Actuator torque limits "L1,L2", N·m: the applied torque is clamped to ±L.
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
+    torque_limit: Option<[f64; 2]>,
+    /// Gaussian sensor noise on the published state "σθ,σω" (rad, rad/s); the simulated arm stays exact.
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
+    noise: Option<[f64; 2]>,
+    /// Seed of the sensor noise (same seed, same noise).
+    #[arg(long, default_value_t = 0)]
+    noise_seed: u64,
+}
+
+impl VariantArgs {
+    pub fn model(&self, arm: ArmParams) -> Result<PlantModel, Failure> {
+        if !self.payload.is_finite() || self.payload < 0.0 {
+            return Err(Failure::bad_input(format!(
+                "--payload {} kg must be a finite number ≥ 0",
+                self.payload
+            )));
+        }
+        let arm = ArmParams::new(
+            arm.m1(),
+            arm.m2() + self.payload,
+            arm.l1(),
+            arm.l2(),
+            arm.g(),
+        )
+        .map_err(|e| Failure::bad_input(format!("invalid arm parameter: {e}")))?;
+        let friction = self.friction.unwrap_or([0.0; 2]);
+        if friction.iter().any(|&b| b < 0.0) {
+            return Err(Failure::bad_input(format!(
+                "--friction {},{} must be ≥ 0 N·m·s/rad (negative friction adds energy)",
+                friction[0], friction[1]
+            )));
+        }
+        if let Some(limit) = self.torque_limit {
+            if limit.iter().any(|&l| l <= 0.0) {
+                return Err(Failure::bad_input(format!(
+                    "--torque-limit {},{} must be greater than 0 N·m",
+                    limit[0], limit[1]
+                )));
+            }
+        }
+        Ok(PlantModel {
+            arm,
+            friction: Joint::from(friction),
+            torque_limit: self.torque_limit.map(Joint::from),
+        })
+    }
+
+    pub fn noise(&self) -> Result<Option<SensorNoise>, Failure> {
+        self.noise
+            .map(|[theta, omega]| SensorNoise::new(theta, omega, self.noise_seed))
+            .transpose()
+            .map_err(|e| Failure::bad_input(format!("--noise: {e}")))
+    }
+
+    /// One line for the report: which plant ran, with which physics.
+    pub fn describe(&self, model: &PlantModel, rate: f64, mode: Mode) -> String {
+        let a = &model.arm;
+        let mut out = format!(
+            "armrt-plant {} (RK4, {rate} Hz, {}): m1 {} kg, m2 {} kg",
+            env!("CARGO_PKG_VERSION"),
+            match mode {
+                Mode::Realtime => "realtime",
+                Mode::Lockstep => "lockstep",
+            },
+            a.m1(),
+            a.m2()
+        );
+        if self.payload > 0.0 {
+            out += &format!(" (payload {} kg)", self.payload);
+        }
+        out += &format!(", l1 {} m, l2 {} m, g {}", a.l1(), a.l2(), a.g());
+        if let Some([b1, b2]) = self.friction {
+            out += &format!("; friction {b1},{b2} N·m·s/rad");
+        }
+        if let Some([l1, l2]) = self.torque_limit {
+            out += &format!("; torque limit ±{l1},±{l2} N·m");
+        }
+        if let Some([st, so]) = self.noise {
+            out += &format!(
+                "; noise σθ {st} rad, σω {so} rad/s, seed {}",
+                self.noise_seed
+            );
+        }
+        out
+    }
+}

@@ -35,7 +35,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Longest horizon: bounds the stack scratch of the cost and gradient (no heap on the tick path).
+/// Longest horizon: bounds the stack scratch of the per-tick errors and feedforward (no heap on the
+/// tick path).
 pub const MAX_HORIZON: usize = 50;
 
 /// Interior-point iterations before Clarabel gives up (the time budget usually comes first).

@@ -169,6 +169,22 @@ pub struct Hello {
     pub deadline_ns: u64,
 }
 
+/// Controller to supervisor after each torque, with the constrained law only: how its commands were found
+/// so far, so the report can count fallbacks (optional; armrt-controller's one-step law sends none).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.ControllerStats.v1")]
+#[repr(C)]
+pub struct ControllerStats {
+    /// Ticks whose unconstrained optimum was inside the limits.
+    pub unconstrained: u64,
+    /// Ticks solved by the QP solver with active limits.
+    pub solved: u64,
+    /// Ticks whose solve ran out of budget (clamped one-step law instead).
+    pub fallbacks: u64,
+    pub horizon: u32,
+    pub max_iterations: u32,
+}
+
 /// Bytes of text in a [`PeerInfo`].
 pub const PEER_INFO_TEXT: usize = 248;
 
@@ -244,6 +260,7 @@ pub const TOPIC_TICK: &str = "tick";
 pub const TOPIC_CONTROL: &str = "control";
 pub const TOPIC_HELLO: &str = "hello";
 pub const TOPIC_INFO: &str = "info";
+pub const TOPIC_CONTROLLER_STATS: &str = "controller-stats";
 pub const EVENT_STATE: &str = "state-ready";
 pub const EVENT_TORQUE: &str = "torque-ready";
 

@@ -310,6 +310,12 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("{line}"));
     assert!(fallbacks > 100, "{line}");
+    let report = spec.report();
+    assert_eq!(
+        report["constrained_mpc"]["fallbacks"], fallbacks,
+        "the supervisor's report counts the same fallbacks"
+    );
+    assert_eq!(report["constrained_mpc"]["solved"], 0);
     let log = read_log(&spec.mcap());
     assert!(log
         .torques

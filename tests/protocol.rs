@@ -3,8 +3,8 @@
 mod common;
 
 use armrt::protocol::{
-    service_name, validate_run_name, ControlCommand, Hello, PeerInfo, StateSample, TickReport,
-    TorqueSample,
+    service_name, validate_run_name, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample,
+    TickReport, TorqueSample,
 };
 use iceoryx2::prelude::ZeroCopySend;
 use std::mem::{align_of, offset_of, size_of};
@@ -118,6 +118,25 @@ fn peer_info_layout_matches_the_contract() {
             offset_of!(PeerInfo, text)
         ],
         [0, 4, 8]
+    );
+}
+
+#[test]
+fn controller_stats_layout_matches_the_contract() {
+    assert_eq!(type_name::<ControllerStats>(), "armrt.ControllerStats.v1");
+    assert_eq!(
+        (size_of::<ControllerStats>(), align_of::<ControllerStats>()),
+        (32, 8)
+    );
+    assert_eq!(
+        [
+            offset_of!(ControllerStats, unconstrained),
+            offset_of!(ControllerStats, solved),
+            offset_of!(ControllerStats, fallbacks),
+            offset_of!(ControllerStats, horizon),
+            offset_of!(ControllerStats, max_iterations),
+        ],
+        [0, 8, 16, 24, 28]
     );
 }
 

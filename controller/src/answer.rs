@@ -3,9 +3,9 @@
 use armrt::cli::Failure;
 use armrt::control::Law;
 use armrt::protocol::{
-    self, ControlCommand, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
-    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE,
-    TOPIC_TORQUE,
+    self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample,
+    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL,
+    TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
 use armrt::trajectory::Trajectory;
@@ -27,13 +27,20 @@ pub struct Ports {
     pub control: Subscriber<ipc::Service, ControlCommand, ()>,
     pub hello: Publisher<ipc::Service, Hello, ()>,
     pub info: Publisher<ipc::Service, PeerInfo, ()>,
+    pub stats: Publisher<ipc::Service, ControllerStats, ()>,
     pub state_ready: Listener<ipc::Service>,
     pub torque_ready: Notifier<ipc::Service>,
 }
 
 impl Ports {
     pub fn connect_now(&self) -> Result<(), protocol::Error> {
-        protocol::connect_now(&[&self.state, &self.torque, &self.control, &self.torque_ready])
+        protocol::connect_now(&[
+            &self.state,
+            &self.torque,
+            &self.control,
+            &self.stats,
+            &self.torque_ready,
+        ])
     }
 
     pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
@@ -43,6 +50,7 @@ impl Ports {
             control: protocol::subscriber(node, run, TOPIC_CONTROL, 16)?,
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
             info: protocol::publisher(node, run, TOPIC_INFO)?,
+            stats: protocol::publisher(node, run, TOPIC_CONTROLLER_STATS)?,
             state_ready: protocol::listener(node, run, EVENT_STATE)?,
             torque_ready: protocol::notifier(node, run, EVENT_TORQUE)?,
         })
@@ -69,7 +77,9 @@ pub struct Answerer {
     setpoints: Vec<(u64, Joint)>,
     /// Fault injection: (state seq, extra delay ns) sorted by seq; the answer to that state is held back.
     delays: Vec<(u64, u64)>,
+    /// Torques published (also each torque's `count`, so a gap is a lost sample).
     pub published: u64,
+    pub stats_published: u64,
     pub states_skipped: u64,
     pub rejected_states: u64,
     pub refused_setpoints: u64,
@@ -84,6 +94,7 @@ impl Answerer {
             setpoints: Vec::with_capacity(protocol::MAX_SETPOINTS),
             delays,
             published: 0,
+            stats_published: 0,
             states_skipped: 0,
             rejected_states: 0,
             refused_setpoints: 0,
@@ -197,6 +208,20 @@ impl Answerer {
             .torque_ready
             .notify()
             .map_err(|e| Failure::transport(format!("notifying torque {}: {e:?}", state.seq)))?;
+        if let Law::Constrained { mpc, .. } = &self.law {
+            let s = mpc.stats;
+            let stats = ControllerStats {
+                unconstrained: s.unconstrained,
+                solved: s.solver,
+                fallbacks: s.fallbacks,
+                horizon: mpc.horizon() as u32,
+                max_iterations: s.max_iterations as u32,
+            };
+            protocol::send(&ports.stats, stats).map_err(|e| {
+                Failure::transport(format!("publishing controller stats {}: {e:?}", state.seq))
+            })?;
+            self.stats_published += 1;
+        }
         Ok(())
     }
 

@@ -136,7 +136,7 @@ fn run(args: Args) -> Result<(), Failure> {
             "armrt-controller: {} heap allocations in the answer loop ({} pool blocks, {} samples published)",
             allocations.heap,
             allocations.pool,
-            answerer.published
+            answerer.published + answerer.stats_published
         );
     }
     if let Law::Constrained { mpc, .. } = &answerer.law {

@@ -1,7 +1,7 @@
 //! The run's figures: every sample the logger saw goes through here once.
 
 use armrt::cdr::TickTiming;
-use armrt::protocol::{StateSample, TorqueOutcome, TorqueSample};
+use armrt::protocol::{ControllerStats, StateSample, TorqueOutcome, TorqueSample};
 use armrt::timing::{LatencyHistogram, Percentiles};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -57,6 +57,17 @@ pub struct RunStats {
     /// e = θd − θ of every tick, in seq order of arrival.
     errors: Vec<[f64; 2]>,
     peak_tau_applied: [f64; 2],
+    mpc: Option<MpcCounts>,
+}
+
+/// The constrained law's totals, from the controller's newest `ControllerStats`.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MpcCounts {
+    pub horizon: u32,
+    pub unconstrained: u64,
+    pub solved: u64,
+    pub fallbacks: u64,
+    pub max_iterations: u32,
 }
 
 /// How the plant kept the contract of docs/protocol.md (seq order, finite values).
@@ -115,6 +126,16 @@ impl RunStats {
             self.contract.non_finite_states += 1;
             self.contract.note(state.seq, "non-finite value");
         }
+    }
+
+    pub fn on_controller_stats(&mut self, s: &ControllerStats) {
+        self.mpc = Some(MpcCounts {
+            horizon: s.horizon,
+            unconstrained: s.unconstrained,
+            solved: s.solved,
+            fallbacks: s.fallbacks,
+            max_iterations: s.max_iterations,
+        });
     }
 
     pub fn on_error(&mut self, error: &[f64; 2]) {
@@ -204,6 +225,7 @@ impl RunStats {
 
     pub fn report(&self, head: ReportHead) -> Report {
         Report {
+            constrained_mpc: self.mpc,
             tracking: self.tracking(),
             plant_contract: self.contract.clone(),
             head,
@@ -281,6 +303,8 @@ pub struct Report {
     pub plant_contract: PlantContract,
     /// None if no tick had both its state and its torque.
     pub tracking: Option<Tracking>,
+    /// With the controller's constrained law: how its commands were found (None otherwise).
+    pub constrained_mpc: Option<MpcCounts>,
     pub misses_by_cause: MissCauses,
     /// States the controller did not answer because a newer one was already queued.
     pub controller_states_skipped: u64,
@@ -379,6 +403,13 @@ impl Report {
                 t.final_error[1],
                 t.peak_tau_applied[0],
                 t.peak_tau_applied[1]
+            );
+        }
+        if let Some(m) = &self.constrained_mpc {
+            let _ = writeln!(
+                out,
+                "  constrained MPC N = {}: {} ticks without active limits, {} solved (at most {} iterations), {} fallbacks to the clamped one-step law",
+                m.horizon, m.unconstrained, m.solved, m.max_iterations, m.fallbacks
             );
         }
         if let Some(k) = self.safe_mode_from_tick {

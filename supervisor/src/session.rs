@@ -6,10 +6,10 @@ use crate::Args;
 use armrt::cdr::TickTiming;
 use armrt::cli::Failure;
 use armrt::protocol::{
-    self, ControlCommand, Hello, PeerInfo, StateSample, TickReport, TorqueSample, CONTROL_SETPOINT,
-    CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP, PROTOCOL_VERSION,
-    ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK,
-    TOPIC_TORQUE,
+    self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TickReport, TorqueSample,
+    CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP,
+    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
+    TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -40,6 +40,8 @@ pub struct Session {
     state: Subscriber<ipc::Service, StateSample, ()>,
     torque: Subscriber<ipc::Service, TorqueSample, ()>,
     tick: Subscriber<ipc::Service, TickReport, ()>,
+    /// Only the newest matters: each one holds the totals so far.
+    controller_stats: Subscriber<ipc::Service, ControllerStats, ()>,
 }
 
 /// The two peers, as they introduced themselves.
@@ -64,6 +66,7 @@ impl Session {
             state: protocol::subscriber(&node, run, TOPIC_STATE, LOGGER_BUFFER)?,
             torque: protocol::subscriber(&node, run, TOPIC_TORQUE, LOGGER_BUFFER)?,
             tick: protocol::subscriber(&node, run, TOPIC_TICK, LOGGER_BUFFER)?,
+            controller_stats: protocol::subscriber(&node, run, TOPIC_CONTROLLER_STATS, 16)?,
             _node: node,
         })
     }
@@ -405,6 +408,13 @@ impl Session {
         let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
             Failure::transport(format!("receiving {what}: {e:?}"))
         };
+        while let Some(sample) = self
+            .controller_stats
+            .receive()
+            .map_err(|e| rx("controller stats", e))?
+        {
+            stats.on_controller_stats(sample.payload());
+        }
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let timing = TickTiming::from_report(sample.payload());
             stats.on_tick(&timing, sample.payload().flags);

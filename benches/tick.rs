@@ -26,26 +26,19 @@ fn plant_rk4_step(c: &mut Criterion) {
 /// Scenario (ii)'s first state asks for 120 N·m: with ±50 N·m the limits are active, so every call solves.
 fn constrained_mpc_solve(c: &mut Criterion) {
     use armrt::control::Law;
-    use armrt::mpc::ConstrainedMpc;
     use armrt::trajectory::Trajectory;
     let scenario = Scenario::preset("ii").expect("preset ii exists");
     let reference = Trajectory::Step {
         theta_d: scenario.theta_d,
     };
-    let design = armrt::control::design(std::f64::consts::FRAC_1_SQRT_2, 4.0).expect("seed design");
     for n in [1, 10, 20] {
-        let mpc = ConstrainedMpc::new(
+        let mut law = Law::constrained(
+            Controller::seed(),
             n,
-            design.h,
-            design.rho,
             Some(Joint::new(50.0, 50.0)),
             std::time::Duration::from_secs(1),
         )
         .expect("valid horizon");
-        let mut law = Law::Constrained {
-            controller: Controller::seed(),
-            mpc: Box::new(mpc),
-        };
         c.bench_function(&format!("constrained_mpc_solve_n{n}"), |b| {
             b.iter(|| law.command(black_box(&scenario.initial), &reference, 0.0))
         });

@@ -5,7 +5,6 @@
 
 use armrt::compare::{figures, LawFigures};
 use armrt::control::Law;
-use armrt::mpc::ConstrainedMpc;
 use armrt::plant_model::PlantModel;
 use armrt::sim::run_law;
 use armrt::trajectory::Trajectory;
@@ -68,7 +67,6 @@ fn main() {
         torque_limit: Some(limit),
         ..PlantModel::ideal(ArmParams::seed())
     };
-    let design = armrt::control::design(std::f64::consts::FRAC_1_SQRT_2, 4.0).expect("seed design");
     let mut rows: Vec<(String, LawFigures)> = Vec::new();
     let mut one_step = Law::OneStep(Controller::seed());
     let ticks_out = run_law(
@@ -81,10 +79,10 @@ fn main() {
     );
     rows.push(("one-step (seed)".into(), figures(&ticks_out, Some(limit))));
     for &n in &args.horizons {
-        let mpc = ConstrainedMpc::new(
+        // The same construction as armrt-controller's --law constrained.
+        let mut law = Law::constrained(
+            Controller::seed(),
             n,
-            design.h,
-            design.rho,
             Some(limit),
             Duration::from_secs_f64(args.budget_us * 1e-6),
         )
@@ -92,10 +90,6 @@ fn main() {
             eprintln!("{e}");
             std::process::exit(2)
         });
-        let mut law = Law::Constrained {
-            controller: Controller::seed(),
-            mpc: Box::new(mpc),
-        };
         let out = run_law(
             &plant,
             &mut law,

@@ -24,6 +24,7 @@
 
 use crate::control::{feedback_linearize, Command, Gains};
 use crate::model::{solve_spd, ArmParams, Joint, JointState};
+use crate::plant_model::saturate;
 use crate::timing::monotonic_ns;
 use crate::trajectory::Trajectory;
 use clarabel::algebra::CscMatrix;
@@ -183,11 +184,6 @@ impl ConstrainedMpc {
         self.limit
     }
 
-    fn within_limits(&self, tau: &Joint) -> bool {
-        self.limit
-            .is_none_or(|l| tau[0].abs() <= l[0] && tau[1].abs() <= l[1])
-    }
-
     /// One tick: the first move of the optimal plan, realized through the nominal model.
     pub fn command(
         &mut self,
@@ -236,7 +232,7 @@ impl ConstrainedMpc {
                     .sum::<f64>();
             }
             let tau = inertia * v + bias;
-            feasible &= self.within_limits(&tau);
+            feasible &= saturate(&tau, self.limit) == tau;
             self.plan[2 * i] = tau[0];
             self.plan[2 * i + 1] = tau[1];
             if i == 0 {
@@ -263,17 +259,10 @@ impl ConstrainedMpc {
                 } else {
                     gains.tracking_input(state, &reference.at(t))
                 };
-                let tau = self.clamp(&feedback_linearize(nominal, state, &v));
+                let tau = saturate(&feedback_linearize(nominal, state, &v), self.limit);
                 let v = solve_spd(&inertia, &(tau - bias));
                 (Command { v, tau }, Solve::Fallback)
             }
-        }
-    }
-
-    fn clamp(&self, tau: &Joint) -> Joint {
-        match self.limit {
-            Some(l) => Joint::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
-            None => *tau,
         }
     }
 
@@ -322,10 +311,7 @@ impl ConstrainedMpc {
             let u = Joint::new(solver.solution.x[2 * i], solver.solution.x[2 * i + 1]);
             let tau = inertia * (feedforward[i] + u) + bias;
             // Interior-point solutions sit on the boundary only to within the tolerance.
-            let tau = Joint::new(
-                tau[0].clamp(-limit[0], limit[0]),
-                tau[1].clamp(-limit[1], limit[1]),
-            );
+            let tau = saturate(&tau, Some(limit));
             self.plan[2 * i] = tau[0];
             self.plan[2 * i + 1] = tau[1];
         }

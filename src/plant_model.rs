@@ -7,6 +7,16 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rand_pcg::Pcg64Mcg;
 
+/// τ clamped joint by joint to ±limit (unchanged without a limit): the actuators' saturation, and what the
+/// constrained law keeps its commands to.
+#[inline]
+pub fn saturate(tau: &Joint, limit: Option<Joint>) -> Joint {
+    match limit {
+        Some(l) => Joint::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
+        None => *tau,
+    }
+}
+
 /// The plant's physics: the true arm, its friction and its actuators' limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantModel {
@@ -30,13 +40,7 @@ impl PlantModel {
     /// The torque the actuators deliver for a commanded one.
     #[inline]
     pub fn saturate(&self, tau: &Joint) -> Joint {
-        match self.torque_limit {
-            Some(limit) => Joint::new(
-                tau[0].clamp(-limit[0], limit[0]),
-                tau[1].clamp(-limit[1], limit[1]),
-            ),
-            None => *tau,
-        }
+        saturate(tau, self.torque_limit)
     }
 
     /// One RK4 step with `tau` (already saturated) held over it; friction acts inside the step.

@@ -169,14 +169,13 @@ pub struct Hello {
     pub deadline_ns: u64,
 }
 
-/// Controller to supervisor after each torque, with the constrained law only: how its commands were found
-/// so far, so the report can count fallbacks (optional; armrt-controller's one-step law sends none).
+/// Controller to supervisor, with the constrained law only: the solver's totals so far, sent with the first
+/// torque and then with each torque the solver worked on, so the report can count fallbacks (optional;
+/// the one-step law sends none). Ticks without active limits are the torques published minus these.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("armrt.ControllerStats.v1")]
 #[repr(C)]
 pub struct ControllerStats {
-    /// Ticks whose unconstrained optimum was inside the limits.
-    pub unconstrained: u64,
     /// Ticks solved by the QP solver with active limits.
     pub solved: u64,
     /// Ticks whose solve ran out of budget (clamped one-step law instead).

@@ -156,60 +156,49 @@ fn the_command_line_overrides_the_config_file() {
     );
 }
 
+/// `binary --config <file with text>` must exit 2 with a message naming every needle.
+fn config_refused(binary: &str, name: &str, text: &str, needles: &[&str]) {
+    let config = write_config(name, text);
+    let out = run(binary, &["--config", config.to_str().expect("utf-8")]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    for needle in needles {
+        assert!(
+            stderr.contains(needle),
+            "{stderr:?} should mention {needle:?}"
+        );
+    }
+}
+
 #[test]
 fn an_invalid_config_value_is_refused_with_its_file_and_line() {
-    let config = write_config(
+    config_refused(
+        "armrt-controller",
         "bad-zeta",
         "# gains\n[controller]\nrun = \"x\"\nzeta = 0.7\n",
+        &["1/sqrt(2)", "line 4"],
     );
-    let out = run(
-        "armrt-controller",
-        &["--config", config.to_str().expect("utf-8")],
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("1/sqrt(2)") && stderr.contains("line 4"),
-        "{stderr}"
-    );
-
-    let config = write_config("bad-rate", "[plant]\nrun = \"x\"\nrate = \"fast\"\n");
-    let out = run(
+    config_refused(
         "armrt-plant",
-        &["--config", config.to_str().expect("utf-8")],
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("'fast'") && stderr.contains("line 3"),
-        "{stderr}"
+        "bad-rate",
+        "[plant]\nrun = \"x\"\nrate = \"fast\"\n",
+        &["'fast'", "line 3"],
     );
 }
 
 #[test]
 fn an_unknown_key_or_a_key_outside_a_section_is_refused() {
-    let config = write_config("unknown", "[plant]\nrun = \"x\"\nspeed = 3\n");
-    let out = run(
+    config_refused(
         "armrt-plant",
-        &["--config", config.to_str().expect("utf-8")],
+        "unknown",
+        "[plant]\nrun = \"x\"\nspeed = 3\n",
+        &["line 3", "no option \"speed\""],
     );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("line 3") && stderr.contains("no option \"speed\""),
-        "{stderr}"
-    );
-
-    let config = write_config("toplevel", "rate = 100\n[plant]\nrun = \"x\"\n");
-    let out = run(
+    config_refused(
         "armrt-plant",
-        &["--config", config.to_str().expect("utf-8")],
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("line 1") && stderr.contains("outside a section"),
-        "{stderr}"
+        "toplevel",
+        "rate = 100\n[plant]\nrun = \"x\"\n",
+        &["line 1", "outside a section"],
     );
 }
 

@@ -292,6 +292,18 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
         .as_str()
         .unwrap_or("")
         .contains("constrained MPC N = 10"));
+    // Every torque is counted once: without active limits (derived), solved or fallen back.
+    let mpc = &report["constrained_mpc"];
+    let total = ["unconstrained", "solved", "fallbacks"]
+        .map(|k| mpc[k].as_u64().expect("count"))
+        .iter()
+        .sum::<u64>();
+    assert_eq!(total, log.torques.len() as u64, "{mpc}");
+    let solved_here = expected
+        .iter()
+        .filter(|t| matches!(t.solve, Some(Solve::Solver { .. })))
+        .count() as u64;
+    assert_eq!(mpc["solved"], solved_here, "{mpc}");
 }
 
 #[test]

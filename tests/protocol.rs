@@ -126,17 +126,16 @@ fn controller_stats_layout_matches_the_contract() {
     assert_eq!(type_name::<ControllerStats>(), "armrt.ControllerStats.v1");
     assert_eq!(
         (size_of::<ControllerStats>(), align_of::<ControllerStats>()),
-        (32, 8)
+        (24, 8)
     );
     assert_eq!(
         [
-            offset_of!(ControllerStats, unconstrained),
             offset_of!(ControllerStats, solved),
             offset_of!(ControllerStats, fallbacks),
             offset_of!(ControllerStats, horizon),
             offset_of!(ControllerStats, max_iterations),
         ],
-        [0, 8, 16, 24, 28]
+        [0, 8, 16, 20]
     );
 }
 

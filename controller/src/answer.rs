@@ -2,6 +2,7 @@
 
 use armrt::cli::Failure;
 use armrt::control::Law;
+use armrt::mpc::Solve;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample,
     CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL,
@@ -188,7 +189,7 @@ impl Answerer {
             self.reference = Trajectory::Step { theta_d };
             self.setpoints.remove(0);
         }
-        let (cmd, _) = self.law.command(&x, &self.reference, state.sim_time);
+        let (cmd, solve) = self.law.command(&x, &self.reference, state.sim_time);
         self.injected_delay(state.seq);
         let torque = TorqueSample {
             seq: state.seq,
@@ -208,10 +209,13 @@ impl Answerer {
             .torque_ready
             .notify()
             .map_err(|e| Failure::transport(format!("notifying torque {}: {e:?}", state.seq)))?;
-        if let Law::Constrained { mpc, .. } = &self.law {
+        if let (Law::Constrained { mpc, .. }, Some(solve)) = (&self.law, solve) {
             let s = mpc.stats;
+            // Nothing new to say on a tick without active limits (the report derives those).
+            if solve == Solve::Unconstrained && self.published > 1 {
+                return Ok(());
+            }
             let stats = ControllerStats {
-                unconstrained: s.unconstrained,
                 solved: s.solver,
                 fallbacks: s.fallbacks,
                 horizon: mpc.horizon() as u32,

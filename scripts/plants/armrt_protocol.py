@@ -8,7 +8,7 @@ hardware bridge) imports this module and gets ports that the Rust controller and
 import ctypes
 import ctypes.util
 import errno
-import os
+import math
 import signal
 import sys
 import time
@@ -352,8 +352,4 @@ def fail(process, error):
 
 
 def is_finite_pair(values):
-    return all(v == v and v not in (float("inf"), float("-inf")) for v in values)
-
-
-def pid():
-    return os.getpid()
+    return all(math.isfinite(v) for v in values)

@@ -12,6 +12,7 @@ the iceoryx2 Python bindings (armrt_protocol.py).
 
 import argparse
 import math
+import os
 import sys
 import time
 
@@ -302,7 +303,7 @@ def main(argv):
     hello = ap.Hello(
         role=ap.ROLE_PLANT,
         protocol_version=ap.PROTOCOL_VERSION,
-        pid=ap.pid(),
+        pid=os.getpid(),
         mode=ap.MODE_LOCKSTEP if args.mode == "lockstep" else ap.MODE_REALTIME,
         period_ns=period_ns,
         deadline_ns=deadline_ns,

@@ -19,19 +19,30 @@ pub struct StreamCount {
     next: u64,
 }
 
+/// Where a sample's number fell relative to the stream so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Seq {
+    /// Next, or later (the samples in between were lost).
+    Ahead,
+    Repeated,
+    OutOfOrder,
+}
+
 impl StreamCount {
-    fn see(&mut self, seq: u64) {
+    fn see(&mut self, seq: u64) -> Seq {
         self.received += 1;
-        if seq < self.next {
-            if seq + 1 == self.next {
-                self.repeated += 1;
-            } else {
-                self.out_of_order += 1;
-            }
-            return;
+        // A foreign peer's number can be anything, u64::MAX included: no overflow.
+        if seq.checked_add(1) == Some(self.next) {
+            self.repeated += 1;
+            return Seq::Repeated;
         }
-        self.lost += seq - self.next;
-        self.next = seq + 1;
+        if seq < self.next {
+            self.out_of_order += 1;
+            return Seq::OutOfOrder;
+        }
+        self.lost = self.lost.saturating_add(seq - self.next);
+        self.next = seq.saturating_add(1);
+        Seq::Ahead
     }
 }
 
@@ -58,6 +69,8 @@ pub struct RunStats {
     errors: Vec<[f64; 2]>,
     peak_tau_applied: [f64; 2],
     mpc: Option<MpcCounts>,
+    /// From the torques' publication counter: what the controller published, seen or not.
+    torques_published: u64,
 }
 
 /// The constrained law's totals, from the controller's newest `ControllerStats`.
@@ -105,15 +118,16 @@ pub struct Tracking {
 
 impl RunStats {
     pub fn on_state(&mut self, state: &StateSample) {
-        let before = self.state;
-        self.state.see(state.seq);
-        if self.state.repeated > before.repeated {
-            self.contract.repeated_ticks += 1;
-            self.contract.note(state.seq, "repeated tick number");
-        }
-        if self.state.out_of_order > before.out_of_order {
-            self.contract.out_of_order_ticks += 1;
-            self.contract.note(state.seq, "tick number out of order");
+        match self.state.see(state.seq) {
+            Seq::Repeated => {
+                self.contract.repeated_ticks += 1;
+                self.contract.note(state.seq, "repeated tick number");
+            }
+            Seq::OutOfOrder => {
+                self.contract.out_of_order_ticks += 1;
+                self.contract.note(state.seq, "tick number out of order");
+            }
+            Seq::Ahead => {}
         }
         let finite = state
             .theta
@@ -131,7 +145,7 @@ impl RunStats {
     pub fn on_controller_stats(&mut self, s: &ControllerStats) {
         self.mpc = Some(MpcCounts {
             horizon: s.horizon,
-            unconstrained: s.unconstrained,
+            unconstrained: 0,
             solved: s.solved,
             fallbacks: s.fallbacks,
             max_iterations: s.max_iterations,
@@ -153,6 +167,7 @@ impl RunStats {
     /// controller that skips a stale state in realtime has not lost a sample.
     pub fn on_torque(&mut self, t: &TorqueSample) {
         self.torque.see(t.count);
+        self.torques_published = self.torques_published.max(t.count.saturating_add(1));
         self.states_skipped = self.states_skipped.max(t.states_skipped);
         self.transport
             .record(t.receive_ns.saturating_sub(t.state_stamp_ns));
@@ -225,7 +240,13 @@ impl RunStats {
 
     pub fn report(&self, head: ReportHead) -> Report {
         Report {
-            constrained_mpc: self.mpc,
+            constrained_mpc: self.mpc.map(|m| MpcCounts {
+                // Every torque published that the solver did not work on had no active limit.
+                unconstrained: self
+                    .torques_published
+                    .saturating_sub(m.solved + m.fallbacks),
+                ..m
+            }),
             tracking: self.tracking(),
             plant_contract: self.contract.clone(),
             head,

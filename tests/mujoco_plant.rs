@@ -284,6 +284,20 @@ fn repeated_and_out_of_order_tick_numbers_are_detected_and_reported() {
 }
 
 #[test]
+fn the_supervisor_waits_for_a_last_tick_report_that_follows_the_last_state() {
+    // 1 s at 100 Hz: tick 99 is the last; its report comes 100 ms after its state and torque.
+    let (spec, outcome) = faulty_run("late-report", &["late-report:99"]);
+    let supervisor = outcome.of(Role::Supervisor);
+    assert!(supervisor.status.success(), "{}", stderr(supervisor));
+    let report = spec.report();
+    assert_eq!(report["ticks_recorded"], 100);
+    assert_eq!(report["wake_latency_ns"]["count"], 100, "every tick report");
+    assert_eq!(report["logger"]["samples_lost"], 0);
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.ticks.last().map(|(_, t)| t.seq), Some(99));
+}
+
+#[test]
 fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
     for (args, needle) in [
         (

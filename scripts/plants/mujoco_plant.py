@@ -98,15 +98,17 @@ class Ports:
 
 
 class Faults:
-    """Contract-breaking faults for tests: nan:K (state K non-finite), repeat:K (state K sent twice),
-    reorder:K (after state K, a stale copy numbered K−2)."""
+    """Faults for tests: nan:K (state K non-finite), repeat:K (state K sent twice), reorder:K (after state K, a
+    stale copy numbered K−2), late-report:K (tick report K sent 100 ms after its state; within the contract)."""
+
+    KINDS = ("nan", "repeat", "reorder", "late-report")
 
     def __init__(self, specs):
         self.at = {}
         for spec in specs:
             kind, _, seq = spec.partition(":")
-            if kind not in ("nan", "repeat", "reorder") or not seq.isdigit():
-                raise ap.ContractError(f"--fault {spec!r}: expected nan:K, repeat:K or reorder:K", code=2)
+            if kind not in self.KINDS or not seq.isdigit():
+                raise ap.ContractError(f"--fault {spec!r}: expected nan:K, repeat:K, reorder:K or late-report:K", code=2)
             self.at[int(seq)] = kind
 
 
@@ -182,6 +184,8 @@ class Plant:
             stale.seq = k - 2
             self.ports.state.send_copy(stale)
         self.ports.state_ready.notify()
+        if fault == "late-report":
+            time.sleep(0.1)
         report = ap.TickReport(
             seq=k,
             nominal_ns=nominal,
@@ -272,7 +276,7 @@ def parse_args(argv):
     for name, default, unit in (("m1", 1.0, "kg"), ("m2", 1.0, "kg"), ("l1", 1.0, "m"), ("l2", 1.0, "m")):
         p.add_argument(f"--{name}", type=float, default=default, help=f"{unit}")
     p.add_argument("--g", type=float, default=9.81, help="gravity, m/s²")
-    p.add_argument("--fault", action="append", default=[], help="test fault: nan:K, repeat:K or reorder:K")
+    p.add_argument("--fault", action="append", default=[], help="test fault: nan:K, repeat:K, reorder:K or late-report:K")
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
         value = getattr(args, name)

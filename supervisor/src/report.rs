@@ -44,6 +44,15 @@ impl StreamCount {
         self.next = seq.saturating_add(1);
         Seq::Ahead
     }
+
+    /// The same count with the samples after this stream's last one and before `published` counted lost
+    /// (a gap at the end has no later sample to reveal it).
+    fn with_tail(mut self, published: u64) -> Self {
+        self.lost = self
+            .lost
+            .saturating_add(published.saturating_sub(self.next));
+        self
+    }
 }
 
 #[derive(Default)]
@@ -239,6 +248,12 @@ impl RunStats {
     }
 
     pub fn report(&self, head: ReportHead) -> Report {
+        // The plant publishes a state and a tick report per tick: whichever stream got further, both had that many.
+        let published = self.state.next.max(self.tick.next);
+        let (state, tick) = (
+            self.state.with_tail(published),
+            self.tick.with_tail(published),
+        );
         Report {
             constrained_mpc: self.mpc.map(|m| MpcCounts {
                 // Every torque published that the solver did not work on had no active limit.
@@ -266,10 +281,10 @@ impl RunStats {
             compute_ns: self.compute.percentiles(),
             sense_to_actuate_ns: self.sense_to_actuate.percentiles(),
             logger: LoggerCounts {
-                state: self.state,
+                state,
                 torque: self.torque,
-                tick: self.tick,
-                samples_lost: self.state.lost + self.torque.lost + self.tick.lost,
+                tick,
+                samples_lost: state.lost + self.torque.lost + tick.lost,
             },
         }
     }
@@ -467,5 +482,40 @@ impl Report {
             let _ = writeln!(out, "  log: {}", h.mcap);
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream(seqs: &[u64]) -> StreamCount {
+        let mut count = StreamCount::default();
+        for &seq in seqs {
+            count.see(seq);
+        }
+        count
+    }
+
+    #[test]
+    fn a_gap_inside_a_stream_is_counted_lost() {
+        assert_eq!(stream(&[0, 1, 4, 5]).lost, 2);
+    }
+
+    #[test]
+    fn samples_missing_at_the_end_of_a_stream_are_counted_lost() {
+        let tick = stream(&[0, 1, 2]).with_tail(5);
+        assert_eq!((tick.received, tick.lost), (3, 2));
+    }
+
+    #[test]
+    fn a_complete_stream_has_no_tail_loss() {
+        assert_eq!(stream(&[0, 1, 2]).with_tail(3).lost, 0);
+    }
+
+    #[test]
+    fn a_foreign_peers_largest_sequence_number_does_not_overflow() {
+        let count = stream(&[0, u64::MAX, u64::MAX]).with_tail(u64::MAX);
+        assert_eq!((count.received, count.lost), (3, u64::MAX - 1));
     }
 }

@@ -28,7 +28,7 @@ const POLL: Duration = Duration::from_millis(1);
 /// Tick 0 is this far after Start: peers look for Start every 2 ms, so all are in their loops by then.
 const START_LEAD: Duration = Duration::from_millis(50);
 
-/// After the last state, how long to wait for its torque before closing the log.
+/// After the last state, how long to wait for its torque and tick report before closing the log.
 const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
 
 pub struct Session {
@@ -330,8 +330,9 @@ impl Session {
                 last_state_at = Some(Instant::now());
             }
             if let Some(at) = last_state_at {
+                // A plant may publish the last tick report after the last state (the Python plant does).
                 let answered = drain.last_torque_seq == Some(ticks - 1);
-                if answered || at.elapsed() > LAST_TORQUE_GRACE {
+                if (answered && drain.last_tick_seen) || at.elapsed() > LAST_TORQUE_GRACE {
                     break "completed";
                 }
             }
@@ -418,6 +419,7 @@ impl Session {
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let timing = TickTiming::from_report(sample.payload());
             stats.on_tick(&timing, sample.payload().flags);
+            drain.last_tick_seen |= sample.payload().flags & FLAG_LAST != 0;
             recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;
         }
@@ -550,6 +552,7 @@ const RECENT: usize = 1024;
 /// What the drain loop has seen so far that decides when the run is over.
 struct Drain {
     last_state_seen: bool,
+    last_tick_seen: bool,
     last_torque_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
     /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
@@ -562,6 +565,7 @@ impl Default for Drain {
     fn default() -> Self {
         Self {
             last_state_seen: false,
+            last_tick_seen: false,
             last_torque_seq: None,
             theta_d: None,
             recent_theta: Box::new([None; RECENT]),

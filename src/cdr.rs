@@ -36,6 +36,11 @@ pub const ERROR_SCHEMA_NAME: &str = "armrt_msgs/msg/JointError";
 /// e = θd − θ of one state, with the reference its torque used.
 pub const ERROR_SCHEMA: &str = "uint64 seq\nfloat64[2] error\n";
 
+pub const MPC_SCHEMA_NAME: &str = "armrt_msgs/msg/MpcTick";
+/// What the constrained law did on one tick (solve: 0 no active limits, 1 solved, 2 fallback) and its totals.
+pub const MPC_SCHEMA: &str =
+    "uint64 seq\nuint8 solve\nuint32 iterations\nuint64 solved\nuint64 fallbacks\n";
+
 /// Appends CDR-encoded fields to a reusable buffer (alignment is relative to the end of the header).
 pub struct CdrWriter<'a> {
     buf: &'a mut Vec<u8>,
@@ -359,4 +364,21 @@ pub fn encode_error(buf: &mut Vec<u8>, seq: u64, error: &[f64; 2]) {
 pub fn decode_error(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
     let mut r = CdrReader::new(data)?;
     Ok((r.u64()?, r.f64_pair()?))
+}
+
+/// One [`crate::protocol::ControllerStats`] as logged: (seq, solve, iterations, solved, fallbacks).
+pub type MpcTick = (u64, u8, u32, u64, u64);
+
+pub fn encode_mpc(buf: &mut Vec<u8>, s: &crate::protocol::ControllerStats) {
+    let mut w = CdrWriter::new(buf);
+    w.u64(s.seq);
+    w.u8(u8::try_from(s.solve).unwrap_or(u8::MAX));
+    w.u32(s.iterations);
+    w.u64(s.solved);
+    w.u64(s.fallbacks);
+}
+
+pub fn decode_mpc(data: &[u8]) -> Result<MpcTick, CdrError> {
+    let mut r = CdrReader::new(data)?;
+    Ok((r.u64()?, r.u8()?, r.u32()?, r.u64()?, r.u64()?))
 }

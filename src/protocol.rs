@@ -169,9 +169,10 @@ pub struct Hello {
     pub deadline_ns: u64,
 }
 
-/// Controller to supervisor, with the constrained law only: the solver's totals so far, sent with the first
-/// torque and then with each torque the solver worked on, so the report can count fallbacks (optional;
-/// the one-step law sends none). Ticks without active limits are the torques published minus these.
+/// Controller to supervisor, with the constrained law only: what the solver did on one tick and its totals
+/// so far, sent with the first torque and then with each torque the solver worked on, so the report counts
+/// fallbacks and the log says which ticks fell back (optional; the one-step law sends none). Ticks without
+/// active limits are the torques published minus solved minus fallbacks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("armrt.ControllerStats.v1")]
 #[repr(C)]
@@ -182,7 +183,20 @@ pub struct ControllerStats {
     pub fallbacks: u64,
     pub horizon: u32,
     pub max_iterations: u32,
+    /// The state this tick's torque answered.
+    pub seq: u64,
+    /// What the law did on this tick: one of the `SOLVE_*` values.
+    pub solve: u32,
+    /// Solver iterations on this tick (0 unless [`SOLVE_SOLVED`]).
+    pub iterations: u32,
 }
+
+/// [`ControllerStats::solve`]: the unconstrained optimum was inside the limits (no solver call).
+pub const SOLVE_UNCONSTRAINED: u32 = 0;
+/// [`ControllerStats::solve`]: the QP solver solved with active limits.
+pub const SOLVE_SOLVED: u32 = 1;
+/// [`ControllerStats::solve`]: out of budget or failed: the clamped one-step law was applied.
+pub const SOLVE_FALLBACK: u32 = 2;
 
 /// Bytes of text in a [`PeerInfo`].
 pub const PEER_INFO_TEXT: usize = 248;

@@ -307,6 +307,38 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
 }
 
 #[test]
+fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solver_worked() {
+    let spec = constrained_pipeline("mpc-log", "5000000");
+    spec.run_all().assert_success();
+    let l = Joint::new(50.0, 50.0);
+    let s = Scenario::preset("ii").expect("preset");
+    let expected: Vec<(u64, u32)> = simulate(
+        &mut constrained(10, Some(l), Duration::from_secs(5)),
+        &limited_plant(Some(l)),
+        &step(&s),
+        "ii",
+        2.0,
+    )
+    .iter()
+    .filter_map(|t| match t.solve {
+        Some(Solve::Solver { iterations }) => Some((t.record.tick, iterations as u32)),
+        _ => None,
+    })
+    .collect();
+    assert!(
+        !expected.is_empty(),
+        "scenario (ii) at ±50 N·m needs the solver"
+    );
+    let logged: Vec<(u64, u32)> = read_log(&spec.mcap())
+        .mpc
+        .iter()
+        .filter(|(_, (_, solve, ..))| *solve == 1)
+        .map(|&(_, (seq, _, iterations, ..))| (seq, iterations))
+        .collect();
+    assert_eq!(logged, expected);
+}
+
+#[test]
 fn the_pipeline_controller_counts_its_budget_fallbacks() {
     let spec = constrained_pipeline("mpc-budget", "0");
     let outcome = spec.run_all();
@@ -328,7 +360,20 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         "the supervisor's report counts the same fallbacks"
     );
     assert_eq!(report["constrained_mpc"]["solved"], 0);
+    assert_eq!(report["constrained_mpc"]["messages_lost"], 0);
     let log = read_log(&spec.mcap());
+    let logged: Vec<u64> = log
+        .mpc
+        .iter()
+        .filter(|(_, (_, solve, ..))| *solve == 2)
+        .map(|&(_, (seq, ..))| seq)
+        .collect();
+    assert_eq!(logged.len() as u64, fallbacks, "one log entry per fallback");
+    assert_eq!(
+        report["constrained_mpc"]["fallback_ticks"],
+        serde_json::json!(logged),
+        "the report lists the ticks the log shows"
+    );
     assert!(log
         .torques
         .iter()

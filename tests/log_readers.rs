@@ -84,3 +84,24 @@ fn foxglove_layout_plots_only_fields_the_log_has() {
     }
     assert_eq!(checked, 10);
 }
+
+#[test]
+fn python_mcap_ros2_reader_decodes_the_constrained_laws_solver_channel() {
+    let mut spec = RunSpec::new("pympc", "ii", "lockstep", 0.5);
+    spec.controller
+        .extend(["--law", "constrained", "--torque-limit", "50,50"].map(String::from));
+    spec.run_all().assert_success();
+    let decoded = common::python_decode(&spec.mcap());
+    let mpc = &decoded["topics"]["/armrt/mpc"];
+    assert_eq!(mpc["schema"], "armrt_msgs/msg/MpcTick");
+    let log = read_log(&spec.mcap());
+    assert!(!log.mpc.is_empty());
+    assert_eq!(mpc["count"], log.mpc.len() as u64);
+    let (seq, solve, iterations, solved, fallbacks) = log.mpc[0].1;
+    let first = &mpc["first"];
+    assert_eq!(first["seq"], seq);
+    assert_eq!(first["solve"], u64::from(solve));
+    assert_eq!(first["iterations"], u64::from(iterations));
+    assert_eq!(first["solved"], solved);
+    assert_eq!(first["fallbacks"], fallbacks);
+}

@@ -126,7 +126,7 @@ fn controller_stats_layout_matches_the_contract() {
     assert_eq!(type_name::<ControllerStats>(), "armrt.ControllerStats.v1");
     assert_eq!(
         (size_of::<ControllerStats>(), align_of::<ControllerStats>()),
-        (24, 8)
+        (40, 8)
     );
     assert_eq!(
         [
@@ -134,8 +134,11 @@ fn controller_stats_layout_matches_the_contract() {
             offset_of!(ControllerStats, fallbacks),
             offset_of!(ControllerStats, horizon),
             offset_of!(ControllerStats, max_iterations),
+            offset_of!(ControllerStats, seq),
+            offset_of!(ControllerStats, solve),
+            offset_of!(ControllerStats, iterations),
         ],
-        [0, 8, 16, 20]
+        [0, 8, 16, 20, 24, 32, 36]
     );
 }
 

@@ -5,8 +5,9 @@ use armrt::control::Law;
 use armrt::mpc::Solve;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample,
-    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, TOPIC_CONTROL,
-    TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
+    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, SOLVE_FALLBACK, SOLVE_SOLVED,
+    SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO,
+    TOPIC_STATE, TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
 use armrt::trajectory::Trajectory;
@@ -215,11 +216,19 @@ impl Answerer {
             if solve == Solve::Unconstrained && self.published > 1 {
                 return Ok(());
             }
+            let (outcome, iterations) = match solve {
+                Solve::Unconstrained => (SOLVE_UNCONSTRAINED, 0),
+                Solve::Solver { iterations } => (SOLVE_SOLVED, iterations as u32),
+                Solve::Fallback => (SOLVE_FALLBACK, 0),
+            };
             let stats = ControllerStats {
                 solved: s.solver,
                 fallbacks: s.fallbacks,
                 horizon: mpc.horizon() as u32,
                 max_iterations: s.max_iterations as u32,
+                seq: state.seq,
+                solve: outcome,
+                iterations,
             };
             protocol::send(&ports.stats, stats).map_err(|e| {
                 Failure::transport(format!("publishing controller stats {}: {e:?}", state.seq))

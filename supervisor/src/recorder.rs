@@ -2,7 +2,7 @@
 //! time of the tick, wall (CLOCK_MONOTONIC) stamps kept inside the messages and as publish time.
 
 use armrt::cdr::{self, TickTiming};
-use armrt::protocol::{StateSample, TorqueSample};
+use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -18,6 +18,8 @@ pub const TOPIC_TORQUE: &str = "/armrt/torque";
 pub const TOPIC_TICK: &str = "/armrt/tick";
 pub const TOPIC_SETPOINT: &str = "/armrt/setpoint";
 pub const TOPIC_ERROR: &str = "/armrt/error";
+/// Only in logs of the constrained law: its channel is added with the first controller stats.
+pub const TOPIC_MPC: &str = "/armrt/mpc";
 
 pub struct Recorder {
     /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
@@ -29,7 +31,8 @@ pub struct Recorder {
     tick: u16,
     setpoint: u16,
     error: u16,
-    sequence: [u32; 5],
+    mpc: Option<u16>,
+    sequence: [u32; 6],
     buf: Vec<u8>,
     last_flush: Instant,
     /// The first write failure (disk full, file gone): recording stops, the run goes on.
@@ -87,7 +90,8 @@ impl Recorder {
             tick,
             setpoint,
             error,
-            sequence: [0; 5],
+            mpc: None,
+            sequence: [0; 6],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
             failure: None,
@@ -105,7 +109,8 @@ impl Recorder {
             tick: 0,
             setpoint: 0,
             error: 0,
-            sequence: [0; 5],
+            mpc: None,
+            sequence: [0; 6],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
             failure: None,
@@ -186,6 +191,33 @@ impl Recorder {
         }
         cdr::encode_error(&mut self.buf, seq, error);
         self.write(4, self.error, seq, publish_ns)
+    }
+
+    /// One tick of the constrained law (`seq` is the state its torque answered).
+    pub fn mpc(&mut self, stats: &ControllerStats, publish_ns: u64) -> Result<(), String> {
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
+        let channel = match self.mpc {
+            Some(id) => id,
+            None => {
+                let added = writer
+                    .add_schema(cdr::MPC_SCHEMA_NAME, "ros2msg", cdr::MPC_SCHEMA.as_bytes())
+                    .and_then(|schema| {
+                        writer.add_channel(schema, TOPIC_MPC, "cdr", &BTreeMap::new())
+                    });
+                match added {
+                    Ok(id) => *self.mpc.insert(id),
+                    Err(e) => {
+                        let message = io_err(&self.path, "cannot write channel to", e);
+                        self.fail(message);
+                        return Ok(());
+                    }
+                }
+            }
+        };
+        cdr::encode_mpc(&mut self.buf, stats);
+        self.write(5, channel, stats.seq, publish_ns)
     }
 
     /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`].

@@ -1,7 +1,9 @@
 //! The run's figures: every sample the logger saw goes through here once.
 
 use armrt::cdr::TickTiming;
-use armrt::protocol::{ControllerStats, StateSample, TorqueOutcome, TorqueSample};
+use armrt::protocol::{
+    ControllerStats, StateSample, TorqueOutcome, TorqueSample, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED,
+};
 use armrt::timing::{LatencyHistogram, Percentiles};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -83,13 +85,19 @@ pub struct RunStats {
 }
 
 /// The constrained law's totals, from the controller's newest `ControllerStats`.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct MpcCounts {
     pub horizon: u32,
     pub unconstrained: u64,
     pub solved: u64,
     pub fallbacks: u64,
     pub max_iterations: u32,
+    /// The states whose torque came from the clamped one-step law, in arrival order.
+    pub fallback_ticks: Vec<u64>,
+    /// Solver ticks whose `ControllerStats` the supervisor never received (the totals still count them).
+    pub messages_lost: u64,
+    #[serde(skip)]
+    ticks_reported: u64,
 }
 
 /// How the plant kept the contract of docs/protocol.md (seq order, finite values).
@@ -152,13 +160,20 @@ impl RunStats {
     }
 
     pub fn on_controller_stats(&mut self, s: &ControllerStats) {
-        self.mpc = Some(MpcCounts {
-            horizon: s.horizon,
-            unconstrained: 0,
-            solved: s.solved,
-            fallbacks: s.fallbacks,
-            max_iterations: s.max_iterations,
-        });
+        let mut m = self.mpc.take().unwrap_or_default();
+        if s.solve != SOLVE_UNCONSTRAINED {
+            m.ticks_reported += 1;
+        }
+        if s.solve == SOLVE_FALLBACK {
+            m.fallback_ticks.push(s.seq);
+        }
+        // Totals only grow: a late (reordered) message must not take them back.
+        if s.solved + s.fallbacks >= m.solved + m.fallbacks {
+            (m.solved, m.fallbacks) = (s.solved, s.fallbacks);
+        }
+        m.horizon = s.horizon;
+        m.max_iterations = m.max_iterations.max(s.max_iterations);
+        self.mpc = Some(m);
     }
 
     pub fn on_error(&mut self, error: &[f64; 2]) {
@@ -255,12 +270,13 @@ impl RunStats {
             self.tick.with_tail(published),
         );
         Report {
-            constrained_mpc: self.mpc.map(|m| MpcCounts {
+            constrained_mpc: self.mpc.as_ref().map(|m| MpcCounts {
                 // Every torque published that the solver did not work on had no active limit.
                 unconstrained: self
                     .torques_published
                     .saturating_sub(m.solved + m.fallbacks),
-                ..m
+                messages_lost: (m.solved + m.fallbacks).saturating_sub(m.ticks_reported),
+                ..m.clone()
             }),
             tracking: self.tracking(),
             plant_contract: self.contract.clone(),
@@ -392,17 +408,6 @@ impl Report {
             "armrt run {}: {} at {} Hz, {} of {} ticks recorded ({})",
             h.run, h.mode, h.rate_hz, self.ticks_recorded, h.ticks_expected, h.ended_by
         );
-        let shown: Vec<String> = self
-            .missed_ticks
-            .iter()
-            .take(20)
-            .map(u64::to_string)
-            .collect();
-        let more = if self.missed_ticks.len() > 20 {
-            ", …"
-        } else {
-            ""
-        };
         let _ = writeln!(
             out,
             "  deadline misses: {} (torque late {}, torque missing {}, plant woke late {}){}",
@@ -410,11 +415,7 @@ impl Report {
             self.misses_by_cause.torque_late,
             self.misses_by_cause.torque_missing,
             self.misses_by_cause.plant_woke_late,
-            if shown.is_empty() {
-                String::new()
-            } else {
-                format!(" at ticks {}{more}", shown.join(", "))
-            }
+            tick_list(&self.missed_ticks)
         );
         let _ = writeln!(out, "  plant: {}", h.plant);
         let _ = writeln!(out, "  controller: {}", h.controller);
@@ -444,9 +445,17 @@ impl Report {
         if let Some(m) = &self.constrained_mpc {
             let _ = writeln!(
                 out,
-                "  constrained MPC N = {}: {} ticks without active limits, {} solved (at most {} iterations), {} fallbacks to the clamped one-step law",
-                m.horizon, m.unconstrained, m.solved, m.max_iterations, m.fallbacks
+                "  constrained MPC N = {}: {} ticks without active limits, {} solved (at most {} iterations), {} fallbacks to the clamped one-step law{}",
+                m.horizon, m.unconstrained, m.solved, m.max_iterations, m.fallbacks,
+                tick_list(&m.fallback_ticks)
             );
+            if m.messages_lost > 0 {
+                let _ = writeln!(
+                    out,
+                    "  (the stats of {} solver ticks did not reach the supervisor: the list of fallback ticks is incomplete)",
+                    m.messages_lost
+                );
+            }
         }
         if let Some(k) = self.safe_mode_from_tick {
             let _ = writeln!(
@@ -485,6 +494,33 @@ impl Report {
     }
 }
 
+/// " at ticks 3, 17–25, …": consecutive ticks as ranges, the first 20 ranges; nothing for no ticks.
+fn tick_list(ticks: &[u64]) -> String {
+    let mut ranges: Vec<(u64, u64)> = Vec::new();
+    for &k in ticks {
+        match ranges.last_mut() {
+            Some((_, end)) if end.checked_add(1) == Some(k) => *end = k,
+            _ => ranges.push((k, k)),
+        }
+    }
+    if ranges.is_empty() {
+        return String::new();
+    }
+    let shown: Vec<String> = ranges
+        .iter()
+        .take(20)
+        .map(|&(from, to)| {
+            if from == to {
+                from.to_string()
+            } else {
+                format!("{from}–{to}")
+            }
+        })
+        .collect();
+    let more = if ranges.len() > 20 { ", …" } else { "" };
+    format!(" at ticks {}{more}", shown.join(", "))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -495,6 +531,16 @@ mod tests {
             count.see(seq);
         }
         count
+    }
+
+    #[test]
+    fn consecutive_ticks_are_listed_as_ranges() {
+        assert_eq!(tick_list(&[3, 7, 8, 9, 12, 13]), " at ticks 3, 7–9, 12–13");
+    }
+
+    #[test]
+    fn no_ticks_list_nothing() {
+        assert_eq!(tick_list(&[]), "");
     }
 
     #[test]

@@ -66,7 +66,12 @@ impl Session {
             state: protocol::subscriber(&node, run, TOPIC_STATE, LOGGER_BUFFER)?,
             torque: protocol::subscriber(&node, run, TOPIC_TORQUE, LOGGER_BUFFER)?,
             tick: protocol::subscriber(&node, run, TOPIC_TICK, LOGGER_BUFFER)?,
-            controller_stats: protocol::subscriber(&node, run, TOPIC_CONTROLLER_STATS, 16)?,
+            controller_stats: protocol::subscriber(
+                &node,
+                run,
+                TOPIC_CONTROLLER_STATS,
+                LOGGER_BUFFER,
+            )?,
             _node: node,
         })
     }
@@ -415,6 +420,9 @@ impl Session {
             .map_err(|e| rx("controller stats", e))?
         {
             stats.on_controller_stats(sample.payload());
+            recorder
+                .mpc(sample.payload(), armrt::timing::monotonic_ns())
+                .map_err(Failure::io)?;
         }
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let timing = TickTiming::from_report(sample.payload());

@@ -233,6 +233,8 @@ pub struct Log {
     pub ticks: Vec<(u64, TickTiming)>,
     pub setpoints: Vec<(u64, (u64, [f64; 2]))>,
     pub errors: Vec<(u64, (u64, [f64; 2]))>,
+    /// `/armrt/mpc`: (seq, solve, iterations, solved, fallbacks), constrained law only.
+    pub mpc: Vec<(u64, cdr::MpcTick)>,
     pub has_summary: bool,
     pub summary_message_count: u64,
 }
@@ -265,6 +267,9 @@ pub fn read_log(path: &Path) -> Log {
             "/armrt/error" => log
                 .errors
                 .push((t, cdr::decode_error(&message.data).expect("error"))),
+            "/armrt/mpc" => log
+                .mpc
+                .push((t, cdr::decode_mpc(&message.data).expect("mpc"))),
             other => panic!("unexpected topic {other}"),
         }
     }

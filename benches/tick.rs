@@ -1,5 +1,6 @@
 //! Cost of one tick's math: one controller evaluation (MPC + FL), one RK4 plant step, and one tick of the
-//! constrained MPC with its limits active (a Clarabel solve) at N = 1, 10 and 20.
+//! constrained MPC with its limits active at N = 1, 10 and 20: solved by Clarabel (no warm start, the
+//! baseline) and by the active set warm-started from the last tick's (here: the same state's) limits.
 
 use armrt::{ArmParams, Controller, Joint, JointState, Scenario};
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -32,16 +33,21 @@ fn constrained_mpc_solve(c: &mut Criterion) {
         theta_d: scenario.theta_d,
     };
     for n in [1, 10, 20] {
-        let mut law = Law::constrained(
-            Controller::seed(),
-            n,
-            Some(Joint::new(50.0, 50.0)),
-            std::time::Duration::from_secs(1),
-        )
-        .expect("valid horizon");
-        c.bench_function(&format!("constrained_mpc_solve_n{n}"), |b| {
-            b.iter(|| law.command(black_box(&scenario.initial), &reference, 0.0))
-        });
+        for (name, warm) in [("solve", false), ("warm", true)] {
+            let mut law = Law::constrained(
+                Controller::seed(),
+                n,
+                Some(Joint::new(50.0, 50.0)),
+                std::time::Duration::from_secs(1),
+            )
+            .expect("valid horizon");
+            if let Law::Constrained { mpc, .. } = &mut law {
+                mpc.set_warm_start(warm);
+            }
+            c.bench_function(&format!("constrained_mpc_{name}_n{n}"), |b| {
+                b.iter(|| law.command(black_box(&scenario.initial), &reference, 0.0))
+            });
+        }
     }
 }
 

@@ -1,7 +1,7 @@
 //! Runs the seed's one-step law and the constrained N-step MPC on the same scenario, with the same plant
 //! (torque limits included), in the in-process reference loop, and prints their figures side by side.
 //!
-//!     cargo run --release --example compare_laws -- --scenario ii --limit 50,50 --horizons 1,10,20
+//!     cargo run --release --example compare_laws -- --scenario ii --limit 50,50 --horizons 1,10,20 --cold
 
 use armrt::compare::{figures, LawFigures};
 use armrt::control::Law;
@@ -32,6 +32,9 @@ struct Args {
     /// Solver budget per tick, µs.
     #[arg(long, default_value_t = 500.0)]
     budget_us: f64,
+    /// Also run each horizon without the warm start (every tick with active limits to Clarabel).
+    #[arg(long)]
+    cold: bool,
 }
 
 fn main() {
@@ -78,27 +81,38 @@ fn main() {
         ticks,
     );
     rows.push(("one-step (seed)".into(), figures(&ticks_out, Some(limit))));
+    let warm_starts: &[bool] = if args.cold { &[true, false] } else { &[true] };
     for &n in &args.horizons {
-        // The same construction as armrt-controller's --law constrained.
-        let mut law = Law::constrained(
-            Controller::seed(),
-            n,
-            Some(limit),
-            Duration::from_secs_f64(args.budget_us * 1e-6),
-        )
-        .unwrap_or_else(|e| {
-            eprintln!("{e}");
-            std::process::exit(2)
-        });
-        let out = run_law(
-            &plant,
-            &mut law,
-            &reference,
-            scenario.initial,
-            period,
-            ticks,
-        );
-        rows.push((format!("constrained N={n}"), figures(&out, Some(limit))));
+        for &warm in warm_starts {
+            // The same construction as armrt-controller's --law constrained [--no-warm-start].
+            let mut law = Law::constrained(
+                Controller::seed(),
+                n,
+                Some(limit),
+                Duration::from_secs_f64(args.budget_us * 1e-6),
+            )
+            .unwrap_or_else(|e| {
+                eprintln!("{e}");
+                std::process::exit(2)
+            });
+            if let Law::Constrained { mpc, .. } = &mut law {
+                mpc.set_warm_start(warm);
+            }
+            let out = run_law(
+                &plant,
+                &mut law,
+                &reference,
+                scenario.initial,
+                period,
+                ticks,
+            );
+            let name = if warm {
+                format!("constrained N={n}")
+            } else {
+                format!("constrained N={n}, no warm start")
+            };
+            rows.push((name, figures(&out, Some(limit))));
+        }
     }
     println!(
         "scenario ({}), {} reference, plant and law limit ±{},±{} N·m, {} s at 1 kHz, solver budget {} µs",
@@ -113,7 +127,8 @@ fn main() {
         "sat. ticks",
         "settle 2 % (s)",
         "compute p50/p99/max (µs)",
-        "solver calls",
+        "warm active set",
+        "Clarabel or fallback",
         "fallbacks",
     ];
     println!("| {} |", header.join(" | "));
@@ -123,7 +138,7 @@ fn main() {
     let us = |ns: u64| format!("{:.1}", ns as f64 / 1e3);
     for (name, f) in &rows {
         println!(
-            "| {name} | {} | {} | {} | {} | {} | {}, {} | {}/{}/{} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {}, {} | {}/{}/{} | {} | {} | {} |",
             pair(f.rms_error, 4),
             pair(f.max_abs_error, 4),
             pair(f.peak_tau_commanded, 1),
@@ -134,6 +149,7 @@ fn main() {
             us(f.compute.p50),
             us(f.compute.p99),
             us(f.compute.max),
+            f.active_set,
             f.solver_calls,
             f.fallbacks
         );

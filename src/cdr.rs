@@ -37,9 +37,10 @@ pub const ERROR_SCHEMA_NAME: &str = "armrt_msgs/msg/JointError";
 pub const ERROR_SCHEMA: &str = "uint64 seq\nfloat64[2] error\n";
 
 pub const MPC_SCHEMA_NAME: &str = "armrt_msgs/msg/MpcTick";
-/// What the constrained law did on one tick (solve: 0 no active limits, 1 solved, 2 fallback) and its totals.
-pub const MPC_SCHEMA: &str =
-    "uint64 seq\nuint8 solve\nuint32 iterations\nuint64 solved\nuint64 fallbacks\n";
+/// What the constrained law did on one tick (solve: 0 no active limits, 1 solved by Clarabel, 2 fallback,
+/// 3 solved by the warm-started active set) and its totals.
+pub const MPC_SCHEMA: &str = "uint64 seq\nuint8 solve\nuint32 iterations\nuint64 active_set\n\
+uint64 solved\nuint64 fallbacks\n";
 
 /// Appends CDR-encoded fields to a reusable buffer (alignment is relative to the end of the header).
 pub struct CdrWriter<'a> {
@@ -366,19 +367,21 @@ pub fn decode_error(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
     Ok((r.u64()?, r.f64_pair()?))
 }
 
-/// One [`crate::protocol::ControllerStats`] as logged: (seq, solve, iterations, solved, fallbacks).
-pub type MpcTick = (u64, u8, u32, u64, u64);
+/// One [`crate::protocol::ControllerStats`] as logged: (seq, solve, iterations, active_set, solved,
+/// fallbacks).
+pub type MpcTick = (u64, u8, u32, u64, u64, u64);
 
 pub fn encode_mpc(buf: &mut Vec<u8>, s: &crate::protocol::ControllerStats) {
     let mut w = CdrWriter::new(buf);
     w.u64(s.seq);
     w.u8(u8::try_from(s.solve).unwrap_or(u8::MAX));
     w.u32(s.iterations);
+    w.u64(s.active_set);
     w.u64(s.solved);
     w.u64(s.fallbacks);
 }
 
 pub fn decode_mpc(data: &[u8]) -> Result<MpcTick, CdrError> {
     let mut r = CdrReader::new(data)?;
-    Ok((r.u64()?, r.u8()?, r.u32()?, r.u64()?, r.u64()?))
+    Ok((r.u64()?, r.u8()?, r.u32()?, r.u64()?, r.u64()?, r.u64()?))
 }

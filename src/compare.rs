@@ -17,7 +17,10 @@ pub struct LawFigures {
     /// 2 % settling time per joint (None: not settled by the end).
     pub settling_s: [Option<f64>; 2],
     pub compute: Percentiles,
+    /// Ticks Clarabel was asked (fallbacks included).
     pub solver_calls: u64,
+    /// Ticks the warm-started active-set method solved (Clarabel not asked).
+    pub active_set: u64,
     pub fallbacks: u64,
 }
 
@@ -28,7 +31,7 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
     let mut peak_applied = Joint::zeros();
     let mut saturated = 0;
     let mut compute = LatencyHistogram::new();
-    let (mut solver_calls, mut fallbacks) = (0, 0);
+    let (mut solver_calls, mut active_set, mut fallbacks) = (0, 0, 0);
     let mut errors: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let times: Vec<f64> = ticks.iter().map(|t| t.record.time).collect();
     for t in ticks {
@@ -48,6 +51,7 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
         compute.record(t.compute_ns);
         match t.solve {
             Some(crate::mpc::Solve::Solver { .. }) => solver_calls += 1,
+            Some(crate::mpc::Solve::ActiveSet { .. }) => active_set += 1,
             Some(crate::mpc::Solve::Fallback) => {
                 solver_calls += 1;
                 fallbacks += 1;
@@ -68,6 +72,7 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
         ],
         compute: compute.percentiles(),
         solver_calls,
+        active_set,
         fallbacks,
     }
 }

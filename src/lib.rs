@@ -5,6 +5,7 @@
 //! reference ([`sim`]) run the same functions and can be compared bit for bit.
 
 pub mod alloc_count;
+pub mod box_qp;
 pub mod cdr;
 pub mod cli;
 pub mod compare;

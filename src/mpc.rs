@@ -17,11 +17,16 @@
 //! inequalities on the 2N moves, solved as a QP by Clarabel.
 //!
 //! Each tick: the unconstrained optimum (a precomputed N×N solve) is used if its torques are inside the
-//! limits; otherwise Clarabel solves the QP within a time budget. Clarabel is an interior-point method and
-//! cannot be warm-started from the last plan; what carries over between ticks is the solver itself (its
-//! KKT structure and buffers): only q, A and b are updated in place. If it does not solve within the budget
-//! the controller falls back to the one-step law with its torque clamped to the limits, and counts it.
+//! limits. Otherwise the QP is solved within a time budget, warm-started: in the torque plan w_i = τ_i the
+//! limits are boxes, and the primal-dual active-set method ([`crate::box_qp`]) starts from the moves
+//! that were saturated on the last tick (or, after a tick without active limits, from those the
+//! unconstrained plan violates), usually verifying the optimum with one Cholesky solve. If it does not
+//! converge in a few iterations, Clarabel (interior point, which cannot be warm-started; its KKT structure
+//! is built once and only q, A and b are updated in place) solves the QP from scratch. If neither solves
+//! within the budget the controller falls back to the one-step law with its torque clamped to the limits,
+//! and counts it.
 
+use crate::box_qp::{Bound, BoxQp, BoxQpError};
 use crate::control::{feedback_linearize, Command, Gains};
 use crate::model::{solve_spd, ArmParams, Joint, JointState};
 use crate::plant_model::saturate;
@@ -43,6 +48,13 @@ pub const MAX_HORIZON: usize = 50;
 /// Interior-point iterations before Clarabel gives up (the time budget usually comes first).
 const MAX_ITERATIONS: u32 = 50;
 
+/// Active-set iterations (one Cholesky solve each) before the warm start hands over to Clarabel.
+const MAX_ACTIVE_SET_ITERATIONS: usize = 8;
+
+/// A torque this close to its limit (relative) counts as saturated when Clarabel's plan seeds the next
+/// tick's active set.
+const ON_LIMIT: f64 = 1e-6;
+
 /// How one tick's command was found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Solve {
@@ -50,6 +62,8 @@ pub enum Solve {
     Unconstrained,
     /// Clarabel solved the QP with active limits.
     Solver { iterations: usize },
+    /// The active-set method, warm-started from the last tick, solved it (iterations = Cholesky solves).
+    ActiveSet { iterations: usize },
     /// Clarabel did not solve within its budget (or failed): clamped one-step law.
     Fallback,
 }
@@ -58,8 +72,12 @@ pub enum Solve {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MpcStats {
     pub unconstrained: u64,
+    /// Ticks Clarabel solved.
     pub solver: u64,
+    /// Ticks the warm-started active-set method solved.
+    pub active_set: u64,
     pub fallbacks: u64,
+    /// Most Clarabel iterations of one solve.
     pub max_iterations: usize,
 }
 
@@ -86,8 +104,14 @@ pub struct ConstrainedMpc {
     /// Prediction matrices (N×N, lower triangular): θ_i − (θ + iδθ̇) = A v, θ̇_i − θ̇ = B v.
     a: DMatrix<f64>,
     b: DMatrix<f64>,
-    /// H⁻¹ for H = AᵀA + ρBᵀB: the unconstrained optimum is H⁻¹g.
+    /// H = AᵀA + ρBᵀB and H⁻¹: the unconstrained optimum is H⁻¹g.
+    h: DMatrix<f64>,
     h_inv: DMatrix<f64>,
+    /// The QP in the torque plan, for the warm start; its active set carries over to the next tick.
+    box_qp: BoxQp,
+    /// Whether `box_qp.active` holds the last tick's saturated moves.
+    warm_guess: bool,
+    warm_start: bool,
     /// Per-tick data, sized once: g per joint, the torque plan, the QP's q, A values and b.
     g: [Vec<f64>; 2],
     plan: Vec<f64>,
@@ -140,7 +164,7 @@ impl ConstrainedMpc {
             }
         });
         let b = DMatrix::from_fn(n, n, |row, m| if m <= row { delta } else { 0.0 });
-        let h = a.transpose() * &a + b.transpose() * &b * rho;
+        let h: DMatrix<f64> = a.transpose() * &a + b.transpose() * &b * rho;
         // H is positive definite: A is lower triangular with δ²/2 on its diagonal.
         let h_inv = h
             .clone()
@@ -159,7 +183,11 @@ impl ConstrainedMpc {
             limit,
             a,
             b,
+            h,
             h_inv,
+            box_qp: BoxQp::new(2 * n),
+            warm_guess: false,
+            warm_start: true,
             g: [vec![0.0; n], vec![0.0; n]],
             plan: vec![0.0; 2 * n],
             q: vec![0.0; 2 * n],
@@ -184,15 +212,25 @@ impl ConstrainedMpc {
         self.limit
     }
 
-    /// One tick: the first move of the optimal plan, realized through the nominal model.
-    pub fn command(
+    /// Off: every tick with active limits goes straight to Clarabel (the baseline the warm start is
+    /// measured against).
+    pub fn set_warm_start(&mut self, on: bool) {
+        self.warm_start = on;
+        self.warm_guess = false;
+    }
+
+    pub fn warm_start(&self) -> bool {
+        self.warm_start
+    }
+
+    /// The QP's data at this state: g per joint (in `self.g`), M, n = C + G and the feedforward θ̈d_i.
+    fn prepare(
         &mut self,
         nominal: &ArmParams,
-        gains: &Gains,
         state: &JointState,
         reference: &Trajectory,
         t: f64,
-    ) -> (Command, Solve) {
+    ) -> (Matrix2<f64>, Joint, [Joint; MAX_HORIZON]) {
         let n = self.n;
         // In error coordinates e = θd − θ with v_i = θ̈d(t + iδ) + u_i, the error of the free response
         // (u = 0) is e + sė: g_j = Aᵀ e_θ + ρ Bᵀ e_ω. For a step reference θ̈d = 0 and u = v.
@@ -221,6 +259,57 @@ impl ConstrainedMpc {
         }
         let inertia = nominal.inertia(&state.theta);
         let bias = nominal.coriolis(&state.theta, &state.omega) + nominal.gravity(&state.theta);
+        (inertia, bias, feedforward)
+    }
+
+    /// The torque plan of the last tick: τ of move i at [2i], [2i + 1].
+    pub fn plan(&self) -> &[f64] {
+        &self.plan
+    }
+
+    /// The QP's cost Σ_j u_jᵀ H u_j − 2 g_jᵀ u_j of a torque plan at this state (the MPC cost J minus a
+    /// constant), computed in the moves u, independently of the torque-space form the warm start uses:
+    /// for checking that a solution is optimal.
+    pub fn plan_cost(
+        &mut self,
+        nominal: &ArmParams,
+        state: &JointState,
+        reference: &Trajectory,
+        t: f64,
+        plan: &[f64],
+    ) -> f64 {
+        let n = self.n;
+        let (inertia, bias, feedforward) = self.prepare(nominal, state, reference, t);
+        let mut u = [[0.0; MAX_HORIZON]; 2];
+        for i in 0..n {
+            let tau = Joint::new(plan[2 * i], plan[2 * i + 1]);
+            let ui = solve_spd(&inertia, &(tau - bias)) - feedforward[i];
+            u[0][i] = ui[0];
+            u[1][i] = ui[1];
+        }
+        let mut cost = 0.0;
+        for j in 0..2 {
+            for i in 0..n {
+                for m in 0..n {
+                    cost += u[j][i] * self.h[(i, m)] * u[j][m];
+                }
+                cost -= 2.0 * self.g[j][i] * u[j][i];
+            }
+        }
+        cost
+    }
+
+    /// One tick: the first move of the optimal plan, realized through the nominal model.
+    pub fn command(
+        &mut self,
+        nominal: &ArmParams,
+        gains: &Gains,
+        state: &JointState,
+        reference: &Trajectory,
+        t: f64,
+    ) -> (Command, Solve) {
+        let n = self.n;
+        let (inertia, bias, feedforward) = self.prepare(nominal, state, reference, t);
         // Unconstrained optimum u_j = H⁻¹ g_j; its torques τ_i = M (θ̈d_i + u_i) + n.
         let mut feasible = true;
         let mut first = Joint::zeros();
@@ -241,18 +330,42 @@ impl ConstrainedMpc {
         }
         if feasible {
             self.stats.unconstrained += 1;
+            self.warm_guess = false;
             let tau = Joint::new(self.plan[0], self.plan[1]);
             return (Command { v: first, tau }, Solve::Unconstrained);
         }
-        match self.solve(&inertia, &bias, &feedforward) {
-            Some(iterations) => {
-                self.stats.solver += 1;
-                self.stats.max_iterations = self.stats.max_iterations.max(iterations);
+        self.deadline_ns.store(
+            monotonic_ns().saturating_add(self.budget_ns),
+            Ordering::Relaxed,
+        );
+        let warm = if self.warm_start {
+            self.solve_warm(&inertia, &bias, &feedforward)
+        } else {
+            Warm::NotSolved
+        };
+        let solve = match warm {
+            Warm::Solved(iterations) => Some(Solve::ActiveSet { iterations }),
+            Warm::OutOfTime => None,
+            Warm::NotSolved => self
+                .solve(&inertia, &bias, &feedforward)
+                .map(|iterations| Solve::Solver { iterations }),
+        };
+        match solve {
+            Some(solve) => {
+                match solve {
+                    Solve::ActiveSet { .. } => self.stats.active_set += 1,
+                    Solve::Solver { iterations } => {
+                        self.stats.solver += 1;
+                        self.stats.max_iterations = self.stats.max_iterations.max(iterations);
+                    }
+                    _ => {}
+                }
                 let tau = Joint::new(self.plan[0], self.plan[1]);
                 let v = solve_spd(&inertia, &(tau - bias));
-                (Command { v, tau }, Solve::Solver { iterations })
+                (Command { v, tau }, solve)
             }
             None => {
+                self.warm_guess = false;
                 self.stats.fallbacks += 1;
                 let v = if reference.is_step() {
                     gains.synthetic_input(state, &reference.at(t).theta)
@@ -295,10 +408,6 @@ impl ConstrainedMpc {
                 self.b_values[4 * i + 2 + r] = limit[r] + offset[r];
             }
         }
-        self.deadline_ns.store(
-            monotonic_ns().saturating_add(self.budget_ns),
-            Ordering::Relaxed,
-        );
         let solver = self.solver.as_mut()?;
         solver.update_q(&self.q).ok()?;
         solver.update_A(&self.a_values).ok()?;
@@ -314,9 +423,106 @@ impl ConstrainedMpc {
             let tau = saturate(&tau, Some(limit));
             self.plan[2 * i] = tau[0];
             self.plan[2 * i + 1] = tau[1];
+            for j in 0..2 {
+                let near = ON_LIMIT * limit[j];
+                self.box_qp.active[2 * i + j] = if tau[j] >= limit[j] - near {
+                    Bound::Upper
+                } else if tau[j] <= -limit[j] + near {
+                    Bound::Lower
+                } else {
+                    Bound::Free
+                };
+            }
         }
+        self.warm_guess = true;
         Some(solver.info.iterations as usize)
     }
+
+    /// The same QP in the torque plan w (w_i = τ_i = M (θ̈d_i + u_i) + n, so u_i = M⁻¹(w_i − o_i) with
+    /// o_i = M θ̈d_i + n): min ½ wᵀ(H ⊗ S)w − dᵀw with S = M⁻ᵀM⁻¹, d = (H ⊗ S)o + (M⁻ᵀ g_i)_i, subject to
+    /// −L ≤ w_i ≤ L; solved from the last tick's active set. Writes the torque plan.
+    fn solve_warm(
+        &mut self,
+        inertia: &Matrix2<f64>,
+        bias: &Joint,
+        feedforward: &[Joint; MAX_HORIZON],
+    ) -> Warm {
+        let (n, size) = (self.n, 2 * self.n);
+        let Some(limit) = self.limit else {
+            return Warm::NotSolved;
+        };
+        let Some(m_inv) = inertia.try_inverse() else {
+            return Warm::NotSolved;
+        };
+        let s = m_inv.transpose() * m_inv;
+        let qp = &mut self.box_qp;
+        for i in 0..n {
+            for m in 0..n {
+                let h = self.h[(i, m)];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        qp.q[(2 * i + a) * size + 2 * m + b] = h * s[(a, b)];
+                    }
+                }
+            }
+        }
+        let mut offset = [0.0; 2 * MAX_HORIZON];
+        for i in 0..n {
+            let o = inertia * feedforward[i] + bias;
+            let c = m_inv.transpose() * Joint::new(self.g[0][i], self.g[1][i]);
+            for j in 0..2 {
+                offset[2 * i + j] = o[j];
+                qp.d[2 * i + j] = c[j];
+                qp.lo[2 * i + j] = -limit[j];
+                qp.hi[2 * i + j] = limit[j];
+            }
+        }
+        for k in 0..size {
+            let row = &qp.q[k * size..(k + 1) * size];
+            qp.d[k] += row
+                .iter()
+                .zip(&offset[..size])
+                .map(|(q, o)| q * o)
+                .sum::<f64>();
+        }
+        if !self.warm_guess {
+            // The moves the unconstrained plan (still in `plan`) pushes past a limit.
+            for k in 0..size {
+                qp.active[k] = if self.plan[k] > qp.hi[k] {
+                    Bound::Upper
+                } else if self.plan[k] < qp.lo[k] {
+                    Bound::Lower
+                } else {
+                    Bound::Free
+                };
+            }
+        }
+        let deadline = &self.deadline_ns;
+        let result = qp.solve(MAX_ACTIVE_SET_ITERATIONS, || {
+            monotonic_ns() > deadline.load(Ordering::Relaxed)
+        });
+        match result {
+            Ok(iterations) => {
+                self.plan[..size].copy_from_slice(&qp.x);
+                self.warm_guess = true;
+                Warm::Solved(iterations)
+            }
+            Err(BoxQpError::OutOfTime) => Warm::OutOfTime,
+            Err(_) => {
+                self.warm_guess = false;
+                Warm::NotSolved
+            }
+        }
+    }
+}
+
+/// What the warm start achieved.
+enum Warm {
+    Solved(usize),
+    /// The budget ran out: no time left for Clarabel either.
+    OutOfTime,
+    /// Not converged (or not applicable): Clarabel takes over.
+    NotSolved,
 }
 
 /// Builds the QP once with the sparsity it keeps: P = 2H per joint (upper triangle), A with the 2×2

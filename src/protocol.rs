@@ -172,7 +172,7 @@ pub struct Hello {
 /// Controller to supervisor, with the constrained law only: what the solver did on one tick and its totals
 /// so far, sent with the first torque and then with each torque the solver worked on, so the report counts
 /// fallbacks and the log says which ticks fell back (optional; the one-step law sends none). Ticks without
-/// active limits are the torques published minus solved minus fallbacks.
+/// active limits are the torques published minus active_set, solved and fallbacks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("armrt.ControllerStats.v1")]
 #[repr(C)]
@@ -187,16 +187,20 @@ pub struct ControllerStats {
     pub seq: u64,
     /// What the law did on this tick: one of the `SOLVE_*` values.
     pub solve: u32,
-    /// Solver iterations on this tick (0 unless [`SOLVE_SOLVED`]).
+    /// Iterations on this tick: Clarabel's, or the active-set method's (0 otherwise).
     pub iterations: u32,
+    /// Ticks the warm-started active-set method solved (before Clarabel is asked).
+    pub active_set: u64,
 }
 
 /// [`ControllerStats::solve`]: the unconstrained optimum was inside the limits (no solver call).
 pub const SOLVE_UNCONSTRAINED: u32 = 0;
-/// [`ControllerStats::solve`]: the QP solver solved with active limits.
+/// [`ControllerStats::solve`]: Clarabel solved the QP with active limits.
 pub const SOLVE_SOLVED: u32 = 1;
 /// [`ControllerStats::solve`]: out of budget or failed: the clamped one-step law was applied.
 pub const SOLVE_FALLBACK: u32 = 2;
+/// [`ControllerStats::solve`]: the warm-started active-set method solved the QP with active limits.
+pub const SOLVE_ACTIVE_SET: u32 = 3;
 
 /// Bytes of text in a [`PeerInfo`].
 pub const PEER_INFO_TEXT: usize = 248;

@@ -64,7 +64,7 @@ fn example_value(option: &str) -> &'static str {
         "fallback" => "\"zero\"",
         "priority" => "10",
         "cpu" => "0",
-        "mlock" | "report-allocations" | "quiet" | "no-record" => "true",
+        "mlock" | "report-allocations" | "quiet" | "no-record" | "no-warm-start" => "true",
         "cpu-dma-latency" => "10",
         "clock" => "\"hybrid\"",
         "spin-margin-us" => "200",

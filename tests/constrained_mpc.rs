@@ -146,7 +146,10 @@ fn with_limits_scenario_ii_exceeds_the_one_step_law_saturates_and_tracks_worse_t
             }
         }
         let f = figures(&ticks, Some(l));
-        assert!(f.solver_calls > 0, "N = {n}: the limits were active");
+        assert!(
+            f.active_set + f.solver_calls > 0,
+            "N = {n}: the limits were active"
+        );
         assert_eq!(f.fallbacks, 0, "N = {n}: a 1 s budget never runs out");
         let (ours, theirs) = (f.rms_error.sum(), seed_figures.rms_error.sum());
         assert!(
@@ -207,6 +210,103 @@ fn a_sine_reference_is_tracked_with_bounded_error_once_the_start_transient_has_g
         );
         assert!(late < 2e-2, "max |e| after 3 s = {late}");
     }
+}
+
+/// The constrained law with or without its warm start (the budget is never reached).
+fn constrained_warm(n: usize, limit: Joint, warm: bool) -> Law {
+    let mut law = constrained(n, Some(limit), Duration::from_secs(5));
+    if let Law::Constrained { mpc, .. } = &mut law {
+        mpc.set_warm_start(warm);
+    }
+    law
+}
+
+#[test]
+fn the_warm_started_active_set_finds_a_plan_at_least_as_good_as_clarabels_on_every_state() {
+    let nominal = ArmParams::seed();
+    for (scenario, reference, l) in [
+        (
+            "ii",
+            step(&Scenario::preset("ii").expect("preset")),
+            Joint::new(50.0, 50.0),
+        ),
+        (
+            "i",
+            Trajectory::Sine {
+                center: Scenario::preset("i").expect("preset").theta_d,
+                amplitude: Joint::new(1.0, 1.0),
+                period: 1.0,
+            },
+            Joint::new(50.0, 20.0),
+        ),
+    ] {
+        for n in [1, 10, 20] {
+            let mut warm = constrained_warm(n, l, true);
+            let mut cold = constrained_warm(n, l, false);
+            let (Law::Constrained { mpc: warm_mpc, .. }, Law::Constrained { mpc: cold_mpc, .. }) =
+                (&mut warm, &mut cold)
+            else {
+                unreachable!()
+            };
+            let (mut warm_solves, mut worst_gap, mut worst_tau): (u32, f64, f64) = (0, 0.0, 0.0);
+            let gains = Controller::seed().gains;
+            let plant = limited_plant(Some(l));
+            let s = Scenario::preset(scenario).expect("preset");
+            let mut state = s.initial;
+            for tick in 0..2000u64 {
+                let t = tick as f64 * PERIOD;
+                let (cmd, solve) = warm_mpc.command(&nominal, &gains, &state, &reference, t);
+                if let Solve::ActiveSet { .. } = solve {
+                    warm_solves += 1;
+                    let warm_plan = warm_mpc.plan().to_vec();
+                    // Clarabel alone on the same state.
+                    let (clarabel, cold_solve) =
+                        cold_mpc.command(&nominal, &gains, &state, &reference, t);
+                    assert!(matches!(cold_solve, Solve::Solver { .. }), "{cold_solve:?}");
+                    let cold_plan = cold_mpc.plan().to_vec();
+                    for (k, w) in warm_plan.iter().enumerate() {
+                        assert!(w.abs() <= l[k % 2], "N = {n}, tick {tick}: move {k} τ {w}");
+                    }
+                    let ours = warm_mpc.plan_cost(&nominal, &state, &reference, t, &warm_plan);
+                    let theirs = warm_mpc.plan_cost(&nominal, &state, &reference, t, &cold_plan);
+                    worst_gap = worst_gap.max((ours - theirs) / theirs.abs().max(1.0));
+                    worst_tau = worst_tau.max((cmd.tau - clarabel.tau).abs().max());
+                }
+                state = plant.step(&state, &cmd.tau, PERIOD);
+            }
+            eprintln!(
+                "{scenario}, N = {n}: {warm_solves} warm solves; cost − Clarabel's ≤ {worst_gap:e} (relative), \
+                 max |Δτ| {worst_tau:e} N·m"
+            );
+            assert!(
+                warm_solves > 100,
+                "{scenario}, N = {n}: {warm_solves} warm solves"
+            );
+            // Clarabel stops at its tolerance (≈1e-8); the active set's KKT point is exact.
+            assert!(
+                worst_gap <= 1e-9,
+                "{scenario}, N = {n}: cost gap {worst_gap:e}"
+            );
+            assert!(
+                worst_tau <= 0.1,
+                "{scenario}, N = {n}: max |Δτ| = {worst_tau:e} N·m"
+            );
+        }
+    }
+}
+
+#[test]
+fn without_the_warm_start_every_tick_with_active_limits_goes_to_clarabel() {
+    let l = Joint::new(50.0, 50.0);
+    let s = Scenario::preset("ii").expect("preset");
+    let mut law = constrained_warm(10, l, false);
+    let ticks = simulate(&mut law, &limited_plant(Some(l)), &step(&s), "ii", 2.0);
+    assert!(ticks
+        .iter()
+        .all(|t| !matches!(t.solve, Some(Solve::ActiveSet { .. }))));
+    assert!(ticks
+        .iter()
+        .any(|t| matches!(t.solve, Some(Solve::Solver { .. }))));
 }
 
 #[test]
@@ -292,9 +392,9 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
         .as_str()
         .unwrap_or("")
         .contains("constrained MPC N = 10"));
-    // Every torque is counted once: without active limits (derived), solved or fallen back.
+    // Every torque is counted once: without active limits (derived), solved (either way) or fallen back.
     let mpc = &report["constrained_mpc"];
-    let total = ["unconstrained", "solved", "fallbacks"]
+    let total = ["unconstrained", "active_set", "solved", "fallbacks"]
         .map(|k| mpc[k].as_u64().expect("count"))
         .iter()
         .sum::<u64>();
@@ -304,15 +404,21 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
         .filter(|t| matches!(t.solve, Some(Solve::Solver { .. })))
         .count() as u64;
     assert_eq!(mpc["solved"], solved_here, "{mpc}");
+    let warm_here = expected
+        .iter()
+        .filter(|t| matches!(t.solve, Some(Solve::ActiveSet { .. })))
+        .count() as u64;
+    assert_eq!(mpc["active_set"], warm_here, "{mpc}");
 }
 
 #[test]
-fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solver_worked() {
+fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solvers_worked() {
     let spec = constrained_pipeline("mpc-log", "5000000");
     spec.run_all().assert_success();
     let l = Joint::new(50.0, 50.0);
     let s = Scenario::preset("ii").expect("preset");
-    let expected: Vec<(u64, u32)> = simulate(
+    // (tick, solve code of docs/protocol.md, iterations) of every tick the solvers worked on.
+    let expected: Vec<(u64, u8, u32)> = simulate(
         &mut constrained(10, Some(l), Duration::from_secs(5)),
         &limited_plant(Some(l)),
         &step(&s),
@@ -321,19 +427,20 @@ fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solver_worked() {
     )
     .iter()
     .filter_map(|t| match t.solve {
-        Some(Solve::Solver { iterations }) => Some((t.record.tick, iterations as u32)),
+        Some(Solve::Solver { iterations }) => Some((t.record.tick, 1, iterations as u32)),
+        Some(Solve::ActiveSet { iterations }) => Some((t.record.tick, 3, iterations as u32)),
         _ => None,
     })
     .collect();
     assert!(
         !expected.is_empty(),
-        "scenario (ii) at ±50 N·m needs the solver"
+        "scenario (ii) at ±50 N·m needs a solver"
     );
-    let logged: Vec<(u64, u32)> = read_log(&spec.mcap())
+    let logged: Vec<(u64, u8, u32)> = read_log(&spec.mcap())
         .mpc
         .iter()
-        .filter(|(_, (_, solve, ..))| *solve == 1)
-        .map(|&(_, (seq, _, iterations, ..))| (seq, iterations))
+        .filter(|(_, (_, solve, ..))| *solve != 0)
+        .map(|&(_, (seq, solve, iterations, ..))| (seq, solve, iterations))
         .collect();
     assert_eq!(logged, expected);
 }

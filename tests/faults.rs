@@ -266,7 +266,9 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
         }
         let Ok(meta) = entry.metadata() else { continue };
         segments += 1;
-        assert_eq!(meta.permissions().mode() & 0o777, 0o600, "{name}");
+        // No group or other bits (a segment another test is creating right now is briefly 0o200).
+        let mode = meta.permissions().mode() & 0o777;
+        assert_eq!(mode & 0o077, 0, "{name}: mode {mode:o}");
         assert_eq!(meta.uid(), uid, "{name}");
     }
     assert!(segments > 0, "the run's data segments are in /dev/shm");

@@ -126,7 +126,7 @@ fn controller_stats_layout_matches_the_contract() {
     assert_eq!(type_name::<ControllerStats>(), "armrt.ControllerStats.v1");
     assert_eq!(
         (size_of::<ControllerStats>(), align_of::<ControllerStats>()),
-        (40, 8)
+        (48, 8)
     );
     assert_eq!(
         [
@@ -137,8 +137,9 @@ fn controller_stats_layout_matches_the_contract() {
             offset_of!(ControllerStats, seq),
             offset_of!(ControllerStats, solve),
             offset_of!(ControllerStats, iterations),
+            offset_of!(ControllerStats, active_set),
         ],
-        [0, 8, 16, 20, 24, 32, 36]
+        [0, 8, 16, 20, 24, 32, 36, 40]
     );
 }
 

@@ -5,9 +5,9 @@ use armrt::control::Law;
 use armrt::mpc::Solve;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample,
-    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, SOLVE_FALLBACK, SOLVE_SOLVED,
-    SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO,
-    TOPIC_STATE, TOPIC_TORQUE,
+    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, SOLVE_ACTIVE_SET, SOLVE_FALLBACK,
+    SOLVE_SOLVED, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO,
+    TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
 use armrt::trajectory::Trajectory;
@@ -219,6 +219,7 @@ impl Answerer {
             let (outcome, iterations) = match solve {
                 Solve::Unconstrained => (SOLVE_UNCONSTRAINED, 0),
                 Solve::Solver { iterations } => (SOLVE_SOLVED, iterations as u32),
+                Solve::ActiveSet { iterations } => (SOLVE_ACTIVE_SET, iterations as u32),
                 Solve::Fallback => (SOLVE_FALLBACK, 0),
             };
             let stats = ControllerStats {
@@ -229,6 +230,7 @@ impl Answerer {
                 seq: state.seq,
                 solve: outcome,
                 iterations,
+                active_set: s.active_set,
             };
             protocol::send(&ports.stats, stats).map_err(|e| {
                 Failure::transport(format!("publishing controller stats {}: {e:?}", state.seq))

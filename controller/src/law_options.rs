@@ -10,7 +10,8 @@ use std::time::Duration;
 pub enum LawKind {
     /// The seed's one-step MPC + FL (exact seed behaviour; no limits).
     OneStep,
-    /// N-step MPC with the torque limits as constraints (QP by Clarabel), within a time budget.
+    /// N-step MPC with the torque limits as constraints (warm-started active set, then Clarabel), within a
+    /// time budget.
     Constrained,
 }
 
@@ -28,6 +29,9 @@ pub struct LawArgs {
     /// Constrained law: time budget of one solve, µs; past it the clamped one-step law is used (counted).
     #[arg(long, default_value_t = 500.0, allow_negative_numbers = true)]
     pub solve_budget_us: f64,
+    /// Constrained law: no warm start (every tick with active limits goes to Clarabel), for comparison.
+    #[arg(long)]
+    no_warm_start: bool,
 }
 
 impl LawArgs {
@@ -48,13 +52,17 @@ impl LawArgs {
                         self.solve_budget_us
                     )));
                 }
-                Law::constrained(
+                let mut law = Law::constrained(
                     controller,
                     self.horizon,
                     self.torque_limit.map(Joint::from),
                     Duration::from_secs_f64(self.solve_budget_us * 1e-6),
                 )
-                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))
+                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))?;
+                if let Law::Constrained { mpc, .. } = &mut law {
+                    mpc.set_warm_start(!self.no_warm_start);
+                }
+                Ok(law)
             }
         }
     }
@@ -119,11 +127,16 @@ pub fn describe(law: &Law, reference: &Trajectory) -> String {
     let name = match law {
         Law::OneStep(_) => "FL + one-step MPC".to_owned(),
         Law::Constrained { mpc, .. } => format!(
-            "FL + constrained MPC N = {} (δ {:.4} s{})",
+            "FL + constrained MPC N = {} (δ {:.4} s{}{})",
             mpc.horizon(),
             mpc.delta(),
             mpc.limit()
-                .map_or(String::new(), |l| format!(", |τ| ≤ {},{} N·m", l[0], l[1]))
+                .map_or(String::new(), |l| format!(", |τ| ≤ {},{} N·m", l[0], l[1])),
+            if mpc.warm_start() {
+                ""
+            } else {
+                ", no warm start"
+            }
         ),
     };
     let reference = match reference {

@@ -142,10 +142,12 @@ fn run(args: Args) -> Result<(), Failure> {
     if let Law::Constrained { mpc, .. } = &answerer.law {
         let s = mpc.stats;
         eprintln!(
-            "armrt-controller: constrained MPC (N = {}): {} ticks without active limits, {} solved by Clarabel \
-             (at most {} iterations), {} fallbacks to the clamped one-step law (budget {} µs)",
+            "armrt-controller: constrained MPC (N = {}): {} ticks without active limits, {} solved by the \
+             warm-started active set, {} by Clarabel (at most {} iterations), {} fallbacks to the clamped \
+             one-step law (budget {} µs)",
             mpc.horizon(),
             s.unconstrained,
+            s.active_set,
             s.solver,
             s.max_iterations,
             s.fallbacks,

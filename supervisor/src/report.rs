@@ -89,6 +89,9 @@ pub struct RunStats {
 pub struct MpcCounts {
     pub horizon: u32,
     pub unconstrained: u64,
+    /// Solved by the warm-started active-set method.
+    pub active_set: u64,
+    /// Solved by Clarabel.
     pub solved: u64,
     pub fallbacks: u64,
     pub max_iterations: u32,
@@ -168,8 +171,8 @@ impl RunStats {
             m.fallback_ticks.push(s.seq);
         }
         // Totals only grow: a late (reordered) message must not take them back.
-        if s.solved + s.fallbacks >= m.solved + m.fallbacks {
-            (m.solved, m.fallbacks) = (s.solved, s.fallbacks);
+        if s.active_set + s.solved + s.fallbacks >= m.active_set + m.solved + m.fallbacks {
+            (m.active_set, m.solved, m.fallbacks) = (s.active_set, s.solved, s.fallbacks);
         }
         m.horizon = s.horizon;
         m.max_iterations = m.max_iterations.max(s.max_iterations);
@@ -274,8 +277,9 @@ impl RunStats {
                 // Every torque published that the solver did not work on had no active limit.
                 unconstrained: self
                     .torques_published
-                    .saturating_sub(m.solved + m.fallbacks),
-                messages_lost: (m.solved + m.fallbacks).saturating_sub(m.ticks_reported),
+                    .saturating_sub(m.active_set + m.solved + m.fallbacks),
+                messages_lost: (m.active_set + m.solved + m.fallbacks)
+                    .saturating_sub(m.ticks_reported),
                 ..m.clone()
             }),
             tracking: self.tracking(),
@@ -445,8 +449,8 @@ impl Report {
         if let Some(m) = &self.constrained_mpc {
             let _ = writeln!(
                 out,
-                "  constrained MPC N = {}: {} ticks without active limits, {} solved (at most {} iterations), {} fallbacks to the clamped one-step law{}",
-                m.horizon, m.unconstrained, m.solved, m.max_iterations, m.fallbacks,
+                "  constrained MPC N = {}: {} ticks without active limits, {} solved by the warm-started active set, {} by Clarabel (at most {} iterations), {} fallbacks to the clamped one-step law{}",
+                m.horizon, m.unconstrained, m.active_set, m.solved, m.max_iterations, m.fallbacks,
                 tick_list(&m.fallback_ticks)
             );
             if m.messages_lost > 0 {

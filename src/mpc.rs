@@ -49,7 +49,7 @@ pub const MAX_HORIZON: usize = 50;
 const MAX_ITERATIONS: u32 = 50;
 
 /// Active-set iterations (one Cholesky solve each) before the warm start hands over to Clarabel.
-const MAX_ACTIVE_SET_ITERATIONS: usize = 8;
+const MAX_ACTIVE_SET_ITERATIONS: usize = 16;
 
 /// A torque this close to its limit (relative) counts as saturated when Clarabel's plan seeds the next
 /// tick's active set.
@@ -365,7 +365,6 @@ impl ConstrainedMpc {
                 (Command { v, tau }, solve)
             }
             None => {
-                self.warm_guess = false;
                 self.stats.fallbacks += 1;
                 let v = if reference.is_step() {
                     gains.synthetic_input(state, &reference.at(t).theta)
@@ -507,8 +506,16 @@ impl ConstrainedMpc {
                 self.warm_guess = true;
                 Warm::Solved(iterations)
             }
-            Err(BoxQpError::OutOfTime) => Warm::OutOfTime,
-            Err(_) => {
+            // The iteration's last active set is where the next tick goes on from.
+            Err(BoxQpError::OutOfTime) => {
+                self.warm_guess = true;
+                Warm::OutOfTime
+            }
+            Err(BoxQpError::NotConverged) => {
+                self.warm_guess = true;
+                Warm::NotSolved
+            }
+            Err(BoxQpError::NotPositiveDefinite) => {
                 self.warm_guess = false;
                 Warm::NotSolved
             }

@@ -585,14 +585,39 @@ fn law_and_trajectory_options_are_checked_before_anything_starts() {
     }
 }
 
-#[test]
-fn the_constrained_law_makes_no_system_heap_allocation_in_the_loop() {
-    let mut spec = constrained_pipeline("mpc-alloc", "5000000");
+/// The controller's stderr after a 1 s lockstep run with `--report-allocations` and `extra` options.
+fn allocation_report(tag: &str, extra: &[&str]) -> String {
+    let mut spec = constrained_pipeline(tag, "5000000");
     set_arg(&mut spec.supervisor, "--duration", "1");
     spec.controller.push("--report-allocations".into());
+    spec.controller.extend(extra.iter().map(|s| s.to_string()));
     let outcome = spec.run_all();
     outcome.assert_success();
-    let stderr = String::from_utf8_lossy(&outcome.of(Role::Controller).stderr).into_owned();
+    String::from_utf8_lossy(&outcome.of(Role::Controller).stderr).into_owned()
+}
+
+#[test]
+fn the_warm_started_constrained_law_makes_no_system_heap_allocation_in_the_loop() {
+    let stderr = allocation_report("mpc-alloc-warm", &[]);
+    assert!(stderr.contains(", 0 by Clarabel"), "{stderr}");
+    assert!(
+        !stderr.contains(", 0 solved by the warm-started active set"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("armrt-controller: 0 heap allocations in the answer loop"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn clarabels_solves_make_no_system_heap_allocation_in_the_loop() {
+    let stderr = allocation_report("mpc-alloc-cold", &["--no-warm-start"]);
+    assert!(
+        stderr.contains(", 0 solved by the warm-started active set"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains(", 0 by Clarabel"), "{stderr}");
     assert!(
         stderr.contains("armrt-controller: 0 heap allocations in the answer loop"),
         "{stderr}"

@@ -25,7 +25,7 @@ usage: scripts/run.sh [options]
                          options given here override it
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
   --run NAME             run name (default: a fresh one)
-  --plant CMD            start CMD instead of the built-in plant
+  --plant CMD            start CMD instead of the built-in plant (gets the [plant] section of --config as options)
   --plant-args "ARGS"    more options for the plant, e.g. "--torque-limit 50,50 --payload 0.2"
   --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
   --rt                   recommended real-time configuration (root): plant and controller on the last CPU
@@ -123,9 +123,19 @@ trap 'interrupted=1' INT TERM
 launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"
 if [ -n "$plant_cmd" ]; then
-  # Another plant gets every choice spelled out, defaults included, so it needs no armrt defaults of its own.
-  custom=(--run "$run" --scenario "${scenario:-i}" --rate "${rate:-1000}" --mode "${mode:-realtime}"
-          --fallback "${fallback:-hold}")
+  # Another plant gets every choice spelled out, defaults included, so it needs no armrt defaults of its own:
+  # the defaults, then the config's [plant] section (checked against armrt-plant's options), then the command
+  # line's choices; where an option repeats, the last one counts.
+  custom=(--run "$run" --scenario i --rate 1000 --mode realtime --fallback hold)
+  if [ -n "$config" ]; then
+    from_config=$("$bin/armrt-plant" --run "$run" --config "$config" --config-as-args) || {
+      echo "run.sh: cannot read [plant] of $config" >&2; stop_all; exit 2; }
+    [ -n "$from_config" ] && mapfile -t -O "${#custom[@]}" custom <<<"$from_config"
+  fi
+  [ -n "$scenario" ] && custom+=(--scenario "$scenario")
+  [ -n "$rate" ] && custom+=(--rate "$rate")
+  [ -n "$mode" ] && custom+=(--mode "$mode")
+  [ -n "$fallback" ] && custom+=(--fallback "$fallback")
   [ -n "$theta0" ] && custom+=(--theta0 "$theta0")
   [ -n "$theta_d" ] && custom+=(--theta-d "$theta_d")
   [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")

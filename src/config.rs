@@ -32,6 +32,10 @@ pub struct ConfigArgs {
     /// Print the parsed options and exit (for checking a config file).
     #[arg(long, hide = true)]
     pub dump_args: bool,
+    /// Print this process's section of `--config` as command-line arguments, one per line, and exit:
+    /// scripts/run.sh hands the [plant] section to a plant that is not armrt-plant this way.
+    #[arg(long, hide = true)]
+    pub config_as_args: bool,
 }
 
 /// A process's arguments that include [`ConfigArgs`].
@@ -50,6 +54,25 @@ where
     T: CommandFactory + FromArgMatches + std::fmt::Debug + WithConfig,
 {
     let (mut args, origin) = parse::<T>(section);
+    if args.config_args().config_as_args {
+        let Some(path) = args.config_args().config.clone() else {
+            return std::process::ExitCode::SUCCESS;
+        };
+        return match load(&path, section, &T::command()) {
+            Ok((from_config, _)) => {
+                use std::io::Write as _;
+                let mut out = std::io::stdout().lock();
+                for arg in from_config {
+                    let _ = writeln!(out, "{arg}");
+                }
+                std::process::ExitCode::SUCCESS
+            }
+            Err(message) => {
+                eprintln!("{process}: error: {message}");
+                std::process::ExitCode::from(crate::cli::exit::BAD_INPUT)
+            }
+        };
+    }
     if args.config_args().dump_args {
         *args.config_args() = ConfigArgs::default();
         use std::io::Write as _;
@@ -248,7 +271,12 @@ fn load(
             let mut known: Vec<&str> = command
                 .get_arguments()
                 .filter_map(|a| a.get_long())
-                .filter(|l| !matches!(*l, "config" | "help" | "version" | "dump-args"))
+                .filter(|l| {
+                    !matches!(
+                        *l,
+                        "config" | "help" | "version" | "dump-args" | "config-as-args"
+                    )
+                })
                 .collect();
             known.sort_unstable();
             return Err(format!(

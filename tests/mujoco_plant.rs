@@ -76,6 +76,71 @@ fn mujoco_plant_scenario_ii_settles_and_agrees_with_the_rust_plant_within_1e6_ra
     mujoco_lockstep_settles_and_agrees_with_the_rust_plant("ii");
 }
 
+/// Scenario (ii), lockstep, 3 s, with the plant's actuators limited to ±50 N·m and `controller` options.
+fn limited_run(tag: &str, mujoco: bool, controller: &[&str]) -> (RunSpec, Log) {
+    let mut spec = RunSpec::new(tag, "ii", "lockstep", 3.0);
+    if mujoco {
+        spec = spec.with_mujoco_plant();
+    }
+    spec.plant.extend(["--torque-limit".into(), "50,50".into()]);
+    spec.controller
+        .extend(controller.iter().map(|s| s.to_string()));
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    (spec, log)
+}
+
+/// Largest applied |τ| (the states' effort) over the run, per joint.
+fn peak_applied(log: &Log) -> [f64; 2] {
+    let mut peak = [0.0f64; 2];
+    for (_, state) in &log.states {
+        for (p, tau) in peak.iter_mut().zip(&state.effort) {
+            *p = p.max(tau.abs());
+        }
+    }
+    peak
+}
+
+#[test]
+fn mujoco_plant_saturates_its_actuators_at_the_torque_limit() {
+    // The seed law asks for 120 N·m at the start of scenario (ii).
+    let (spec, log) = limited_run("mj-sat", true, &[]);
+    assert!(log.torques.iter().any(|(_, t)| t.tau[0].abs() > 100.0));
+    let peak = peak_applied(&log);
+    assert_eq!(peak[0], 50.0, "joint 1 clipped at its limit");
+    assert!(peak[1] <= 50.0, "joint 2: {}", peak[1]);
+    assert!(spec.report()["plant"]
+        .as_str()
+        .unwrap_or("")
+        .contains("torque limit ±50,±50 N·m"));
+}
+
+#[test]
+fn the_constrained_law_on_mujoco_with_torque_limits_agrees_with_the_rust_plant_within_1e6_rad() {
+    let law = [
+        "--law",
+        "constrained",
+        "--torque-limit",
+        "50,50",
+        "--solve-budget-us",
+        "5000000",
+    ];
+    let (_, mujoco) = limited_run("mj-mpc", true, &law);
+    let (_, rust) = limited_run("rs-mpc", false, &law);
+    let difference = max_theta_difference(&rust, &mujoco);
+    eprintln!(
+        "constrained MPC, ±50 N·m: MuJoCo vs armrt-plant, max |Δθ| over 3 s = {difference:e} rad"
+    );
+    assert!(difference <= 1e-6, "max |Δθ| = {difference:e} rad");
+    assert!(
+        mujoco
+            .torques
+            .iter()
+            .all(|(_, t)| t.tau.iter().all(|x| x.abs() <= 50.0)),
+        "every commanded torque inside the limits"
+    );
+}
+
 #[test]
 fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
     let spec = RunSpec::new("mj-rt", "i", "realtime", 2.0).with_mujoco_plant();
@@ -306,6 +371,10 @@ fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
         ),
         (&["--run", "x", "--rate", "0"][..], "--rate 0.0 Hz"),
         (&["--run", "x", "--fault", "boom:3"][..], "--fault 'boom:3'"),
+        (
+            &["--run", "x", "--torque-limit", "0,5"][..],
+            "--torque-limit 0,5 must be two positive numbers",
+        ),
     ] {
         let out = Command::new(venv_python())
             .arg(repo_root().join("scripts/plants/mujoco_plant.py"))
@@ -320,4 +389,40 @@ fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
         );
         assert!(!message.contains("Traceback"), "{message}");
     }
+}
+
+#[test]
+fn run_script_hands_the_configs_plant_section_to_a_foreign_plant_and_the_command_line_wins() {
+    let run = common::unique_run("mj-config");
+    let out = common::out_dir(&run);
+    let config = repo_root().join("configs/constrained_ii.toml");
+    let output = common::run_script(&[
+        "--plant",
+        "scripts/plants/mujoco-plant",
+        "--config",
+        config.to_str().expect("utf-8 path"),
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.5",
+        "--no-plot",
+        "--run",
+        &run,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ])
+    .current_dir(repo_root())
+    .output()
+    .expect("run.sh");
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join(format!("{run}.report.json"))).expect("report"),
+    )
+    .expect("report JSON");
+    let plant = report["plant"].as_str().unwrap_or("");
+    // torque-limit from the config's [plant]; lockstep from the command line over the config's realtime.
+    assert!(plant.contains("MuJoCo"), "{plant}");
+    assert!(plant.contains("torque limit ±50,±50 N·m"), "{plant}");
+    assert!(plant.contains("lockstep"), "{plant}");
+    assert_eq!(report["mode"], "lockstep");
 }

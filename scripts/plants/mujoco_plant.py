@@ -157,6 +157,11 @@ class Plant:
             self.tau_applied = (torque.tau[0], torque.tau[1])
         elif self.args.fallback == "zero":
             self.tau_applied = (0.0, 0.0)
+        if self.args.torque_limit is not None:
+            # The actuators saturate, whatever asked for the torque (the safe-mode brake too).
+            self.tau_applied = tuple(
+                max(-limit, min(limit, tau)) for tau, limit in zip(self.tau_applied, self.args.torque_limit)
+            )
         self.arm.step(self.tau_applied)
 
     def publish(self, k, nominal, wake, outcome, torque, last):
@@ -276,6 +281,7 @@ def parse_args(argv):
     for name, default, unit in (("m1", 1.0, "kg"), ("m2", 1.0, "kg"), ("l1", 1.0, "m"), ("l2", 1.0, "m")):
         p.add_argument(f"--{name}", type=float, default=default, help=f"{unit}")
     p.add_argument("--g", type=float, default=9.81, help="gravity, m/s²")
+    p.add_argument("--torque-limit", type=pair, help="actuator saturation |τ| ≤ L1,L2 in N·m (default: none)")
     p.add_argument("--fault", action="append", default=[], help="test fault: nan:K, repeat:K, reorder:K or late-report:K")
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
@@ -288,6 +294,9 @@ def parse_args(argv):
         raise ap.ContractError(f"--rate {args.rate} Hz must be between 0.1 Hz and 1 MHz", code=2)
     if not (math.isfinite(args.peer_timeout) and 0 < args.peer_timeout <= 86400):
         raise ap.ContractError(f"--peer-timeout {args.peer_timeout} s must be between 0 and 86400 s", code=2)
+    if args.torque_limit is not None and not all(limit > 0 for limit in args.torque_limit):
+        a, b = args.torque_limit
+        raise ap.ContractError(f"--torque-limit {a:g},{b:g} must be two positive numbers of N·m", code=2)
     if args.theta0 is None:
         args.theta0 = SCENARIO_START[args.scenario]
     args.faults = Faults(args.fault)
@@ -315,7 +324,8 @@ def main(argv):
     info = ap.PeerInfo.describe(
         ap.ROLE_PLANT,
         f"mujoco_plant.py (MuJoCo {arm.mujoco.__version__}, RK4, {args.rate:g} Hz, {args.mode}): "
-        f"m1 {args.m1:g} kg, m2 {args.m2:g} kg, l1 {args.l1:g} m, l2 {args.l2:g} m, g {args.g:g}",
+        f"m1 {args.m1:g} kg, m2 {args.m2:g} kg, l1 {args.l1:g} m, l2 {args.l2:g} m, g {args.g:g}"
+        + ("" if args.torque_limit is None else f"; torque limit ±{args.torque_limit[0]:g},±{args.torque_limit[1]:g} N·m"),
     )
     started = ap.await_start(ports, hello, info, stop, args.peer_timeout)
     if started is None:

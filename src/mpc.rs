@@ -64,7 +64,7 @@ pub enum Solve {
     Solver { iterations: usize },
     /// The active-set method, warm-started from the last tick, solved it (iterations = Cholesky solves).
     ActiveSet { iterations: usize },
-    /// Clarabel did not solve within its budget (or failed): clamped one-step law.
+    /// Not solved within the budget (or both solvers failed): clamped one-step law.
     Fallback,
 }
 

@@ -117,14 +117,15 @@ def pingpong(tag, wait, ping_cpu, pong_cpu, samples, period_us, fifo):
     return result
 
 
-def armrt(tag, mode, rate, wait, seconds, record=True, load=False):
+def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(), controller_extra=()):
     run = f"bench-{tag}-{os.getpid()}"
     out_dir = OUT / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
     plant = [str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
              "--cpu", str(PLANT_CPU), "--priority", str(PLANT_PRIO), "--mlock", "--wait", wait,
-             "--cpu-dma-latency", "0"]
-    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", "--cpu-dma-latency", "0"]
+             "--cpu-dma-latency", "0", *plant_extra]
+    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", "--cpu-dma-latency", "0",
+                  *controller_extra]
     if wait == "block":
         controller += ["--cpu", str(PLANT_CPU), "--priority", str(CTRL_PRIO)]
     else:
@@ -224,6 +225,23 @@ def main():
                 misses=f"lost {r['logger']['samples_lost']}", cpu=cpu_text(r["cpu_s"]),
                 rate=f"{r['ticks_per_s']:.0f} ticks/s")
 
+    # The constrained MPC in the pipeline: scenario (ii) with ±50 N·m actuators, warm start vs Clarabel alone.
+    data["constrained"] = {}
+    limits = ["--scenario", "ii", "--torque-limit", "50,50"]
+    for n in (10, 20):
+        for warm in (True, False):
+            tag = f"mpc-n{n}-{'warm' if warm else 'clarabel'}"
+            law = limits + ["--law", "constrained", "--horizon", str(n)] + ([] if warm else ["--no-warm-start"])
+            r = armrt(tag, "realtime", 1000, "block", rt_seconds, plant_extra=limits,
+                      controller_extra=law)
+            data["constrained"][tag] = r
+            c, m = r["compute_ns"], r["constrained_mpc"]
+            row(f"armrt realtime 1 kHz, block, constrained MPC N = {n}, {'warm start' if warm else 'Clarabel only'}",
+                wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r),
+                cpu=cpu_text(r["cpu_s"]),
+                note=f"compute p50/p99/max {us(c['p50'])}/{us(c['p99'])}/{us(c['max'])} µs; warm {m['active_set']}, "
+                     f"Clarabel {m['solved']}, fallbacks {m['fallbacks']}")
+
     data["targets"] = targets(data)
     header = ["run", "wake p50 µs", "wake p99 µs", "wake max µs", "s2a p50 µs", "s2a p99 µs", "s2a max µs",
               "misses (late/missing/plant)", "CPU s (per process)", "rate", "note"]
@@ -264,6 +282,16 @@ def targets(d):
     lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
     out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
                 "met": lost == 0})
+    for n in (10, 20):
+        warm = d["constrained"][f"mpc-n{n}-warm"]
+        cold = d["constrained"][f"mpc-n{n}-clarabel"]
+        out.append({"target": f"constrained MPC N = {n}: warm-started compute p99 ≤ 0.5 × Clarabel alone (same run)",
+                    "measured": f"{us(warm['compute_ns']['p99'])} µs",
+                    "limit": f"{us(0.5 * cold['compute_ns']['p99'])} µs",
+                    "met": warm["compute_ns"]["p99"] <= 0.5 * cold["compute_ns"]["p99"]})
+        out.append({"target": f"constrained MPC N = {n}, warm start: no fallback within the 500 µs budget",
+                    "measured": str(warm["constrained_mpc"]["fallbacks"]), "limit": "0",
+                    "met": warm["constrained_mpc"]["fallbacks"] == 0})
     long = d["realtime"]["rt-1000-block-long"]["misses_by_cause"]
     pipeline = long["torque_late"] + long["torque_missing"]
     out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The benchmark: builds, installs its baselines' tools (cyclictest, stress-ng) if missing, then runs
-# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 4.5 minutes on 2 vCPUs.
+# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 5 minutes on 2 vCPUs.
 #   scripts/bench.sh            full run (table + target/bench/bench.json)
 #   scripts/bench.sh --quick    shorter runs, for a smoke test
 set -euo pipefail

@@ -536,6 +536,10 @@ fn law_and_trajectory_options_are_checked_before_anything_starts() {
             "--torque-limit needs --law constrained",
         ),
         (
+            &["--run", "x", "--no-warm-start"][..],
+            "--no-warm-start needs --law constrained",
+        ),
+        (
             &["--run", "x", "--law", "constrained", "--horizon", "0"][..],
             "horizon N = 0",
         ),

@@ -43,6 +43,11 @@ impl LawArgs {
                         "--torque-limit needs --law constrained (the one-step law has no limits)",
                     ));
                 }
+                if self.no_warm_start {
+                    return Err(Failure::bad_input(
+                        "--no-warm-start needs --law constrained (the one-step law solves no QP)",
+                    ));
+                }
                 Ok(Law::OneStep(controller))
             }
             LawKind::Constrained => {

@@ -39,6 +39,17 @@ pub struct Recorder {
     failure: Option<String>,
 }
 
+/// A ros2msg schema and its CDR channel; returns the channel id.
+fn add_channel(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+    schema_name: &str,
+    schema: &str,
+    topic: &str,
+) -> Result<u16, mcap::McapError> {
+    let schema_id = writer.add_schema(schema_name, "ros2msg", schema.as_bytes())?;
+    writer.add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+}
+
 fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
     format!("{what} {}: {e}", path.display())
 }
@@ -54,12 +65,8 @@ impl Recorder {
         let mut writer = options
             .create(BufWriter::new(file))
             .map_err(|e| io_err(path, "cannot start MCAP file", e))?;
-        let mut channel = |schema_name: &str, schema: &str, topic: &str| -> Result<u16, String> {
-            let schema_id = writer
-                .add_schema(schema_name, "ros2msg", schema.as_bytes())
-                .map_err(|e| io_err(path, "cannot write schema to", e))?;
-            writer
-                .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+        let mut channel = |schema_name: &str, schema: &str, topic: &str| {
+            add_channel(&mut writer, schema_name, schema, topic)
                 .map_err(|e| io_err(path, "cannot write channel to", e))
         };
         let joint_state = channel(
@@ -200,21 +207,14 @@ impl Recorder {
         };
         let channel = match self.mpc {
             Some(id) => id,
-            None => {
-                let added = writer
-                    .add_schema(cdr::MPC_SCHEMA_NAME, "ros2msg", cdr::MPC_SCHEMA.as_bytes())
-                    .and_then(|schema| {
-                        writer.add_channel(schema, TOPIC_MPC, "cdr", &BTreeMap::new())
-                    });
-                match added {
-                    Ok(id) => *self.mpc.insert(id),
-                    Err(e) => {
-                        let message = io_err(&self.path, "cannot write channel to", e);
-                        self.fail(message);
-                        return Ok(());
-                    }
+            None => match add_channel(writer, cdr::MPC_SCHEMA_NAME, cdr::MPC_SCHEMA, TOPIC_MPC) {
+                Ok(id) => *self.mpc.insert(id),
+                Err(e) => {
+                    let message = io_err(&self.path, "cannot write channel to", e);
+                    self.fail(message);
+                    return Ok(());
                 }
-            }
+            },
         };
         cdr::encode_mpc(&mut self.buf, stats);
         self.write(5, channel, stats.seq, publish_ns)

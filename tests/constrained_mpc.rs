@@ -412,6 +412,22 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
 }
 
 #[test]
+fn the_torque_answering_the_last_state_has_its_solver_record_in_the_log() {
+    // Scenario (ii)'s limits are active only in its first second: the last tick has none.
+    let spec = constrained_pipeline("mpc-last", "5000000");
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    let last = log.mpc.last().map(|&(_, (seq, solve, ..))| (seq, solve));
+    assert_eq!(
+        last,
+        Some((1999, 0)),
+        "the last tick, without active limits"
+    );
+    let report = spec.report();
+    assert_eq!(report["constrained_mpc"]["messages_lost"], 0);
+}
+
+#[test]
 fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solvers_worked() {
     let spec = constrained_pipeline("mpc-log", "5000000");
     spec.run_all().assert_success();

@@ -5,9 +5,9 @@ use armrt::control::Law;
 use armrt::mpc::Solve;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample,
-    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, SOLVE_ACTIVE_SET, SOLVE_FALLBACK,
-    SOLVE_SOLVED, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO,
-    TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
+    CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, SOLVE_ACTIVE_SET,
+    SOLVE_FALLBACK, SOLVE_SOLVED, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
+    TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
 use armrt::timing::monotonic_ns;
 use armrt::trajectory::Trajectory;
@@ -212,8 +212,10 @@ impl Answerer {
             .map_err(|e| Failure::transport(format!("notifying torque {}: {e:?}", state.seq)))?;
         if let (Law::Constrained { mpc, .. }, Some(solve)) = (&self.law, solve) {
             let s = mpc.stats;
-            // Nothing new to say on a tick without active limits (the report derives those).
-            if solve == Solve::Unconstrained && self.published > 1 {
+            // Nothing new to say on a tick without active limits (the report derives those), except on the
+            // first and the last: the supervisor waits for the last one before it closes the log.
+            let last = state.flags & FLAG_LAST != 0;
+            if solve == Solve::Unconstrained && self.published > 1 && !last {
                 return Ok(());
             }
             let (outcome, iterations) = match solve {

@@ -337,7 +337,11 @@ impl Session {
             if let Some(at) = last_state_at {
                 // A plant may publish the last tick report after the last state (the Python plant does).
                 let answered = drain.last_torque_seq == Some(ticks - 1);
-                if (answered && drain.last_tick_seen) || at.elapsed() > LAST_TORQUE_GRACE {
+                // A controller that sends ControllerStats sends them for the last torque too.
+                let stats_done = drain.last_stats_seq.is_none_or(|seq| seq == ticks - 1);
+                if (answered && drain.last_tick_seen && stats_done)
+                    || at.elapsed() > LAST_TORQUE_GRACE
+                {
                     break "completed";
                 }
             }
@@ -420,6 +424,7 @@ impl Session {
             .map_err(|e| rx("controller stats", e))?
         {
             stats.on_controller_stats(sample.payload());
+            drain.last_stats_seq = Some(sample.payload().seq);
             recorder
                 .mpc(sample.payload(), armrt::timing::monotonic_ns())
                 .map_err(Failure::io)?;
@@ -562,6 +567,8 @@ struct Drain {
     last_state_seen: bool,
     last_tick_seen: bool,
     last_torque_seq: Option<u64>,
+    /// `seq` of the newest ControllerStats (constrained law only).
+    last_stats_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
     /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
     recent_theta: Box<[Option<Seen>; RECENT]>,
@@ -575,6 +582,7 @@ impl Default for Drain {
             last_state_seen: false,
             last_tick_seen: false,
             last_torque_seq: None,
+            last_stats_seq: None,
             theta_d: None,
             recent_theta: Box::new([None; RECENT]),
             waiting_ref: Box::new([None; RECENT]),

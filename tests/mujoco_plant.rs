@@ -142,6 +142,39 @@ fn the_constrained_law_on_mujoco_with_torque_limits_agrees_with_the_rust_plant_w
 }
 
 #[test]
+fn with_payload_and_friction_mujoco_and_the_rust_plant_agree_within_1e6_rad() {
+    let variant = ["--payload", "0.2", "--friction", "0.5,0.25"].map(String::from);
+    let mut logs = Vec::new();
+    for mujoco in [true, false] {
+        let mut spec = RunSpec::new(
+            if mujoco { "mj-variant" } else { "rs-variant" },
+            "ii",
+            "lockstep",
+            3.0,
+        );
+        if mujoco {
+            spec = spec.with_mujoco_plant();
+        }
+        spec.plant.extend(variant.clone());
+        spec.run_all().assert_success();
+        let plant = spec.report()["plant"].as_str().unwrap_or("").to_owned();
+        assert!(
+            plant.contains("payload 0.2 kg") && plant.contains("friction"),
+            "{plant}"
+        );
+        logs.push(read_log(&spec.mcap()));
+    }
+    let difference = max_theta_difference(&logs[0], &logs[1]);
+    eprintln!("payload 0.2 kg, friction 0.5,0.25: MuJoCo vs armrt-plant, max |Δθ| over 3 s = {difference:e} rad");
+    assert!(difference <= 1e-6, "max |Δθ| = {difference:e} rad");
+    // The variant changed the motion (the controller's nominal model knows neither).
+    let plain = RunSpec::new("rs-plain", "ii", "lockstep", 3.0);
+    plain.run_all().assert_success();
+    let effect = max_theta_difference(&read_log(&plain.mcap()), &logs[1]);
+    assert!(effect > 1e-3, "the variant moved θ by {effect:e} rad only");
+}
+
+#[test]
 fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
     let spec = RunSpec::new("mj-rt", "i", "realtime", 2.0).with_mujoco_plant();
     spec.run_all().assert_success();
@@ -374,6 +407,14 @@ fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
         (
             &["--run", "x", "--torque-limit", "0,5"][..],
             "--torque-limit 0,5 must be two positive numbers",
+        ),
+        (
+            &["--run", "x", "--payload", "-1"][..],
+            "--payload -1 kg must be a finite number ≥ 0",
+        ),
+        (
+            &["--run", "x", "--friction", "0,-1"][..],
+            "--friction 0,-1 must be two numbers ≥ 0",
         ),
     ] {
         let out = Command::new(venv_python())

@@ -27,10 +27,12 @@ SCENARIO_START = {"i": (math.pi / 2, -math.pi / 2), "ii": (math.pi / 2, -math.pi
 POINT_INERTIA = 1e-12
 
 
-def mjcf(m1, m2, l1, l2, g, dt):
+def mjcf(m1, m2, l1, l2, g, dt, damping=(0.0, 0.0)):
     """The arm as MJCF. A hinge about −z turns the link vector (0, L) into (L sin θ, L cos θ): θ from
-    the upward vertical, positive clockwise, as in the seed's x = L sin θ, y = L cos θ."""
+    the upward vertical, positive clockwise, as in the seed's x = L sin θ, y = L cos θ. Joint damping is
+    MuJoCo's viscous friction τ = −b θ̇, evaluated in every RK4 stage."""
     i = POINT_INERTIA
+    b1, b2 = damping
     return f"""
 <mujoco model="armrt-two-link-arm">
   <option timestep="{dt!r}" integrator="RK4" gravity="0 {-g!r} 0">
@@ -38,10 +40,10 @@ def mjcf(m1, m2, l1, l2, g, dt):
   </option>
   <worldbody>
     <body name="link1">
-      <joint name="theta1" type="hinge" axis="0 0 -1"/>
+      <joint name="theta1" type="hinge" axis="0 0 -1" damping="{b1!r}"/>
       <inertial pos="0 {l1!r} 0" mass="{m1!r}" diaginertia="{i} {i} {i}"/>
       <body name="link2" pos="0 {l1!r} 0">
-        <joint name="theta2" type="hinge" axis="0 0 -1"/>
+        <joint name="theta2" type="hinge" axis="0 0 -1" damping="{b2!r}"/>
         <inertial pos="0 {l2!r} 0" mass="{m2!r}" diaginertia="{i} {i} {i}"/>
       </body>
     </body>
@@ -58,7 +60,7 @@ class Arm:
 
         self.mujoco = mujoco
         self.model = mujoco.MjModel.from_xml_string(
-            mjcf(args.m1, args.m2, args.l1, args.l2, args.g, period_s)
+            mjcf(args.m1, args.m2 + args.payload, args.l1, args.l2, args.g, period_s, args.friction)
         )
         self.data = mujoco.MjData(self.model)
         self.data.qpos[:] = args.theta0
@@ -282,6 +284,8 @@ def parse_args(argv):
         p.add_argument(f"--{name}", type=float, default=default, help=f"{unit}")
     p.add_argument("--g", type=float, default=9.81, help="gravity, m/s²")
     p.add_argument("--torque-limit", type=pair, help="actuator saturation |τ| ≤ L1,L2 in N·m (default: none)")
+    p.add_argument("--payload", type=float, default=0.0, help="extra point mass at the tip of link 2, kg")
+    p.add_argument("--friction", type=pair, default=(0.0, 0.0), help="viscous joint friction B1,B2 in N·m·s/rad")
     p.add_argument("--fault", action="append", default=[], help="test fault: nan:K, repeat:K, reorder:K or late-report:K")
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
@@ -294,6 +298,11 @@ def parse_args(argv):
         raise ap.ContractError(f"--rate {args.rate} Hz must be between 0.1 Hz and 1 MHz", code=2)
     if not (math.isfinite(args.peer_timeout) and 0 < args.peer_timeout <= 86400):
         raise ap.ContractError(f"--peer-timeout {args.peer_timeout} s must be between 0 and 86400 s", code=2)
+    if not (math.isfinite(args.payload) and args.payload >= 0):
+        raise ap.ContractError(f"--payload {args.payload:g} kg must be a finite number ≥ 0", code=2)
+    if not all(b >= 0 for b in args.friction):
+        a, b = args.friction
+        raise ap.ContractError(f"--friction {a:g},{b:g} must be two numbers ≥ 0 (N·m·s/rad)", code=2)
     if args.torque_limit is not None and not all(limit > 0 for limit in args.torque_limit):
         a, b = args.torque_limit
         raise ap.ContractError(f"--torque-limit {a:g},{b:g} must be two positive numbers of N·m", code=2)
@@ -325,6 +334,8 @@ def main(argv):
         ap.ROLE_PLANT,
         f"mujoco_plant.py (MuJoCo {arm.mujoco.__version__}, RK4, {args.rate:g} Hz, {args.mode}): "
         f"m1 {args.m1:g} kg, m2 {args.m2:g} kg, l1 {args.l1:g} m, l2 {args.l2:g} m, g {args.g:g}"
+        + ("" if args.payload == 0 else f" (payload {args.payload:g} kg)")
+        + ("" if args.friction == (0.0, 0.0) else f"; friction {args.friction[0]:g},{args.friction[1]:g} N·m·s/rad")
         + ("" if args.torque_limit is None else f"; torque limit ±{args.torque_limit[0]:g},±{args.torque_limit[1]:g} N·m"),
     )
     started = ap.await_start(ports, hello, info, stop, args.peer_timeout)

@@ -39,11 +39,9 @@ fn constrained_mpc_solve(c: &mut Criterion) {
                 n,
                 Some(Joint::new(50.0, 50.0)),
                 std::time::Duration::from_secs(1),
+                warm,
             )
             .expect("valid horizon");
-            if let Law::Constrained { mpc, .. } = &mut law {
-                mpc.set_warm_start(warm);
-            }
             c.bench_function(&format!("constrained_mpc_{name}_n{n}"), |b| {
                 b.iter(|| law.command(black_box(&scenario.initial), &reference, 0.0))
             });

@@ -90,14 +90,12 @@ fn main() {
                 n,
                 Some(limit),
                 Duration::from_secs_f64(args.budget_us * 1e-6),
+                warm,
             )
             .unwrap_or_else(|e| {
                 eprintln!("{e}");
                 std::process::exit(2)
             });
-            if let Law::Constrained { mpc, .. } = &mut law {
-                mpc.set_warm_start(warm);
-            }
             let out = run_law(
                 &plant,
                 &mut law,

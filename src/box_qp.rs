@@ -63,14 +63,6 @@ impl BoxQp {
         }
     }
 
-    pub fn len(&self) -> usize {
-        self.n
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.n == 0
-    }
-
     /// Iterates from `self.active` for at most `max_iterations` linear solves; `stop()` is asked before
     /// each one. Returns the iterations used; `x` and `active` then hold the optimum.
     pub fn solve(

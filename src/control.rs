@@ -188,14 +188,18 @@ pub enum Law {
 impl Law {
     /// The constrained law with the prediction step and weight of `controller`'s gains ([`horizon_of`]),
     /// so the N = 1 law is the one-step law.
+    /// `warm_start` off: Clarabel on every tick with active limits (the baseline the warm start is
+    /// measured against).
     pub fn constrained(
         controller: Controller,
         horizon: usize,
         limit: Option<Joint>,
         budget: std::time::Duration,
+        warm_start: bool,
     ) -> Result<Self, crate::mpc::MpcError> {
         let (h, rho) = horizon_of(&controller.gains);
-        let mpc = crate::mpc::ConstrainedMpc::new(horizon, h, rho, limit, budget)?;
+        let mut mpc = crate::mpc::ConstrainedMpc::new(horizon, h, rho, limit, budget)?;
+        mpc.set_warm_start(warm_start);
         Ok(Self::Constrained {
             controller,
             mpc: Box::new(mpc),

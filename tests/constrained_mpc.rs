@@ -24,7 +24,7 @@ fn limited_plant(limit: Option<Joint>) -> PlantModel {
 
 /// The same construction as the controller process's `--law constrained`.
 fn constrained(n: usize, limit: Option<Joint>, budget: Duration) -> Law {
-    Law::constrained(Controller::seed(), n, limit, budget).expect("valid")
+    Law::constrained(Controller::seed(), n, limit, budget, true).expect("valid")
 }
 
 fn step(scenario: &Scenario) -> Trajectory {
@@ -214,11 +214,14 @@ fn a_sine_reference_is_tracked_with_bounded_error_once_the_start_transient_has_g
 
 /// The constrained law with or without its warm start (the budget is never reached).
 fn constrained_warm(n: usize, limit: Joint, warm: bool) -> Law {
-    let mut law = constrained(n, Some(limit), Duration::from_secs(5));
-    if let Law::Constrained { mpc, .. } = &mut law {
-        mpc.set_warm_start(warm);
-    }
-    law
+    Law::constrained(
+        Controller::seed(),
+        n,
+        Some(limit),
+        Duration::from_secs(5),
+        warm,
+    )
+    .expect("valid")
 }
 
 #[test]

@@ -456,10 +456,7 @@ fn run_script_hands_the_configs_plant_section_to_a_foreign_plant_and_the_command
     .output()
     .expect("run.sh");
     assert!(output.status.success(), "{}", stderr(&output));
-    let report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join(format!("{run}.report.json"))).expect("report"),
-    )
-    .expect("report JSON");
+    let report = common::read_report(&out, &run);
     let plant = report["plant"].as_str().unwrap_or("");
     // torque-limit from the config's [plant]; lockstep from the command line over the config's realtime.
     assert!(plant.contains("MuJoCo"), "{plant}");

@@ -57,17 +57,14 @@ impl LawArgs {
                         self.solve_budget_us
                     )));
                 }
-                let mut law = Law::constrained(
+                Law::constrained(
                     controller,
                     self.horizon,
                     self.torque_limit.map(Joint::from),
                     Duration::from_secs_f64(self.solve_budget_us * 1e-6),
+                    !self.no_warm_start,
                 )
-                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))?;
-                if let Law::Constrained { mpc, .. } = &mut law {
-                    mpc.set_warm_start(!self.no_warm_start);
-                }
-                Ok(law)
+                .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))
             }
         }
     }

@@ -131,10 +131,7 @@ impl RunSpec {
     }
 
     pub fn report(&self) -> serde_json::Value {
-        let path = self.out.join(format!("{}.report.json", self.run));
-        let text = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-        serde_json::from_str(&text).expect("report is JSON")
+        read_report(&self.out, &self.run)
     }
 
     pub fn spawn(&self, role: Role) -> Child {
@@ -223,6 +220,14 @@ pub fn wait_with_timeout(mut child: Child, timeout: Duration) -> Output {
 
 pub fn exited_with(status: &ExitStatus, code: i32) -> bool {
     status.code() == Some(code)
+}
+
+/// `<out>/<run>.report.json`, as the supervisor wrote it.
+pub fn read_report(out: &Path, run: &str) -> serde_json::Value {
+    let path = out.join(format!("{run}.report.json"));
+    let text =
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    serde_json::from_str(&text).expect("report is JSON")
 }
 
 /// Everything an MCAP log holds, decoded.

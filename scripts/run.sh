@@ -5,8 +5,9 @@
 #   scripts/run.sh --scenario ii --mode lockstep --duration 5
 #   scripts/run.sh --plant "python3 my_plant.py"    another plant process (gets --run/--rate/--mode/... appended)
 #
-# No child outlives the script: on Ctrl-C, SIGTERM or the failure of any child, the others are stopped
-# (SIGTERM, then SIGKILL after 2 s). The exit status is 0 only if every process exited 0.
+# No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
+# A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
+# (docs/protocol.md, "When a process dies"). A dead supervisor stops the others at once. Exit status: see README.
 set -uo pipefail
 
 usage() {
@@ -69,7 +70,7 @@ done
 
 if [ "$build" = 1 ]; then
   (cd "$here" && cargo build --release --quiet -p armrt-plant -p armrt-controller -p armrt-supervisor) || {
-    echo "run.sh: build failed" >&2; exit 1; }
+    echo "run.sh: build failed (cargo's messages above); nothing was started" >&2; exit 1; }
 fi
 bin="${CARGO_TARGET_DIR:-$here/target}/release"
 
@@ -104,17 +105,25 @@ launch() {
   pids+=($!) names+=("$name")
 }
 
+declare -A rc_of=()   # exit status of each child that has been waited for
+name_of() { local i; for i in "${!pids[@]}"; do [ "${pids[$i]}" = "$1" ] && echo "${names[$i]}"; done; }
+# A child that has exited but not been waited for is a zombie: kill -0 still succeeds on it.
+running() { [ -z "${rc_of[$1]:-}" ] && kill -0 "$1" 2>/dev/null && [ "$(cut -d' ' -f3 "/proc/$1/stat" 2>/dev/null)" != Z ]; }
+describe() {  # "exit 3" or "killed by SIGKILL"
+  if [ "$1" -gt 128 ]; then echo "killed by SIG$(kill -l $(($1 - 128)) 2>/dev/null || echo $(($1 - 128)))"; else echo "exit $1"; fi
+}
+
 stop_all() {
   local p
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
+  for p in "${pids[@]}"; do running "$p" && kill -TERM "$p" 2>/dev/null; done
   local waited=0
   while [ $waited -lt 20 ]; do
     local alive=0
-    for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
+    for p in "${pids[@]}"; do running "$p" && alive=1; done
     [ $alive = 0 ] && return
     sleep 0.1; waited=$((waited + 1))
   done
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null; done
+  for p in "${pids[@]}"; do running "$p" && kill -KILL "$p" 2>/dev/null; done
 }
 
 interrupted=0
@@ -143,36 +152,63 @@ if [ -n "$plant_cmd" ]; then
 else
   launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}" "${extra_plant[@]}"
 fi
+echo "run.sh: run $run: supervisor pid ${pids[0]}, controller pid ${pids[1]}, plant pid ${pids[2]}" >&2
 
-status=0 failed=""
-remaining=${#pids[@]}
-declare -A done_pids=()
-while [ "$remaining" -gt 0 ]; do
-  wait -n -p finished "${pids[@]}" 2>/dev/null
+# The processes keep the safety design themselves (docs/protocol.md, "When a process dies"): a dead controller
+# leaves the plant braking in safe mode and the supervisor recording, a dead plant ends the run through the
+# supervisor. So a child's death stops nobody, except the supervisor's: without it nothing records or ends
+# the run. After the supervisor has ended, the others get GRACE_S to finish (it sent them Stop).
+GRACE_S=6
+timer=""
+while :; do
+  waiting=()
+  for p in "${pids[@]}"; do [ -z "${rc_of[$p]:-}" ] && waiting+=("$p"); done
+  [ ${#waiting[@]} -gt 0 ] || break
+  finished=""
+  wait -n -p finished "${waiting[@]}" ${timer:+"$timer"} 2>/dev/null
   rc=$?
   if [ "$interrupted" = 1 ]; then
     stop_all
     break
   fi
-  [ -n "${finished:-}" ] || continue
-  [ -n "${done_pids[$finished]:-}" ] && continue
-  done_pids[$finished]=1
-  remaining=$((remaining - 1))
-  if [ "$rc" -ne 0 ]; then
-    for i in "${!pids[@]}"; do [ "${pids[$i]}" = "$finished" ] && failed="${names[$i]} (exit $rc)"; done
-    status=$rc
+  [ -n "$finished" ] || continue
+  if [ "$finished" = "$timer" ]; then
+    echo "run.sh: still running ${GRACE_S} s after the supervisor ended: stopping them" >&2
+    timer=""
     stop_all
     break
   fi
+  rc_of[$finished]=$rc
+  name=$(name_of "$finished")
+  [ "$rc" -ne 0 ] && echo "run.sh: the $name $(describe "$rc")" >&2
+  if [ "$name" = supervisor ]; then
+    if [ "$rc" -gt 128 ]; then
+      echo "run.sh: nothing records or ends run $run without the supervisor: stopping the plant and the controller" >&2
+      stop_all
+      break
+    fi
+    sleep "$GRACE_S" &
+    timer=$!
+  fi
 done
+[ -n "$timer" ] && kill "$timer" 2>/dev/null
 # Collect the exit codes of whatever was stopped.
-for i in "${!pids[@]}"; do
-  p=${pids[$i]}
-  [ -n "${done_pids[$p]:-}" ] && continue
+for p in "${pids[@]}"; do
+  [ -n "${rc_of[$p]:-}" ] && continue
   wait "$p" 2>/dev/null
-  rc=$?
-  if [ "$rc" -ne 0 ] && [ "$status" = 0 ]; then
-    status=$rc failed="${names[$i]} (exit $rc)"
+  rc_of[$p]=$?
+done
+
+# Exit status: the supervisor's, which names the run's outcome (a dead controller is 3 there too); a supervisor
+# killed by a signal is a dead peer (3); after a supervisor that succeeded, the first failure of the others
+# (a signal death again counts as 3).
+status=0 failed=""
+for i in 0 1 2; do
+  rc=${rc_of[${pids[$i]}]}
+  [ "$rc" -eq 0 ] && continue
+  failed+="${failed:+, }${names[$i]} ($(describe "$rc"))"
+  if [ "$status" = 0 ]; then
+    if [ "$rc" -gt 128 ]; then status=3; else status=$rc; fi
   fi
 done
 

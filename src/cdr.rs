@@ -290,17 +290,23 @@ pub struct TickTiming {
     pub tau_applied: [f64; 2],
 }
 
+/// a − b for two stamps a peer sent, saturated to i64 rather than wrapped.
+fn signed_difference(a: u64, b: u64) -> i64 {
+    let d = i128::from(a) - i128::from(b);
+    i64::try_from(d).unwrap_or(if d < 0 { i64::MIN } else { i64::MAX })
+}
+
 impl TickTiming {
     pub fn from_report(r: &TickReport) -> Self {
         let wake_latency_ns = if r.nominal_ns == 0 {
             0
         } else {
-            r.wake_ns as i64 - r.nominal_ns as i64
+            signed_difference(r.wake_ns, r.nominal_ns)
         };
         let sense_to_actuate_ns = if r.torque_stamp_ns == 0 || r.prev_state_stamp_ns == 0 {
             -1
         } else {
-            r.torque_stamp_ns as i64 - r.prev_state_stamp_ns as i64
+            signed_difference(r.torque_stamp_ns, r.prev_state_stamp_ns)
         };
         Self {
             seq: r.seq,
@@ -309,7 +315,8 @@ impl TickTiming {
             publish_ns: r.publish_ns,
             wake_latency_ns,
             sense_to_actuate_ns,
-            outcome: r.outcome as u8,
+            // An outcome outside 0–4 (a contract violation the supervisor counts) stays invalid: 255.
+            outcome: u8::try_from(r.outcome).unwrap_or(u8::MAX),
             tau_applied: r.tau_applied,
         }
     }

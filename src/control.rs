@@ -104,12 +104,15 @@ pub fn design(zeta: f64, omega0: f64) -> Result<GainDesign, GainError> {
     let rho = ((2.0 - (omega0 * h) * (omega0 * h)) / (4.0 * omega0 * omega0)).max(0.0);
     let k1 = 2.0 / (h * h + 4.0 * rho);
     let k2 = (2.0 * h * h + 4.0 * rho) / (h * h * h + 4.0 * rho * h);
+    // An extreme ζ or ω0 overflows or cancels in floating point (ω0 = 1e300 gives k1 = inf): refuse it
+    // here rather than let the law publish non-finite torques.
+    let gains = Gains::direct(k1, k2, k1)?;
     Ok(GainDesign {
         zeta,
         omega0,
         h,
         rho,
-        gains: Gains { k1, k2, k3: k1 },
+        gains,
     })
 }
 

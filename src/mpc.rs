@@ -91,6 +91,11 @@ pub enum MpcError {
     Rho(f64),
     #[error("torque limit {0} N·m must be a positive finite number")]
     Limit(f64),
+    #[error(
+        "the prediction step δ = {0} s (from the gains) makes the QP's Hessian singular or overflow in \
+         floating point: choose gains of a realistic size"
+    )]
+    Conditioning(f64),
     #[error("cannot set up the QP solver: {0}")]
     Solver(String),
 }
@@ -165,12 +170,14 @@ impl ConstrainedMpc {
         });
         let b = DMatrix::from_fn(n, n, |row, m| if m <= row { delta } else { 0.0 });
         let h: DMatrix<f64> = a.transpose() * &a + b.transpose() * &b * rho;
-        // H is positive definite: A is lower triangular with δ²/2 on its diagonal.
+        // H is positive definite in exact arithmetic (A is lower triangular with δ²/2 on its diagonal), but
+        // a δ from extreme gains underflows it to 0 or overflows it to inf.
         let h_inv = h
             .clone()
             .cholesky()
-            .expect("AᵀA + ρBᵀB is positive definite")
-            .inverse();
+            .map(|c| c.inverse())
+            .filter(|inv| h.iter().chain(inv.iter()).all(|x| x.is_finite()))
+            .ok_or(MpcError::Conditioning(delta))?;
         let deadline_ns = Arc::new(AtomicU64::new(0));
         let solver = match limit {
             Some(l) => Some(Box::new(build_solver(n, &h, l, &deadline_ns)?)),

@@ -90,6 +90,7 @@ fn with_no_active_limits_and_n_1_the_constrained_law_reproduces_the_one_step_tra
         "i",
         5.0,
     );
+    assert_eq!(seed.len(), mpc.len());
     let mut worst = 0.0f64;
     for (a, b) in seed.iter().zip(&mpc) {
         assert_eq!(
@@ -173,7 +174,8 @@ fn a_min_jerk_move_is_tracked_closely_thanks_to_the_feedforward() {
     );
     let worst = max_error(&ticks);
     eprintln!("min-jerk, one-step law with feedforward: max |e| = {worst:e} rad");
-    assert!(worst < 1e-3, "max |e| = {worst}");
+    // docs/model.md: within 2.1e-4 rad.
+    assert!(worst < 2.2e-4, "max |e| = {worst}");
     // Without the feedforward (the constant-reference law fed θd(t)) the error is far larger.
     let c = Controller::seed();
     let mut state = s.initial;
@@ -466,7 +468,8 @@ fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solvers_worked() {
 
 #[test]
 fn the_pipeline_controller_counts_its_budget_fallbacks() {
-    let spec = constrained_pipeline("mpc-budget", "0");
+    // A budget of 1 ns: over before the first iteration's check.
+    let spec = constrained_pipeline("mpc-budget", "0.001");
     let outcome = spec.run_all();
     outcome.assert_success();
     let stderr = String::from_utf8_lossy(&outcome.of(Role::Controller).stderr).into_owned();
@@ -476,7 +479,9 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .unwrap_or_else(|| panic!("no MPC summary: {stderr}"));
     let fallbacks: u64 = line
         .split(", ")
-        .find_map(|part| part.strip_suffix(" fallbacks to the clamped one-step law (budget 0 µs)"))
+        .find_map(|part| {
+            part.strip_suffix(" fallbacks to the clamped one-step law (budget 0.001 µs)")
+        })
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("{line}"));
     assert!(fallbacks > 100, "{line}");
@@ -521,6 +526,9 @@ fn a_moving_reference_through_the_pipeline_equals_the_in_process_loop_bit_for_bi
         "i",
         2.5,
     );
+    // Lengths first: zip stops at the shorter side, and a truncated log would pass the comparison.
+    assert_eq!(log.states.len(), expected.len(), "one state per tick");
+    assert_eq!(log.torques.len(), expected.len(), "one torque per state");
     for ((_, state), e) in log.states.iter().zip(&expected) {
         assert_eq!(
             state.position[0].to_bits(),

@@ -16,10 +16,11 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     let mut spec = RunSpec::new("kill-ctrl", "ii", "realtime", 4.0);
     set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
     set_arg(&mut spec.plant, "--safe-damping", "20");
-    let supervisor = spec.spawn(Role::Supervisor);
+    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
-    std::thread::sleep(Duration::from_millis(1500));
+    // About 1 s into the 4 s run: time enough after it for the arm to come to rest.
+    supervisor_lines.wait_for_progress();
     kill9(&controller);
     let _ = common::wait_with_timeout(controller, Duration::from_secs(5));
     let plant_out = common::wait_with_timeout(plant, Duration::from_secs(30));
@@ -29,7 +30,7 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
         "{}",
         String::from_utf8_lossy(&plant_out.stderr)
     );
-    let supervisor_err = String::from_utf8_lossy(&supervisor_out.stderr);
+    let supervisor_err = supervisor_lines.all();
     assert_eq!(
         supervisor_out.status.code(),
         Some(3),
@@ -108,32 +109,68 @@ fn clean_run_under(run: &str) {
     }
 }
 
-/// Starts a long lockstep run, SIGKILLs `victim` after 300 ms, lets the others end.
+/// A lockstep run of 600 s (600 000 ticks, several seconds of wall time) that SIGKILLs `victim` once the
+/// supervisor reports progress, then checks that the kill landed mid-run and that each survivor ended with
+/// its documented status: with `--on-peer-death end` the supervisor ends the run (3) and its Stop releases
+/// the other peer (0); without the supervisor, the peers are stopped with SIGTERM, as run.sh does (0).
 fn kill_mid_run(tag: &str, victim: Role) -> String {
-    let mut spec = RunSpec::new(tag, "i", "lockstep", 60.0);
+    const TICKS: u64 = 600_000;
+    let mut spec = RunSpec::new(tag, "i", "lockstep", TICKS as f64 / 1000.0);
     set_arg(&mut spec.plant, "--peer-timeout", "1");
     set_arg(&mut spec.controller, "--peer-timeout", "1");
     set_arg(&mut spec.supervisor, "--peer-timeout", "1");
     set_arg(&mut spec.supervisor, "--on-peer-death", "end");
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let mut children = vec![
-        (Role::Supervisor, spec.spawn(Role::Supervisor)),
+        (Role::Supervisor, supervisor),
         (Role::Controller, spec.spawn(Role::Controller)),
         (Role::Plant, spec.spawn(Role::Plant)),
     ];
-    std::thread::sleep(Duration::from_millis(300));
-    for (role, child) in &children {
+    lines.wait_for_progress();
+    for (role, child) in children.iter_mut() {
         if *role == victim {
             kill9(child);
         }
     }
+    if victim == Role::Supervisor {
+        let plant = &mut children[2].1;
+        assert!(
+            plant.try_wait().expect("try_wait").is_none(),
+            "the plant was still running when the supervisor was killed"
+        );
+        for (role, child) in &children {
+            if *role != victim {
+                // SAFETY: kill(2) on our own child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            }
+        }
+    }
     for (role, child) in children.drain(..) {
         let out = common::wait_with_timeout(child, Duration::from_secs(20));
-        if role != victim {
-            assert!(
-                out.status.code().is_some(),
-                "{role:?} did not exit by itself after the {victim:?} was killed"
-            );
-        }
+        let expected = match (role, victim) {
+            (r, v) if r == v => continue,
+            (Role::Supervisor, _) => 3,
+            _ => 0,
+        };
+        let stderr = if role == Role::Supervisor {
+            lines.all()
+        } else {
+            String::from_utf8_lossy(&out.stderr).into_owned()
+        };
+        assert_eq!(
+            out.status.code(),
+            Some(expected),
+            "{role:?} after the {victim:?} was killed: {stderr}"
+        );
+    }
+    if victim != Role::Supervisor {
+        let report = spec.report();
+        let death = &report["dead_peers"][0];
+        let seen = death["last_tick_seen"].as_u64().expect("tick at detection");
+        assert!(
+            seen > 0 && seen < TICKS - 1,
+            "the {victim:?} was killed mid-run: after tick {seen} of {TICKS}"
+        );
     }
     spec.run
 }
@@ -251,12 +288,13 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
     let mut spec = RunSpec::new("perm", "i", "realtime", 1.5);
     set_arg(&mut spec.plant, "--rate", "100");
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let children = [
-        spec.spawn(Role::Supervisor),
+        supervisor,
         spec.spawn(Role::Controller),
         spec.spawn(Role::Plant),
     ];
-    std::thread::sleep(Duration::from_millis(800));
+    lines.wait_for_progress();
     let uid = unsafe { libc::geteuid() };
     let mut segments = 0;
     for entry in std::fs::read_dir("/dev/shm").expect("/dev/shm").flatten() {
@@ -285,10 +323,10 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
 #[test]
 fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flush_interval() {
     let spec = RunSpec::new("kill-sup-log", "i", "realtime", 10.0);
-    let supervisor = spec.spawn(Role::Supervisor);
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
-    std::thread::sleep(Duration::from_millis(1500));
+    lines.wait_for_progress();
     let kill_ns = armrt::timing::monotonic_ns();
     kill9(&supervisor);
     let _ = common::wait_with_timeout(supervisor, Duration::from_secs(5));

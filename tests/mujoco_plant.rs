@@ -190,16 +190,32 @@ fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
         "one wake-up per tick"
     );
     assert_eq!(report["period_deviation_ns"]["count"], 1999);
-    // A torque that answers a skipped or late state still has its figure; a loaded machine skips some.
-    let s2a = report["sense_to_actuate_ns"]["count"].as_u64().unwrap_or(0);
-    assert!(s2a >= 1000, "sense-to-actuate has {s2a} samples");
-    for figure in [
-        "wake_latency_ns",
-        "period_deviation_ns",
-        "sense_to_actuate_ns",
-    ] {
-        assert!(report[figure]["p50"].as_u64().unwrap_or(0) > 0, "{figure}");
-    }
+    // Every state is answered or skipped as stale (the answer to the very last one may come after the
+    // supervisor's grace period under load).
+    let log = read_log(&spec.mcap());
+    let torques = log.torques.len() as u64;
+    let skipped = report["controller_states_skipped"]
+        .as_u64()
+        .expect("skipped");
+    assert!(
+        (1999..=2000).contains(&(torques + skipped)),
+        "{torques} torques + {skipped} skipped for 2000 states"
+    );
+    // The report's figures are the log's per-tick stamps, summarized.
+    common::assert_percentiles_of(
+        &report["wake_latency_ns"],
+        &common::wake_latencies(&log),
+        "wake-up",
+    );
+    common::assert_percentiles_of(
+        &report["sense_to_actuate_ns"],
+        &common::sense_to_actuate(&log),
+        "sense-to-actuate",
+    );
+    // "Keeps up" as README states it: at most 10 % of the ticks miss (36 of 2000 measured unprivileged, all
+    // the interpreter's own lateness); a plant that cannot keep up at 1 kHz misses most of them.
+    let misses = report["deadline_misses"].as_u64().expect("misses");
+    assert!(misses <= 200, "{misses} deadline misses in 2000 ticks");
     assert_eq!(report["logger"]["samples_lost"], 0);
 }
 

@@ -157,18 +157,18 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
         torques + skipped == ticks || torques + skipped + 1 == ticks,
         "{torques} torques + {skipped} skipped for {ticks} states"
     );
-    for (series, count) in [("wake_latency_ns", ticks), ("sense_to_actuate_ns", torques)] {
-        let p = &report[series];
-        assert_eq!(p["count"].as_u64(), Some(count), "{series} count");
-        for q in ["min", "p50", "p90", "p99", "p999", "max"] {
-            assert!(
-                p[q].as_u64().is_some_and(|v| v > 0),
-                "{series}.{q} = {}",
-                p[q]
-            );
-        }
-        assert!(p["p50"].as_u64() <= p["p99"].as_u64() && p["p99"].as_u64() <= p["max"].as_u64());
-    }
+    // The report's figures are the log's per-tick stamps, summarized.
+    assert_eq!(log.ticks.len() as u64, ticks, "one tick report per tick");
+    common::assert_percentiles_of(
+        &report["wake_latency_ns"],
+        &common::wake_latencies(&log),
+        "wake-up",
+    );
+    common::assert_percentiles_of(
+        &report["sense_to_actuate_ns"],
+        &common::sense_to_actuate(&log),
+        "sense-to-actuate",
+    );
     assert_eq!(report["logger"]["samples_lost"], 0);
 
     let lockstep = reference("i", ticks);

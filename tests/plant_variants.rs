@@ -30,10 +30,14 @@ fn a_20_percent_payload_mismatch_stays_stable_and_the_report_shows_the_steady_st
         report["plant"]
     );
     let final_error = &report["tracking"]["final_error"];
-    // Uncompensated gravity of the payload: a constant offset, no integral action removes it.
-    for j in 0..2 {
-        let e = f(&final_error[j]).abs();
-        assert!((1e-2..0.3).contains(&e), "final e{j} = {e}");
+    // Uncompensated gravity of the payload: a constant offset, no integral action removes it. README gives
+    // (−0.059, 0.102) rad, rounded to 1e-3: the lockstep run is deterministic, so the bound is that rounding.
+    for (j, documented) in [-0.059, 0.102].into_iter().enumerate() {
+        let e = f(&final_error[j]);
+        assert!(
+            (e - documented).abs() <= 5e-4,
+            "final e{j} = {e}, documented {documented}"
+        );
     }
     // Stable: over the last second the error no longer moves.
     let last_second = &log.errors[log.errors.len() - 1000..];

@@ -25,19 +25,23 @@ fn check_settling(name: &str) {
     for joint in 0..2 {
         let e = joint_errors(&scenario, &traj, joint);
         let ts = settling_time(&times, &e, 0.02).expect("settles");
+        // docs/model.md: 1.489-1.490 s; the margin is one 1 ms tick either side.
         assert!(
-            (1.45..=1.55).contains(&ts),
+            (1.488..=1.491).contains(&ts),
             "scenario {name} joint {joint}: settling {ts} s"
         );
+        // docs/model.md: below 2e-12 rad (the run is deterministic: no margin needed).
         let last = e.last().unwrap().abs();
         assert!(
-            last < 1e-6,
+            last < 2e-12,
             "scenario {name} joint {joint}: error {last} after 10 s"
         );
     }
 }
 
-fn check_second_order(name: &str) {
+/// `bound`: the distance docs/model.md gives for the scenario (4.7e-3 rad for (ii), 9.6e-4 for (i)),
+/// rounded up in its last digit.
+fn check_second_order(name: &str, bound: f64) {
     let (scenario, traj) = seed_run(name, 10);
     for joint in 0..2 {
         let e0 = scenario.theta_d[joint] - scenario.initial.theta[joint];
@@ -50,7 +54,7 @@ fn check_second_order(name: &str) {
             })
             .fold(0.0, f64::max);
         assert!(
-            worst < 1e-2,
+            worst < bound,
             "scenario {name} joint {joint}: {worst} rad from the ideal response"
         );
     }
@@ -68,12 +72,12 @@ fn scenario_ii_settles_in_1_5_s_and_converges() {
 
 #[test]
 fn scenario_i_follows_the_ideal_second_order_response() {
-    check_second_order("i");
+    check_second_order("i", 1e-3);
 }
 
 #[test]
 fn scenario_ii_follows_the_ideal_second_order_response() {
-    check_second_order("ii");
+    check_second_order("ii", 4.8e-3);
 }
 
 #[test]
@@ -113,11 +117,14 @@ fn trajectory_has_one_record_per_tick_starting_at_the_initial_state() {
 }
 
 #[test]
-fn seed_scenario_ii_first_torque_is_large() {
-    // Documents the figure issue 8 relies on: the first torque of scenario (ii) is about 120 N·m.
+fn seed_scenario_ii_first_torque_is_minus_120_15_on_joint_1() {
+    // docs/model.md: τ = (−120.15, 0) N·m at the start of scenario (ii), which a 50 N·m actuator clips.
     let (_, traj) = seed_run("ii", 1);
-    let tau0 = traj[0].tau.amax();
-    assert!(tau0 > 100.0, "first torque {tau0}");
+    let tau0 = traj[0].tau;
+    assert!(
+        (tau0[0] + 120.15).abs() < 5e-3 && tau0[1].abs() < 5e-3,
+        "first torque {tau0:?}"
+    );
 }
 
 #[test]

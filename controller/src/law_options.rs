@@ -34,6 +34,9 @@ pub struct LawArgs {
     no_warm_start: bool,
 }
 
+/// The longest per-solve budget accepted, µs (one minute).
+const MAX_SOLVE_BUDGET_US: f64 = 60e6;
+
 impl LawArgs {
     pub fn law(&self, controller: Controller) -> Result<Law, Failure> {
         match self.kind {
@@ -51,9 +54,10 @@ impl LawArgs {
                 Ok(Law::OneStep(controller))
             }
             LawKind::Constrained => {
-                if !(self.solve_budget_us.is_finite() && self.solve_budget_us >= 0.0) {
+                // A budget of 0 would make every constrained tick fall back; over a minute is no budget.
+                if !(self.solve_budget_us > 0.0 && self.solve_budget_us <= MAX_SOLVE_BUDGET_US) {
                     return Err(Failure::bad_input(format!(
-                        "--solve-budget-us {} must be a number of µs ≥ 0",
+                        "--solve-budget-us {} must be a number of µs above 0 and at most {MAX_SOLVE_BUDGET_US:e}",
                         self.solve_budget_us
                     )));
                 }

@@ -1,6 +1,7 @@
 //! armrt-supervisor: waits for the plant and the controller, starts the run, records every sample to
 //! MCAP, stops the run at the end (or on Ctrl-C) and reports timing, misses and logger loss.
 
+mod outcome;
 mod recorder;
 mod report;
 mod session;
@@ -47,6 +48,9 @@ pub struct Args {
     quiet: bool,
 }
 
+/// The longest run accepted, simulated seconds (about three years).
+const MAX_DURATION_S: f64 = 1e8;
+
 fn parse_setpoint(s: &str) -> Result<(f64, [f64; 2]), String> {
     let (at, pair) = s
         .split_once(':')
@@ -74,9 +78,10 @@ impl armrt::config::WithConfig for Args {
 }
 
 fn run(args: Args) -> Result<(), Failure> {
-    if !args.duration.is_finite() || args.duration <= 0.0 {
+    // The upper bound keeps every tick's nominal time t_0 + k·T within a u64 of nanoseconds.
+    if !(args.duration > 0.0 && args.duration <= MAX_DURATION_S) {
         return Err(Failure::bad_input(format!(
-            "--duration {} s must be a positive number",
+            "--duration {} s must be a positive number of seconds, at most {MAX_DURATION_S:e}",
             args.duration
         )));
     }
@@ -109,53 +114,23 @@ fn run(args: Args) -> Result<(), Failure> {
     use std::io::Write as _;
     let mut stdout = std::io::stdout();
     let _ = write!(stdout, "{}", report.text());
-    let json = serde_json::to_string_pretty(&report)
-        .map_err(|e| Failure::io(format!("cannot encode the report: {e}")))?;
-    std::fs::write(&json_path, json + "\n")
-        .map_err(|e| Failure::io(format!("cannot write {}: {e}", json_path.display())))?;
-    let _ = writeln!(stdout, "  report: {}", json_path.display());
+    let mut failures = outcome::failures(&report, args.max_misses);
     if let Some(failure) = log_failure {
-        return Err(Failure::io(format!(
+        failures.push(Failure::io(format!(
             "the log is incomplete: {failure} (the run itself completed; the report above is whole)"
         )));
     }
-    if let Some(budget) = args.max_misses {
-        if report.deadline_misses > budget {
-            return Err(Failure {
-                code: cli::exit::DEADLINE_BUDGET,
-                message: format!(
-                    "{} deadline misses exceed the budget --max-misses {budget}",
-                    report.deadline_misses
-                ),
-            });
-        }
+    match serde_json::to_string_pretty(&report) {
+        Ok(json) => match std::fs::write(&json_path, json + "\n") {
+            Ok(()) => {
+                let _ = writeln!(stdout, "  report: {}", json_path.display());
+            }
+            Err(e) => failures.push(Failure::io(format!(
+                "cannot write {}: {e}",
+                json_path.display()
+            ))),
+        },
+        Err(e) => failures.push(Failure::io(format!("cannot encode the report: {e}"))),
     }
-    let contract = &report.plant_contract;
-    if contract.violations() > 0 {
-        let (seq, what) = contract.first_violation.clone().unwrap_or_default();
-        return Err(Failure::peer(format!(
-            "the plant broke the contract of docs/protocol.md: {} repeated, {} out-of-order and {} non-finite states \
-             (first at tick {seq}: {what})",
-            contract.repeated_ticks, contract.out_of_order_ticks, contract.non_finite_states
-        )));
-    }
-    if !report.head.dead_peers.is_empty() {
-        let peers: Vec<String> = report
-            .head
-            .dead_peers
-            .iter()
-            .map(|d| d["peer"].as_str().unwrap_or("peer").to_owned())
-            .collect();
-        return Err(Failure::peer(format!(
-            "the {} died during the run (the log and the report are complete up to that point)",
-            peers.join(" and the ")
-        )));
-    }
-    if report.head.ended_by == "plant-stopped" {
-        return Err(Failure::peer(format!(
-            "the plant stopped publishing after tick {} of {}",
-            report.ticks_recorded, report.head.ticks_expected
-        )));
-    }
-    Ok(())
+    outcome::first_of(failures)
 }

@@ -28,11 +28,29 @@ fn main() -> std::process::ExitCode {
 }
 
 fn recover(args: Args) -> Result<(), Failure> {
-    if args.out == args.log {
-        return Err(Failure::bad_input("--out must differ from the input file"));
-    }
     let bytes = std::fs::read(&args.log)
         .map_err(|e| Failure::io(format!("cannot read {}: {e}", args.log.display())))?;
+    // The same file under another spelling (./x.mcap, a symlink) would be truncated before it is copied.
+    let same_file = match (args.out.canonicalize(), args.log.canonicalize()) {
+        (Ok(out), Ok(log)) => out == log,
+        _ => args.out == args.log,
+    };
+    if same_file {
+        return Err(Failure::bad_input("--out must differ from the input file"));
+    }
+    // Refuse what is not MCAP at all before creating anything: an empty "recovered" file would look like
+    // a log whose run recorded nothing.
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(Failure::io(format!(
+            "{} is not an MCAP file ({}): nothing to recover",
+            args.log.display(),
+            if bytes.is_empty() {
+                "it is empty".to_owned()
+            } else {
+                "it does not start with the MCAP magic bytes".to_owned()
+            }
+        )));
+    }
     let file = std::fs::File::create(&args.out)
         .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
     let mut writer = mcap::WriteOptions::new()

@@ -2,7 +2,8 @@
 
 use armrt::cdr::TickTiming;
 use armrt::protocol::{
-    ControllerStats, StateSample, TorqueOutcome, TorqueSample, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED,
+    ControllerStats, StateSample, TickReport, TorqueOutcome, TorqueSample, SOLVE_FALLBACK,
+    SOLVE_UNCONSTRAINED,
 };
 use armrt::timing::{LatencyHistogram, Percentiles};
 use serde::Serialize;
@@ -75,7 +76,11 @@ pub struct RunStats {
     last_wake_ns: Option<u64>,
     period_ns: u64,
     safe_mode_from: Option<u64>,
-    contract: PlantContract,
+    contract: PeerContract,
+    controller_contract: PeerContract,
+    /// The previous in-order state's and tick report's stamps, for the "not earlier" checks.
+    last_state_stamp_ns: u64,
+    last_tick_nominal_ns: u64,
     /// e = θd − θ of every tick, in seq order of arrival.
     errors: Vec<[f64; 2]>,
     peak_tau_applied: [f64; 2],
@@ -103,19 +108,50 @@ pub struct MpcCounts {
     ticks_reported: u64,
 }
 
-/// How the plant kept the contract of docs/protocol.md (seq order, finite values).
+/// How a peer kept the contract of docs/protocol.md (seq order, finite values, plausible stamps).
 #[derive(Debug, Default, Clone, Serialize)]
-pub struct PlantContract {
+pub struct PeerContract {
     pub repeated_ticks: u64,
     pub out_of_order_ticks: u64,
     pub non_finite_states: u64,
-    /// The first offending state's seq and what was wrong with it.
+    /// Stamps that cannot be true: zero, earlier than the previous sample's, later than the supervisor's
+    /// clock when it read them, or in the wrong order within one sample (docs/protocol.md, "Stamps").
+    pub implausible_stamps: u64,
+    /// Tick reports whose outcome is none of the protocol's 0–4.
+    pub invalid_outcomes: u64,
+    /// The first offending sample's seq and what was wrong with it.
     pub first_violation: Option<(u64, String)>,
 }
 
-impl PlantContract {
+impl PeerContract {
     pub fn violations(&self) -> u64 {
-        self.repeated_ticks + self.out_of_order_ticks + self.non_finite_states
+        self.repeated_ticks
+            + self.out_of_order_ticks
+            + self.non_finite_states
+            + self.implausible_stamps
+            + self.invalid_outcomes
+    }
+
+    /// One line: the counts that are not zero, and the first offence.
+    pub fn summary(&self) -> String {
+        let counts: Vec<String> = [
+            (self.repeated_ticks, "repeated"),
+            (self.out_of_order_ticks, "out-of-order"),
+            (self.non_finite_states, "non-finite states"),
+            (self.implausible_stamps, "implausible stamps"),
+            (self.invalid_outcomes, "invalid outcomes"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
+        let (seq, what) = self.first_violation.clone().unwrap_or_default();
+        format!("{} (first at tick {seq}: {what})", counts.join(", "))
+    }
+
+    fn stamp(&mut self, seq: u64, what: &str) {
+        self.implausible_stamps += 1;
+        self.note(seq, what);
     }
 
     fn note(&mut self, seq: u64, what: &str) {
@@ -137,8 +173,22 @@ pub struct Tracking {
 }
 
 impl RunStats {
-    pub fn on_state(&mut self, state: &StateSample) {
-        match self.state.see(state.seq) {
+    /// `now_ns`: the supervisor's clock after it took the sample (no stamp can be later).
+    pub fn on_state(&mut self, state: &StateSample, now_ns: u64) {
+        let order = self.state.see(state.seq);
+        if state.stamp_ns == 0 || state.stamp_ns > now_ns {
+            self.contract.stamp(
+                state.seq,
+                "state stamp is zero or later than the supervisor's clock",
+            );
+        } else if order == Seq::Ahead {
+            if state.stamp_ns < self.last_state_stamp_ns {
+                self.contract
+                    .stamp(state.seq, "state stamp earlier than the previous state's");
+            }
+            self.last_state_stamp_ns = state.stamp_ns;
+        }
+        match order {
             Seq::Repeated => {
                 self.contract.repeated_ticks += 1;
                 self.contract.note(state.seq, "repeated tick number");
@@ -192,8 +242,24 @@ impl RunStats {
 
     /// Torque loss is counted on the controller's publication counter, not on the answered seq: a
     /// controller that skips a stale state in realtime has not lost a sample.
-    pub fn on_torque(&mut self, t: &TorqueSample) {
+    pub fn on_torque(&mut self, t: &TorqueSample, now_ns: u64) {
         self.torque.see(t.count);
+        // state published ≤ taken by the controller ≤ torque published ≤ now.
+        let ordered = 0 < t.state_stamp_ns
+            && t.state_stamp_ns <= t.receive_ns
+            && t.receive_ns <= t.stamp_ns
+            && t.stamp_ns <= now_ns;
+        if !ordered {
+            self.controller_contract.stamp(
+                t.seq,
+                "torque stamps not in the order state ≤ receive ≤ publish ≤ the supervisor's clock",
+            );
+        }
+        if !t.tau.iter().chain(&t.theta_d).all(|v| v.is_finite()) {
+            self.controller_contract.non_finite_states += 1;
+            self.controller_contract
+                .note(t.seq, "non-finite torque or reference");
+        }
         self.torques_published = self.torques_published.max(t.count.saturating_add(1));
         self.states_skipped = self.states_skipped.max(t.states_skipped);
         self.transport
@@ -203,8 +269,14 @@ impl RunStats {
             .record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
     }
 
-    pub fn on_tick(&mut self, t: &TickTiming, flags: u32) {
-        self.tick.see(t.seq);
+    /// `raw`: the plant's report as sent, checked against the contract before its figures are used.
+    pub fn on_tick(&mut self, raw: &TickReport, now_ns: u64) {
+        let order = self.tick.see(raw.seq);
+        if !self.plausible_tick(raw, order, now_ns) {
+            return;
+        }
+        let t = &TickTiming::from_report(raw);
+        let flags = raw.flags;
         for (peak, tau) in self.peak_tau_applied.iter_mut().zip(t.tau_applied) {
             if tau.is_finite() {
                 *peak = peak.max(tau.abs());
@@ -216,9 +288,11 @@ impl RunStats {
         if t.nominal_ns != 0 {
             self.wake_latency.record(t.wake_latency_ns.max(0) as u64);
             if let Some(prev) = self.last_wake_ns {
-                let actual = t.wake_ns as i64 - prev as i64;
+                // Checked plausible: wake_ns ≥ prev. In i128, no value a peer sends can overflow.
+                let actual = i128::from(t.wake_ns) - i128::from(prev);
+                let deviation = (actual - i128::from(self.period_ns)).unsigned_abs();
                 self.period_deviation
-                    .record((actual - self.period_ns as i64).unsigned_abs());
+                    .record(u64::try_from(deviation).unwrap_or(u64::MAX));
             }
             self.last_wake_ns = Some(t.wake_ns);
         }
@@ -230,6 +304,57 @@ impl RunStats {
         };
         *counter += 1;
         self.missed_ticks.push(t.seq.saturating_sub(1));
+    }
+
+    /// Checks a tick report's stamps and outcome; an implausible one is counted and its figures dropped.
+    fn plausible_tick(&mut self, r: &TickReport, order: Seq, now_ns: u64) -> bool {
+        let seq = r.seq;
+        if TorqueOutcome::from_u32(r.outcome).is_none() {
+            self.contract.invalid_outcomes += 1;
+            self.contract.note(
+                seq,
+                &format!("tick report outcome {} is not 0–4", r.outcome),
+            );
+            return false;
+        }
+        let why = if r.wake_ns == 0 || r.publish_ns == 0 {
+            Some("tick report with a zero wake or publish stamp")
+        } else if [
+            r.wake_ns,
+            r.publish_ns,
+            r.torque_stamp_ns,
+            r.prev_state_stamp_ns,
+        ]
+        .iter()
+        .any(|&stamp| stamp > now_ns)
+        {
+            Some("tick report stamp later than the supervisor's clock")
+        } else if r.publish_ns < r.wake_ns {
+            Some("tick report published before the plant woke")
+        } else if r.nominal_ns != 0 && r.wake_ns < r.nominal_ns {
+            Some("tick report woke before its nominal time t_k")
+        } else if r.torque_stamp_ns != 0 && r.torque_stamp_ns < r.prev_state_stamp_ns {
+            Some("torque stamped before the state it answers")
+        } else if order == Seq::Ahead
+            && (r.nominal_ns < self.last_tick_nominal_ns
+                || self.last_wake_ns.is_some_and(|prev| r.wake_ns < prev))
+        {
+            Some("tick report earlier than the previous one")
+        } else {
+            None
+        };
+        match why {
+            Some(what) => {
+                self.contract.stamp(seq, what);
+                false
+            }
+            None => {
+                if order == Seq::Ahead {
+                    self.last_tick_nominal_ns = r.nominal_ns;
+                }
+                true
+            }
+        }
     }
 
     /// One status line: progress, tick rate, p99 sense-to-actuate so far, misses.
@@ -284,6 +409,7 @@ impl RunStats {
             }),
             tracking: self.tracking(),
             plant_contract: self.contract.clone(),
+            controller_contract: self.controller_contract.clone(),
             head,
             ticks_recorded: self.state.received,
             deadline_misses: self.late + self.missing + self.plant_late,
@@ -355,8 +481,11 @@ pub struct Report {
     pub head: ReportHead,
     pub ticks_recorded: u64,
     pub deadline_misses: u64,
-    /// Repeated, out-of-order or non-finite states: the plant broke the contract (exit status 3).
-    pub plant_contract: PlantContract,
+    /// Repeated, out-of-order or non-finite states, implausible stamps or outcomes: the plant broke the
+    /// contract (exit status 3).
+    pub plant_contract: PeerContract,
+    /// Implausible stamps or non-finite values in the controller's torques (exit status 3).
+    pub controller_contract: PeerContract,
     /// None if no tick had both its state and its torque.
     pub tracking: Option<Tracking>,
     /// With the controller's constrained law: how its commands were found (None otherwise).
@@ -423,14 +552,24 @@ impl Report {
         );
         let _ = writeln!(out, "  plant: {}", h.plant);
         let _ = writeln!(out, "  controller: {}", h.controller);
-        let c = &self.plant_contract;
-        if c.violations() > 0 {
-            let (seq, what) = c.first_violation.clone().unwrap_or_default();
+        for death in &h.dead_peers {
             let _ = writeln!(
                 out,
-                "  PLANT CONTRACT VIOLATED: {} repeated, {} out-of-order, {} non-finite states (first at tick {seq}: {what})",
-                c.repeated_ticks, c.out_of_order_ticks, c.non_finite_states
+                "  DEAD PEER: the {} died {:.3} s into the run, after tick {}",
+                death["peer"].as_str().unwrap_or("peer"),
+                death["detected_after_s"].as_f64().unwrap_or(f64::NAN),
+                death["last_tick_seen"]
+                    .as_u64()
+                    .map_or("none".into(), |k| k.to_string())
             );
+        }
+        for (who, c) in [
+            ("PLANT", &self.plant_contract),
+            ("CONTROLLER", &self.controller_contract),
+        ] {
+            if c.violations() > 0 {
+                let _ = writeln!(out, "  {who} CONTRACT VIOLATED: {}", c.summary());
+            }
         }
         if let Some(t) = &self.tracking {
             let _ = writeln!(

@@ -213,6 +213,14 @@ impl Session {
             .collect()
     }
 
+    /// Nothing has started: Stop releases the peers instead of leaving them waiting for Start.
+    fn release_peers(&self) {
+        let _ = self.send_control(ControlCommand {
+            kind: CONTROL_STOP,
+            ..Default::default()
+        });
+    }
+
     fn send_control(&self, cmd: ControlCommand) -> Result<(), Failure> {
         protocol::send(&self.control, cmd)
             .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
@@ -228,7 +236,16 @@ impl Session {
     ) -> Result<(Report, Option<String>), Failure> {
         let period_ns = peers.plant.period_ns;
         let rate_hz = 1e9 / period_ns as f64;
-        let ticks = ((args.duration * 1e9) / period_ns as f64).round().max(1.0) as u64;
+        let ticks = (args.duration * 1e9 / period_ns as f64).round();
+        if ticks < 1.0 {
+            // Nothing has started: release the peers instead of leaving them waiting for Start.
+            self.release_peers();
+            return Err(Failure::bad_input(format!(
+                "--duration {} s is shorter than one period of the plant ({} ns): the run would have no tick",
+                args.duration, period_ns
+            )));
+        }
+        let ticks = ticks as u64;
         let mode = if peers.plant.mode == MODE_LOCKSTEP {
             "lockstep"
         } else {
@@ -261,11 +278,7 @@ impl Session {
         let mut recorder = match recorder {
             Ok(r) => r,
             Err(e) => {
-                // Nothing has started: release the peers instead of leaving them waiting for Start.
-                let _ = self.send_control(ControlCommand {
-                    kind: CONTROL_STOP,
-                    ..Default::default()
-                });
+                self.release_peers();
                 return Err(Failure::io(format!("{e}; the run was not started")));
             }
         };
@@ -431,14 +444,14 @@ impl Session {
         }
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let timing = TickTiming::from_report(sample.payload());
-            stats.on_tick(&timing, sample.payload().flags);
+            stats.on_tick(sample.payload(), armrt::timing::monotonic_ns());
             drain.last_tick_seen |= sample.payload().flags & FLAG_LAST != 0;
             recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;
         }
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
             let state = *sample.payload();
-            stats.on_state(&state);
+            stats.on_state(&state, armrt::timing::monotonic_ns());
             recorder.state(&state).map_err(Failure::io)?;
             let slot = (state.seq % RECENT as u64) as usize;
             drain.recent_theta[slot] = Some((state.seq, state.theta));
@@ -455,7 +468,7 @@ impl Session {
         }
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
             let torque = *sample.payload();
-            stats.on_torque(&torque);
+            stats.on_torque(&torque, armrt::timing::monotonic_ns());
             if drain.theta_d != Some(torque.theta_d) {
                 drain.theta_d = Some(torque.theta_d);
                 recorder

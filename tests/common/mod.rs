@@ -6,6 +6,7 @@ use armrt::protocol::TorqueSample;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{self, Receiver};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
@@ -151,6 +152,23 @@ impl RunSpec {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("spawn {name}: {e}"))
+    }
+
+    /// Starts `role` with its stderr read line by line (the supervisor not quiet, so that it prints its
+    /// progress), for tests that wait for an event instead of sleeping.
+    pub fn spawn_watched(&self, role: Role) -> (Child, Lines) {
+        let mut spec = RunSpec {
+            run: self.run.clone(),
+            out: self.out.clone(),
+            plant_program: self.plant_program.clone(),
+            plant: self.plant.clone(),
+            controller: self.controller.clone(),
+            supervisor: self.supervisor.clone(),
+        };
+        spec.supervisor.retain(|a| a != "--quiet");
+        let mut child = spec.spawn(role);
+        let lines = Lines::of(child.stderr.take().expect("stderr"));
+        (child, lines)
     }
 
     /// Starts the three processes in the given order (with a short pause between) and waits for all.
@@ -344,4 +362,125 @@ pub fn python_decode(log: &Path) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("JSON from mcap_check.py")
+}
+
+/// Per-tick figures from the log's own stamps, as the supervisor records them (ns, at least 1).
+pub fn wake_latencies(log: &Log) -> Vec<u64> {
+    log.ticks
+        .iter()
+        .filter(|(_, t)| t.nominal_ns != 0)
+        .map(|(_, t)| (t.wake_latency_ns.max(0) as u64).max(1))
+        .collect()
+}
+
+/// State publish → torque publish of every logged torque, ns (at least 1).
+pub fn sense_to_actuate(log: &Log) -> Vec<u64> {
+    log.torques
+        .iter()
+        .map(|(_, t)| t.stamp_ns.saturating_sub(t.state_stamp_ns).max(1))
+        .collect()
+}
+
+/// Checks that a report's figures (count, min, p50 … p99.9, max) are those of `samples`, within the
+/// histogram's resolution (3 significant digits), so that a report computed from anything else fails.
+pub fn assert_percentiles_of(report: &serde_json::Value, samples: &[u64], what: &str) {
+    let mut sorted = samples.to_vec();
+    sorted.sort_unstable();
+    let n = sorted.len();
+    assert_eq!(report["count"].as_u64(), Some(n as u64), "{what}: count");
+    assert!(n > 0, "{what}: no samples");
+    let close = |reported: u64, exact: u64| {
+        let tolerance = exact as f64 * 2e-3 + 1.0;
+        (reported as f64 - exact as f64).abs() <= tolerance
+    };
+    let value = |q: &str| {
+        report[q]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{what}.{q} = {}", report[q]))
+    };
+    assert!(
+        close(value("min"), sorted[0]),
+        "{what}: min {} vs {}",
+        value("min"),
+        sorted[0]
+    );
+    assert!(
+        close(value("max"), sorted[n - 1]),
+        "{what}: max {} vs {}",
+        value("max"),
+        sorted[n - 1]
+    );
+    for (q, quantile) in [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p999", 0.999)] {
+        let v = value(q);
+        // The sample of rank ⌈q·n⌉, allowing one rank either way for the rounding of q·n.
+        let rank = (quantile * n as f64).ceil() as usize;
+        let candidates = rank.saturating_sub(1).max(1)..=(rank + 1).min(n);
+        assert!(
+            candidates.clone().any(|r| close(v, sorted[r - 1])),
+            "{what}.{q} = {v} ns, but the log's samples of rank {candidates:?} are {:?}",
+            candidates
+                .clone()
+                .map(|r| sorted[r - 1])
+                .collect::<Vec<_>>()
+        );
+    }
+}
+
+/// A child's stderr, line by line, as it is written.
+pub struct Lines {
+    rx: Receiver<String>,
+    pub seen: Vec<String>,
+}
+
+impl Lines {
+    pub fn of(stderr: impl std::io::Read + Send + 'static) -> Self {
+        use std::io::BufRead as _;
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits (30 s at most) for a line that `wanted` accepts and returns it.
+    pub fn wait_for(&mut self, what: &str, wanted: impl Fn(&str) -> bool) -> String {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.rx.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if wanted(&line) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!("no {what} on stderr:\n{}", self.seen.join("\n")),
+            }
+        }
+    }
+
+    /// Waits for the supervisor's first progress line: the run has been going for about a second.
+    pub fn wait_for_progress(&mut self) {
+        self.wait_for("supervisor progress line", |l| {
+            l.starts_with("armrt-supervisor:") && l.contains("ticks/s")
+        });
+    }
+
+    /// Everything written so far and until the writer closes (2 s at most after its last line).
+    pub fn all(&mut self) -> String {
+        while let Ok(line) = self.rx.recv_timeout(Duration::from_secs(2)) {
+            self.seen.push(line);
+        }
+        self.seen.join("\n")
+    }
 }

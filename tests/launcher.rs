@@ -1,0 +1,203 @@
+//! scripts/run.sh keeps the safety design: when one of the three processes dies (a real SIGKILL), the
+//! others do what docs/protocol.md says, and run.sh's exit status names the failure.
+
+mod common;
+
+use common::Lines;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+/// run.sh started with its stderr read line by line, so that a test can wait for an event.
+struct Launch {
+    child: Child,
+    lines: Lines,
+    out: std::path::PathBuf,
+    run: String,
+}
+
+impl Launch {
+    /// A 4 s realtime run at 1 kHz of scenario (ii) under run.sh (`extra` options after the defaults).
+    fn start(tag: &str, extra: &[&str]) -> Self {
+        let run = common::unique_run(tag);
+        let out = common::out_dir(&run);
+        let mut args = vec![
+            "--scenario",
+            "ii",
+            "--duration",
+            "4",
+            "--no-plot",
+            "--run",
+            &run,
+            "--out",
+            out.to_str().expect("utf-8 path"),
+        ];
+        args.extend_from_slice(extra);
+        let mut child = common::run_script(&args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start run.sh");
+        let lines = Lines::of(child.stderr.take().expect("stderr"));
+        Self {
+            child,
+            lines,
+            out,
+            run,
+        }
+    }
+
+    /// The pid run.sh gave for `role` ("supervisor", "controller", "plant").
+    fn pid(&mut self, role: &str) -> i32 {
+        let line = match self
+            .lines
+            .seen
+            .iter()
+            .find(|l| l.contains("supervisor pid"))
+        {
+            Some(line) => line.clone(),
+            None => self
+                .lines
+                .wait_for("pid line", |l| l.contains("supervisor pid")),
+        };
+        let key = format!("{role} pid ");
+        let at = line.find(&key).expect("role in the pid line") + key.len();
+        line[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .and_then(|n| n.parse().ok())
+            .expect("pid")
+    }
+
+    /// Waits for run.sh to end (60 s at most): its exit status and the time it took.
+    fn wait(&mut self) -> (Option<i32>, Duration) {
+        let began = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                return (status.code(), began.elapsed());
+            }
+            assert!(
+                began.elapsed() < Duration::from_secs(60),
+                "run.sh did not end"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits for run.sh to end; its exit status, stdout, the whole stderr and the report.
+    fn finish(mut self) -> (Option<i32>, String, String, serde_json::Value) {
+        let (code, _) = self.wait();
+        let mut stdout = String::new();
+        use std::io::Read as _;
+        if let Some(mut out) = self.child.stdout.take() {
+            let _ = out.read_to_string(&mut stdout);
+        }
+        let stderr = self.lines.all();
+        let report = common::read_report(&self.out, &self.run);
+        (code, stdout, stderr, report)
+    }
+}
+
+fn kill9(pid: i32) {
+    // SAFETY: kill(2) on a process this test started (through run.sh).
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0, "kill {pid}");
+}
+
+fn is_gone(pid: i32) -> bool {
+    // A zombie (exited, not yet reaped by run.sh) is gone too.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat.split_whitespace().nth(2) == Some("Z"),
+    }
+}
+
+fn dead_peer(report: &serde_json::Value) -> (String, u64) {
+    let deaths = report["dead_peers"].as_array().expect("dead_peers");
+    assert_eq!(deaths.len(), 1, "{deaths:?}");
+    let peer = deaths[0]["peer"].as_str().expect("peer").to_owned();
+    let tick = deaths[0]["last_tick_seen"].as_u64().expect("tick seen");
+    (peer, tick)
+}
+
+#[test]
+fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_reporting_it() {
+    let mut launch = Launch::start("rs-kill-ctrl", &[]);
+    let controller = launch.pid("controller");
+    let plant = launch.pid("plant");
+    launch.lines.wait_for_progress();
+    kill9(controller);
+    let (code, stdout, stderr, report) = launch.finish();
+    assert_eq!(code, Some(3), "a dead peer is exit status 3:\n{stderr}");
+    let (peer, tick) = dead_peer(&report);
+    assert_eq!(peer, "controller");
+    assert!(
+        (500..4000).contains(&tick),
+        "killed mid-run, after tick {tick}"
+    );
+    let safe_from = report["safe_mode_from_tick"]
+        .as_u64()
+        .expect("the plant entered safe mode");
+    assert!(
+        safe_from > 500 && safe_from < 4000,
+        "safe mode at {safe_from}"
+    );
+    assert_eq!(report["ticks_recorded"], 4000, "the run went on to its end");
+    assert!(
+        stdout.contains("DEAD PEER: the controller died"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("SAFE MODE from tick"), "{stdout}");
+    assert!(
+        stderr.contains("run.sh: the controller killed by SIGKILL"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("run.sh: the plant"),
+        "the plant ended by itself, with status 0:\n{stderr}"
+    );
+    assert!(is_gone(plant));
+}
+
+#[test]
+fn under_run_sh_a_killed_plant_ends_the_run_through_the_supervisor() {
+    let mut launch = Launch::start("rs-kill-plant", &[]);
+    let plant = launch.pid("plant");
+    let controller = launch.pid("controller");
+    launch.lines.wait_for_progress();
+    kill9(plant);
+    let (code, stdout, stderr, report) = launch.finish();
+    assert_eq!(code, Some(3), "{stderr}");
+    let (peer, tick) = dead_peer(&report);
+    assert_eq!(peer, "plant");
+    assert!((500..4000).contains(&tick), "killed after tick {tick}");
+    assert_eq!(report["ended_by"], "peer-died");
+    let recorded = report["ticks_recorded"].as_u64().expect("ticks");
+    assert!(recorded < 4000, "{recorded} ticks");
+    assert!(stdout.contains("DEAD PEER: the plant died"), "{stdout}");
+    assert!(
+        !stderr.contains("still running"),
+        "the controller was released by the supervisor's Stop:\n{stderr}"
+    );
+    assert!(is_gone(controller));
+}
+
+#[test]
+fn under_run_sh_a_killed_supervisor_stops_the_plant_and_the_controller_at_once() {
+    let mut launch = Launch::start("rs-kill-sup", &["--duration", "30"]);
+    let supervisor = launch.pid("supervisor");
+    let (plant, controller) = (launch.pid("plant"), launch.pid("controller"));
+    launch.lines.wait_for_progress();
+    kill9(supervisor);
+    let (code, stopped_after) = launch.wait();
+    let stderr = launch.lines.all();
+    assert_eq!(code, Some(3), "a dead supervisor is a dead peer: {stderr}");
+    assert!(
+        stderr.contains("without the supervisor: stopping the plant and the controller"),
+        "{stderr}"
+    );
+    assert!(
+        stopped_after < Duration::from_secs(5),
+        "run.sh took {stopped_after:?} to stop the 30 s run"
+    );
+    assert!(is_gone(plant) && is_gone(controller));
+}

@@ -248,6 +248,13 @@ fn load(
                 line_of(&text, "", name)
             ));
         }
+        // A misspelt section ([contoller]) would otherwise be ignored without a word.
+        if !["plant", "controller", "supervisor"].contains(&name.as_str()) {
+            return Err(format!(
+                "config {}: unknown section [{name}]; the sections are [plant], [controller] and [supervisor]",
+                path.display()
+            ));
+        }
     }
     let Some(entries) = table.get(section).and_then(toml::Value::as_table) else {
         return Ok((Vec::new(), Vec::new()));

@@ -474,6 +474,7 @@ pub fn listener(
 /// A node for one armrt process. Signal handling stays with the process (ctrlc), and iceoryx2 only
 /// logs errors, so its start-up warning about a missing config file does not look like a fault.
 pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
+    check_shared_memory_space(SHM_DIR, MIN_SHM_FREE_BYTES)?;
     set_log_level(LogLevel::Error);
     let name = format!("armrt-{role}-{run}");
     let node_name: NodeName = name
@@ -485,6 +486,36 @@ pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
+}
+
+/// Where iceoryx2 0.10 keeps its shared memory on Linux.
+const SHM_DIR: &str = "/dev/shm";
+
+/// Free space a process needs on /dev/shm: a whole 1 kHz run touched 7.3 MB of it here (`du -sk /dev/shm`
+/// during a run), one process alone less than 4 MB.
+pub const MIN_SHM_FREE_BYTES: u64 = 8 << 20;
+
+/// iceoryx2 sizes its segments with ftruncate, which succeeds on a full tmpfs; the first write to a page
+/// that has no room then kills the process with SIGBUS, without a word. Refuse to start instead.
+pub fn check_shared_memory_space(dir: &str, needed: u64) -> Result<(), Error> {
+    let path = std::ffi::CString::new(dir).map_err(|e| format!("{dir}: {e}"))?;
+    let mut stat: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid C string and a statvfs struct to fill.
+    if unsafe { libc::statvfs(path.as_ptr(), &mut stat) } != 0 {
+        // Not there (another platform layout): nothing to check; iceoryx2 reports what it cannot create.
+        return Ok(());
+    }
+    let free = u64::from(stat.f_bavail).saturating_mul(u64::from(stat.f_frsize));
+    if free < needed {
+        return Err(format!(
+            "{dir} has {} kB free, and an armrt process needs about {} kB of shared memory: free some \
+             (stale iox2_* files of dead runs?) or enlarge it",
+            free / 1024,
+            needed / 1024
+        )
+        .into());
+    }
+    Ok(())
 }
 
 /// Establishes every pending connection now, before the tick loop, so that connection set-up (which

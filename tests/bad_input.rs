@@ -181,6 +181,83 @@ const BAD_INPUTS: &[(&str, &[&str], &str)] = &[
         &["--run", "b", "--max-misses", "many"],
         "--max-misses",
     ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--deadline-us", "0.0004"],
+        "--deadline-us 0.0004",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--omega0", "1e300"],
+        "k1 = inf",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--zeta", "1e200"],
+        "gain k1 = 0",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--law",
+            "constrained",
+            "--torque-limit",
+            "50,50",
+            "--gains",
+            "1e200,1e50",
+        ],
+        "Hessian singular or overflow",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--law",
+            "constrained",
+            "--torque-limit",
+            "50,50",
+            "--gains",
+            "1e-200,1e-100",
+        ],
+        "Hessian singular or overflow",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--law",
+            "constrained",
+            "--solve-budget-us",
+            "0",
+        ],
+        "--solve-budget-us 0",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--law",
+            "constrained",
+            "--solve-budget-us",
+            "1e30",
+        ],
+        "--solve-budget-us 1000000000000000000000000000000",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--duration", "1e300"],
+        "at most 1e8",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--duration", "2", "--setpoint", "5:0.1,0.1"],
+        "--setpoint at 5 s is not inside the run",
+    ),
 ];
 
 #[test]
@@ -204,4 +281,89 @@ fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused()
         assert!(stderr.contains(needle), "run.sh {args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
+}
+
+#[test]
+fn a_duration_shorter_than_one_period_is_refused_and_the_peers_are_released() {
+    let mut spec = common::RunSpec::new("short", "i", "realtime", 1e-9);
+    common::set_arg(&mut spec.plant, "--rate", "100");
+    let outcome = spec.run_all();
+    let supervisor = outcome.of(common::Role::Supervisor);
+    let stderr = String::from_utf8_lossy(&supervisor.stderr);
+    assert_eq!(supervisor.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("shorter than one period"), "{stderr}");
+    for role in [common::Role::Plant, common::Role::Controller] {
+        assert!(
+            outcome.of(role).status.success(),
+            "{role:?} is released by Stop"
+        );
+    }
+}
+
+#[test]
+fn a_config_with_a_misspelt_section_is_refused() {
+    let dir = common::out_dir(&common::unique_run("cfg-section"));
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, "[contoller]\nzeta = 0.8\n").expect("write config");
+    refused(
+        "armrt-controller",
+        &["--run", "b", "--config", path.to_str().expect("utf-8")],
+        "unknown section [contoller]",
+    );
+}
+
+/// armrt-recover on `bytes`: exit 4, a line saying it is no MCAP file, and no output file left behind.
+fn recover_refuses(tag: &str, bytes: &[u8], needle: &str) {
+    let dir = common::out_dir(&common::unique_run(tag));
+    let (input, output) = (dir.join("in.mcap"), dir.join("out.mcap"));
+    std::fs::write(&input, bytes).expect("write input");
+    let out = std::process::Command::new(common::bin("armrt-recover"))
+        .arg(&input)
+        .arg("--out")
+        .arg(&output)
+        .output()
+        .expect("run armrt-recover");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert!(stderr.contains("is not an MCAP file"), "{stderr}");
+    assert!(stderr.contains(needle), "{stderr}");
+    assert!(!output.exists(), "no recovered file is made from nothing");
+}
+
+#[test]
+fn armrt_recover_refuses_an_empty_file() {
+    recover_refuses("recover-empty", b"", "it is empty");
+}
+
+#[test]
+fn armrt_recover_refuses_a_file_that_is_not_mcap() {
+    let noise: Vec<u8> = (0u32..4096)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+        .collect();
+    recover_refuses("recover-noise", &noise, "MCAP magic bytes");
+}
+
+#[test]
+fn armrt_recover_refuses_to_overwrite_its_input_under_another_spelling() {
+    let dir = common::out_dir(&common::unique_run("recover-same"));
+    let input = dir.join("in.mcap");
+    std::fs::write(&input, b"not a log").expect("write input");
+    let other_spelling = dir.join(".").join("in.mcap");
+    let out = std::process::Command::new(common::bin("armrt-recover"))
+        .arg(&input)
+        .arg("--out")
+        .arg(&other_spelling)
+        .output()
+        .expect("run armrt-recover");
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read(&input).expect("input"),
+        b"not a log",
+        "input intact"
+    );
 }

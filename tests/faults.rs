@@ -369,3 +369,26 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
         "the last recovered state was published {lost_ms:.1} ms before the kill (flush interval 100 ms)"
     );
 }
+
+#[test]
+fn a_shared_memory_that_cannot_hold_the_services_is_a_transport_failure_status_5() {
+    // The plant alone in a mount namespace whose /dev/shm is a 1 MB tmpfs: its services do not fit (without
+    // the check, iceoryx2's first write to a page with no room kills it with SIGBUS).
+    let run = common::unique_run("no-shm");
+    let plant = common::bin("armrt-plant");
+    let script = format!(
+        "mount -t tmpfs -o size=1m tmpfs /dev/shm && exec {} --run {run} --peer-timeout 1",
+        plant.display()
+    );
+    let out = std::process::Command::new("unshare")
+        .args(["--mount", "--propagation", "private", "sh", "-c", &script])
+        .output()
+        .expect("run unshare (the test runs as root, as CI does)");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(5), "{stderr}");
+    assert!(
+        stderr.contains("armrt-plant: error:") && stderr.contains("/dev/shm has"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

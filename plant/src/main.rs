@@ -195,9 +195,10 @@ fn deadline_ns(deadline_us: Option<f64>, period_ns: u64) -> Result<u64, Failure>
         return Ok(period_ns);
     };
     let ns = us * 1e3;
-    if !ns.is_finite() || ns <= 0.0 {
+    // Checked after rounding to whole nanoseconds: 0.0004 µs would become a deadline of 0.
+    if !ns.is_finite() || ns.round() < 1.0 {
         return Err(Failure::bad_input(format!(
-            "--deadline-us {us} must be a positive number of microseconds"
+            "--deadline-us {us} must be a positive number of microseconds (at least 0.001)"
         )));
     }
     if ns.round() as u64 > period_ns {

@@ -101,16 +101,18 @@ class Ports:
 
 class Faults:
     """Faults for tests: nan:K (state K non-finite), repeat:K (state K sent twice), reorder:K (after state K, a
-    stale copy numbered K−2), late-report:K (tick report K sent 100 ms after its state; within the contract)."""
+    stale copy numbered K−2), late-report:K (tick report K sent 100 ms after its state; within the contract),
+    zero-stamp:K (state K stamped 0), stale-stamp:K (state K stamped before state K−1), future-stamp:K (state K
+    stamped 10 s ahead), bad-outcome:K (tick report K with outcome 300)."""
 
-    KINDS = ("nan", "repeat", "reorder", "late-report")
+    KINDS = ("nan", "repeat", "reorder", "late-report", "zero-stamp", "stale-stamp", "future-stamp", "bad-outcome")
 
     def __init__(self, specs):
         self.at = {}
         for spec in specs:
             kind, _, seq = spec.partition(":")
             if kind not in self.KINDS or not seq.isdigit():
-                raise ap.ContractError(f"--fault {spec!r}: expected nan:K, repeat:K, reorder:K or late-report:K", code=2)
+                raise ap.ContractError(f"--fault {spec!r}: expected KIND:K with KIND one of {', '.join(self.KINDS)}", code=2)
             self.at[int(seq)] = kind
 
 
@@ -173,9 +175,14 @@ class Plant:
         if fault == "nan":
             theta = (math.nan, theta[1])
         stamp = ap.monotonic_ns()
+        state_stamp = {
+            "zero-stamp": 0,
+            "stale-stamp": self.last_state_stamp_ns - 1,
+            "future-stamp": stamp + 10_000_000_000,
+        }.get(fault, stamp)
         state = ap.StateSample(
             seq=k,
-            stamp_ns=stamp,
+            stamp_ns=state_stamp,
             nominal_ns=nominal,
             sim_time=k * self.period_s,
             theta=theta,
@@ -201,7 +208,7 @@ class Plant:
             torque_stamp_ns=torque.stamp_ns if torque is not None else 0,
             prev_state_stamp_ns=self.last_state_stamp_ns if k > 0 else 0,
             tau_applied=self.tau_applied,
-            outcome=outcome,
+            outcome=300 if fault == "bad-outcome" else outcome,
             flags=flags,
         )
         self.ports.tick.send_copy(report)
@@ -286,7 +293,7 @@ def parse_args(argv):
     p.add_argument("--torque-limit", type=pair, help="actuator saturation |τ| ≤ L1,L2 in N·m (default: none)")
     p.add_argument("--payload", type=float, default=0.0, help="extra point mass at the tip of link 2, kg")
     p.add_argument("--friction", type=pair, default=(0.0, 0.0), help="viscous joint friction B1,B2 in N·m·s/rad")
-    p.add_argument("--fault", action="append", default=[], help="test fault: nan:K, repeat:K, reorder:K or late-report:K")
+    p.add_argument("--fault", action="append", default=[], help="test fault KIND:K (see Faults)")
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
         value = getattr(args, name)

@@ -85,6 +85,12 @@ fn run(args: Args) -> Result<(), Failure> {
             args.duration
         )));
     }
+    if let Some((at, _)) = args.setpoints.iter().find(|(at, _)| *at >= args.duration) {
+        return Err(Failure::bad_input(format!(
+            "--setpoint at {at} s is not inside the run (--duration {} s): it would never apply",
+            args.duration
+        )));
+    }
     if args.setpoints.len() > armrt::protocol::MAX_SETPOINTS {
         return Err(Failure::bad_input(format!(
             "{} --setpoint options: at most {} per run",

@@ -244,15 +244,12 @@ impl RunStats {
     /// controller that skips a stale state in realtime has not lost a sample.
     pub fn on_torque(&mut self, t: &TorqueSample, now_ns: u64) {
         self.torque.see(t.count);
-        // state published ≤ taken by the controller ≤ torque published ≤ now.
-        let ordered = 0 < t.state_stamp_ns
-            && t.state_stamp_ns <= t.receive_ns
-            && t.receive_ns <= t.stamp_ns
-            && t.stamp_ns <= now_ns;
-        if !ordered {
+        // The controller's own stamps: taken ≤ published ≤ now. (It echoes the state's stamp, which is the
+        // plant's to get right and checked on the state.)
+        if !(0 < t.receive_ns && t.receive_ns <= t.stamp_ns && t.stamp_ns <= now_ns) {
             self.controller_contract.stamp(
                 t.seq,
-                "torque stamps not in the order state ≤ receive ≤ publish ≤ the supervisor's clock",
+                "torque stamps not in the order receive ≤ publish ≤ the supervisor's clock",
             );
         }
         if !t.tau.iter().chain(&t.theta_d).all(|v| v.is_finite()) {

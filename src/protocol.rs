@@ -505,6 +505,8 @@ pub fn check_shared_memory_space(dir: &str, needed: u64) -> Result<(), Error> {
         // Not there (another platform layout): nothing to check; iceoryx2 reports what it cannot create.
         return Ok(());
     }
+    // u64 on 64-bit Linux, narrower on some other targets.
+    #[allow(clippy::useless_conversion)]
     let free = u64::from(stat.f_bavail).saturating_mul(u64::from(stat.f_frsize));
     if free < needed {
         return Err(format!(

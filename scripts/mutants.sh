@@ -13,7 +13,8 @@ cd "$(dirname "$0")/.."
 command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
 files=("$@")
 [ ${#files[@]} -gt 0 ] || files=(src/model.rs src/control.rs src/timing.rs src/trajectory.rs src/box_qp.rs src/mpc.rs)
-fast_tests=(--lib --test model --test control --test reference --test trajectory --test plant_model --test parsing_props)
+fast_tests=(--lib --test model --test control --test reference --test trajectory --test plant_model --test parsing_props
+  --test mpc_prediction)
 for f in "${files[@]}"; do
   tests=("${fast_tests[@]}")
   # The constrained MPC's in-process tests take about 25 s in the debug profile: only for its own files.

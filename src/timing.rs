@@ -104,3 +104,83 @@ impl LatencyHistogram {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn the_monotonic_clock_advances_with_elapsed_time() {
+        let (t0, began) = (monotonic_ns(), Instant::now());
+        std::thread::sleep(Duration::from_millis(5));
+        let (t1, elapsed) = (monotonic_ns(), began.elapsed());
+        let advanced = t1 - t0;
+        assert!(advanced >= 5_000_000, "advanced {advanced} ns in 5 ms");
+        assert!(
+            advanced as u128 <= elapsed.as_nanos() + 1_000_000,
+            "advanced {advanced} ns in {elapsed:?}"
+        );
+    }
+
+    #[test]
+    fn sleeping_until_an_absolute_time_wakes_at_that_time_not_before() {
+        let began = Instant::now();
+        let deadline = monotonic_ns() + 30_000_000;
+        sleep_until_ns(deadline);
+        let woke = monotonic_ns();
+        assert!(woke >= deadline, "woke {} ns early", deadline - woke);
+        let elapsed = began.elapsed();
+        assert!(
+            elapsed >= Duration::from_millis(30) && elapsed < Duration::from_secs(1),
+            "slept {elapsed:?} for 30 ms"
+        );
+    }
+
+    #[test]
+    fn a_deadline_in_the_past_returns_at_once() {
+        let began = Instant::now();
+        sleep_until_ns(monotonic_ns().saturating_sub(1_000_000_000));
+        assert!(began.elapsed() < Duration::from_millis(100));
+    }
+
+    #[test]
+    fn period_in_seconds_is_the_correctly_rounded_quotient() {
+        assert_eq!(period_s(1_000_000), 1e-3);
+        assert_eq!(period_s(250_000), 0.00025);
+        assert_eq!(period_s(1_000_000_000), 1.0);
+    }
+
+    #[test]
+    fn percentiles_of_known_samples_are_exact_to_three_digits() {
+        let mut h = LatencyHistogram::new();
+        assert!(h.is_empty());
+        for ns in 1..=1000u64 {
+            h.record(ns * 1000);
+        }
+        assert_eq!(h.len(), 1000);
+        assert!(!h.is_empty());
+        let p = h.percentiles();
+        assert_eq!(p.count, 1000);
+        let near = |got: u64, want: u64| got.abs_diff(want) <= want / 500;
+        assert!(near(p.min, 1_000), "{p:?}");
+        assert!(near(p.p50, 500_000), "{p:?}");
+        assert!(near(p.p90, 900_000), "{p:?}");
+        assert!(near(p.p99, 990_000), "{p:?}");
+        assert!(near(p.p999, 999_000), "{p:?}");
+        assert!(near(p.max, 1_000_000), "{p:?}");
+        assert!((p.mean - 500_500.0).abs() < 500.0, "{p:?}");
+    }
+
+    #[test]
+    fn a_zero_latency_is_recorded_as_one_nanosecond_and_an_empty_histogram_has_no_figures() {
+        assert_eq!(
+            LatencyHistogram::new().percentiles(),
+            Percentiles::default()
+        );
+        let mut h = LatencyHistogram::new();
+        h.record(0);
+        assert_eq!(h.percentiles().min, 1);
+        assert_eq!(h.percentiles().count, 1);
+    }
+}

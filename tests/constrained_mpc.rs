@@ -357,6 +357,8 @@ fn constrained_pipeline(tag: &str, budget_us: &str) -> RunSpec {
     spec
 }
 
+/// Transport and determinism only: both sides run the same law code (tests/mpc_prediction.rs checks the
+/// law's prediction independently).
 #[test]
 fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() {
     let spec = constrained_pipeline("mpc-lock", "5000000");
@@ -511,6 +513,8 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .all(|(_, t)| t.tau.iter().all(|x| x.abs() <= 50.0)));
 }
 
+/// Transport and determinism only: both sides run the same law code (tests/mpc_prediction.rs checks the
+/// law's prediction independently).
 #[test]
 fn a_moving_reference_through_the_pipeline_equals_the_in_process_loop_bit_for_bit() {
     let mut spec = RunSpec::new("minjerk", "i", "lockstep", 2.5);

@@ -392,3 +392,32 @@ fn a_shared_memory_that_cannot_hold_the_services_is_a_transport_failure_status_5
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed() {
+    let mut spec = RunSpec::new("kill-budget", "i", "realtime", 2.0);
+    set_arg(&mut spec.supervisor, "--max-misses", "0");
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    lines.wait_for_progress();
+    kill9(&controller);
+    let _ = common::wait_with_timeout(controller, Duration::from_secs(5));
+    let plant_out = common::wait_with_timeout(plant, Duration::from_secs(30));
+    let supervisor_out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
+    let stderr = lines.all();
+    assert!(plant_out.status.success());
+    assert_eq!(
+        supervisor_out.status.code(),
+        Some(3),
+        "a dead peer explains the misses: 3 before 6\n{stderr}"
+    );
+    assert!(
+        stderr.contains("the controller died during the run"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("exceed the budget --max-misses 0"),
+        "the budget failure is printed too:\n{stderr}"
+    );
+}

@@ -1,4 +1,10 @@
 //! The three real processes over real iceoryx2 shared memory, checked against the in-process reference.
+//!
+//! What the bit-for-bit comparisons prove: transport, ordering and determinism. The reference (src/sim.rs)
+//! calls the same `ArmParams::step` and `Controller::command` as the processes, so a wrong equation would be
+//! wrong in both; the physics and the law are checked independently by tests/model.rs, tests/control.rs,
+//! tests/reference.rs (against the ideal second-order response), tests/mpc_prediction.rs and the MuJoCo
+//! plant (tests/mujoco_plant.rs), which shares no code with armrt-plant.
 
 mod common;
 

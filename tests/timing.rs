@@ -8,6 +8,13 @@ use armrt::{Scenario, SimConfig};
 use common::{read_log, refused, set_arg, Role, RunSpec};
 
 /// "N heap allocations in the … loop (P pool blocks, M samples published)" → (N, P, M).
+/// Busy-spinning runs and runs that assert exact misses never overlap: on two CPUs a spinning process
+/// would make the exact-miss runs miss ticks of their own. Each such test holds this for its whole run.
+fn exclusive_cpu() -> std::sync::MutexGuard<'static, ()> {
+    static CPU: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    CPU.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
     let line = stderr
         .lines()
@@ -100,6 +107,7 @@ fn missed_ticks(report: &serde_json::Value) -> Vec<u64> {
 
 #[test]
 fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
+    let _cpu = exclusive_cpu();
     let spec = faulty_run("inject", &[12, 30], 2.0, "hold");
     let report = spec.report();
     assert_eq!(missed_ticks(&report), vec![12, 30]);
@@ -136,6 +144,7 @@ fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
 
 #[test]
 fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
+    let _cpu = exclusive_cpu();
     let delays: Vec<u64> = (4..=40).step_by(4).collect();
     let spec = faulty_run("hold", &delays, 5.0, "hold");
     let report = spec.report();
@@ -152,6 +161,7 @@ fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
 
 #[test]
 fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
+    let _cpu = exclusive_cpu();
     let mut spec = RunSpec::new("spin", "ii", "lockstep", 1.0);
     set_arg(&mut spec.plant, "--wait", "spin");
     set_arg(&mut spec.controller, "--wait", "spin");
@@ -176,6 +186,7 @@ fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
 
 #[test]
 fn hybrid_clock_run_completes_with_wake_figures() {
+    let _cpu = exclusive_cpu();
     let mut spec = RunSpec::new("hybrid", "i", "realtime", 0.5);
     set_arg(&mut spec.plant, "--clock", "hybrid");
     set_arg(&mut spec.plant, "--spin-margin-us", "200");

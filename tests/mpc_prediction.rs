@@ -1,0 +1,166 @@
+//! An independent check of the constrained MPC's N-step prediction (src/mpc.rs) for N > 1.
+//!
+//! The law builds its QP from prediction matrices A, B and a free response; here the same plan is instead
+//! simulated move by move on the double integrators θ̈ = v that feedback linearization leaves (with M, C, G
+//! frozen at the current state, as the law's prediction assumes), and the seed's cost
+//! J = Σ_joints Σ_{i=1..N} (θd − θ_i)² + ρ (θ̇d − θ̇_i)² is summed from the simulated states. That code shares
+//! nothing with the law's but the arm model.
+
+use armrt::control::horizon_of;
+use armrt::mpc::{ConstrainedMpc, Solve};
+use armrt::trajectory::Trajectory;
+use armrt::{ArmParams, Controller, Joint, JointState, Scenario};
+use std::time::Duration;
+
+/// Scenario (ii)'s start (τ1 = −120 N·m unconstrained), a little into the motion so that θ̇ ≠ 0.
+fn state() -> (JointState, Joint) {
+    let s = Scenario::preset("ii").expect("preset");
+    let mut initial = s.initial;
+    initial.omega = Joint::new(0.8, -0.5);
+    (initial, s.theta_d)
+}
+
+fn mpc(n: usize, limit: Option<Joint>) -> (ConstrainedMpc, f64) {
+    let gains = Controller::seed().gains;
+    let (delta, rho) = horizon_of(&gains);
+    let law = ConstrainedMpc::new(n, delta, rho, limit, Duration::from_secs(5)).expect("valid");
+    (law, rho)
+}
+
+/// J of a torque plan (τ of move i at [2i], [2i+1]), by simulating each move for δ.
+fn simulated_cost(state: &JointState, theta_d: &Joint, plan: &[f64], delta: f64, rho: f64) -> f64 {
+    let arm = ArmParams::seed();
+    let inertia = arm.inertia(&state.theta);
+    let bias = arm.coriolis(&state.theta, &state.omega) + arm.gravity(&state.theta);
+    let m_inv = inertia.try_inverse().expect("M is invertible");
+    let (mut theta, mut omega) = (state.theta, state.omega);
+    let mut cost = 0.0;
+    for move_i in plan.chunks(2) {
+        let v = m_inv * (Joint::new(move_i[0], move_i[1]) - bias);
+        theta += omega * delta + v * (0.5 * delta * delta);
+        omega += v * delta;
+        for j in 0..2 {
+            cost += (theta_d[j] - theta[j]).powi(2) + rho * omega[j].powi(2);
+        }
+    }
+    cost
+}
+
+/// Deterministic pseudo-random numbers in [−1, 1).
+fn noise(seed: &mut u64) -> f64 {
+    *seed = seed
+        .wrapping_mul(6_364_136_223_846_793_005)
+        .wrapping_add(1_442_695_040_888_963_407);
+    (*seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+#[test]
+fn the_qps_cost_is_the_simulated_cost_of_any_plan_up_to_a_constant() {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    for n in [2, 5, 10] {
+        let (mut law, rho) = mpc(n, None);
+        let delta = law.delta();
+        let mut seed = n as u64;
+        let mut offsets = Vec::new();
+        for _ in 0..20 {
+            let plan: Vec<f64> = (0..2 * n).map(|_| 80.0 * noise(&mut seed)).collect();
+            let qp = law.plan_cost(&ArmParams::seed(), &x, &reference, 0.0, &plan);
+            offsets.push((simulated_cost(&x, &theta_d, &plan, delta, rho) - qp, qp));
+        }
+        let (first, _) = offsets[0];
+        for (offset, qp) in &offsets {
+            assert!(
+                (offset - first).abs() <= 1e-9 * qp.abs().max(1.0),
+                "N = {n}: J − QP cost is {offset} here and {first} for another plan"
+            );
+        }
+    }
+}
+
+#[test]
+fn without_active_limits_the_plan_minimizes_the_simulated_cost() {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    let (mut law, rho) = mpc(5, None);
+    let delta = law.delta();
+    let (_, solve) = law.command(
+        &ArmParams::seed(),
+        &Controller::seed().gains,
+        &x,
+        &reference,
+        0.0,
+    );
+    assert_eq!(solve, Solve::Unconstrained);
+    let plan = law.plan().to_vec();
+    let best = simulated_cost(&x, &theta_d, &plan, delta, rho);
+    // A quadratic at its minimum: every step along a coordinate, either way, costs more.
+    for k in 0..plan.len() {
+        for step in [-1e-3, 1e-3] {
+            let mut other = plan.clone();
+            other[k] += step;
+            let cost = simulated_cost(&x, &theta_d, &other, delta, rho);
+            assert!(
+                cost > best,
+                "moving τ[{k}] by {step} lowers J: {cost} < {best}"
+            );
+        }
+    }
+}
+
+#[test]
+fn with_active_limits_no_feasible_plan_has_a_lower_simulated_cost() {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    let limit = 50.0;
+    for n in [2, 3, 5] {
+        let (mut law, rho) = mpc(n, Some(Joint::new(limit, limit)));
+        let delta = law.delta();
+        let (_, solve) = law.command(
+            &ArmParams::seed(),
+            &Controller::seed().gains,
+            &x,
+            &reference,
+            0.0,
+        );
+        assert!(
+            matches!(solve, Solve::ActiveSet { .. } | Solve::Solver { .. }),
+            "N = {n}: the limits are active ({solve:?})"
+        );
+        let plan = law.plan().to_vec();
+        assert!(plan.iter().all(|t| t.abs() <= limit + 1e-9), "{plan:?}");
+        assert!(
+            plan.iter().any(|t| (t.abs() - limit).abs() < 1e-9),
+            "N = {n}: some move is on its limit: {plan:?}"
+        );
+        let best = simulated_cost(&x, &theta_d, &plan, delta, rho);
+        let clamp = |t: f64| t.clamp(-limit, limit);
+        // Every feasible step along one coordinate (KKT: no feasible descent direction) …
+        for k in 0..plan.len() {
+            for step in [-1e-2, 1e-2] {
+                let mut other = plan.clone();
+                other[k] = clamp(other[k] + step);
+                let cost = simulated_cost(&x, &theta_d, &other, delta, rho);
+                assert!(
+                    cost >= best - 1e-9 * best,
+                    "N = {n}: τ[{k}] {step:+} lowers J: {cost} < {best}"
+                );
+            }
+        }
+        // … and random feasible plans nearby and far away.
+        let mut seed = 7 + n as u64;
+        for scale in [0.1, 1.0, 10.0, 100.0] {
+            for _ in 0..200 {
+                let other: Vec<f64> = plan
+                    .iter()
+                    .map(|t| clamp(t + scale * noise(&mut seed)))
+                    .collect();
+                let cost = simulated_cost(&x, &theta_d, &other, delta, rho);
+                assert!(
+                    cost >= best - 1e-9 * best,
+                    "N = {n}: a feasible plan {scale} N·m away has J = {cost} < {best}"
+                );
+            }
+        }
+    }
+}

@@ -1,30 +1,39 @@
 #!/usr/bin/env bash
 # Mutation testing of the math and timing modules (cargo-mutants): how many deliberate bugs the suite catches.
 #
-#   scripts/mutants.sh                       every file below (long: about an hour or more on 2 cores)
+#   scripts/mutants.sh                       every file below (long: one to two hours on 2 cores)
 #   scripts/mutants.sh src/timing.rs         one file
 #
-# Not part of CI. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
-# timeout.txt), and a summary line per file at the end.
-# The tests run are the in-process ones (unit tests and the tests/ files that launch no process), in the
-# debug profile: a mutant is caught when one of them fails.
+# Not part of CI; mutates a clone of the last commit. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
+# timeout.txt), and a summary line per file at the end. The tests run are the in-process ones (unit tests and
+# the tests/ files that launch no process), built with the `mutants` profile of Cargo.toml: a mutant is
+# caught when one of them fails. The plant's deadline, fallback and watchdog decisions (plant/src/ticker.rs)
+# are covered by process tests only (tests/timing.rs, tests/faults.rs), too slow to run per mutant.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
 files=("$@")
-[ ${#files[@]} -gt 0 ] || files=(src/model.rs src/control.rs src/timing.rs src/trajectory.rs src/box_qp.rs src/mpc.rs)
-fast_tests=(--lib --test model --test control --test reference --test trajectory --test plant_model --test parsing_props
-  --test mpc_prediction)
+[ ${#files[@]} -gt 0 ] || files=(src/timing.rs src/control.rs src/trajectory.rs src/box_qp.rs src/model.rs src/mpc.rs)
+# A clone of the committed tree, mutated in place: one build cache for all files, and the work tree here is
+# never touched.
+out=$PWD/target/mutants
+tree=$out/tree
+rm -rf "$tree" && mkdir -p "$out" && git clone --quiet . "$tree"
+cd "$tree"
+targets=(lib model control reference trajectory plant_model parsing_props mpc_prediction)
 for f in "${files[@]}"; do
-  tests=("${fast_tests[@]}")
-  # The constrained MPC's in-process tests take about 25 s in the debug profile: only for its own files.
-  case "$f" in src/mpc.rs|src/box_qp.rs) tests+=(--test constrained_mpc) ;; esac
-  cargo mutants -f "$f" -j 1 --timeout 240 --output "target/mutants/$(basename "$f" .rs)" \
-    -- -p armrt "${tests[@]}" \
+  these=("${targets[@]}")
+  case "$f" in src/mpc.rs|src/box_qp.rs) these+=(constrained_mpc) ;; esac
+  cargo_args=()
+  for t in "${these[@]}"; do
+    if [ "$t" = lib ]; then cargo_args+=(--cargo-arg=--lib); else cargo_args+=(--cargo-arg=--test="$t"); fi
+  done
+  cargo mutants --in-place -f "$f" -j 1 --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
+    "${cargo_args[@]}" \
     -- --skip pipeline --skip log_says --skip heap_allocation --skip options_are_checked --skip last_state || true
 done
 for f in "${files[@]}"; do
-  d="target/mutants/$(basename "$f" .rs)/mutants.out"
+  d="$out/$(basename "$f" .rs)/mutants.out"
   printf '%-20s caught %4d  missed %4d  unviable %4d  timeout %4d\n' "$f" \
     "$(wc -l <"$d/caught.txt")" "$(wc -l <"$d/missed.txt")" "$(wc -l <"$d/unviable.txt")" "$(wc -l <"$d/timeout.txt")"
 done

@@ -28,7 +28,7 @@ for f in "${files[@]}"; do
   for t in "${these[@]}"; do
     if [ "$t" = lib ]; then cargo_args+=(--cargo-arg=--lib); else cargo_args+=(--cargo-arg=--test="$t"); fi
   done
-  cargo mutants --in-place -f "$f" -j 1 --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
+  cargo mutants --in-place -f "$f" --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
     "${cargo_args[@]}" \
     -- --skip pipeline --skip log_says --skip heap_allocation --skip options_are_checked --skip last_state || true
 done

@@ -180,7 +180,12 @@ while :; do
   fi
   rc_of[$finished]=$rc
   name=$(name_of "$finished")
-  [ "$rc" -ne 0 ] && echo "run.sh: the $name $(describe "$rc")" >&2
+  [ "$rc" -ne 0 ] && echo "run.sh: the $name ended: $(describe "$rc")" >&2
+  if [ "$rc" = 2 ]; then
+    # Bad input: that process never started, so the run cannot happen; the others need not wait for it.
+    stop_all
+    break
+  fi
   if [ "$name" = supervisor ]; then
     if [ "$rc" -gt 128 ]; then
       echo "run.sh: nothing records or ends run $run without the supervisor: stopping the plant and the controller" >&2
@@ -199,10 +204,11 @@ for p in "${pids[@]}"; do
   rc_of[$p]=$?
 done
 
-# Exit status: the supervisor's, which names the run's outcome (a dead controller is 3 there too); a supervisor
+# Exit status: 2 if any process refused its input (nothing ran); otherwise the supervisor's, which names the run's outcome (a dead controller is 3 there too); a supervisor
 # killed by a signal is a dead peer (3); after a supervisor that succeeded, the first failure of the others
 # (a signal death again counts as 3).
 status=0 failed=""
+for i in 0 1 2; do [ "${rc_of[${pids[$i]}]}" = 2 ] && status=2; done
 for i in 0 1 2; do
   rc=${rc_of[${pids[$i]}]}
   [ "$rc" -eq 0 ] && continue

@@ -18,6 +18,34 @@ pub enum ParamError {
     NotPositive { field: &'static str, value: f64 },
     #[error("{field} = {value} must not be negative")]
     Negative { field: &'static str, value: f64 },
+    #[error("{field} = {value:e} is outside {min:e} … {max:e}: the arm's dynamics overflow or vanish in floating point")]
+    OutOfRange {
+        field: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+    },
+}
+
+/// Masses (kg) and lengths (m) an arm may have: far beyond any robot either way, but inside what f64
+/// dynamics can square and multiply (l1 = 1e200 makes M infinite).
+const SIZE_RANGE: (f64, f64) = (1e-6, 1e6);
+/// Gravity up to 1000 m/s² (100 g).
+const MAX_GRAVITY: f64 = 1e3;
+
+fn sized(field: &'static str, value: f64) -> Result<f64, ParamError> {
+    let value = positive(field, value)?;
+    let (min, max) = SIZE_RANGE;
+    if (min..=max).contains(&value) {
+        Ok(value)
+    } else {
+        Err(ParamError::OutOfRange {
+            field,
+            value,
+            min,
+            max,
+        })
+    }
 }
 
 /// Physical parameters of the arm, valid by construction.
@@ -83,11 +111,19 @@ impl ArmParams {
                 value: g,
             });
         }
+        if g > MAX_GRAVITY {
+            return Err(ParamError::OutOfRange {
+                field: "g",
+                value: g,
+                min: 0.0,
+                max: MAX_GRAVITY,
+            });
+        }
         Ok(Self {
-            m1: positive("m1", m1)?,
-            m2: positive("m2", m2)?,
-            l1: positive("l1", l1)?,
-            l2: positive("l2", l2)?,
+            m1: sized("m1", m1)?,
+            m2: sized("m2", m2)?,
+            l1: sized("l1", l1)?,
+            l2: sized("l2", l2)?,
             g,
         })
     }

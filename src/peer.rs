@@ -57,6 +57,25 @@ impl Greeting<'_> {
     }
 }
 
+/// How far ahead a Start may schedule tick 0: armrt's supervisor uses a few hundred ms.
+const MAX_START_LEAD_NS: u64 = 10_000_000_000;
+
+/// A Start from whatever process sent it: at least one tick, tick 0 not more than 10 s ahead (a plant would
+/// otherwise sleep until then, deaf to signals), and the last tick's time representable.
+pub fn check_start(ticks: u64, start_at_ns: u64, now_ns: u64) -> Result<(), Failure> {
+    if ticks == 0 {
+        return Err(Failure::peer("the supervisor's Start asks for 0 ticks"));
+    }
+    if start_at_ns > now_ns.saturating_add(MAX_START_LEAD_NS) {
+        return Err(Failure::peer(format!(
+            "the supervisor's Start schedules tick 0 {:.1} s ahead (at most {} s)",
+            (start_at_ns - now_ns) as f64 / 1e9,
+            MAX_START_LEAD_NS / 1_000_000_000
+        )));
+    }
+    Ok(())
+}
+
 /// Says hello until Start (or Stop, or a signal, or the timeout). Other commands that arrive first
 /// (setpoints sent before Start) go to `on_command`.
 pub fn await_start(
@@ -82,10 +101,10 @@ pub fn await_start(
         {
             match sample.payload().kind {
                 CONTROL_START => {
-                    return Ok(StartOutcome::Start {
-                        ticks: sample.payload().ticks,
-                        start_at_ns: sample.payload().start_at_ns,
-                    })
+                    let (ticks, start_at_ns) =
+                        (sample.payload().ticks, sample.payload().start_at_ns);
+                    check_start(ticks, start_at_ns, crate::timing::monotonic_ns())?;
+                    return Ok(StartOutcome::Start { ticks, start_at_ns });
                 }
                 CONTROL_STOP => return Ok(StartOutcome::Stopped),
                 _ => on_command(sample.payload()),

@@ -4,6 +4,9 @@
 use crate::model::Joint;
 use std::f64::consts::PI;
 
+/// The shortest move duration or sine period accepted, s.
+pub const MIN_TIME_SCALE_S: f64 = 1e-3;
+
 /// The reference and its first two derivatives at one time (the controller's feedforward is θ̈d).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefPoint {
@@ -110,9 +113,11 @@ impl Trajectory {
                 if !(finite(from) && finite(to) && start.is_finite()) {
                     return Err("the min-jerk motion's end points and start must be finite".into());
                 }
-                if !(duration.is_finite() && *duration > 0.0) {
+                // Shorter than a millisecond, θ̈d (∝ 1/duration²) overflows for tiny values and no plant
+                // rate armrt supports would sample the move.
+                if !(duration.is_finite() && *duration >= MIN_TIME_SCALE_S) {
                     return Err(format!(
-                        "the min-jerk motion's duration {duration} s must be greater than 0"
+                        "the min-jerk motion's duration {duration} s must be at least {MIN_TIME_SCALE_S} s"
                     ));
                 }
                 Ok(())
@@ -125,9 +130,9 @@ impl Trajectory {
                 if !(finite(center) && finite(amplitude)) {
                     return Err("the sine's center and amplitude must be finite".into());
                 }
-                if !(period.is_finite() && *period > 0.0) {
+                if !(period.is_finite() && *period >= MIN_TIME_SCALE_S) {
                     return Err(format!(
-                        "the sine's period {period} s must be greater than 0"
+                        "the sine's period {period} s must be at least {MIN_TIME_SCALE_S} s"
                     ));
                 }
                 Ok(())

@@ -183,6 +183,45 @@ const BAD_INPUTS: &[(&str, &[&str], &str)] = &[
     ),
     (
         "armrt-plant",
+        &["--run", "b", "--l1", "1e200"],
+        "l1 = 1e200 is outside",
+    ),
+    (
+        "armrt-controller",
+        &["--run", "b", "--m2", "1e-9"],
+        "m2 = 1e-9 is outside",
+    ),
+    (
+        "armrt-plant",
+        &["--run", "b", "--g", "2000"],
+        "g = 2e3 is outside",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--trajectory",
+            "min-jerk",
+            "--move-duration",
+            "1e-300",
+        ],
+        "at least 0.001 s",
+    ),
+    (
+        "armrt-controller",
+        &[
+            "--run",
+            "b",
+            "--trajectory",
+            "sine",
+            "--sine-period",
+            "1e-300",
+        ],
+        "at least 0.001 s",
+    ),
+    (
+        "armrt-plant",
         &["--run", "b", "--deadline-us", "0.0004"],
         "--deadline-us 0.0004",
     ),
@@ -270,6 +309,7 @@ fn a_table_of_bad_inputs_is_refused_with_a_message_naming_the_problem() {
 
 #[test]
 fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused() {
+    let began = std::time::Instant::now();
     for (args, needle) in [
         (&["--speed", "3"][..], "unknown option --speed"),
         (&["--rate", "0", "--no-plot"][..], "--rate 0"),
@@ -277,10 +317,14 @@ fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused()
     ] {
         let out = common::run_script(args).output().expect("run.sh");
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "run.sh {args:?} succeeded");
+        assert_eq!(out.status.code(), Some(2), "run.sh {args:?}: {stderr}");
         assert!(stderr.contains(needle), "run.sh {args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
+    assert!(
+        began.elapsed() < std::time::Duration::from_secs(5),
+        "a refused input stops the run at once, not after the peers' timeouts"
+    );
 }
 
 #[test]

@@ -148,7 +148,7 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
     );
     assert!(stdout.contains("SAFE MODE from tick"), "{stdout}");
     assert!(
-        stderr.contains("run.sh: the controller killed by SIGKILL"),
+        stderr.contains("run.sh: the controller ended: killed by SIGKILL"),
         "{stderr}"
     );
     assert!(

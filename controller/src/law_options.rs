@@ -20,15 +20,16 @@ pub struct LawArgs {
     /// Control law.
     #[arg(long = "law", value_enum, default_value_t = LawKind::OneStep)]
     kind: LawKind,
-    /// Constrained law: number of moves N, each held for the seed's horizon h.
-    #[arg(long, default_value_t = 10)]
-    horizon: usize,
+    /// Constrained law: number of moves N, each held for the seed's horizon h [default: 10].
+    #[arg(long)]
+    horizon: Option<usize>,
     /// Torque limits "L1,L2", N·m, that the constrained law respects (set them to the plant's).
     #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
     torque_limit: Option<[f64; 2]>,
-    /// Constrained law: time budget of one solve, µs; past it the clamped one-step law is used (counted).
-    #[arg(long, default_value_t = 500.0, allow_negative_numbers = true)]
-    pub solve_budget_us: f64,
+    /// Constrained law: time budget of one solve, µs; past it the clamped one-step law is used (counted)
+    /// [default: 500].
+    #[arg(long, allow_negative_numbers = true)]
+    solve_budget_us: Option<f64>,
     /// Constrained law: no warm start (every tick with active limits goes to Clarabel), for comparison.
     #[arg(long)]
     no_warm_start: bool,
@@ -36,8 +37,15 @@ pub struct LawArgs {
 
 /// The longest per-solve budget accepted, µs (one minute).
 const MAX_SOLVE_BUDGET_US: f64 = 60e6;
+const DEFAULT_HORIZON: usize = 10;
+const DEFAULT_SOLVE_BUDGET_US: f64 = 500.0;
 
 impl LawArgs {
+    /// The constrained law's per-solve budget, µs.
+    pub fn solve_budget_us(&self) -> f64 {
+        self.solve_budget_us.unwrap_or(DEFAULT_SOLVE_BUDGET_US)
+    }
+
     pub fn law(&self, controller: Controller) -> Result<Law, Failure> {
         match self.kind {
             LawKind::OneStep => {
@@ -51,21 +59,26 @@ impl LawArgs {
                         "--no-warm-start needs --law constrained (the one-step law solves no QP)",
                     ));
                 }
+                if self.horizon.is_some() || self.solve_budget_us.is_some() {
+                    return Err(Failure::bad_input(
+                        "--horizon and --solve-budget-us need --law constrained (the one-step law has neither)",
+                    ));
+                }
                 Ok(Law::OneStep(controller))
             }
             LawKind::Constrained => {
+                let budget_us = self.solve_budget_us();
                 // A budget of 0 would make every constrained tick fall back; over a minute is no budget.
-                if !(self.solve_budget_us > 0.0 && self.solve_budget_us <= MAX_SOLVE_BUDGET_US) {
+                if !(budget_us > 0.0 && budget_us <= MAX_SOLVE_BUDGET_US) {
                     return Err(Failure::bad_input(format!(
-                        "--solve-budget-us {} must be a number of µs above 0 and at most {MAX_SOLVE_BUDGET_US:e}",
-                        self.solve_budget_us
+                        "--solve-budget-us {budget_us} must be a number of µs above 0 and at most {MAX_SOLVE_BUDGET_US:e}"
                     )));
                 }
                 Law::constrained(
                     controller,
-                    self.horizon,
+                    self.horizon.unwrap_or(DEFAULT_HORIZON),
                     self.torque_limit.map(Joint::from),
-                    Duration::from_secs_f64(self.solve_budget_us * 1e-6),
+                    Duration::from_secs_f64(budget_us * 1e-6),
                     !self.no_warm_start,
                 )
                 .map_err(|e| Failure::bad_input(format!("--law constrained: {e}")))
@@ -89,34 +102,48 @@ pub struct TrajectoryArgs {
     /// Reference trajectory (a function of the state's simulated time, so lockstep stays exact).
     #[arg(long, value_enum, default_value_t = TrajectoryKind::Step)]
     trajectory: TrajectoryKind,
-    /// Min-jerk: when the move starts, s.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    move_start: f64,
-    /// Min-jerk: how long the move takes, s.
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
-    move_duration: f64,
-    /// Sine: amplitude "a1,a2", rad.
-    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true, default_value = "0.5,0.5")]
-    amplitude: [f64; 2],
-    /// Sine: period, s.
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
-    sine_period: f64,
+    /// Min-jerk: when the move starts, s [default: 0].
+    #[arg(long, allow_negative_numbers = true)]
+    move_start: Option<f64>,
+    /// Min-jerk: how long the move takes, s [default: 2].
+    #[arg(long, allow_negative_numbers = true)]
+    move_duration: Option<f64>,
+    /// Sine: amplitude "a1,a2", rad [default: 0.5,0.5].
+    #[arg(long, value_parser = cli::parse_pair, allow_hyphen_values = true)]
+    amplitude: Option<[f64; 2]>,
+    /// Sine: period, s [default: 2].
+    #[arg(long, allow_negative_numbers = true)]
+    sine_period: Option<f64>,
 }
 
 impl TrajectoryArgs {
     pub fn trajectory(&self, initial: Joint, theta_d: Joint) -> Result<Trajectory, Failure> {
+        // An option of another kind of trajectory would be ignored without a word.
+        let min_jerk = self.move_start.is_some() || self.move_duration.is_some();
+        let sine = self.amplitude.is_some() || self.sine_period.is_some();
+        let stray = match self.trajectory {
+            TrajectoryKind::Step => (min_jerk || sine).then_some("step"),
+            TrajectoryKind::MinJerk => sine.then_some("min-jerk"),
+            TrajectoryKind::Sine => min_jerk.then_some("sine"),
+        };
+        if let Some(kind) = stray {
+            return Err(Failure::bad_input(format!(
+                "--move-start/--move-duration belong to --trajectory min-jerk and --amplitude/--sine-period to \
+                 --trajectory sine; this run's trajectory is {kind}"
+            )));
+        }
         let trajectory = match self.trajectory {
             TrajectoryKind::Step => Trajectory::Step { theta_d },
             TrajectoryKind::MinJerk => Trajectory::MinJerk {
                 from: initial,
                 to: theta_d,
-                start: self.move_start,
-                duration: self.move_duration,
+                start: self.move_start.unwrap_or(0.0),
+                duration: self.move_duration.unwrap_or(2.0),
             },
             TrajectoryKind::Sine => Trajectory::Sine {
                 center: theta_d,
-                amplitude: Joint::from(self.amplitude),
-                period: self.sine_period,
+                amplitude: Joint::from(self.amplitude.unwrap_or([0.5, 0.5])),
+                period: self.sine_period.unwrap_or(2.0),
             },
         };
         trajectory

@@ -151,7 +151,7 @@ fn run(args: Args) -> Result<(), Failure> {
             s.solver,
             s.max_iterations,
             s.fallbacks,
-            args.law.solve_budget_us
+            args.law.solve_budget_us()
         );
     }
     if answerer.rejected_states > 0 {

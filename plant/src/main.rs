@@ -137,6 +137,16 @@ fn run(args: Args) -> Result<(), Failure> {
             StartOutcome::Start { ticks, start_at_ns } => (ticks, start_at_ns),
             StartOutcome::Stopped => return Ok(()),
         };
+    // Every tick's nominal time t_0 + k·T (t_0 a period from now at the latest) must fit in a u64.
+    let horizon = ticks
+        .checked_add(1)
+        .and_then(|n| n.checked_mul(period_ns))
+        .and_then(|span| span.checked_add(start_at_ns.max(armrt::timing::monotonic_ns())));
+    if horizon.is_none() {
+        return Err(Failure::peer(format!(
+            "the supervisor's Start asks for {ticks} ticks: their times overflow the clock"
+        )));
+    }
 
     let strategy = Strategy {
         clock: args.clock,

@@ -209,6 +209,13 @@ impl RunStats {
         if !finite {
             self.contract.non_finite_states += 1;
             self.contract.note(state.seq, "non-finite value");
+        } else {
+            // sim_time is the reference's clock on the controller: it must be seq·T (to rounding).
+            let t = state.seq as f64 * self.period_ns as f64 / 1e9;
+            if (state.sim_time - t).abs() > 1e-9 * t.max(1.0) {
+                self.contract
+                    .stamp(state.seq, "sim_time is not seq × the period");
+            }
         }
     }
 

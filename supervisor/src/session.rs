@@ -8,8 +8,8 @@ use armrt::cli::Failure;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TickReport, TorqueSample,
     CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP,
-    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
-    TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    MODE_REALTIME, PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL,
+    TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -123,9 +123,24 @@ impl Session {
                 }
             }
             if let (Some(plant), Some(controller)) = (plant, controller) {
-                if plant.period_ns == 0 {
+                // What armrt-plant would refuse as bad input: a rate outside 0.1 Hz … 1 MHz, a deadline of 0
+                // or longer than the period, a mode that is neither realtime nor lockstep.
+                let announced = if !(1_000..=10_000_000_000).contains(&plant.period_ns) {
+                    Some(format!("a tick period of {} ns", plant.period_ns))
+                } else if plant.deadline_ns == 0 || plant.deadline_ns > plant.period_ns {
+                    Some(format!(
+                        "a deadline of {} ns for a period of {} ns",
+                        plant.deadline_ns, plant.period_ns
+                    ))
+                } else if plant.mode != MODE_LOCKSTEP && plant.mode != MODE_REALTIME {
+                    Some(format!("mode {}", plant.mode))
+                } else {
+                    None
+                };
+                if let Some(what) = announced {
+                    self.release_peers();
                     return Err(Failure::peer(format!(
-                        "the plant (pid {}) announced a tick period of 0 ns",
+                        "the plant (pid {}) announced {what}: not a run docs/protocol.md allows",
                         plant.pid
                     )));
                 }

@@ -17,10 +17,14 @@ proptest! {
 
     #[test]
     fn arm_parameters_are_accepted_exactly_when_finite_and_in_range(
-        m1 in prop::num::f64::ANY, m2 in prop::num::f64::ANY, g in prop::num::f64::ANY,
+        m1 in prop_oneof![prop::num::f64::ANY, 1e-7..2e6f64],
+        m2 in prop_oneof![prop::num::f64::ANY, 1e-7..2e6f64],
+        g in prop_oneof![prop::num::f64::ANY, -10.0..2e3f64],
     ) {
         let ok = ArmParams::new(m1, m2, 1.0, 1.0, g).is_ok();
-        let valid = m1.is_finite() && m1 > 0.0 && m2.is_finite() && m2 > 0.0 && g.is_finite() && g >= 0.0;
+        // Masses in 1e-6 … 1e6 kg, gravity in 0 … 1000 m/s² (src/model.rs).
+        let mass = |m: f64| (1e-6..=1e6).contains(&m);
+        let valid = mass(m1) && mass(m2) && (0.0..=1e3).contains(&g);
         prop_assert_eq!(ok, valid);
     }
 

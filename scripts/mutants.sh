@@ -30,7 +30,7 @@ for f in "${files[@]}"; do
   done
   cargo mutants --in-place -f "$f" --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
     "${cargo_args[@]}" \
-    -- --skip pipeline --skip log_says --skip heap_allocation --skip options_are_checked --skip last_state || true
+    -- -- --skip pipeline --skip log_says --skip heap_allocation --skip options_are_checked --skip last_state || true
 done
 for f in "${files[@]}"; do
   d="$out/$(basename "$f" .rs)/mutants.out"

@@ -75,6 +75,44 @@ pub enum Role {
     Supervisor,
 }
 
+impl Role {
+    /// As in the iceoryx2 node name `armrt-<role>-<run>`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Plant => "plant",
+            Role::Controller => "controller",
+            Role::Supervisor => "supervisor",
+        }
+    }
+}
+
+/// Waits (10 s at most) until an iceoryx2 node of this name is alive, or `child` has exited.
+pub fn wait_for_node(name: &str, child: &mut Child) {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let began = Instant::now();
+    while began.elapsed() < Duration::from_secs(10) {
+        if child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        let mut found = false;
+        let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+            if let NodeState::Alive(view) = state {
+                found |= view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name);
+            }
+            CallbackProgression::Continue
+        });
+        if found {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no iceoryx2 node {name} within 10 s");
+}
+
 pub struct RunSpec {
     pub run: String,
     pub out: PathBuf,
@@ -176,7 +214,14 @@ impl RunSpec {
         let mut children = Vec::new();
         for role in order {
             children.push((role, self.spawn(role)));
-            std::thread::sleep(Duration::from_millis(150));
+            // The next one starts once this one's iceoryx2 node exists (a foreign plant's node has another
+            // name: it gets a fixed head start instead).
+            let child = &mut children.last_mut().expect("just pushed").1;
+            if role == Role::Plant && self.plant_program.is_some() {
+                std::thread::sleep(Duration::from_millis(300));
+            } else {
+                wait_for_node(&format!("armrt-{}-{}", role.name(), self.run), child);
+            }
         }
         let mut outcome = Outcome::default();
         for (role, child) in children {

@@ -7,7 +7,8 @@
 #
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
-# (docs/protocol.md, "When a process dies"). A dead supervisor stops the others at once. Exit status: see README.
+# (docs/protocol.md, "When a process dies"). A supervisor that dies without ending the run (a signal, a crash)
+# stops the others at once. Exit status: see README.
 set -uo pipefail
 
 usage() {
@@ -108,7 +109,13 @@ launch() {
 declare -A rc_of=()   # exit status of each child that has been waited for
 name_of() { local i; for i in "${!pids[@]}"; do [ "${pids[$i]}" = "$1" ] && echo "${names[$i]}"; done; }
 # A child that has exited but not been waited for is a zombie: kill -0 still succeeds on it.
-running() { [ -z "${rc_of[$1]:-}" ] && kill -0 "$1" 2>/dev/null && [ "$(cut -d' ' -f3 "/proc/$1/stat" 2>/dev/null)" != Z ]; }
+running() {
+  [ -z "${rc_of[$1]:-}" ] && kill -0 "$1" 2>/dev/null || return 1
+  local stat
+  stat=$(cat "/proc/$1/stat" 2>/dev/null) || return 1
+  stat=${stat##*) }  # the state follows the command name, which may contain spaces
+  [ "${stat%% *}" != Z ]
+}
 describe() {  # "exit 3" or "killed by SIGKILL"
   if [ "$1" -gt 128 ]; then echo "killed by SIG$(kill -l $(($1 - 128)) 2>/dev/null || echo $(($1 - 128)))"; else echo "exit $1"; fi
 }
@@ -161,6 +168,10 @@ echo "run.sh: run $run: supervisor pid ${pids[0]}, controller pid ${pids[1]}, pl
 GRACE_S=6
 timer=""
 while :; do
+  if [ "$interrupted" = 1 ]; then
+    stop_all
+    break
+  fi
   waiting=()
   for p in "${pids[@]}"; do [ -z "${rc_of[$p]:-}" ] && waiting+=("$p"); done
   [ ${#waiting[@]} -gt 0 ] || break
@@ -171,7 +182,11 @@ while :; do
     stop_all
     break
   fi
-  [ -n "$finished" ] || continue
+  if [ -z "${finished:-}" ]; then
+    # No child reported: a signal (handled above) or none of them is ours any more.
+    [ "$rc" = 127 ] && { stop_all; break; }
+    continue
+  fi
   if [ "$finished" = "$timer" ]; then
     echo "run.sh: still running ${GRACE_S} s after the supervisor ended: stopping them" >&2
     timer=""
@@ -181,13 +196,15 @@ while :; do
   rc_of[$finished]=$rc
   name=$(name_of "$finished")
   [ "$rc" -ne 0 ] && echo "run.sh: the $name ended: $(describe "$rc")" >&2
-  if [ "$rc" = 2 ]; then
-    # Bad input: that process never started, so the run cannot happen; the others need not wait for it.
+  if [ "$rc" = 2 ] || [ "$rc" = 126 ] || [ "$rc" = 127 ]; then
+    # Bad input, or a --plant command that cannot be run: the run cannot happen; nobody need wait for it.
     stop_all
     break
   fi
   if [ "$name" = supervisor ]; then
-    if [ "$rc" -gt 128 ]; then
+    # It sends Stop when it ends a run (0) and after a dead peer (3), a full disk (4) or a blown budget (6);
+    # after anything else (killed, transport failure, crash) the others are on their own.
+    if ! [[ " 0 3 4 6 " == *" $rc "* ]]; then
       echo "run.sh: nothing records or ends run $run without the supervisor: stopping the plant and the controller" >&2
       stop_all
       break
@@ -208,7 +225,7 @@ done
 # killed by a signal is a dead peer (3); after a supervisor that succeeded, the first failure of the others
 # (a signal death again counts as 3).
 status=0 failed=""
-for i in 0 1 2; do [ "${rc_of[${pids[$i]}]}" = 2 ] && status=2; done
+for i in 0 1 2; do [[ " 2 126 127 " == *" ${rc_of[${pids[$i]}]} "* ]] && status=2; done
 for i in 0 1 2; do
   rc=${rc_of[${pids[$i]}]}
   [ "$rc" -eq 0 ] && continue

@@ -112,9 +112,12 @@ mod tests {
 
     #[test]
     fn the_monotonic_clock_advances_with_elapsed_time() {
-        let (t0, began) = (monotonic_ns(), Instant::now());
+        // Instant first and last: the monotonic readings lie inside its interval.
+        let began = Instant::now();
+        let t0 = monotonic_ns();
         std::thread::sleep(Duration::from_millis(5));
-        let (t1, elapsed) = (monotonic_ns(), began.elapsed());
+        let t1 = monotonic_ns();
+        let elapsed = began.elapsed();
         let advanced = t1 - t0;
         assert!(advanced >= 5_000_000, "advanced {advanced} ns in 5 ms");
         assert!(

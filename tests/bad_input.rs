@@ -309,6 +309,7 @@ fn a_table_of_bad_inputs_is_refused_with_a_message_naming_the_problem() {
 
 #[test]
 fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused() {
+    common::bin_dir();
     let began = std::time::Instant::now();
     for (args, needle) in [
         (&["--speed", "3"][..], "unknown option --speed"),

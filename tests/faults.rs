@@ -116,9 +116,11 @@ fn clean_run_under(run: &str) {
 fn kill_mid_run(tag: &str, victim: Role) -> String {
     const TICKS: u64 = 600_000;
     let mut spec = RunSpec::new(tag, "i", "lockstep", TICKS as f64 / 1000.0);
-    set_arg(&mut spec.plant, "--peer-timeout", "1");
-    set_arg(&mut spec.controller, "--peer-timeout", "1");
-    set_arg(&mut spec.supervisor, "--peer-timeout", "1");
+    // Time enough for the supervisor to see the death (within 100 ms) and send Stop before a survivor gives
+    // up on its peer by itself, even on a loaded machine.
+    set_arg(&mut spec.plant, "--peer-timeout", "5");
+    set_arg(&mut spec.controller, "--peer-timeout", "5");
+    set_arg(&mut spec.supervisor, "--peer-timeout", "5");
     set_arg(&mut spec.supervisor, "--on-peer-death", "end");
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let mut children = vec![
@@ -395,7 +397,7 @@ fn a_shared_memory_that_cannot_hold_the_services_is_a_transport_failure_status_5
 
 #[test]
 fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed() {
-    let mut spec = RunSpec::new("kill-budget", "i", "realtime", 2.0);
+    let mut spec = RunSpec::new("kill-budget", "i", "realtime", 4.0);
     set_arg(&mut spec.supervisor, "--max-misses", "0");
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);

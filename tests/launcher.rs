@@ -69,6 +69,21 @@ impl Launch {
             .expect("pid")
     }
 
+    /// Waits for the supervisor's first progress line and returns the ticks it had seen then.
+    fn wait_for_progress(&mut self) -> u64 {
+        let line = self.lines.wait_for("progress line", |l| {
+            l.starts_with("armrt-supervisor:") && l.contains("ticks/s")
+        });
+        // "armrt-supervisor:   0.95 / 4.00 s …": simulated seconds so far.
+        let seconds: f64 = line
+            .trim_start_matches("armrt-supervisor:")
+            .split_whitespace()
+            .next()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("progress line {line:?}"));
+        (seconds * 1000.0) as u64
+    }
+
     /// Waits for run.sh to end (60 s at most): its exit status and the time it took.
     fn wait(&mut self) -> (Option<i32>, Duration) {
         let began = Instant::now();
@@ -124,22 +139,24 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
     let mut launch = Launch::start("rs-kill-ctrl", &[]);
     let controller = launch.pid("controller");
     let plant = launch.pid("plant");
-    launch.lines.wait_for_progress();
+    let before_kill = launch.wait_for_progress();
     kill9(controller);
     let (code, stdout, stderr, report) = launch.finish();
     assert_eq!(code, Some(3), "a dead peer is exit status 3:\n{stderr}");
     let (peer, tick) = dead_peer(&report);
     assert_eq!(peer, "controller");
     assert!(
-        (500..4000).contains(&tick),
-        "killed mid-run, after tick {tick}"
+        (before_kill..4000).contains(&tick),
+        "killed mid-run, after tick {before_kill}: the supervisor saw it dead after tick {tick}"
     );
+    // Safe mode came from the kill: after it, and within --safe-after (20) ticks plus the supervisor's
+    // detection lag (it checks liveness every 100 ms) of the death it saw.
     let safe_from = report["safe_mode_from_tick"]
         .as_u64()
         .expect("the plant entered safe mode");
     assert!(
-        safe_from > 500 && safe_from < 4000,
-        "safe mode at {safe_from}"
+        safe_from > before_kill && safe_from <= tick + 500,
+        "safe mode at {safe_from}; kill after tick {before_kill}, seen dead after tick {tick}"
     );
     assert_eq!(report["ticks_recorded"], 4000, "the run went on to its end");
     assert!(
@@ -163,13 +180,16 @@ fn under_run_sh_a_killed_plant_ends_the_run_through_the_supervisor() {
     let mut launch = Launch::start("rs-kill-plant", &[]);
     let plant = launch.pid("plant");
     let controller = launch.pid("controller");
-    launch.lines.wait_for_progress();
+    let before_kill = launch.wait_for_progress();
     kill9(plant);
     let (code, stdout, stderr, report) = launch.finish();
     assert_eq!(code, Some(3), "{stderr}");
     let (peer, tick) = dead_peer(&report);
     assert_eq!(peer, "plant");
-    assert!((500..4000).contains(&tick), "killed after tick {tick}");
+    assert!(
+        (before_kill..4000).contains(&tick),
+        "killed after tick {before_kill}, seen dead after {tick}"
+    );
     assert_eq!(report["ended_by"], "peer-died");
     let recorded = report["ticks_recorded"].as_u64().expect("ticks");
     assert!(recorded < 4000, "{recorded} ticks");

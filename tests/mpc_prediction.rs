@@ -27,6 +27,12 @@ fn mpc(n: usize, limit: Option<Joint>) -> (ConstrainedMpc, f64) {
     (law, rho)
 }
 
+/// The law's command for `x` at t = 0 (its plan is then `law.plan()`).
+fn first_tick(law: &mut ConstrainedMpc, x: &JointState, reference: &Trajectory) -> Solve {
+    let gains = Controller::seed().gains;
+    law.command(&ArmParams::seed(), &gains, x, reference, 0.0).1
+}
+
 /// J of a torque plan (τ of move i at [2i], [2i+1]), by simulating each move for δ.
 fn simulated_cost(state: &JointState, theta_d: &Joint, plan: &[f64], delta: f64, rho: f64) -> f64 {
     let arm = ArmParams::seed();
@@ -84,13 +90,7 @@ fn without_active_limits_the_plan_minimizes_the_simulated_cost() {
     let reference = Trajectory::Step { theta_d };
     let (mut law, rho) = mpc(5, None);
     let delta = law.delta();
-    let (_, solve) = law.command(
-        &ArmParams::seed(),
-        &Controller::seed().gains,
-        &x,
-        &reference,
-        0.0,
-    );
+    let solve = first_tick(&mut law, &x, &reference);
     assert_eq!(solve, Solve::Unconstrained);
     let plan = law.plan().to_vec();
     let best = simulated_cost(&x, &theta_d, &plan, delta, rho);
@@ -116,13 +116,7 @@ fn with_active_limits_no_feasible_plan_has_a_lower_simulated_cost() {
     for n in [2, 3, 5] {
         let (mut law, rho) = mpc(n, Some(Joint::new(limit, limit)));
         let delta = law.delta();
-        let (_, solve) = law.command(
-            &ArmParams::seed(),
-            &Controller::seed().gains,
-            &x,
-            &reference,
-            0.0,
-        );
+        let solve = first_tick(&mut law, &x, &reference);
         assert!(
             matches!(solve, Solve::ActiveSet { .. } | Solve::Solver { .. }),
             "N = {n}: the limits are active ({solve:?})"

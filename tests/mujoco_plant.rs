@@ -201,17 +201,7 @@ fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
         (1999..=2000).contains(&(torques + skipped)),
         "{torques} torques + {skipped} skipped for 2000 states"
     );
-    // The report's figures are the log's per-tick stamps, summarized.
-    common::assert_percentiles_of(
-        &report["wake_latency_ns"],
-        &common::wake_latencies(&log),
-        "wake-up",
-    );
-    common::assert_percentiles_of(
-        &report["sense_to_actuate_ns"],
-        &common::sense_to_actuate(&log),
-        "sense-to-actuate",
-    );
+    common::assert_latency_figures_match_the_log(&report, &log);
     // Misses are counted, not bounded (an interpreter on a loaded 2-CPU machine misses 2-12 % of the ticks
     // here): the report's count and causes are exactly the log's per-tick outcomes.
     let outcomes = |wanted: u8| {

@@ -165,16 +165,7 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
     );
     // The report's figures are the log's per-tick stamps, summarized.
     assert_eq!(log.ticks.len() as u64, ticks, "one tick report per tick");
-    common::assert_percentiles_of(
-        &report["wake_latency_ns"],
-        &common::wake_latencies(&log),
-        "wake-up",
-    );
-    common::assert_percentiles_of(
-        &report["sense_to_actuate_ns"],
-        &common::sense_to_actuate(&log),
-        "sense-to-actuate",
-    );
+    common::assert_latency_figures_match_the_log(&report, &log);
     assert_eq!(report["logger"]["samples_lost"], 0);
 
     let lockstep = reference("i", ticks);

@@ -2,7 +2,8 @@
 //! explains the most.
 //!
 //! Precedence (docs/protocol.md, "Exit status"): a peer failure (3) explains missing samples and extra
-//! misses, so it wins over an incomplete log (4), which wins over a blown deadline budget (6).
+//! misses, so it wins over an incomplete log (4), which wins over a blown deadline budget (6). (A transport
+//! failure ends the supervisor before there is a report to judge.)
 
 use crate::report::Report;
 use armrt::cli::{exit, Failure};
@@ -53,14 +54,13 @@ pub fn failures(report: &Report, max_misses: Option<u64>) -> Vec<Failure> {
     failures
 }
 
-/// Lower ranks win: peer, transport, file I/O, deadline budget.
+/// Lower ranks win: peer, file I/O, deadline budget.
 fn rank(code: u8) -> u8 {
     match code {
         exit::PEER => 0,
-        exit::TRANSPORT => 1,
-        exit::IO => 2,
-        exit::DEADLINE_BUDGET => 3,
-        _ => 4,
+        exit::IO => 1,
+        exit::DEADLINE_BUDGET => 2,
+        _ => 3,
     }
 }
 

@@ -115,7 +115,8 @@ pub struct PeerContract {
     pub out_of_order_ticks: u64,
     pub non_finite_states: u64,
     /// Stamps that cannot be true: zero, earlier than the previous sample's, later than the supervisor's
-    /// clock when it read them, or in the wrong order within one sample (docs/protocol.md, "Stamps").
+    /// clock when it read them, in the wrong order within one sample, or a sim_time that is not seq·T
+    /// (docs/protocol.md, "What a plant must not do").
     pub implausible_stamps: u64,
     /// Tick reports whose outcome is none of the protocol's 0–4.
     pub invalid_outcomes: u64,
@@ -209,7 +210,7 @@ impl RunStats {
         if !finite {
             self.contract.non_finite_states += 1;
             self.contract.note(state.seq, "non-finite value");
-        } else {
+        } else if order == Seq::Ahead {
             // sim_time is the reference's clock on the controller: it must be seq·T (to rounding).
             let t = state.seq as f64 * self.period_ns as f64 / 1e9;
             if (state.sim_time - t).abs() > 1e-9 * t.max(1.0) {

@@ -261,6 +261,18 @@ impl Session {
             )));
         }
         let ticks = ticks as u64;
+        if let Some(&(at, _)) = args
+            .setpoints
+            .iter()
+            .find(|(at, _)| (at * rate_hz).round() >= ticks as f64)
+        {
+            self.release_peers();
+            return Err(Failure::bad_input(format!(
+                "--setpoint at {at} s falls on tick {} or later, after the run's last tick {}",
+                ticks,
+                ticks - 1
+            )));
+        }
         let mode = if peers.plant.mode == MODE_LOCKSTEP {
             "lockstep"
         } else {

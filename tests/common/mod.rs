@@ -426,6 +426,16 @@ pub fn sense_to_actuate(log: &Log) -> Vec<u64> {
         .collect()
 }
 
+/// The report's wake-up and sense-to-actuate figures are the log's per-tick stamps, summarized.
+pub fn assert_latency_figures_match_the_log(report: &serde_json::Value, log: &Log) {
+    assert_percentiles_of(&report["wake_latency_ns"], &wake_latencies(log), "wake-up");
+    assert_percentiles_of(
+        &report["sense_to_actuate_ns"],
+        &sense_to_actuate(log),
+        "sense-to-actuate",
+    );
+}
+
 /// Checks that a report's figures (count, min, p50 … p99.9, max) are those of `samples`, within the
 /// histogram's resolution (3 significant digits), so that a report computed from anything else fails.
 pub fn assert_percentiles_of(report: &serde_json::Value, samples: &[u64], what: &str) {

@@ -95,10 +95,12 @@ pub fn design(zeta: f64, omega0: f64) -> Result<GainDesign, GainError> {
         return Err(GainError::ZetaTooSmall(zeta));
     }
     // Discriminant of eq 21 divided by 4 ω0².
+    // (At the tolerance's lower edge, zeta − critical rounds to just past it: the discriminant is then a
+    // tiny negative number, which is the double root too, not a NaN horizon.)
     let disc = if (zeta - critical).abs() <= ZETA_TOLERANCE {
         0.0
     } else {
-        4.0 * zeta * zeta - 2.0
+        (4.0 * zeta * zeta - 2.0).max(0.0)
     };
     let h = (2.0 * zeta - disc.sqrt()) / omega0;
     let rho = ((2.0 - (omega0 * h) * (omega0 * h)) / (4.0 * omega0 * omega0)).max(0.0);

@@ -63,17 +63,9 @@ impl Trajectory {
                 let tau = ((t - start) / duration).clamp(0.0, 1.0);
                 let (t2, t3) = (tau * tau, tau * tau * tau);
                 let s = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
-                let moving = t > start && t < start + duration;
-                let ds = if moving {
-                    30.0 * t2 * (1.0 - tau) * (1.0 - tau) / duration
-                } else {
-                    0.0
-                };
-                let dds = if moving {
-                    60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2) / (duration * duration)
-                } else {
-                    0.0
-                };
+                // Both vanish exactly at τ = 0 and τ = 1 (the clamped values before and after the move).
+                let ds = 30.0 * t2 * (1.0 - tau) * (1.0 - tau) / duration;
+                let dds = 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2) / (duration * duration);
                 let delta = to - from;
                 RefPoint {
                     theta: from + delta * s,

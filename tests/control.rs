@@ -112,3 +112,71 @@ fn controller_command_is_fl_of_mpc() {
     assert_eq!(cmd.v, c.gains.synthetic_input(&s, &theta_d));
     assert_eq!(cmd.tau, feedback_linearize(&c.nominal, &s, &cmd.v));
 }
+
+#[test]
+fn the_tracking_law_is_feedforward_plus_gains_on_the_position_and_velocity_errors() {
+    let gains = Gains::direct(16.0, 5.0, 16.0).unwrap();
+    let state = JointState::new(Joint::new(0.3, -0.2), Joint::new(1.5, -0.7));
+    let reference = armrt::trajectory::RefPoint {
+        theta: Joint::new(1.0, 0.5),
+        omega: Joint::new(0.25, -2.0),
+        accel: Joint::new(3.0, -4.0),
+    };
+    let v = gains.tracking_input(&state, &reference);
+    // v = θ̈d + k1 (θd − θ) + k2 (θ̇d − θ̇), joint by joint.
+    let expected = [
+        3.0 + 16.0 * (1.0 - 0.3) + 5.0 * (0.25 - 1.5),
+        -4.0 + 16.0 * (0.5 + 0.2) + 5.0 * (-2.0 + 0.7),
+    ];
+    for j in 0..2 {
+        assert!((v[j] - expected[j]).abs() < 1e-12, "v{j} = {}", v[j]);
+    }
+}
+
+#[test]
+fn for_a_constant_reference_the_tracking_law_is_the_seeds_law() {
+    let gains = Controller::seed().gains;
+    let state = JointState::new(Joint::new(0.3, -0.2), Joint::new(1.5, -0.7));
+    let theta_d = Joint::new(1.0, 0.5);
+    let tracking = gains.tracking_input(&state, &armrt::trajectory::RefPoint::hold(theta_d));
+    let seed = gains.synthetic_input(&state, &theta_d);
+    assert!((tracking - seed).amax() < 1e-12, "{tracking} vs {seed}");
+}
+
+#[test]
+fn a_zeta_at_the_edge_of_the_tolerance_below_one_over_sqrt2_is_the_critical_design() {
+    let edge = FRAC_1_SQRT_2 - armrt::control::ZETA_TOLERANCE;
+    let d = design(edge, 4.0).expect("within the tolerance");
+    assert!((d.gains.k1 - 16.0).abs() < 1e-6, "{d:?}");
+    assert!(matches!(
+        design(edge - 1e-9, 4.0),
+        Err(GainError::ZetaTooSmall(_))
+    ));
+}
+
+#[test]
+fn horizon_of_inverts_the_gain_design() {
+    for (zeta, omega0) in [(FRAC_1_SQRT_2, 4.0), (0.8, 4.0), (1.0, 2.5), (1.5, 10.0)] {
+        let d = design(zeta, omega0).unwrap();
+        let (h, rho) = armrt::control::horizon_of(&d.gains);
+        assert!(
+            // At the critical ζ the discriminant is 0 up to rounding, and its square root is ~1e-7.
+            (h - d.h).abs() < 1e-6 * d.h && (rho - d.rho).abs() < 1e-6,
+            "ζ {zeta}, ω0 {omega0}: (h, ρ) = ({h}, {rho}), design ({}, {})",
+            d.h,
+            d.rho
+        );
+    }
+}
+
+#[test]
+fn gains_below_the_critical_damping_get_the_horizon_k2_over_k1_and_no_velocity_weight() {
+    // k2² < 2 k1: eq 15 has no real root.
+    let gains = Gains::direct(16.0, 4.0, 16.0).unwrap();
+    let (h, rho) = armrt::control::horizon_of(&gains);
+    assert_eq!(h, 0.25);
+    assert!(
+        (rho - (2.0 / 16.0 - 0.0625) / 4.0).abs() < 1e-15,
+        "ρ = {rho}"
+    );
+}

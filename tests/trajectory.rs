@@ -56,6 +56,14 @@ fn derivatives_agree(r: &Trajectory, times: impl Iterator<Item = f64>) {
 #[test]
 fn min_jerk_velocity_and_acceleration_are_the_derivatives_of_its_position() {
     derivatives_agree(&min_jerk(), (1..40).map(|k| 0.5 + k as f64 * 0.05));
+    // Another duration too: at 2 s, duration² and 2·duration coincide.
+    let short = Trajectory::MinJerk {
+        from: Joint::new(1.0, -1.0),
+        to: Joint::new(-0.5, 0.25),
+        start: 0.0,
+        duration: 0.7,
+    };
+    derivatives_agree(&short, (1..14).map(|k| k as f64 * 0.05));
 }
 
 #[test]
@@ -85,4 +93,23 @@ fn trajectories_with_a_non_positive_duration_or_period_are_refused() {
     };
     assert!(bad.validate().unwrap_err().contains("period -1 s"));
     assert!(min_jerk().validate().is_ok());
+}
+
+#[test]
+fn only_a_step_reference_is_a_step() {
+    let theta_d = Joint::new(1.0, -0.5);
+    assert!(Trajectory::Step { theta_d }.is_step());
+    let min_jerk = Trajectory::MinJerk {
+        from: Joint::zeros(),
+        to: theta_d,
+        start: 0.0,
+        duration: 2.0,
+    };
+    assert!(!min_jerk.is_step());
+    let sine = Trajectory::Sine {
+        center: theta_d,
+        amplitude: Joint::new(0.5, 0.5),
+        period: 2.0,
+    };
+    assert!(!sine.is_step());
 }

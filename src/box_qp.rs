@@ -209,6 +209,62 @@ mod tests {
         qp
     }
 
+    /// min ½x² − dx on one variable in [−1, 1], from the guess `start`.
+    fn scalar(d: f64, start: Bound) -> BoxQp {
+        let mut qp = BoxQp::new(1);
+        qp.q[0] = 1.0;
+        qp.d[0] = d;
+        qp.lo[0] = -1.0;
+        qp.hi[0] = 1.0;
+        qp.active[0] = start;
+        qp
+    }
+
+    // The tolerances: x may pass its bound by 1e-9·(1 + the bound's size) = 2e-9 here and still be free;
+    // a bound's force may have the wrong sign by 1e-12·(1 + |d|) ≈ 2e-12 and still hold. Inside them the
+    // guess is confirmed with one solve; a tighter or looser tolerance would take a second iteration.
+    #[test]
+    fn a_free_variable_just_past_its_bound_within_the_tolerance_stays_free() {
+        for (d, bound) in [(1.0 + 1.5e-9, 1.0), (-1.0 - 1.5e-9, -1.0)] {
+            let mut qp = scalar(d, Bound::Free);
+            assert_eq!(qp.solve(10, || false), Ok(1), "d = {d}");
+            assert_eq!(qp.active[0], Bound::Free);
+            assert_eq!(qp.x[0], bound, "clamped to the box at the end");
+        }
+    }
+
+    #[test]
+    fn a_free_variable_past_its_bound_beyond_the_tolerance_is_bound() {
+        for (d, bound) in [(1.0 + 3e-9, Bound::Upper), (-1.0 - 3e-9, Bound::Lower)] {
+            let mut qp = scalar(d, Bound::Free);
+            assert_eq!(qp.solve(10, || false), Ok(2), "d = {d}");
+            assert_eq!(qp.active[0], bound);
+        }
+    }
+
+    #[test]
+    fn a_bound_whose_force_has_the_wrong_sign_within_the_tolerance_holds() {
+        for (d, start) in [
+            (1.0, Bound::Upper),
+            (1.0 - 1.5e-12, Bound::Upper),
+            (-1.0, Bound::Lower),
+            (-1.0 + 1.5e-12, Bound::Lower),
+        ] {
+            let mut qp = scalar(d, start);
+            assert_eq!(qp.solve(10, || false), Ok(1), "d = {d}");
+            assert_eq!(qp.active[0], start, "d = {d}");
+        }
+    }
+
+    #[test]
+    fn a_bound_whose_force_has_the_wrong_sign_beyond_the_tolerance_is_released() {
+        for (d, start) in [(1.0 - 3e-12, Bound::Upper), (-1.0 + 3e-12, Bound::Lower)] {
+            let mut qp = scalar(d, start);
+            assert_eq!(qp.solve(10, || false), Ok(2), "d = {d}");
+            assert_eq!(qp.active[0], Bound::Free);
+        }
+    }
+
     #[test]
     fn an_interior_optimum_is_the_unconstrained_one() {
         let mut qp = problem([[2.0, 0.5], [0.5, 1.0]], [0.3, -0.2], -1.0, 1.0);

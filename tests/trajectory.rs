@@ -113,3 +113,31 @@ fn only_a_step_reference_is_a_step() {
     };
     assert!(!sine.is_step());
 }
+
+#[test]
+fn a_reference_with_any_non_finite_number_is_refused() {
+    let nan = f64::NAN;
+    let ok = Joint::new(0.5, -0.5);
+    let with_nan = Joint::new(nan, 0.0);
+    let step = Trajectory::Step { theta_d: with_nan };
+    assert!(step.validate().is_err());
+    assert!(Trajectory::Step { theta_d: ok }.validate().is_ok());
+    let min_jerk = |from, to, start| Trajectory::MinJerk {
+        from,
+        to,
+        start,
+        duration: 2.0,
+    };
+    assert!(min_jerk(ok, ok, 0.0).validate().is_ok());
+    assert!(min_jerk(with_nan, ok, 0.0).validate().is_err());
+    assert!(min_jerk(ok, with_nan, 0.0).validate().is_err());
+    assert!(min_jerk(ok, ok, nan).validate().is_err());
+    let sine = |center, amplitude| Trajectory::Sine {
+        center,
+        amplitude,
+        period: 2.0,
+    };
+    assert!(sine(ok, ok).validate().is_ok());
+    assert!(sine(with_nan, ok).validate().is_err());
+    assert!(sine(ok, with_nan).validate().is_err());
+}

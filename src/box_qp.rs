@@ -266,6 +266,19 @@ mod tests {
     }
 
     #[test]
+    fn a_q_that_is_not_positive_definite_or_not_finite_is_refused() {
+        for q in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
+            let mut qp = scalar(0.5, Bound::Free);
+            qp.q[0] = q;
+            assert_eq!(
+                qp.solve(10, || false),
+                Err(BoxQpError::NotPositiveDefinite),
+                "q = {q}"
+            );
+        }
+    }
+
+    #[test]
     fn an_interior_optimum_is_the_unconstrained_one() {
         let mut qp = problem([[2.0, 0.5], [0.5, 1.0]], [0.3, -0.2], -1.0, 1.0);
         assert_eq!(qp.solve(10, || false), Ok(1));

@@ -172,3 +172,53 @@ proptest! {
         prop_assert!((lhs - tau).norm() < 1e-8 * (1.0 + tau.norm()));
     }
 }
+
+#[test]
+fn the_parameters_read_back_as_given() {
+    let arm = ArmParams::new(1.5, 0.75, 1.25, 0.5, 3.7).unwrap();
+    assert_eq!(
+        (arm.m1(), arm.m2(), arm.l1(), arm.l2(), arm.g()),
+        (1.5, 0.75, 1.25, 0.5, 3.7)
+    );
+}
+
+/// C(θ, θ̇) from the Christoffel symbols of M(θ) alone: C_i = Σ_jk ½ (∂M_ij/∂θ_k + ∂M_ik/∂θ_j − ∂M_jk/∂θ_i)
+/// θ̇_j θ̇_k, with ∂M/∂θ by central differences. Independent of the closed form in src/model.rs.
+fn christoffel_coriolis(arm: &ArmParams, theta: &Joint, omega: &Joint) -> Joint {
+    let eps = 1e-6;
+    let dm = |k: usize| {
+        let mut plus = *theta;
+        let mut minus = *theta;
+        plus[k] += eps;
+        minus[k] -= eps;
+        (arm.inertia(&plus) - arm.inertia(&minus)) / (2.0 * eps)
+    };
+    let d = [dm(0), dm(1)];
+    let mut c = Joint::zeros();
+    for i in 0..2 {
+        for j in 0..2 {
+            for k in 0..2 {
+                let gamma = 0.5 * (d[k][(i, j)] + d[j][(i, k)] - d[i][(j, k)]);
+                c[i] += gamma * omega[j] * omega[k];
+            }
+        }
+    }
+    c
+}
+
+#[test]
+fn the_coriolis_torques_are_those_of_the_inertia_matrix_christoffel_symbols() {
+    let arm = ArmParams::new(1.3, 0.7, 1.1, 0.9, 9.81).unwrap();
+    for (theta, omega) in [
+        (Joint::new(0.3, 0.8), Joint::new(1.7, -0.6)),
+        (Joint::new(-1.2, 2.1), Joint::new(-0.4, 2.5)),
+        (Joint::new(2.0, -0.5), Joint::new(3.0, 0.2)),
+    ] {
+        let closed = arm.coriolis(&theta, &omega);
+        let reference = christoffel_coriolis(&arm, &theta, &omega);
+        assert!(
+            (closed - reference).amax() < 1e-6,
+            "θ {theta:?} θ̇ {omega:?}: {closed:?} vs {reference:?}"
+        );
+    }
+}

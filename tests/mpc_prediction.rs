@@ -158,3 +158,82 @@ fn with_active_limits_no_feasible_plan_has_a_lower_simulated_cost() {
         }
     }
 }
+
+#[test]
+fn the_laws_accessors_report_its_construction() {
+    let limit = Joint::new(50.0, 20.0);
+    let (mut law, _) = mpc(7, Some(limit));
+    assert_eq!(law.horizon(), 7);
+    assert_eq!(law.limit(), Some(limit));
+    assert!(law.warm_start());
+    law.set_warm_start(false);
+    assert!(!law.warm_start());
+    assert_eq!(mpc(3, None).0.limit(), None);
+}
+
+/// J of a torque plan against explicit targets (θ_i, θ̇_i), i = 1 … N, by simulating each move.
+fn simulated_cost_against(
+    state: &JointState,
+    targets: &[(Joint, Joint)],
+    plan: &[f64],
+    delta: f64,
+    rho: f64,
+) -> f64 {
+    let arm = ArmParams::seed();
+    let inertia = arm.inertia(&state.theta);
+    let bias = arm.coriolis(&state.theta, &state.omega) + arm.gravity(&state.theta);
+    let m_inv = inertia.try_inverse().expect("M is invertible");
+    let (mut theta, mut omega) = (state.theta, state.omega);
+    let mut cost = 0.0;
+    for (move_i, (theta_d, omega_d)) in plan.chunks(2).zip(targets) {
+        let v = m_inv * (Joint::new(move_i[0], move_i[1]) - bias);
+        theta += omega * delta + v * (0.5 * delta * delta);
+        omega += v * delta;
+        for j in 0..2 {
+            cost += (theta_d[j] - theta[j]).powi(2) + rho * (omega_d[j] - omega[j]).powi(2);
+        }
+    }
+    cost
+}
+
+#[test]
+fn on_a_moving_reference_the_qps_cost_is_that_of_the_reference_its_feedforward_predicts() {
+    // The law's model of a moving reference over its horizon: from θd(t), θ̇d(t), driven by the reference's
+    // acceleration at each move's start, θ̈d(t + iδ), held for δ (the feedforward of move i). Against those
+    // targets the QP's cost is the simulated cost up to a constant, for any plan.
+    let sine = Trajectory::Sine {
+        center: Joint::new(0.3, -0.2),
+        amplitude: Joint::new(0.5, 0.25),
+        period: 4.0,
+    };
+    let x = JointState::new(Joint::new(0.1, 0.2), Joint::new(-0.3, 0.4));
+    for (n, t) in [(3, 0.0), (5, 0.7), (8, 1.9)] {
+        let (mut law, rho) = mpc(n, None);
+        let delta = law.delta();
+        let now = sine.at(t);
+        let (mut theta_d, mut omega_d) = (now.theta, now.omega);
+        let targets: Vec<(Joint, Joint)> = (0..n)
+            .map(|i| {
+                let accel = sine.at(t + i as f64 * delta).accel;
+                theta_d += omega_d * delta + accel * (0.5 * delta * delta);
+                omega_d += accel * delta;
+                (theta_d, omega_d)
+            })
+            .collect();
+        let mut seed = 11 + n as u64;
+        let mut offsets = Vec::new();
+        for _ in 0..20 {
+            let plan: Vec<f64> = (0..2 * n).map(|_| 80.0 * noise(&mut seed)).collect();
+            let qp = law.plan_cost(&ArmParams::seed(), &x, &sine, t, &plan);
+            let simulated = simulated_cost_against(&x, &targets, &plan, delta, rho);
+            offsets.push((simulated - qp, qp));
+        }
+        let (first, _) = offsets[0];
+        for (offset, qp) in &offsets {
+            assert!(
+                (offset - first).abs() <= 1e-9 * qp.abs().max(1.0),
+                "N = {n}, t = {t}: J − QP cost is {offset} here and {first} for another plan"
+            );
+        }
+    }
+}

@@ -237,3 +237,67 @@ fn on_a_moving_reference_the_qps_cost_is_that_of_the_reference_its_feedforward_p
         }
     }
 }
+
+/// The law with `budget` on scenario (ii)'s start (limits active when `limit` is given).
+fn law_with(n: usize, limit: Option<Joint>, budget: Duration, warm: bool) -> ConstrainedMpc {
+    let gains = Controller::seed().gains;
+    let (delta, rho) = horizon_of(&gains);
+    let mut law = ConstrainedMpc::new(n, delta, rho, limit, budget).expect("valid");
+    law.set_warm_start(warm);
+    law
+}
+
+#[test]
+fn every_path_counts_its_ticks_and_its_v_realizes_its_torque() {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    let arm = ArmParams::seed();
+    let bias = arm.coriolis(&x.theta, &x.omega) + arm.gravity(&x.theta);
+    let limit = Some(Joint::new(50.0, 50.0));
+    let long = Duration::from_secs(5);
+    type Count = fn(&armrt::mpc::MpcStats) -> u64;
+    let cases: [(&str, ConstrainedMpc, Count); 4] = [
+        ("unconstrained", law_with(5, None, long, true), |s| {
+            s.unconstrained
+        }),
+        ("active set", law_with(5, limit, long, true), |s| {
+            s.active_set
+        }),
+        ("Clarabel", law_with(5, limit, long, false), |s| s.solver),
+        (
+            "fallback",
+            law_with(5, limit, Duration::from_nanos(1), true),
+            |s| s.fallbacks,
+        ),
+    ];
+    for (path, mut law, count) in cases {
+        for tick in 1..=2u64 {
+            let gains = Controller::seed().gains;
+            let (command, solve) = law.command(&arm, &gains, &x, &reference, 0.0);
+            let expected = match path {
+                "unconstrained" => matches!(solve, Solve::Unconstrained),
+                "active set" => matches!(solve, Solve::ActiveSet { .. }),
+                "Clarabel" => matches!(solve, Solve::Solver { .. }),
+                _ => matches!(solve, Solve::Fallback),
+            };
+            assert!(expected, "{path}: {solve:?}");
+            let stats = law.stats;
+            assert_eq!(count(&stats), tick, "{path}: {stats:?}");
+            let total = stats.unconstrained + stats.active_set + stats.solver + stats.fallbacks;
+            assert_eq!(total, tick, "{path}: only its own counter moves: {stats:?}");
+            // τ = M v + n: the v the command reports is the one its torque realizes.
+            let tau = arm.inertia(&x.theta) * command.v + bias;
+            assert!(
+                (tau - command.tau).amax() < 1e-9 * command.tau.amax().max(1.0),
+                "{path}: M v + n = {tau:?}, τ = {:?}",
+                command.tau
+            );
+        }
+        if path == "Clarabel" {
+            assert!(
+                law.stats.max_iterations > 0,
+                "Clarabel's iterations are kept"
+            );
+        }
+    }
+}

@@ -301,3 +301,41 @@ fn every_path_counts_its_ticks_and_its_v_realizes_its_torque() {
         }
     }
 }
+
+/// Iterations of the first warm solve on scenario (ii)'s start, and of the next one after a Clarabel tick.
+fn warm_iterations(n: usize) -> (Solve, Solve) {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    let (arm, gains) = (ArmParams::seed(), Controller::seed().gains);
+    let limit = Some(Joint::new(50.0, 50.0));
+    let mut fresh = law_with(n, limit, Duration::from_secs(5), true);
+    let (_, first) = fresh.command(&arm, &gains, &x, &reference, 0.0);
+    let mut cold = law_with(n, limit, Duration::from_secs(5), false);
+    let _ = cold.command(&arm, &gains, &x, &reference, 0.0);
+    cold.set_warm_start(true);
+    let (_, after_clarabel) = cold.command(&arm, &gains, &x, &reference, 0.0);
+    (first, after_clarabel)
+}
+
+#[test]
+fn the_warm_starts_first_guesses_save_iterations() {
+    // The active set is guessed from the moves the unconstrained plan pushes past a limit, and after a
+    // Clarabel tick from the moves Clarabel left on a limit. The answer is exact from any guess (the other
+    // tests here check it); the guesses decide the cost. On scenario (ii)'s first state the solves took
+    // 1, 3 and 4 iterations at N = 1, 3 and 5, either way (measured 2026-12-15): a worse guess needs more.
+    for (n, first_at_most, after_clarabel_at_most) in [(1, 1, 1), (3, 3, 3), (5, 4, 4)] {
+        let (first, after) = warm_iterations(n);
+        let iterations = |s: Solve| match s {
+            Solve::ActiveSet { iterations } => iterations,
+            other => panic!("N = {n}: {other:?}"),
+        };
+        assert!(
+            iterations(first) <= first_at_most,
+            "N = {n}: first {first:?}"
+        );
+        assert!(
+            iterations(after) <= after_clarabel_at_most,
+            "N = {n}: after Clarabel {after:?}"
+        );
+    }
+}

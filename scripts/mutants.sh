@@ -3,6 +3,7 @@
 #
 #   scripts/mutants.sh                       every file below (long: one to two hours on 2 cores)
 #   scripts/mutants.sh src/timing.rs         one file
+#   scripts/mutants.sh --iterate             only the mutants the last run missed, against the newest commit
 #
 # Not part of CI; mutates a clone of the last commit. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
 # timeout.txt), and a summary line per file at the end. The tests run are the in-process ones (unit tests and
@@ -12,13 +13,19 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
+iterate=()
+if [ "${1:-}" = --iterate ]; then iterate=(--iterate); shift; fi
 files=("$@")
 [ ${#files[@]} -gt 0 ] || files=(src/timing.rs src/control.rs src/trajectory.rs src/box_qp.rs src/model.rs src/mpc.rs)
 # A clone of the committed tree, mutated in place: one build cache for all files, and the work tree here is
 # never touched.
 out=$PWD/target/mutants
 tree=$out/tree
-rm -rf "$tree" && mkdir -p "$out" && git clone --quiet . "$tree"
+if [ ${#iterate[@]} -gt 0 ] && [ -d "$tree/.git" ]; then
+  git -C "$tree" pull --quiet "$PWD" HEAD  # keeps its build cache
+else
+  rm -rf "$tree" && mkdir -p "$out" && git clone --quiet . "$tree"
+fi
 cd "$tree"
 targets=(lib model control reference trajectory plant_model parsing_props mpc_prediction)
 for f in "${files[@]}"; do
@@ -28,7 +35,7 @@ for f in "${files[@]}"; do
   for t in "${these[@]}"; do
     if [ "$t" = lib ]; then cargo_args+=(--cargo-arg=--lib); else cargo_args+=(--cargo-arg=--test="$t"); fi
   done
-  cargo mutants --in-place -f "$f" --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
+  cargo mutants --in-place "${iterate[@]}" -f "$f" --profile mutants --timeout 120 --output "$out/$(basename "$f" .rs)" \
     "${cargo_args[@]}" \
     -- -- --skip pipeline --skip log_says --skip heap_allocation --skip options_are_checked --skip last_state || true
 done

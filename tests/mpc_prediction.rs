@@ -339,3 +339,23 @@ fn the_warm_starts_first_guesses_save_iterations() {
         );
     }
 }
+
+#[test]
+fn the_longest_horizon_is_solved_warm_with_its_limits_kept() {
+    let (x, theta_d) = state();
+    let reference = Trajectory::Step { theta_d };
+    let mut law = law_with(
+        armrt::mpc::MAX_HORIZON,
+        Some(Joint::new(50.0, 50.0)),
+        Duration::from_secs(5),
+        true,
+    );
+    let gains = Controller::seed().gains;
+    let (command, solve) = law.command(&ArmParams::seed(), &gains, &x, &reference, 0.0);
+    assert!(
+        matches!(solve, Solve::ActiveSet { .. } | Solve::Solver { .. }),
+        "{solve:?}"
+    );
+    assert_eq!(law.plan().len(), 2 * armrt::mpc::MAX_HORIZON);
+    assert!(command.tau.amax() <= 50.0 + 1e-9, "{:?}", command.tau);
+}

@@ -33,23 +33,10 @@ fn first_tick(law: &mut ConstrainedMpc, x: &JointState, reference: &Trajectory) 
     law.command(&ArmParams::seed(), &gains, x, reference, 0.0).1
 }
 
-/// J of a torque plan (τ of move i at [2i], [2i+1]), by simulating each move for δ.
+/// J of a torque plan (τ of move i at [2i], [2i+1]) against a constant θd, by simulating each move for δ.
 fn simulated_cost(state: &JointState, theta_d: &Joint, plan: &[f64], delta: f64, rho: f64) -> f64 {
-    let arm = ArmParams::seed();
-    let inertia = arm.inertia(&state.theta);
-    let bias = arm.coriolis(&state.theta, &state.omega) + arm.gravity(&state.theta);
-    let m_inv = inertia.try_inverse().expect("M is invertible");
-    let (mut theta, mut omega) = (state.theta, state.omega);
-    let mut cost = 0.0;
-    for move_i in plan.chunks(2) {
-        let v = m_inv * (Joint::new(move_i[0], move_i[1]) - bias);
-        theta += omega * delta + v * (0.5 * delta * delta);
-        omega += v * delta;
-        for j in 0..2 {
-            cost += (theta_d[j] - theta[j]).powi(2) + rho * omega[j].powi(2);
-        }
-    }
-    cost
+    let targets = vec![(*theta_d, Joint::zeros()); plan.len() / 2];
+    simulated_cost_against(state, &targets, plan, delta, rho)
 }
 
 /// Deterministic pseudo-random numbers in [−1, 1).

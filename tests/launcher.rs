@@ -69,21 +69,6 @@ impl Launch {
             .expect("pid")
     }
 
-    /// Waits for the supervisor's first progress line and returns the ticks it had seen then.
-    fn wait_for_progress(&mut self) -> u64 {
-        let line = self.lines.wait_for("progress line", |l| {
-            l.starts_with("armrt-supervisor:") && l.contains("ticks/s")
-        });
-        // "armrt-supervisor:   0.95 / 4.00 s …": simulated seconds so far.
-        let seconds: f64 = line
-            .trim_start_matches("armrt-supervisor:")
-            .split_whitespace()
-            .next()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or_else(|| panic!("progress line {line:?}"));
-        (seconds * 1000.0) as u64
-    }
-
     /// Waits for run.sh to end (60 s at most): its exit status and the time it took.
     fn wait(&mut self) -> (Option<i32>, Duration) {
         let began = Instant::now();
@@ -139,7 +124,7 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
     let mut launch = Launch::start("rs-kill-ctrl", &[]);
     let controller = launch.pid("controller");
     let plant = launch.pid("plant");
-    let before_kill = launch.wait_for_progress();
+    let before_kill = launch.lines.wait_for_progress();
     kill9(controller);
     let (code, stdout, stderr, report) = launch.finish();
     assert_eq!(code, Some(3), "a dead peer is exit status 3:\n{stderr}");
@@ -180,7 +165,7 @@ fn under_run_sh_a_killed_plant_ends_the_run_through_the_supervisor() {
     let mut launch = Launch::start("rs-kill-plant", &[]);
     let plant = launch.pid("plant");
     let controller = launch.pid("controller");
-    let before_kill = launch.wait_for_progress();
+    let before_kill = launch.lines.wait_for_progress();
     kill9(plant);
     let (code, stdout, stderr, report) = launch.finish();
     assert_eq!(code, Some(3), "{stderr}");

@@ -305,7 +305,7 @@ fn warm_iterations(n: usize) -> (Solve, Solve) {
 }
 
 #[test]
-fn the_warm_starts_first_guesses_save_iterations() {
+fn the_warm_starts_first_guesses_need_no_more_iterations_than_measured() {
     // The active set is guessed from the moves the unconstrained plan pushes past a limit, and after a
     // Clarabel tick from the moves Clarabel left on a limit. The answer is exact from any guess (the other
     // tests here check it); the guesses decide the cost. On scenario (ii)'s first state the solves took

@@ -27,9 +27,15 @@ fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
     (numbers[0], numbers[1], numbers[2])
 }
 
-fn check_loops_make_no_heap_allocation(mode: &str, plant_extra: &[&str]) {
+fn check_loops_make_no_heap_allocation(
+    mode: &str,
+    plant_extra: &[&str],
+    controller_extra: &[&str],
+) {
     let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, 1.0);
     spec.plant.extend(plant_extra.iter().map(|a| a.to_string()));
+    spec.controller
+        .extend(controller_extra.iter().map(|a| a.to_string()));
     spec.plant.push("--report-allocations".into());
     spec.controller.push("--report-allocations".into());
     let outcome = spec.run_all();
@@ -55,7 +61,17 @@ fn check_loops_make_no_heap_allocation(mode: &str, plant_extra: &[&str]) {
 
 #[test]
 fn lockstep_loops_make_no_heap_allocation() {
-    check_loops_make_no_heap_allocation("lockstep", &[]);
+    check_loops_make_no_heap_allocation("lockstep", &[], &[]);
+}
+
+#[test]
+fn moving_references_make_no_heap_allocation_either() {
+    for trajectory in [
+        &["--trajectory", "min-jerk", "--move-duration", "0.5"][..],
+        &["--trajectory", "sine", "--sine-period", "0.5"][..],
+    ] {
+        check_loops_make_no_heap_allocation("lockstep", &[], trajectory);
+    }
 }
 
 #[test]
@@ -72,12 +88,13 @@ fn plant_variants_make_no_heap_allocation_either() {
             "--noise",
             "1e-4,1e-3",
         ],
+        &[],
     );
 }
 
 #[test]
 fn realtime_loops_make_no_heap_allocation() {
-    check_loops_make_no_heap_allocation("realtime", &[]);
+    check_loops_make_no_heap_allocation("realtime", &[], &[]);
 }
 
 /// A realtime run at 20 Hz with a 25 ms deadline: slow enough that neither this VM's jitter nor the other

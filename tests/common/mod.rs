@@ -214,14 +214,10 @@ impl RunSpec {
         let mut children = Vec::new();
         for role in order {
             children.push((role, self.spawn(role)));
-            // The next one starts once this one's iceoryx2 node exists (a foreign plant's node has another
-            // name: it gets a fixed head start instead).
+            // The next one starts once this one's iceoryx2 node exists (the MuJoCo plant names its node
+            // the same way: armrt_protocol.node).
             let child = &mut children.last_mut().expect("just pushed").1;
-            if role == Role::Plant && self.plant_program.is_some() {
-                std::thread::sleep(Duration::from_millis(300));
-            } else {
-                wait_for_node(&format!("armrt-{}-{}", role.name(), self.run), child);
-            }
+            wait_for_node(&format!("armrt-{}-{}", role.name(), self.run), child);
         }
         let mut outcome = Outcome::default();
         for (role, child) in children {
@@ -524,11 +520,20 @@ impl Lines {
         }
     }
 
-    /// Waits for the supervisor's first progress line: the run has been going for about a second.
-    pub fn wait_for_progress(&mut self) {
-        self.wait_for("supervisor progress line", |l| {
+    /// Waits for the supervisor's first progress line (the run has been going for about a second) and
+    /// returns the ticks it had recorded then.
+    pub fn wait_for_progress(&mut self) -> u64 {
+        let line = self.wait_for("supervisor progress line", |l| {
             l.starts_with("armrt-supervisor:") && l.contains("ticks/s")
         });
+        // "armrt-supervisor:   0.95 / 4.00 s …": simulated seconds so far, at 1 kHz.
+        let seconds: f64 = line
+            .trim_start_matches("armrt-supervisor:")
+            .split_whitespace()
+            .next()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("progress line {line:?}"));
+        (seconds * 1000.0) as u64
     }
 
     /// Everything written so far and until the writer closes (2 s at most after its last line).

@@ -419,3 +419,37 @@ fn supervisor_prints_plain_status_lines_when_not_on_a_terminal() {
         status[0]
     );
 }
+
+#[test]
+fn a_logger_stalled_for_200_ms_in_a_lockstep_run_still_pairs_every_state_with_its_torque() {
+    // 100 000 ticks: several seconds; the supervisor is stopped for 200 ms once it reports progress, so it
+    // falls thousands of ticks behind (within its 16 384-sample queues) and then drains them in one go.
+    let spec = RunSpec::new("stall", "i", "lockstep", 100.0);
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    lines.wait_for_progress();
+    let pid = supervisor.id() as i32;
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(200));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    for child in [controller, plant] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", lines.all());
+    let report = spec.report();
+    assert_eq!(
+        report["logger"]["samples_lost"], 0,
+        "the queues absorbed the stall"
+    );
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.states.len(), 100_000);
+    assert_eq!(log.errors.len(), 100_000, "one error sample per tick");
+}

@@ -599,8 +599,11 @@ type Seen = (u64, [f64; 2]);
 /// (seq, θd, stamp) of a torque still waiting for its state.
 type Waiting = (u64, [f64; 2], u64);
 
-/// States kept for pairing with their torque (which arrives at most a few ticks later).
-const RECENT: usize = 1024;
+/// States kept for pairing with their torque. A drain takes every queued state before the torques, so a
+/// logger that lags by up to a whole subscriber queue (LOGGER_BUFFER samples, more is lost and counted) still
+/// finds each torque's state: with a shorter window a lockstep run whose logger fell 1024 ticks behind lost
+/// error samples.
+const RECENT: usize = LOGGER_BUFFER;
 
 /// What the drain loop has seen so far that decides when the run is over.
 struct Drain {
@@ -611,9 +614,9 @@ struct Drain {
     last_stats_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
     /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
-    recent_theta: Box<[Option<Seen>; RECENT]>,
+    recent_theta: Box<[Option<Seen>]>,
     /// (seq, θd, stamp) of torques that arrived before their state.
-    waiting_ref: Box<[Option<Waiting>; RECENT]>,
+    waiting_ref: Box<[Option<Waiting>]>,
 }
 
 impl Default for Drain {
@@ -624,8 +627,8 @@ impl Default for Drain {
             last_torque_seq: None,
             last_stats_seq: None,
             theta_d: None,
-            recent_theta: Box::new([None; RECENT]),
-            waiting_ref: Box::new([None; RECENT]),
+            recent_theta: vec![None; RECENT].into_boxed_slice(),
+            waiting_ref: vec![None; RECENT].into_boxed_slice(),
         }
     }
 }

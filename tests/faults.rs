@@ -12,7 +12,9 @@ fn kill9(child: &std::process::Child) {
 
 #[test]
 fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_rest() {
-    let safe_after = 20;
+    // Not the default 20: the plant's watchdog also counts its own lateness (issue 13), and a 20 ms stall of
+    // a loaded machine at the start of the run would put it in safe mode before the kill.
+    let safe_after = 200;
     let mut spec = RunSpec::new("kill-ctrl", "ii", "realtime", 4.0);
     set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
     set_arg(&mut spec.plant, "--safe-damping", "20");

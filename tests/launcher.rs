@@ -121,7 +121,9 @@ fn dead_peer(report: &serde_json::Value) -> (String, u64) {
 
 #[test]
 fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_reporting_it() {
-    let mut launch = Launch::start("rs-kill-ctrl", &[]);
+    // --safe-after 200, not 20: the plant's watchdog also counts its own lateness (issue 13), and a stall of a
+    // loaded machine before the kill must not be what put it in safe mode.
+    let mut launch = Launch::start("rs-kill-ctrl", &["--plant-args", "--safe-after 200"]);
     let controller = launch.pid("controller");
     let plant = launch.pid("plant");
     let before_kill = launch.lines.wait_for_progress();
@@ -134,7 +136,7 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
         (before_kill..4000).contains(&tick),
         "killed mid-run, after tick {before_kill}: the supervisor saw it dead after tick {tick}"
     );
-    // Safe mode came from the kill: after it, and within --safe-after (20) ticks plus the supervisor's
+    // Safe mode came from the kill: after it, and within --safe-after (200) ticks plus the supervisor's
     // detection lag (it checks liveness every 100 ms) of the death it saw.
     let safe_from = report["safe_mode_from_tick"]
         .as_u64()

@@ -53,6 +53,7 @@ pub fn main<T>(
 where
     T: CommandFactory + FromArgMatches + std::fmt::Debug + WithConfig,
 {
+    crate::rt::one_malloc_arena();
     let (mut args, origin) = parse::<T>(section);
     if args.config_args().config_as_args {
         let Some(path) = args.config_args().config.clone() else {

@@ -29,13 +29,16 @@ pub enum StartOutcome {
     Stopped,
 }
 
-/// Installs the SIGINT/SIGTERM handler: it only sets a flag that the loops poll.
+/// Installs the SIGINT/SIGTERM handler: it only sets a flag that the loops poll. The flag is set in the
+/// signal handler itself (signal-hook), not by a helper thread: a real-time process keeps one thread, and
+/// no 2 MB thread stack is locked under `--mlock`.
 pub fn install_stop_flag() -> Result<Arc<AtomicBool>, Failure> {
     let flag = Arc::new(AtomicBool::new(false));
-    let handler_flag = Arc::clone(&flag);
-    ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst)).map_err(|e| {
-        Failure::transport(format!("cannot install the SIGINT/SIGTERM handler: {e}"))
-    })?;
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&flag)).map_err(|e| {
+            Failure::transport(format!("cannot install the SIGINT/SIGTERM handler: {e}"))
+        })?;
+    }
     Ok(flag)
 }
 

@@ -15,8 +15,49 @@ use std::fmt::Debug;
 /// Bumped whenever a payload layout or the tick protocol changes; also part of every type name.
 pub const PROTOCOL_VERSION: u32 = 1;
 
-/// Largest subscriber queue: the supervisor drains every few milliseconds and must lose nothing.
-pub const LOGGER_BUFFER: usize = 16384;
+/// The logger's queue on every per-tick topic, in samples: a realtime logger stalled for up to this many
+/// periods (4.096 s at 1 kHz) loses nothing; a longer stall loses samples and counts them. In lockstep the
+/// plant waits for the logger instead (see [`LOCKSTEP_LOGGER_LEAD`]), so no stall loses anything.
+pub const LOGGER_BUFFER: usize = 4096;
+
+/// Lockstep: the plant publishes state k only when the supervisor has logged tick k − this (it reports
+/// its progress on [`TOPIC_LOGGED`]); half the logger's queue, so the queues never overflow.
+pub const LOCKSTEP_LOGGER_LEAD: u64 = LOGGER_BUFFER as u64 / 2;
+
+/// A real-time peer's queue on a per-tick topic (the plant's torques, the controller's states): it only
+/// ever wants the newest sample, a deeper queue would only hold stale ones.
+pub const PEER_BUFFER: usize = 16;
+
+/// Queue sizes one service is created with. iceoryx2 sizes each publisher's shared memory for
+/// `max_subscribers × (subscriber_max_buffer + borrowed)` samples, whatever the subscribers ask for, so
+/// both are per topic: only the topics the logger records get a deep queue, and only as many
+/// subscribers as the protocol has (plus one for a monitor or bridge on the per-tick topics).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicQos {
+    pub max_subscribers: usize,
+    pub subscriber_max_buffer: usize,
+}
+
+/// The queue sizes of `topic` (docs/protocol.md, "Services").
+pub fn topic_qos(topic: &str) -> TopicQos {
+    let (max_subscribers, subscriber_max_buffer) = match topic {
+        // The controller, the supervisor and one monitor.
+        TOPIC_STATE => (3, LOGGER_BUFFER),
+        // The plant, the supervisor and one monitor.
+        TOPIC_TORQUE => (3, LOGGER_BUFFER),
+        TOPIC_TICK | TOPIC_CONTROLLER_STATS => (2, LOGGER_BUFFER),
+        // The plant, the controller and one monitor.
+        TOPIC_CONTROL => (3, PEER_BUFFER),
+        // Only the newest count matters.
+        TOPIC_LOGGED => (2, 1),
+        // Hello and PeerInfo, repeated until Start: the supervisor keeps up with a few per peer.
+        _ => (2, 64),
+    };
+    TopicQos {
+        max_subscribers,
+        subscriber_max_buffer,
+    }
+}
 
 /// The run name is part of every service name; kept to a safe set so it can never act as a path.
 pub const RUN_NAME_MAX: usize = 64;
@@ -146,6 +187,15 @@ pub struct ControlCommand {
     pub apply_at_seq: u64,
     /// Start: CLOCK_MONOTONIC time of tick 0 (ns), far enough ahead that every peer is in its loop.
     pub start_at_ns: u64,
+}
+
+/// Supervisor → plant, lockstep only: how far the log has got, for the plant's flow control.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("armrt.LoggerProgress.v1")]
+#[repr(C)]
+pub struct LoggerProgress {
+    /// Ticks 0 … n−1 have their state, tick report and torque in the log.
+    pub ticks_logged: u64,
 }
 
 pub const CONTROL_START: u32 = 1;
@@ -278,6 +328,7 @@ pub const TOPIC_CONTROL: &str = "control";
 pub const TOPIC_HELLO: &str = "hello";
 pub const TOPIC_INFO: &str = "info";
 pub const TOPIC_CONTROLLER_STATS: &str = "controller-stats";
+pub const TOPIC_LOGGED: &str = "logged";
 pub const EVENT_STATE: &str = "state-ready";
 pub const EVENT_TORQUE: &str = "torque-ready";
 
@@ -302,14 +353,15 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     topic: &str,
 ) -> Result<PubSubFactory<ipc::Service, T, ()>, Error> {
     let (name, service_name) = iceoryx2_service_name(run, topic)?;
+    let qos = topic_qos(topic);
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
         .history_size(0)
-        .subscriber_max_buffer_size(LOGGER_BUFFER)
+        .subscriber_max_buffer_size(qos.subscriber_max_buffer)
         .subscriber_max_borrowed_samples(4)
         .max_publishers(2)
-        .max_subscribers(8)
+        .max_subscribers(qos.max_subscribers)
         .max_nodes(8)
         .open_or_create()
         .map_err(|e| {
@@ -471,7 +523,7 @@ pub fn listener(
         .map_err(|e| format!("cannot create listener on {topic}: {e:?}").into())
 }
 
-/// A node for one armrt process. Signal handling stays with the process (ctrlc), and iceoryx2 only
+/// A node for one armrt process. Signal handling stays with the process (signal-hook), and iceoryx2 only
 /// logs errors, so its start-up warning about a missing config file does not look like a fault.
 pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
     check_shared_memory_space(SHM_DIR, MIN_SHM_FREE_BYTES)?;

@@ -56,6 +56,18 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), Failure> {
     Ok(())
 }
 
+/// One malloc arena for the whole process, set before any thread starts. glibc gives each new thread that
+/// allocates an arena of its own with 64 MB of address space reserved; under `--mlock` (MCL_FUTURE) that
+/// reservation counted as 64 MB locked (VmLck) per process for a signal-handling thread that barely
+/// allocates. Nothing here allocates on the tick path, so the shared arena costs no contention there.
+pub fn one_malloc_arena() {
+    // SAFETY: mallopt only changes allocator tuning; called before any other thread exists.
+    #[cfg(target_env = "gnu")]
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
+    }
+}
+
 /// Locks all current and future pages in RAM so that no tick waits for a page fault.
 pub fn lock_memory() -> Result<(), Failure> {
     // SAFETY: mlockall has no memory-safety preconditions.

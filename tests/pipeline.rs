@@ -8,7 +8,7 @@
 
 mod common;
 
-use armrt::protocol::TorqueSample;
+use armrt::protocol::{TorqueSample, LOGGER_BUFFER};
 use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig, TickRecord};
 use common::{read_log, Log, Role, RunSpec};
@@ -420,11 +420,8 @@ fn supervisor_prints_plain_status_lines_when_not_on_a_terminal() {
     );
 }
 
-#[test]
-fn a_logger_stalled_for_200_ms_in_a_lockstep_run_still_pairs_every_state_with_its_torque() {
-    // 100 000 ticks: several seconds; the supervisor is stopped for 200 ms once it reports progress, so it
-    // falls thousands of ticks behind (within its 16 384-sample queues) and then drains them in one go.
-    let spec = RunSpec::new("stall", "i", "lockstep", 100.0);
+/// Stops the supervisor for `stall` once it reports progress, lets the run finish, returns the report.
+fn run_with_a_stalled_logger(spec: &RunSpec, stall: Duration) -> serde_json::Value {
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
@@ -432,7 +429,7 @@ fn a_logger_stalled_for_200_ms_in_a_lockstep_run_still_pairs_every_state_with_it
     let pid = supervisor.id() as i32;
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(200));
+    std::thread::sleep(stall);
     unsafe { libc::kill(pid, libc::SIGCONT) };
     for child in [controller, plant] {
         let out = common::wait_with_timeout(child, Duration::from_secs(60));
@@ -444,12 +441,56 @@ fn a_logger_stalled_for_200_ms_in_a_lockstep_run_still_pairs_every_state_with_it
     }
     let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
     assert!(out.status.success(), "{}", lines.all());
-    let report = spec.report();
-    assert_eq!(
-        report["logger"]["samples_lost"], 0,
-        "the queues absorbed the stall"
-    );
+    spec.report()
+}
+
+#[test]
+fn a_logger_stalled_for_a_second_in_a_lockstep_run_slows_the_plant_and_loses_nothing() {
+    // 100 000 ticks at well over 10 000 ticks/s: a 1 s stall is many times the logger's queue, so only the
+    // plant's flow control keeps every sample.
+    let spec = RunSpec::new("stall-ls", "i", "lockstep", 100.0);
+    let report = run_with_a_stalled_logger(&spec, Duration::from_secs(1));
+    assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
     let log = read_log(&spec.mcap());
     assert_eq!(log.states.len(), 100_000);
+    assert_eq!(log.torques.len(), 100_000);
+    assert_eq!(log.ticks.len(), 100_000);
     assert_eq!(log.errors.len(), 100_000, "one error sample per tick");
+}
+
+/// Realtime at 4 kHz: the logger's queues hold LOGGER_BUFFER periods, 1.024 s.
+fn fast_realtime_spec(tag: &str) -> RunSpec {
+    let mut spec = RunSpec::new(tag, "i", "realtime", 3.0);
+    common::set_arg(&mut spec.plant, "--rate", "4000");
+    // The run's misses on a loaded machine are not what this test is about.
+    spec.plant
+        .extend(["--safe-after".to_owned(), "0".to_owned()]);
+    spec
+}
+
+#[test]
+fn a_realtime_logger_stalled_for_less_than_its_queue_loses_nothing() {
+    let spec = fast_realtime_spec("stall-rt");
+    let stall = LOGGER_BUFFER as f64 / 4000.0 * 0.6;
+    let report = run_with_a_stalled_logger(&spec, Duration::from_secs_f64(stall));
+    assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.states.len(), 12_000);
+    assert_eq!(log.ticks.len(), 12_000);
+}
+
+#[test]
+fn a_realtime_logger_stalled_for_longer_than_its_queue_counts_what_it_lost() {
+    let spec = fast_realtime_spec("stall-rt-long");
+    let stall = LOGGER_BUFFER as f64 / 4000.0 * 1.6;
+    let report = run_with_a_stalled_logger(&spec, Duration::from_secs_f64(stall));
+    let lost = report["logger"]["samples_lost"].as_u64().expect("a count");
+    let log = read_log(&spec.mcap());
+    let recorded = (log.states.len() + log.ticks.len()) as u64;
+    // Every state and tick report is either in the log or counted as lost (torques: the controller may skip).
+    assert!(lost > 0, "{report}");
+    assert!(
+        recorded + lost >= 24_000 && recorded < 24_000,
+        "recorded {recorded}, lost {lost}"
+    );
 }

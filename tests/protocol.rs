@@ -3,8 +3,10 @@
 mod common;
 
 use armrt::protocol::{
-    service_name, validate_run_name, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample,
-    TickReport, TorqueSample,
+    service_name, topic_qos, validate_run_name, ControlCommand, ControllerStats, Hello,
+    LoggerProgress, PeerInfo, StateSample, TickReport, TorqueSample, LOCKSTEP_LOGGER_LEAD,
+    TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE,
+    TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::prelude::ZeroCopySend;
 use std::mem::{align_of, offset_of, size_of};
@@ -171,6 +173,7 @@ fn rust_layouts() -> Vec<Layout> {
         layout::<ControlCommand>(vec![0, 4, 8, 16, 32, 40]),
         layout::<Hello>(vec![0, 4, 8, 12, 16, 24]),
         layout::<PeerInfo>(vec![0, 4, 8]),
+        layout::<LoggerProgress>(vec![0]),
     ]
 }
 
@@ -182,7 +185,7 @@ import ctypes, json, sys
 sys.path.insert(0, {plants:?})
 import armrt_protocol as ap
 out = []
-for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, ap.Hello, ap.PeerInfo):
+for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, ap.Hello, ap.PeerInfo, ap.LoggerProgress):
     offsets = [getattr(cls, name).offset for name, _ in cls._fields_]
     out.append([cls.type_name(), ctypes.sizeof(cls), ctypes.alignment(cls), offsets])
 print(json.dumps(out))
@@ -203,6 +206,54 @@ print(json.dumps(out))
     );
     let python: Vec<Layout> = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(python, rust_layouts());
+}
+
+#[test]
+fn the_python_contract_module_opens_every_topic_with_the_rust_queue_sizes() {
+    let topics = [
+        TOPIC_STATE,
+        TOPIC_TORQUE,
+        TOPIC_TICK,
+        TOPIC_CONTROL,
+        TOPIC_HELLO,
+        TOPIC_INFO,
+        TOPIC_CONTROLLER_STATS,
+        TOPIC_LOGGED,
+    ];
+    let script = format!(
+        r#"
+import json, sys
+sys.path.insert(0, {plants:?})
+import armrt_protocol as ap
+print(json.dumps([list(ap.TOPIC_QOS.get(t, ap.OTHER_TOPIC_QOS)) + [ap.LOCKSTEP_LOGGER_LEAD] for t in {topics:?}]))
+"#,
+        plants = common::repo_root()
+            .join("scripts/plants")
+            .display()
+            .to_string()
+    );
+    let out = std::process::Command::new(common::venv_python())
+        .args(["-c", &script])
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let python: Vec<[u64; 3]> = serde_json::from_slice(&out.stdout).expect("JSON");
+    let rust: Vec<[u64; 3]> = topics
+        .iter()
+        .map(|t| {
+            let qos = topic_qos(t);
+            [
+                qos.max_subscribers as u64,
+                qos.subscriber_max_buffer as u64,
+                LOCKSTEP_LOGGER_LEAD,
+            ]
+        })
+        .collect();
+    assert_eq!(python, rust);
 }
 
 #[test]

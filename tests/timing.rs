@@ -295,3 +295,25 @@ fn more_misses_than_max_misses_fail_the_run_with_status_6() {
         "the report is written all the same"
     );
 }
+
+#[test]
+fn with_mlock_each_real_time_process_locks_at_most_16_mb_and_a_run_maps_at_most_32_mb_of_shared_memory(
+) {
+    // The queues are sized per topic (docs/protocol.md, "Services"); before that each process locked
+    // about 195 MB, most of it 16 384-sample queues for 8 subscribers on every service.
+    let mut spec = RunSpec::new("memory", "i", "realtime", 1.0);
+    spec.plant.push("--mlock".into());
+    spec.controller.push("--mlock".into());
+    spec.run_all().assert_success();
+    let memory = &spec.report()["memory"];
+    for role in ["plant", "controller"] {
+        let locked = memory[role]["vm_lck_kb"].as_u64().expect("VmLck");
+        assert!(
+            (1024..=16 * 1024).contains(&locked),
+            "{role} locked {locked} kB: {memory}"
+        );
+    }
+    assert_eq!(memory["supervisor"]["vm_lck_kb"], 0, "{memory}");
+    let shm = memory["shm_kb"].as_u64().expect("shm_kb");
+    assert!((64..=32 * 1024).contains(&shm), "{shm} kB of /dev/shm");
+}

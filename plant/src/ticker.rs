@@ -4,9 +4,10 @@
 use armrt::cli::Failure;
 use armrt::plant_model::{PlantModel, SensorNoise};
 use armrt::protocol::{
-    self, ControlCommand, Hello, PeerInfo, StateSample, TickReport, TorqueOutcome, TorqueSample,
-    CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE, TOPIC_CONTROL, TOPIC_HELLO,
-    TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    self, ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
+    TorqueSample, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE,
+    LOCKSTEP_LOGGER_LEAD, PEER_BUFFER, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED,
+    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use armrt::sim::tick_time;
 use armrt::timing::{monotonic_ns, period_s, sleep_until_ns};
@@ -60,6 +61,8 @@ pub struct Ports {
     pub tick: Publisher<ipc::Service, TickReport, ()>,
     pub torque: Subscriber<ipc::Service, TorqueSample, ()>,
     pub control: Subscriber<ipc::Service, ControlCommand, ()>,
+    /// Lockstep flow control: the supervisor's progress.
+    pub logged: Subscriber<ipc::Service, LoggerProgress, ()>,
     pub hello: Publisher<ipc::Service, Hello, ()>,
     pub info: Publisher<ipc::Service, PeerInfo, ()>,
     pub state_ready: Notifier<ipc::Service>,
@@ -73,6 +76,7 @@ impl Ports {
             &self.tick,
             &self.torque,
             &self.control,
+            &self.logged,
             &self.state_ready,
         ])
     }
@@ -81,8 +85,9 @@ impl Ports {
         Ok(Self {
             state: protocol::publisher(node, run, TOPIC_STATE)?,
             tick: protocol::publisher(node, run, TOPIC_TICK)?,
-            torque: protocol::subscriber(node, run, TOPIC_TORQUE, 16)?,
-            control: protocol::subscriber(node, run, TOPIC_CONTROL, 16)?,
+            torque: protocol::subscriber(node, run, TOPIC_TORQUE, PEER_BUFFER)?,
+            control: protocol::subscriber(node, run, TOPIC_CONTROL, PEER_BUFFER)?,
+            logged: protocol::subscriber(node, run, TOPIC_LOGGED, 1)?,
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
             info: protocol::publisher(node, run, TOPIC_INFO)?,
             state_ready: protocol::notifier(node, run, EVENT_STATE)?,
@@ -203,7 +208,14 @@ impl Plant {
             outcome: TorqueOutcome::Initial,
             sample: None,
         };
+        let mut ticks_logged = 0;
         for k in 0..ticks {
+            if k >= ticks_logged + LOCKSTEP_LOGGER_LEAD {
+                match self.await_logger(ports, k, stop, peer_timeout)? {
+                    Ok(logged) => ticks_logged = logged,
+                    Err(ended) => return Ok(ended),
+                }
+            }
             let wake = monotonic_ns();
             self.advance(k, &answer);
             self.publish(ports, k, 0, wake, &answer, k + 1 == ticks)?;
@@ -240,6 +252,39 @@ impl Plant {
             }
         }
         Ok(Ended::Completed)
+    }
+
+    /// Lockstep flow control: waits until the supervisor has logged enough ticks that state `k` fits in its
+    /// queues, so a logger that stalls (a full disk, SIGSTOP) slows the run down instead of losing samples.
+    fn await_logger(
+        &self,
+        ports: &Ports,
+        k: u64,
+        stop: &AtomicBool,
+        peer_timeout: Duration,
+    ) -> Result<Result<u64, Ended>, Failure> {
+        let waited = Instant::now();
+        let mut logged = 0;
+        loop {
+            while let Some(sample) = ports.logged.receive().map_err(|e| {
+                Failure::transport(format!("receiving the logger's progress: {e:?}"))
+            })? {
+                logged = logged.max(sample.payload().ticks_logged);
+            }
+            if k < logged + LOCKSTEP_LOGGER_LEAD {
+                return Ok(Ok(logged));
+            }
+            if let Some(ended) = stop_requested(ports, stop) {
+                return Ok(Err(ended));
+            }
+            if waited.elapsed() > peer_timeout {
+                return Err(Failure::peer(format!(
+                    "the supervisor logged no tick past {logged} within {:.1} s (state {k} waits for it)",
+                    peer_timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
     }
 
     /// Waits for the absolute time `nominal` with the configured clock strategy; returns the wake time.

@@ -33,10 +33,22 @@ OUTCOME_LATE = 2
 OUTCOME_MISSING = 3
 OUTCOME_PLANT_LATE = 4
 
-# QoS every publish-subscribe service is opened with ("Transport").
-SUBSCRIBER_MAX_BUFFER = 16384
+# QoS every publish-subscribe service is opened with (docs/protocol.md, "Services"): the same as
+# armrt::protocol::topic_qos, (max subscribers, subscriber max buffer size) per topic.
+LOGGER_BUFFER = 4096
+PEER_BUFFER = 16
+# Lockstep: state k waits until the supervisor has logged tick k − this (half its queue).
+LOCKSTEP_LOGGER_LEAD = LOGGER_BUFFER // 2
+TOPIC_QOS = {
+    "state": (3, LOGGER_BUFFER),
+    "torque": (3, LOGGER_BUFFER),
+    "tick": (2, LOGGER_BUFFER),
+    "controller-stats": (2, LOGGER_BUFFER),
+    "control": (3, PEER_BUFFER),
+    "logged": (2, 1),
+}
+OTHER_TOPIC_QOS = (2, 64)
 MAX_PUBLISHERS = 2
-MAX_SUBSCRIBERS = 8
 MAX_NODES = 8
 MAX_BORROWED = 4
 MAX_LOANED = 2
@@ -122,6 +134,16 @@ class ControlCommand(ctypes.Structure):
         return "armrt.Control.v1"
 
 
+class LoggerProgress(ctypes.Structure):
+    """Supervisor to plant, lockstep only: ticks 0 … n−1 are in the log (8 bytes)."""
+
+    _fields_ = [("ticks_logged", ctypes.c_uint64)]
+
+    @staticmethod
+    def type_name():
+        return "armrt.LoggerProgress.v1"
+
+
 class Hello(ctypes.Structure):
     """Peer to supervisor, repeated until Start (32 bytes)."""
 
@@ -203,16 +225,17 @@ def node(role, run):
 def open_topic(node_, run, topic, payload):
     """Opens (or creates) a publish-subscribe service with the protocol's QoS and payload type."""
     name = service_name(run, topic)
+    max_subscribers, max_buffer = TOPIC_QOS.get(topic, OTHER_TOPIC_QOS)
     try:
         return (
             node_.service_builder(iox2.ServiceName.new(name))
             .publish_subscribe(payload)
             .enable_safe_overflow(True)
             .history_size(0)
-            .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER)
+            .subscriber_max_buffer_size(max_buffer)
             .subscriber_max_borrowed_samples(MAX_BORROWED)
             .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_subscribers(max_subscribers)
             .max_nodes(MAX_NODES)
             .open_or_create()
         )

@@ -97,6 +97,7 @@ class Ports:
         self.control = ap.subscriber(node, run, "control", ap.ControlCommand)
         self.state_ready = ap.notifier(node, run, "state-ready")
         self.torque_ready = ap.listener(node, run, "torque-ready") if lockstep else None
+        self.logged = ap.subscriber(node, run, "logged", ap.LoggerProgress, buffer=1)
 
 
 class Faults:
@@ -231,9 +232,31 @@ class Plant:
                 return "stopped"
         return "completed"
 
+    def await_logger(self, k, logged, stop):
+        """Lockstep flow control (docs/protocol.md, "Lockstep"): state k waits until the supervisor has logged
+        tick k − LOCKSTEP_LOGGER_LEAD, so a stalled logger slows the run down instead of losing samples."""
+        waited = time.monotonic()
+        while True:
+            for p in ap.receive_all(self.ports.logged, ap.LoggerProgress):
+                logged = max(logged, p.ticks_logged)
+            if k < logged + ap.LOCKSTEP_LOGGER_LEAD:
+                return logged
+            if ap.stop_requested(self.ports.control, stop):
+                return None
+            if time.monotonic() - waited > self.args.peer_timeout:
+                raise ap.ContractError(
+                    f"the supervisor logged no tick past {logged} within {self.args.peer_timeout:.1f} s"
+                )
+            time.sleep(0.0002)
+
     def run_lockstep(self, ticks, stop):
         outcome, torque = ap.OUTCOME_INITIAL, None
+        logged = 0
         for k in range(ticks):
+            if k >= logged + ap.LOCKSTEP_LOGGER_LEAD:
+                logged = self.await_logger(k, logged, stop)
+                if logged is None:
+                    return "stopped"
             wake = ap.monotonic_ns()
             if k > 0:
                 self.advance(outcome, torque)

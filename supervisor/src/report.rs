@@ -58,6 +58,25 @@ impl StreamCount {
     }
 }
 
+/// Running figures of the tracking error (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
+#[derive(Default)]
+struct ErrorSums {
+    count: u64,
+    sum_sq: [f64; 2],
+    max_abs: [f64; 2],
+    last: [f64; 2],
+}
+
+/// Tick lists in the report (missed ticks, solver fallbacks) keep the first this many; the counts are complete.
+pub const TICKS_LISTED: usize = 10_000;
+
+/// Appends `k` while the list is shorter than [`TICKS_LISTED`].
+fn list_tick(list: &mut Vec<u64>, k: u64) {
+    if list.len() < TICKS_LISTED {
+        list.push(k);
+    }
+}
+
 #[derive(Default)]
 pub struct RunStats {
     pub state: StreamCount,
@@ -81,8 +100,8 @@ pub struct RunStats {
     /// The previous in-order state's and tick report's stamps, for the "not earlier" checks.
     last_state_stamp_ns: u64,
     last_tick_nominal_ns: u64,
-    /// e = θd − θ of every tick, in seq order of arrival.
-    errors: Vec<[f64; 2]>,
+    /// Σe², max |e| and the newest e = θd − θ, in order of arrival: constant memory however long the run.
+    errors: ErrorSums,
     peak_tau_applied: [f64; 2],
     mpc: Option<MpcCounts>,
     /// From the torques' publication counter: what the controller published, seen or not.
@@ -100,7 +119,8 @@ pub struct MpcCounts {
     pub solved: u64,
     pub fallbacks: u64,
     pub max_iterations: u32,
-    /// The states whose torque came from the clamped one-step law, in arrival order.
+    /// The states whose torque came from the clamped one-step law, in arrival order (the first
+    /// [`TICKS_LISTED`]).
     pub fallback_ticks: Vec<u64>,
     /// Solver ticks whose `ControllerStats` the supervisor never received (the totals still count them).
     pub messages_lost: u64,
@@ -226,7 +246,7 @@ impl RunStats {
             m.ticks_reported += 1;
         }
         if s.solve == SOLVE_FALLBACK {
-            m.fallback_ticks.push(s.seq);
+            list_tick(&mut m.fallback_ticks, s.seq);
         }
         // Totals only grow: a late (reordered) message must not take them back.
         if s.active_set + s.solved + s.fallbacks >= m.active_set + m.solved + m.fallbacks {
@@ -238,7 +258,13 @@ impl RunStats {
     }
 
     pub fn on_error(&mut self, error: &[f64; 2]) {
-        self.errors.push(*error);
+        let sums = &mut self.errors;
+        sums.count += 1;
+        for ((sum_sq, max_abs), e) in sums.sum_sq.iter_mut().zip(&mut sums.max_abs).zip(error) {
+            *sum_sq += e * e;
+            *max_abs = max_abs.max(e.abs());
+        }
+        sums.last = *error;
     }
 
     pub fn new(period_ns: u64) -> Self {
@@ -308,7 +334,7 @@ impl RunStats {
             _ => return,
         };
         *counter += 1;
-        self.missed_ticks.push(t.seq.saturating_sub(1));
+        list_tick(&mut self.missed_ticks, t.seq.saturating_sub(1));
     }
 
     /// Checks a tick report's stamps and outcome; an implausible one is counted and its figures dropped.
@@ -377,25 +403,20 @@ impl RunStats {
     }
 
     fn tracking(&self) -> Option<Tracking> {
-        let last = *self.errors.last()?;
-        let n = self.errors.len() as f64;
-        let mut sum_sq = [0.0; 2];
-        let mut max_abs = [0.0f64; 2];
-        for e in &self.errors {
-            for i in 0..2 {
-                sum_sq[i] += e[i] * e[i];
-                max_abs[i] = max_abs[i].max(e[i].abs());
-            }
+        let sums = &self.errors;
+        if sums.count == 0 {
+            return None;
         }
+        let n = sums.count as f64;
         Some(Tracking {
-            rms_error: sum_sq.map(|s| (s / n).sqrt()),
-            max_abs_error: max_abs,
-            final_error: last,
+            rms_error: sums.sum_sq.map(|s| (s / n).sqrt()),
+            max_abs_error: sums.max_abs,
+            final_error: sums.last,
             peak_tau_applied: self.peak_tau_applied,
         })
     }
 
-    pub fn report(&self, head: ReportHead) -> Report {
+    pub fn report(&self, head: ReportHead, memory: crate::memory::MemoryReport) -> Report {
         // The plant publishes a state and a tick report per tick: whichever stream got further, both had that many.
         let published = self.state.next.max(self.tick.next);
         let (state, tick) = (
@@ -437,6 +458,7 @@ impl RunStats {
                 tick,
                 samples_lost: state.lost + self.torque.lost + tick.lost,
             },
+            memory,
         }
     }
 }
@@ -500,7 +522,8 @@ pub struct Report {
     pub controller_states_skipped: u64,
     /// First tick the plant spent in safe mode (too many consecutive misses), if any.
     pub safe_mode_from_tick: Option<u64>,
-    /// States whose torque missed its deadline (the trajectory differs from the next tick on).
+    /// States whose torque missed its deadline (the trajectory differs from the next tick on): the first
+    /// [`TICKS_LISTED`]; `deadline_misses` counts them all.
     pub missed_ticks: Vec<u64>,
     /// Plant wake-up lateness against t_k (cyclictest's latency).
     pub wake_latency_ns: Percentiles,
@@ -513,6 +536,8 @@ pub struct Report {
     /// State publish → torque publish.
     pub sense_to_actuate_ns: Percentiles,
     pub logger: LoggerCounts,
+    /// Each process's locked and resident memory and the run's shared memory, at the end of the run.
+    pub memory: crate::memory::MemoryReport,
 }
 
 fn us(ns: u64) -> String {
@@ -628,6 +653,18 @@ impl Report {
             self.logger.torque.received,
             self.logger.tick.received,
             self.logger.samples_lost
+        );
+        let m = &self.memory;
+        let _ = writeln!(
+            out,
+            "  memory: plant {}; controller {}; supervisor {}; /dev/shm {}",
+            crate::memory::describe(m.plant.as_ref()),
+            crate::memory::describe(m.controller.as_ref()),
+            crate::memory::describe(m.supervisor.as_ref()),
+            m.shm_kb.map_or("unknown".to_owned(), |kb| format!(
+                "{:.1} MB",
+                kb as f64 / 1024.0
+            ))
         );
         let _ = writeln!(
             out,

@@ -6,10 +6,11 @@ use crate::Args;
 use armrt::cdr::TickTiming;
 use armrt::cli::Failure;
 use armrt::protocol::{
-    self, ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TickReport, TorqueSample,
-    CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST, LOGGER_BUFFER, MODE_LOCKSTEP,
-    MODE_REALTIME, PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL,
-    TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
+    TickReport, TorqueSample, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST,
+    LOGGER_BUFFER, MODE_LOCKSTEP, MODE_REALTIME, PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
+    TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE,
+    TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -37,6 +38,8 @@ pub struct Session {
     hello: Subscriber<ipc::Service, Hello, ()>,
     info: Subscriber<ipc::Service, PeerInfo, ()>,
     control: Publisher<ipc::Service, ControlCommand, ()>,
+    /// Lockstep: tells the plant how far the log has got (its flow control).
+    logged: Publisher<ipc::Service, LoggerProgress, ()>,
     state: Subscriber<ipc::Service, StateSample, ()>,
     torque: Subscriber<ipc::Service, TorqueSample, ()>,
     tick: Subscriber<ipc::Service, TickReport, ()>,
@@ -63,6 +66,7 @@ impl Session {
             hello: protocol::subscriber(&node, run, TOPIC_HELLO, 64)?,
             info: protocol::subscriber(&node, run, TOPIC_INFO, 64)?,
             control: protocol::publisher(&node, run, TOPIC_CONTROL)?,
+            logged: protocol::publisher(&node, run, TOPIC_LOGGED)?,
             state: protocol::subscriber(&node, run, TOPIC_STATE, LOGGER_BUFFER)?,
             torque: protocol::subscriber(&node, run, TOPIC_TORQUE, LOGGER_BUFFER)?,
             tick: protocol::subscriber(&node, run, TOPIC_TICK, LOGGER_BUFFER)?,
@@ -366,6 +370,9 @@ impl Session {
                 }
             }
             let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
+            if mode == "lockstep" && progressed {
+                self.report_progress(&drain)?;
+            }
             recorder.flush_if_due().map_err(Failure::io)?;
             status.maybe_show(|| stats.status(ticks, period_ns, started.elapsed().as_secs_f64()));
             if progressed {
@@ -396,6 +403,8 @@ impl Session {
         status.finish();
         // Whatever arrived before Stop is part of the run.
         self.drain(&mut recorder, &mut stats, &mut drain)?;
+        // While the peers are still alive (they exit on Stop).
+        let memory = crate::memory::MemoryReport::measure(peers.plant.pid, peers.controller.pid);
         self.send_control(ControlCommand {
             kind: CONTROL_STOP,
             ..Default::default()
@@ -427,7 +436,7 @@ impl Session {
             plant: peers.plant_info.clone(),
             controller: peers.controller_info.clone(),
         };
-        let report = stats.report(head);
+        let report = stats.report(head, memory);
         let summary = BTreeMap::from([
             (
                 "ticks_recorded".to_owned(),
@@ -445,6 +454,26 @@ impl Session {
         ]);
         let log_failure = recorder.finish(summary).err();
         Ok((report, log_failure))
+    }
+
+    /// Lockstep flow control: the ticks whose state, tick report and torque are all in the log.
+    fn report_progress(&self, drain: &Drain) -> Result<(), Failure> {
+        let logged = [
+            drain.last_state_seq,
+            drain.last_tick_seq,
+            drain.last_torque_seq,
+        ]
+        .into_iter()
+        .map(|seq| seq.map_or(0, |k| k + 1))
+        .min()
+        .unwrap_or(0);
+        protocol::send(
+            &self.logged,
+            LoggerProgress {
+                ticks_logged: logged,
+            },
+        )
+        .map_err(|e| Failure::transport(format!("publishing the logger's progress: {e:?}")))
     }
 
     /// Moves everything queued into the log and the statistics; true if anything arrived.
@@ -473,6 +502,7 @@ impl Session {
             let timing = TickTiming::from_report(sample.payload());
             stats.on_tick(sample.payload(), armrt::timing::monotonic_ns());
             drain.last_tick_seen |= sample.payload().flags & FLAG_LAST != 0;
+            drain.last_tick_seq = Some(sample.payload().seq);
             recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;
         }
@@ -491,6 +521,7 @@ impl Session {
                 }
             }
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
+            drain.last_state_seq = Some(state.seq);
             progressed = true;
         }
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
@@ -610,6 +641,8 @@ struct Drain {
     last_state_seen: bool,
     last_tick_seen: bool,
     last_torque_seq: Option<u64>,
+    last_state_seq: Option<u64>,
+    last_tick_seq: Option<u64>,
     /// `seq` of the newest ControllerStats (constrained law only).
     last_stats_seq: Option<u64>,
     theta_d: Option<[f64; 2]>,
@@ -625,6 +658,8 @@ impl Default for Drain {
             last_state_seen: false,
             last_tick_seen: false,
             last_torque_seq: None,
+            last_state_seq: None,
+            last_tick_seq: None,
             last_stats_seq: None,
             theta_d: None,
             recent_theta: vec![None; RECENT].into_boxed_slice(),

@@ -28,7 +28,7 @@ pub const TORQUE_SCHEMA: &str =
 float64[2] tau\nfloat64[2] v\nfloat64[2] theta_d\nuint64 count\nuint64 states_skipped\n";
 
 pub const TICK_SCHEMA: &str = "uint64 seq\nuint64 nominal_ns\nuint64 wake_ns\nuint64 publish_ns\n\
-int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_applied\n";
+int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_applied\nuint32 flags\n";
 
 pub const SETPOINT_SCHEMA: &str = "uint64 from_seq\nfloat64[2] theta_d\n";
 
@@ -288,6 +288,9 @@ pub struct TickTiming {
     pub sense_to_actuate_ns: i64,
     pub outcome: u8,
     pub tau_applied: [f64; 2],
+    /// The tick report's flags: bit 0 last tick, bit 1 safe mode (so the log says when safe mode began
+    /// and ended).
+    pub flags: u32,
 }
 
 /// a − b for two stamps a peer sent, saturated to i64 rather than wrapped.
@@ -318,6 +321,7 @@ impl TickTiming {
             // An outcome outside 0–4 (a contract violation the supervisor counts) stays invalid: 255.
             outcome: u8::try_from(r.outcome).unwrap_or(u8::MAX),
             tau_applied: r.tau_applied,
+            flags: r.flags,
         }
     }
 
@@ -336,6 +340,7 @@ pub fn encode_tick(buf: &mut Vec<u8>, t: &TickTiming) {
     w.i64(t.sense_to_actuate_ns);
     w.u8(t.outcome);
     w.f64_array(&t.tau_applied);
+    w.u32(t.flags);
 }
 
 pub fn decode_tick(data: &[u8]) -> Result<TickTiming, CdrError> {
@@ -349,6 +354,7 @@ pub fn decode_tick(data: &[u8]) -> Result<TickTiming, CdrError> {
         sense_to_actuate_ns: r.i64()?,
         outcome: r.u8()?,
         tau_applied: r.f64_pair()?,
+        flags: r.u32()?,
     })
 }
 

@@ -79,6 +79,7 @@ fn example_value(option: &str) -> &'static str {
         "setpoint" => "[\"1.5:0.3,-0.2\"]",
         "max-misses" => "7",
         "safe-after" => "7",
+        "recover-after" => "50",
         "safe-damping" => "12.5",
         "on-peer-death" => "\"end\"",
         "payload" => "0.2",

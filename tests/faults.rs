@@ -12,8 +12,8 @@ fn kill9(child: &std::process::Child) {
 
 #[test]
 fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_rest() {
-    // Not the default 20: the plant's watchdog also counts its own lateness (issue 13), and a 20 ms stall of
-    // a loaded machine at the start of the run would put it in safe mode before the kill.
+    // Not the default 20: on a loaded 2-core machine the controller alone can be kept off the CPU for 20 ms
+    // (the plant's own lateness no longer counts), which would put the plant in safe mode before the kill.
     let safe_after = 200;
     let mut spec = RunSpec::new("kill-ctrl", "ii", "realtime", 4.0);
     set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
@@ -424,4 +424,139 @@ fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed(
         stderr.contains("exceed the budget --max-misses 0"),
         "the budget failure is printed too:\n{stderr}"
     );
+}
+
+const FLAG_SAFE_MODE: u32 = armrt::protocol::FLAG_SAFE_MODE;
+
+/// SIGSTOPs `victim` for `stall` once the supervisor reports progress, SIGCONTs it, waits for all three.
+fn stall_mid_run(
+    spec: &RunSpec,
+    victim: Role,
+    stall: Duration,
+) -> (serde_json::Value, common::Log) {
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    lines.wait_for_progress();
+    let pid = match victim {
+        Role::Plant => plant.id(),
+        Role::Controller => controller.id(),
+        Role::Supervisor => supervisor.id(),
+    } as i32;
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(stall);
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    for child in [controller, plant] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(30));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", lines.all());
+    (spec.report(), read_log(&spec.mcap()))
+}
+
+/// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
+/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral.
+fn expected_safe_mode(
+    log: &common::Log,
+    safe_after: u32,
+    recover_after: u32,
+) -> Vec<(u64, Option<u64>)> {
+    let (mut misses, mut on_time, mut safe) = (0, 0, false);
+    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
+    for (_, t) in &log.ticks {
+        match t.outcome {
+            2 | 3 => (misses, on_time) = (misses + 1, 0),
+            1 => (misses, on_time) = (0, on_time + 1),
+            _ => {}
+        }
+        if safe && on_time >= recover_after {
+            safe = false;
+            misses = 0;
+            episodes.last_mut().expect("an episode").1 = Some(t.seq);
+        } else if !safe && misses >= safe_after {
+            safe = true;
+            on_time = 0;
+            episodes.push((t.seq, None));
+        }
+    }
+    episodes
+}
+
+/// Safe-mode stretches as the log's tick flags show them.
+fn logged_safe_mode(log: &common::Log) -> Vec<(u64, Option<u64>)> {
+    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
+    let mut safe = false;
+    for (_, t) in &log.ticks {
+        let now = t.flags & FLAG_SAFE_MODE != 0;
+        if now && !safe {
+            episodes.push((t.seq, None));
+        } else if !now && safe {
+            episodes.last_mut().expect("an episode").1 = Some(t.seq);
+        }
+        safe = now;
+    }
+    episodes
+}
+
+#[test]
+fn a_plant_stopped_for_200_ms_is_not_the_controllers_miss_and_does_not_trip_the_watchdog() {
+    // Before the watchdog counted only the controller's misses, a plant stall of this length (200 ticks)
+    // put the plant in safe mode for the rest of the run.
+    let mut spec = RunSpec::new("stop-plant", "ii", "realtime", 2.5);
+    set_arg(&mut spec.plant, "--safe-after", "50");
+    let (report, log) = stall_mid_run(&spec, Role::Plant, Duration::from_millis(200));
+    assert_eq!(report["safe_mode"], serde_json::json!([]), "{report}");
+    assert!(logged_safe_mode(&log).is_empty());
+    let plant_late = report["misses_by_cause"]["plant_woke_late"]
+        .as_u64()
+        .expect("count");
+    assert!(
+        plant_late >= 150,
+        "the stall's ticks are the plant's: {report}"
+    );
+    assert_eq!(log.ticks.len(), 2500, "every tick is logged");
+}
+
+#[test]
+fn a_controller_stopped_for_300_ms_trips_safe_mode_after_exactly_safe_after_misses_and_recovers() {
+    let (safe_after, recover_after) = (20, 100);
+    let mut spec = RunSpec::new("stop-ctrl", "ii", "realtime", 2.5);
+    set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
+    set_arg(
+        &mut spec.plant,
+        "--recover-after",
+        &recover_after.to_string(),
+    );
+    let (report, log) = stall_mid_run(&spec, Role::Controller, Duration::from_millis(300));
+    let logged = logged_safe_mode(&log);
+    assert_eq!(
+        logged,
+        expected_safe_mode(&log, safe_after, recover_after),
+        "the plant followed the rule on the outcomes it logged"
+    );
+    // One stretch, from the stall, ended once the controller answered again.
+    let stretches: Vec<(u64, Option<u64>)> = report["safe_mode"]
+        .as_array()
+        .expect("safe_mode")
+        .iter()
+        .map(|e| {
+            (
+                e["from_tick"].as_u64().expect("from"),
+                e["until_tick"].as_u64(),
+            )
+        })
+        .collect();
+    assert_eq!(stretches, logged, "{report}");
+    let (from, until) = *logged.last().expect("safe mode was entered");
+    let until = until.expect("safe mode ended before the run did");
+    assert!(until >= from + u64::from(recover_after), "{from}..{until}");
+    assert!(until < 2500, "back under the controller before the end");
+    assert_eq!(report["safe_mode_from_tick"], logged[0].0);
+    assert_eq!(log.ticks.len(), 2500);
 }

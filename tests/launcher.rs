@@ -121,8 +121,8 @@ fn dead_peer(report: &serde_json::Value) -> (String, u64) {
 
 #[test]
 fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_reporting_it() {
-    // --safe-after 200, not 20: the plant's watchdog also counts its own lateness (issue 13), and a stall of a
-    // loaded machine before the kill must not be what put it in safe mode.
+    // --safe-after 200, not 20: a loaded machine that keeps the controller alone off the CPU for 20 ms before
+    // the kill must not be what put the plant in safe mode.
     let mut launch = Launch::start("rs-kill-ctrl", &["--plant-args", "--safe-after 200"]);
     let controller = launch.pid("controller");
     let plant = launch.pid("plant");

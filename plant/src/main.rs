@@ -65,9 +65,12 @@ struct Args {
     /// Lockstep: how to wait for each torque.
     #[arg(long, value_enum, default_value_t = Wait::Block)]
     wait: Wait,
-    /// Enter safe mode after this many consecutive late or missing torques (0: never).
+    /// Enter safe mode after this many consecutive late or missing torques while the plant was on time (0: never).
     #[arg(long, default_value_t = 20)]
     safe_after: u32,
+    /// Leave safe mode after this many consecutive on-time torques (0: stay in safe mode to the end of the run).
+    #[arg(long, default_value_t = 100)]
+    recover_after: u32,
     /// Safe mode's braking gain Kd in τ = G(θ) − Kd θ̇, N·m·s/rad.
     #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     safe_damping: f64,
@@ -155,6 +158,7 @@ fn run(args: Args) -> Result<(), Failure> {
     };
     let watchdog = Watchdog {
         safe_after: (args.safe_after > 0).then_some(args.safe_after),
+        recover_after: (args.recover_after > 0).then_some(args.recover_after),
         damping: args.safe_damping,
     };
     let mut plant = Plant::new(

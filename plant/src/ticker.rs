@@ -102,11 +102,16 @@ struct Answer {
     sample: Option<TorqueSample>,
 }
 
-/// The plant's watchdog: after `safe_after` consecutive misses it brakes the arm to rest.
+/// The plant's watchdog over the controller: after `safe_after` consecutive controller misses (late or
+/// missing torques while the plant itself was on time) it brakes the arm to rest; after `recover_after`
+/// consecutive on-time answers in safe mode it hands the arm back to the controller. A miss of the
+/// plant's own making (`PlantLate`) neither counts nor resets: it says nothing about the controller.
 #[derive(Debug, Clone, Copy)]
 pub struct Watchdog {
-    /// Consecutive late or missing torques that trigger safe mode; None: never.
+    /// Consecutive controller misses that trigger safe mode; None: never.
     pub safe_after: Option<u32>,
+    /// Consecutive on-time answers that end safe mode; None: safe mode lasts until the end of the run.
+    pub recover_after: Option<u32>,
     /// Braking gain Kd of the safe-mode torque τ = G(θ) − Kd θ̇, N·m·s/rad.
     pub damping: f64,
 }
@@ -123,8 +128,10 @@ pub struct Plant {
     fallback: Fallback,
     strategy: Strategy,
     watchdog: Watchdog,
+    /// The controller's consecutive misses (outside safe mode) or on-time answers (in safe mode).
     consecutive_misses: u32,
-    /// Safe mode: entered after too many consecutive misses, left only by a new run.
+    consecutive_on_time: u32,
+    /// Safe mode: entered after too many consecutive controller misses.
     safe: bool,
     /// Stamp of the last published state (for the round-trip figure of the next tick).
     last_state_stamp_ns: u64,
@@ -157,6 +164,7 @@ impl Plant {
             strategy,
             watchdog,
             consecutive_misses: 0,
+            consecutive_on_time: 0,
             safe: false,
             last_state_stamp_ns: 0,
             last_nominal_ns: 0,
@@ -350,18 +358,7 @@ impl Plant {
         if k == 0 {
             return;
         }
-        if answer.outcome.is_miss() {
-            self.consecutive_misses = self.consecutive_misses.saturating_add(1);
-        } else {
-            self.consecutive_misses = 0;
-        }
-        if self
-            .watchdog
-            .safe_after
-            .is_some_and(|n| self.consecutive_misses >= n)
-        {
-            self.safe = true;
-        }
+        self.watch(answer.outcome);
         let commanded = if self.safe {
             // Gravity-compensated braking: M θ̈ + C = −Kd θ̇, so the energy falls as Kd |θ̇|² until rest.
             self.model.arm.gravity(&self.state.theta) - self.state.omega * self.watchdog.damping
@@ -379,6 +376,39 @@ impl Plant {
         self.state = self
             .model
             .step(&self.state, &self.tau_applied, self.period_s);
+    }
+
+    /// Counts the controller's answer to the last state and enters or leaves safe mode.
+    fn watch(&mut self, outcome: TorqueOutcome) {
+        match outcome {
+            TorqueOutcome::Late | TorqueOutcome::Missing => {
+                self.consecutive_misses = self.consecutive_misses.saturating_add(1);
+                self.consecutive_on_time = 0;
+            }
+            TorqueOutcome::OnTime => {
+                self.consecutive_misses = 0;
+                self.consecutive_on_time = self.consecutive_on_time.saturating_add(1);
+            }
+            TorqueOutcome::PlantLate | TorqueOutcome::Initial => {}
+        }
+        if self.safe {
+            if self
+                .watchdog
+                .recover_after
+                .is_some_and(|n| self.consecutive_on_time >= n)
+            {
+                // Bumpless: this tick already applies the controller's torque, computed from the current state.
+                self.safe = false;
+                self.consecutive_misses = 0;
+            }
+        } else if self
+            .watchdog
+            .safe_after
+            .is_some_and(|n| self.consecutive_misses >= n)
+        {
+            self.safe = true;
+            self.consecutive_on_time = 0;
+        }
     }
 
     fn publish(

@@ -127,6 +127,7 @@ class Plant:
         self.deadline_ns = deadline_ns
         self.tau_applied = (0.0, 0.0)
         self.consecutive_misses = 0
+        self.consecutive_on_time = 0
         self.safe = False
         self.last_state_stamp_ns = 0
         self.last_nominal_ns = 0
@@ -150,12 +151,26 @@ class Plant:
                 outcome = ap.OUTCOME_PLANT_LATE
         return outcome, found
 
+    def watch(self, outcome):
+        """The watchdog over the controller (docs/protocol.md, "Safe mode"): its misses while the plant was on
+        time count, the plant's own (PLANT_LATE) neither count nor reset; on-time answers end safe mode."""
+        if outcome in (ap.OUTCOME_LATE, ap.OUTCOME_MISSING):
+            self.consecutive_misses += 1
+            self.consecutive_on_time = 0
+        elif outcome == ap.OUTCOME_ON_TIME:
+            self.consecutive_misses = 0
+            self.consecutive_on_time += 1
+        if self.safe:
+            if self.args.recover_after and self.consecutive_on_time >= self.args.recover_after:
+                self.safe = False
+                self.consecutive_misses = 0
+        elif self.args.safe_after and self.consecutive_misses >= self.args.safe_after:
+            self.safe = True
+            self.consecutive_on_time = 0
+
     def advance(self, outcome, torque):
         """x_{k−1} → x_k with the answered torque, the fallback, or the safe-mode brake."""
-        miss = outcome in (ap.OUTCOME_LATE, ap.OUTCOME_MISSING, ap.OUTCOME_PLANT_LATE)
-        self.consecutive_misses = self.consecutive_misses + 1 if miss else 0
-        if self.args.safe_after and self.consecutive_misses >= self.args.safe_after:
-            self.safe = True
+        self.watch(outcome)
         if self.safe:
             self.tau_applied = self.arm.safe_torque(self.args.safe_damping)
         elif outcome == ap.OUTCOME_ON_TIME:
@@ -307,7 +322,12 @@ def parse_args(argv):
     p.add_argument("--deadline-us", type=float, help="torque deadline after its state, µs (default: one period)")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--fallback", choices=("hold", "zero"), default="hold", help="torque after a deadline miss")
-    p.add_argument("--safe-after", type=int, default=20, help="consecutive misses before safe mode (0: never)")
+    p.add_argument(
+        "--safe-after", type=int, default=20, help="consecutive controller misses before safe mode (0: never)"
+    )
+    p.add_argument(
+        "--recover-after", type=int, default=100, help="consecutive on-time torques that end safe mode (0: never)"
+    )
     p.add_argument("--safe-damping", type=float, default=5.0, help="safe-mode braking gain, N·m·s/rad")
     p.add_argument("--peer-timeout", type=float, default=10.0, help="wait for Start, and in lockstep for a torque, s")
     for name, default, unit in (("m1", 1.0, "kg"), ("m2", 1.0, "kg"), ("l1", 1.0, "m"), ("l2", 1.0, "m")):

@@ -95,6 +95,7 @@ pub struct RunStats {
     last_wake_ns: Option<u64>,
     period_ns: u64,
     safe_mode_from: Option<u64>,
+    safe_mode: Vec<SafeEpisode>,
     contract: PeerContract,
     controller_contract: PeerContract,
     /// The previous in-order state's and tick report's stamps, for the "not earlier" checks.
@@ -180,6 +181,14 @@ impl PeerContract {
             self.first_violation = Some((seq, what.to_owned()));
         }
     }
+}
+
+/// One stretch of safe mode: from the first tick report with the safe-mode flag to the first without it.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
+pub struct SafeEpisode {
+    pub from_tick: u64,
+    /// The first tick back under the controller; None: safe mode lasted to the end of the run.
+    pub until_tick: Option<u64>,
 }
 
 /// Tracking figures over the whole run: e = θd − θ per joint.
@@ -313,8 +322,22 @@ impl RunStats {
                 *peak = peak.max(tau.abs());
             }
         }
-        if flags & armrt::protocol::FLAG_SAFE_MODE != 0 && self.safe_mode_from.is_none() {
+        let safe = flags & armrt::protocol::FLAG_SAFE_MODE != 0;
+        if safe && self.safe_mode_from.is_none() {
             self.safe_mode_from = Some(t.seq);
+        }
+        let listed = self.safe_mode.len();
+        match self.safe_mode.last_mut() {
+            Some(episode) if episode.until_tick.is_none() => {
+                if !safe {
+                    episode.until_tick = Some(t.seq);
+                }
+            }
+            _ if safe && listed < TICKS_LISTED => self.safe_mode.push(SafeEpisode {
+                from_tick: t.seq,
+                until_tick: None,
+            }),
+            _ => {}
         }
         if t.nominal_ns != 0 {
             self.wake_latency.record(t.wake_latency_ns.max(0) as u64);
@@ -446,6 +469,7 @@ impl RunStats {
             },
             controller_states_skipped: self.states_skipped,
             safe_mode_from_tick: self.safe_mode_from,
+            safe_mode: self.safe_mode.clone(),
             missed_ticks: self.missed_ticks.clone(),
             wake_latency_ns: self.wake_latency.percentiles(),
             period_deviation_ns: self.period_deviation.percentiles(),
@@ -522,6 +546,8 @@ pub struct Report {
     pub controller_states_skipped: u64,
     /// First tick the plant spent in safe mode (too many consecutive misses), if any.
     pub safe_mode_from_tick: Option<u64>,
+    /// Every stretch of safe mode, in order (the first [`TICKS_LISTED`]).
+    pub safe_mode: Vec<SafeEpisode>,
     /// States whose torque missed its deadline (the trajectory differs from the next tick on): the first
     /// [`TICKS_LISTED`]; `deadline_misses` counts them all.
     pub missed_ticks: Vec<u64>,
@@ -630,11 +656,19 @@ impl Report {
                 );
             }
         }
-        if let Some(k) = self.safe_mode_from_tick {
-            let _ = writeln!(
-                out,
-                "  SAFE MODE from tick {k}: the plant braked the arm to rest after too many consecutive misses"
-            );
+        for episode in &self.safe_mode {
+            let _ = match episode.until_tick {
+                None => writeln!(
+                    out,
+                    "  SAFE MODE from tick {} to the end of the run: the plant braked the arm to rest after too many consecutive controller misses",
+                    episode.from_tick
+                ),
+                Some(until) => writeln!(
+                    out,
+                    "  SAFE MODE from tick {} until tick {until}: braked after too many consecutive controller misses, then back under the controller after enough on-time answers",
+                    episode.from_tick
+                ),
+            };
         }
         let _ = writeln!(
             out,

@@ -328,11 +328,10 @@ impl RunStats {
         }
         let listed = self.safe_mode.len();
         match self.safe_mode.last_mut() {
-            Some(episode) if episode.until_tick.is_none() => {
-                if !safe {
-                    episode.until_tick = Some(t.seq);
-                }
+            Some(episode) if episode.until_tick.is_none() && !safe => {
+                episode.until_tick = Some(t.seq);
             }
+            Some(episode) if episode.until_tick.is_none() => {}
             _ if safe && listed < TICKS_LISTED => self.safe_mode.push(SafeEpisode {
                 from_tick: t.seq,
                 until_tick: None,

@@ -30,8 +30,11 @@ usage: scripts/run.sh [options]
   --plant CMD            start CMD instead of the built-in plant (gets the [plant] section of --config as options)
   --plant-args "ARGS"    more options for the plant, e.g. "--torque-limit 50,50 --payload 0.2"
   --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
-  --rt                   recommended real-time configuration (root): plant and controller on the last CPU
-                         under SCHED_FIFO 80 (plant) and 81 (controller) with mlock and cpu_dma_latency 0, supervisor on CPU 0
+  --rt                   the recommended real-time configuration, and fail if it is not permitted: plant and
+                         controller on the last CPU under SCHED_FIFO 80 (plant) and 81 (controller) with mlock
+                         and cpu_dma_latency 0, supervisor on CPU 0. The default when the user may use
+                         SCHED_FIFO and mlock (root, or CAP_SYS_NICE + CAP_IPC_LOCK) and there are 2+ CPUs
+  --no-rt                a plain run: normal priority, no pinning, no mlock
   --no-build             do not run cargo build first
   --no-plot              do not render the figures (armrt-plot) after the run
   -h, --help             this text
@@ -41,7 +44,7 @@ EOF
 here=$(cd "$(dirname "$0")/.." && pwd)
 # Empty means "not given": the binaries' defaults (or the config file) apply.
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
-out=runs run="" plant_cmd="" build=1 rt=0 max_misses="" plot=1
+out=runs run="" plant_cmd="" build=1 rt=auto max_misses="" plot=1
 extra_plant=() extra_controller=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -63,14 +66,42 @@ while [ $# -gt 0 ]; do
     --no-build) build=0; shift ;;
     --no-plot) plot=0; shift ;;
     --rt) rt=1; shift ;;
+    --no-rt) rt=0; shift ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 [ -n "$run" ] || run="run-$(date +%Y%m%d-%H%M%S)-$$"
 
+# May this user run the recommended configuration? SCHED_FIFO at the controller's priority, enough lockable
+# memory for mlockall (a process locks about 14 MB), and a CPU for the supervisor besides the real-time one.
+rt_permitted() {
+  [ "$(nproc)" -ge 2 ] || { why="one CPU only"; return 1; }
+  chrt -f 81 true 2>/dev/null || { why="SCHED_FIFO not permitted"; return 1; }
+  # CAP_IPC_LOCK (bit 14 of the effective capabilities; root has it) lifts the mlock limit.
+  local caps memlock; caps=$(awk '/^CapEff/ {print $2}' /proc/self/status 2>/dev/null)
+  [ -n "$caps" ] && (( (0x$caps >> 14) & 1 )) && return 0
+  memlock=$(ulimit -l)
+  [ "$memlock" = unlimited ] || [ "$memlock" -ge 65536 ] || { why="mlock limit ${memlock} kB"; return 1; }
+}
+why=""
+if [ "$rt" = auto ]; then
+  if rt_permitted; then rt=1; else rt=0; fi
+  if [ "$rt" = 0 ]; then
+    echo "run.sh: unprivileged run ($why): no SCHED_FIFO, pinning or mlock, so the OS may wake the plant late and a few deadline misses are likely (docs/timing.md); run as root (or with CAP_SYS_NICE and CAP_IPC_LOCK) for the real-time configuration" >&2
+  fi
+elif [ "$rt" = 1 ] && ! rt_permitted; then
+  echo "run.sh: --rt is not permitted here ($why); run as root, or use --no-rt" >&2; exit 2
+fi
+if [ "$rt" = 1 ]; then
+  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and cpu_dma_latency 0, supervisor on CPU 0 (--no-rt for a plain run)" >&2
+elif [ -z "$why" ]; then
+  echo "run.sh: plain run (--no-rt): normal priority, no pinning, no mlock" >&2
+fi
+
 if [ "$build" = 1 ]; then
-  (cd "$here" && cargo build --release --quiet -p armrt-plant -p armrt-controller -p armrt-supervisor) || {
+  echo "run.sh: building the release binaries (cargo build --release; a first build takes a few minutes)" >&2
+  (cd "$here" && cargo build --release -p armrt-plant -p armrt-controller -p armrt-supervisor) || {
     echo "run.sh: build failed (cargo's messages above); nothing was started" >&2; exit 1; }
 fi
 bin="${CARGO_TARGET_DIR:-$here/target}/release"

@@ -208,3 +208,64 @@ fn under_run_sh_a_killed_supervisor_stops_the_plant_and_the_controller_at_once()
     );
     assert!(is_gone(plant) && is_gone(controller));
 }
+
+#[test]
+fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_time_one_when_permitted(
+) {
+    let run = common::unique_run("rs-default");
+    let out_dir = common::out_dir(&run);
+    let out = common::run_script_as_given(&[
+        "--run",
+        &run,
+        "--duration",
+        "0.5",
+        "--out",
+        out_dir.to_str().expect("utf-8"),
+        "--no-plot",
+    ])
+    .output()
+    .expect("run.sh");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let first = stderr.lines().next().unwrap_or_default();
+    let memory = &common::read_report(&out_dir, &run)["memory"];
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0
+        && std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2
+    {
+        assert!(
+            first.starts_with("run.sh: real-time configuration: plant and controller on CPU"),
+            "{stderr}"
+        );
+        // mlock was applied: the plant's memory is locked.
+        assert!(
+            memory["plant"]["vm_lck_kb"].as_u64().expect("VmLck") > 0,
+            "{memory}"
+        );
+    } else {
+        assert!(first.starts_with("run.sh: unprivileged run"), "{stderr}");
+        assert_eq!(memory["plant"]["vm_lck_kb"], 0, "{memory}");
+    }
+}
+
+#[test]
+fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
+    let out = std::process::Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "--inh-caps=-all",
+        ])
+        .arg("bash")
+        .arg(common::repo_root().join("scripts/run.sh"))
+        .args(["--no-build", "--rt"])
+        .output()
+        .expect("setpriv (util-linux)");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--rt is not permitted here (SCHED_FIFO not permitted)"),
+        "{stderr}"
+    );
+}

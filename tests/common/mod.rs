@@ -366,8 +366,18 @@ pub fn refused(binary: &str, args: &[&str], needle: &str) {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
-/// `scripts/run.sh` with `args`, using the binaries `bin_dir()` built (run.sh is told not to build).
+/// `scripts/run.sh` with `args`, using the binaries `bin_dir()` built (run.sh is told not to build), as a plain
+/// run (`--no-rt`) unless `args` ask for `--rt`: parallel tests must not all pile SCHED_FIFO onto one CPU.
 pub fn run_script(args: &[&str]) -> Command {
+    let mut command = run_script_as_given(args);
+    if !args.contains(&"--rt") {
+        command.arg("--no-rt");
+    }
+    command
+}
+
+/// `scripts/run.sh --no-build` with exactly `args` (its own choice of real-time configuration).
+pub fn run_script_as_given(args: &[&str]) -> Command {
     let target = bin_dir().parent().expect("target folder").to_path_buf();
     let mut command = Command::new("bash");
     command

@@ -58,11 +58,15 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     while first_miss > 0 && missed.contains(&(first_miss - 1)) {
         first_miss -= 1;
     }
-    // The torque for state m is missing at tick m+1; the n-th consecutive miss is at tick m+n.
-    assert!(
-        safe_from >= first_miss + safe_after && safe_from <= first_miss + safe_after + 1,
-        "safe mode at tick {safe_from}, streak of misses from state {first_miss}"
+    // Safe mode began where the watchdog's rule says, on the outcomes the plant logged (the plant's own
+    // lateness, e.g. a VM stall after the kill, neither counts nor resets), and lasted: nobody answers.
+    let log = read_log(&spec.mcap());
+    assert_eq!(
+        expected_safe_mode(&log, safe_after as u32, 0),
+        vec![(safe_from, None)],
+        "safe mode at tick {safe_from}"
     );
+    assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
     assert!(String::from_utf8_lossy(&supervisor_out.stdout).contains("SAFE MODE from tick"));
     // The supervisor saw the controller's node dead within 500 ms (500 ticks) of its last answer. Its
     // logger may lag the plant by a few ticks, so detection can come before it drained the first miss.
@@ -74,7 +78,6 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
         "detected at tick {seen}, first miss {first_miss}"
     );
 
-    let log = read_log(&spec.mcap());
     assert_eq!(
         log.states.len(),
         4000,
@@ -461,7 +464,8 @@ fn stall_mid_run(
 }
 
 /// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
-/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral.
+/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral; a
+/// `recover_after` of 0 never ends safe mode.
 fn expected_safe_mode(
     log: &common::Log,
     safe_after: u32,
@@ -475,7 +479,7 @@ fn expected_safe_mode(
             1 => (misses, on_time) = (0, on_time + 1),
             _ => {}
         }
-        if safe && on_time >= recover_after {
+        if safe && recover_after > 0 && on_time >= recover_after {
             safe = false;
             misses = 0;
             episodes.last_mut().expect("an episode").1 = Some(t.seq);

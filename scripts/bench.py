@@ -71,6 +71,50 @@ def cyclictest(period_us, seconds):
     return p
 
 
+def cyclictest_late_loops(period_us, seconds, threshold_us):
+    """cyclictest -v: the loop numbers whose latency exceeded threshold_us, and the loop count."""
+    loops = int(seconds * 1e6 / period_us)
+    cmd = ["cyclictest", "-q", "-m", "-v", "-p", str(PLANT_PRIO), "-a", str(PLANT_CPU), "-t", "1",
+           "-i", str(period_us), "-l", str(loops)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    late = []
+    for line in out.splitlines():
+        m = re.match(r"^\s*\d+:\s*(\d+):\s*(\d+)\s*$", line)
+        if m and int(m.group(2)) > threshold_us:
+            late.append(int(m.group(1)))
+    return late, loops
+
+
+def bursts(ticks):
+    """Start ticks of runs of consecutive ticks (a stall makes several consecutive late wake-ups)."""
+    starts, prev = [], None
+    for k in sorted(ticks):
+        if prev is None or k > prev + 1:
+            starts.append(k)
+        prev = k
+    return starts
+
+
+def phase_share(starts, period=100, window=6):
+    """Largest share of bursts whose start lies within ±window ticks of one phase (mod period ticks): 1.0 when
+    every burst is locked to one phase (a periodic disturbance), about (2·window+1)/period for random ones."""
+    if not starts:
+        return 0.0
+    best = 0
+    for p in range(period):
+        n = sum(1 for s in starts if min((s - p) % period, (p - s) % period) <= window)
+        best = max(best, n)
+    return best / len(starts)
+
+
+def memory_text(m):
+    def one(name, p):
+        return f"{name} {p['vm_lck_kb'] / 1024:.1f}/{p['vm_rss_kb'] / 1024:.1f}" if p else f"{name} ?"
+    shm = m.get("shm_kb")
+    return (f"locked/resident MB: {one('plant', m.get('plant'))}, {one('controller', m.get('controller'))}, "
+            f"{one('supervisor', m.get('supervisor'))}; /dev/shm {shm / 1024:.1f} MB" if shm is not None else "")
+
+
 def run_procs(specs, timeout=120):
     """Start processes, wait for all; returns [(returncode, stdout, stderr, cpu_s)]."""
     procs = []
@@ -208,10 +252,22 @@ def main():
                 row(f"armrt realtime {rate // 1000} kHz, {wait}{', stress-ng' if load else ''}",
                     wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r),
                     cpu=cpu_text(r["cpu_s"]))
+    # Late wake-ups (> D/2 = 500 µs) of a long recommended run against cyclictest's over the same time: how
+    # many stalls (runs of consecutive late ticks) and how many of them lock to one 100 ms phase.
+    late, loops = cyclictest_late_loops(1000, long_seconds, 500)
+    cyc = {"loops": loops, "late": len(late), "bursts": len(bursts(late)), "phase_share": phase_share(bursts(late))}
+    data["cyclictest_late_1000"] = cyc
+    row(f"baseline: cyclictest 1 kHz, {long_seconds:.0f} s, wake-ups > 500 µs late",
+        rate=f"{cyc['late']} late in {cyc['bursts']} bursts", note=f"largest 100 ms phase share {cyc['phase_share']:.2f}")
     r = armrt("rt-long", "realtime", 1000, "block", long_seconds)
     data["realtime"]["rt-1000-block-long"] = r
+    lw = r["late_wakes"]
+    r["late_wake_bursts"] = len(bursts(lw["ticks"]))
+    r["late_wake_phase_share"] = phase_share(bursts(lw["ticks"]))
     row(f"armrt realtime 1 kHz, block, {long_seconds:.0f} s (recommended)", wake=r["wake_latency_ns"],
-        s2a=r["sense_to_actuate_ns"], misses=miss_text(r), cpu=cpu_text(r["cpu_s"]))
+        s2a=r["sense_to_actuate_ns"], misses=miss_text(r), cpu=cpu_text(r["cpu_s"]),
+        rate=f"{lw['count']} late in {r['late_wake_bursts']} bursts",
+        note=f"largest 100 ms phase share {r['late_wake_phase_share']:.2f}; {memory_text(r['memory'])}")
 
     # The pipeline, lockstep throughput.
     data["lockstep"] = {}
@@ -292,7 +348,26 @@ def targets(d):
         out.append({"target": f"constrained MPC N = {n}, warm start: no fallback within the 500 µs budget",
                     "measured": str(warm["constrained_mpc"]["fallbacks"]), "limit": "0",
                     "met": warm["constrained_mpc"]["fallbacks"] == 0})
-    long = d["realtime"]["rt-1000-block-long"]["misses_by_cause"]
+    long_run, cyc = d["realtime"]["rt-1000-block-long"], d["cyclictest_late_1000"]
+    limit = 1.5 * cyc["bursts"] + 3
+    out.append({"target": "1 kHz recommended: late wake-up bursts ≤ 1.5 × cyclictest's + 3 (same run)",
+                "measured": str(long_run["late_wake_bursts"]), "limit": f"{limit:.0f}",
+                "met": long_run["late_wake_bursts"] <= limit})
+    limit = cyc["phase_share"] + 0.25
+    out.append({"target": "1 kHz recommended: largest 100 ms phase share of those bursts ≤ cyclictest's + 0.25",
+                "measured": f"{long_run['late_wake_phase_share']:.2f}", "limit": f"{limit:.2f}",
+                "met": long_run["late_wake_phase_share"] <= limit})
+    memory = long_run["memory"]
+    for role in ("plant", "controller"):
+        locked = (memory.get(role) or {}).get("vm_lck_kb")
+        out.append({"target": f"1 kHz recommended: {role} locks ≤ 16 MB (VmLck)",
+                    "measured": "?" if locked is None else f"{locked / 1024:.1f} MB", "limit": "16 MB",
+                    "met": locked is not None and locked <= 16 * 1024})
+    shm = memory.get("shm_kb")
+    out.append({"target": "1 kHz recommended: the run's /dev/shm ≤ 32 MB", "measured":
+                "?" if shm is None else f"{shm / 1024:.1f} MB", "limit": "32 MB",
+                "met": shm is not None and shm <= 32 * 1024})
+    long = long_run["misses_by_cause"]
     pipeline = long["torque_late"] + long["torque_missing"]
     out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",
                 "measured": f"{pipeline} (plant woke late: {long['plant_woke_late']})", "limit": "0",

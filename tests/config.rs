@@ -78,6 +78,8 @@ fn example_value(option: &str) -> &'static str {
         "out" => "\"/tmp/armrt-cfg\"",
         "setpoint" => "[\"1.5:0.3,-0.2\"]",
         "max-misses" => "7",
+        "split-size-mb" => "2.5",
+        "split-duration" => "60.0",
         "safe-after" => "7",
         "recover-after" => "50",
         "safe-damping" => "12.5",

@@ -44,9 +44,45 @@ pub struct Args {
     /// Do not write the MCAP log (the report is still computed from every sample): for benchmarks.
     #[arg(long)]
     no_record: bool,
+    /// Split the log into files of about this many MB (<run>_0.mcap, <run>_1.mcap, …), each complete on its own.
+    #[arg(long, allow_negative_numbers = true)]
+    split_size_mb: Option<f64>,
+    /// Split the log into files of this many simulated seconds each, each complete on its own.
+    #[arg(long, allow_negative_numbers = true)]
+    split_duration: Option<f64>,
     /// Print only the final report.
     #[arg(long)]
     quiet: bool,
+}
+
+impl Args {
+    /// The log's split rule, checked: a size of at least 0.1 MB, a duration of at least one millisecond.
+    pub fn split(&self) -> Result<recorder::Split, Failure> {
+        let max_bytes = match self.split_size_mb {
+            None => None,
+            Some(mb) if mb.is_finite() && (0.1..=1e6).contains(&mb) => Some((mb * 1e6) as u64),
+            Some(mb) => {
+                return Err(Failure::bad_input(format!(
+                    "--split-size-mb {mb} must be a number of MB from 0.1 to 1000000"
+                )))
+            }
+        };
+        let max_log_ns = match self.split_duration {
+            None => None,
+            Some(s) if s.is_finite() && (1e-3..=MAX_DURATION_S).contains(&s) => {
+                Some((s * 1e9).round() as u64)
+            }
+            Some(s) => {
+                return Err(Failure::bad_input(format!(
+                "--split-duration {s} must be a number of seconds from 0.001 to {MAX_DURATION_S}"
+            )))
+            }
+        };
+        Ok(recorder::Split {
+            max_bytes,
+            max_log_ns,
+        })
+    }
 }
 
 /// The longest run accepted, simulated seconds (about three years).
@@ -100,6 +136,7 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    args.split()?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
         Failure::bad_input(format!(
             "--out: cannot create output folder {}: {e}",

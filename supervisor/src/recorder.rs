@@ -21,10 +21,44 @@ pub const TOPIC_ERROR: &str = "/armrt/error";
 /// Only in logs of the constrained law: its channel is added with the first controller stats.
 pub const TOPIC_MPC: &str = "/armrt/mpc";
 
+/// When a log file is closed and the next one begun (like rosbag2's max-bag-size and max-bag-duration).
+/// Each file is a complete MCAP on its own: channels, the run's metadata, the reference in effect, a summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Split {
+    /// Once the file's messages add up to this many bytes (records as written, before chunk compression,
+    /// so the file itself is no larger).
+    pub max_bytes: Option<u64>,
+    /// Once the file spans this much log (simulated) time.
+    pub max_log_ns: Option<u64>,
+}
+
+impl Split {
+    pub fn is_on(&self) -> bool {
+        self.max_bytes.is_some() || self.max_log_ns.is_some()
+    }
+}
+
 pub struct Recorder {
     /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
     writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// The file being written.
     path: PathBuf,
+    /// `<out>/<run>`: files are `<run>.mcap`, or `<run>_0.mcap`, `<run>_1.mcap`, … when split.
+    base: PathBuf,
+    split: Split,
+    /// Every file begun, in order.
+    files: Vec<PathBuf>,
+    /// The run's metadata, written into every file.
+    metadata: BTreeMap<String, String>,
+    /// Log time of the first message of the current file, and the latest.
+    file_first_log_ns: Option<u64>,
+    last_log_ns: u64,
+    /// Message records written to the current file, bytes.
+    file_bytes: u64,
+    /// Log time of the newest state, torque and tick report written (slots 0, 1, 2).
+    last_tick_log_ns: [Option<u64>; 3],
+    /// The reference in effect (from_seq, θd, stamp): repeated at the start of every later file.
+    setpoint_now: Option<(u64, [f64; 2], u64)>,
     period_ns: u64,
     joint_state: u16,
     torque: u16,
@@ -55,54 +89,117 @@ fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
 }
 
 impl Recorder {
+    /// Starts `<base>.mcap` (or `<base>_0.mcap` when `split` is on).
     pub fn create(
-        path: &Path,
+        base: &Path,
         period_ns: u64,
         metadata: BTreeMap<String, String>,
+        split: Split,
     ) -> Result<Self, String> {
-        let file = File::create(path).map_err(|e| io_err(path, "cannot create", e))?;
+        let mut recorder = Self::disabled(period_ns);
+        recorder.base = base.to_owned();
+        recorder.split = split;
+        recorder.metadata = metadata;
+        let path = recorder.file_path(0);
+        recorder.open(path)?;
+        Ok(recorder)
+    }
+
+    fn file_path(&self, index: usize) -> PathBuf {
+        let mut name = self.base.clone().into_os_string();
+        if self.split.is_on() {
+            name.push(format!("_{index}"));
+        }
+        name.push(".mcap");
+        PathBuf::from(name)
+    }
+
+    /// Begins a file: its channels and the run's metadata (with the file's index when split).
+    fn open(&mut self, path: PathBuf) -> Result<(), String> {
+        let file = File::create(&path).map_err(|e| io_err(&path, "cannot create", e))?;
         let options = mcap::WriteOptions::new().profile("ros2").library("armrt");
         let mut writer = options
             .create(BufWriter::new(file))
-            .map_err(|e| io_err(path, "cannot start MCAP file", e))?;
+            .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
         let mut channel = |schema_name: &str, schema: &str, topic: &str| {
             add_channel(&mut writer, schema_name, schema, topic)
-                .map_err(|e| io_err(path, "cannot write channel to", e))
+                .map_err(|e| io_err(&path, "cannot write channel to", e))
         };
-        let joint_state = channel(
+        self.joint_state = channel(
             cdr::JOINT_STATE_SCHEMA_NAME,
             &cdr::joint_state_schema(),
             TOPIC_JOINT_STATE,
         )?;
-        let torque = channel(cdr::TORQUE_SCHEMA_NAME, cdr::TORQUE_SCHEMA, TOPIC_TORQUE)?;
-        let tick = channel(cdr::TICK_SCHEMA_NAME, cdr::TICK_SCHEMA, TOPIC_TICK)?;
-        let setpoint = channel(
+        self.torque = channel(cdr::TORQUE_SCHEMA_NAME, cdr::TORQUE_SCHEMA, TOPIC_TORQUE)?;
+        self.tick = channel(cdr::TICK_SCHEMA_NAME, cdr::TICK_SCHEMA, TOPIC_TICK)?;
+        self.setpoint = channel(
             cdr::SETPOINT_SCHEMA_NAME,
             cdr::SETPOINT_SCHEMA,
             TOPIC_SETPOINT,
         )?;
-        let error = channel(cdr::ERROR_SCHEMA_NAME, cdr::ERROR_SCHEMA, TOPIC_ERROR)?;
+        self.error = channel(cdr::ERROR_SCHEMA_NAME, cdr::ERROR_SCHEMA, TOPIC_ERROR)?;
+        self.mpc = None;
+        let mut metadata = self.metadata.clone();
+        if self.split.is_on() {
+            metadata.insert("file_index".into(), self.files.len().to_string());
+        }
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "armrt.run".into(),
                 metadata,
             })
-            .map_err(|e| io_err(path, "cannot write metadata to", e))?;
-        Ok(Self {
-            writer: Some(writer),
-            path: path.to_owned(),
-            period_ns,
-            joint_state,
-            torque,
-            tick,
-            setpoint,
-            error,
-            mpc: None,
-            sequence: [0; 6],
-            buf: Vec::with_capacity(256),
-            last_flush: Instant::now(),
-            failure: None,
-        })
+            .map_err(|e| io_err(&path, "cannot write metadata to", e))?;
+        self.writer = Some(writer);
+        self.files.push(path.clone());
+        self.path = path;
+        self.file_first_log_ns = None;
+        self.file_bytes = 0;
+        Ok(())
+    }
+
+    /// Closes the current file (complete, with its summary) and begins the next, which starts with the
+    /// reference in effect. A failure stops recording, as any write failure does.
+    fn roll(&mut self) {
+        let Some(mut writer) = self.writer.take() else {
+            return;
+        };
+        let next = self.file_path(self.files.len());
+        let closing = writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "armrt.split".into(),
+                metadata: BTreeMap::from([(
+                    "next_file".to_owned(),
+                    next.file_name()
+                        .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
+                )]),
+            })
+            .and_then(|_| writer.finish().map(|_| ()));
+        if let Err(e) = closing {
+            let message = io_err(&self.path, "cannot finish", e);
+            self.fail(message);
+            return;
+        }
+        if let Err(message) = self.open(next) {
+            self.fail(message);
+            return;
+        }
+        if let Some((from_seq, theta_d, stamp_ns)) = self.setpoint_now {
+            // Logged at the earliest tick any stream of the new file can start with (the streams of one drain
+            // end a few ticks apart), so that a reader of this file alone knows the reference throughout.
+            let next_tick = self
+                .last_tick_log_ns
+                .iter()
+                .map(|t| t.map_or(0, |t| t + self.period_ns))
+                .min()
+                .unwrap_or(0);
+            cdr::encode_setpoint(&mut self.buf, from_seq, &theta_d);
+            let _ = self.write_at(3, self.setpoint, next_tick, stamp_ns);
+        }
+    }
+
+    /// Every file begun so far.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
     }
 
     /// A recorder that writes nothing.
@@ -110,6 +207,15 @@ impl Recorder {
         Self {
             writer: None,
             path: PathBuf::new(),
+            base: PathBuf::new(),
+            split: Split::default(),
+            files: Vec::new(),
+            metadata: BTreeMap::new(),
+            file_first_log_ns: None,
+            last_log_ns: 0,
+            file_bytes: 0,
+            last_tick_log_ns: [None; 3],
+            setpoint_now: None,
             period_ns,
             joint_state: 0,
             torque: 0,
@@ -138,16 +244,38 @@ impl Recorder {
         seq: u64,
         publish_ns: u64,
     ) -> Result<(), String> {
+        self.write_at(
+            slot,
+            channel_id,
+            seq.saturating_mul(self.period_ns),
+            publish_ns,
+        )
+    }
+
+    fn write_at(
+        &mut self,
+        slot: usize,
+        channel_id: u16,
+        log_time: u64,
+        publish_ns: u64,
+    ) -> Result<(), String> {
         let Some(writer) = self.writer.as_mut() else {
             return Ok(());
         };
+        self.file_first_log_ns.get_or_insert(log_time);
+        self.last_log_ns = self.last_log_ns.max(log_time);
+        if let Some(last) = self.last_tick_log_ns.get_mut(slot) {
+            *last = Some(log_time);
+        }
         let header = MessageHeader {
             channel_id,
             sequence: self.sequence[slot],
-            log_time: seq.saturating_mul(self.period_ns),
+            log_time,
             publish_time: publish_ns,
         };
         self.sequence[slot] = self.sequence[slot].wrapping_add(1);
+        // A message record: opcode, length, channel, sequence, two times, then the data.
+        self.file_bytes += 1 + 8 + 2 + 4 + 8 + 8 + self.buf.len() as u64;
         if let Err(e) = writer.write_to_known_channel(&header, &self.buf) {
             let message = io_err(&self.path, "cannot write to", e);
             self.fail(message);
@@ -188,6 +316,7 @@ impl Recorder {
         theta_d: &[f64; 2],
         publish_ns: u64,
     ) -> Result<(), String> {
+        self.setpoint_now = Some((from_seq, *theta_d, publish_ns));
         cdr::encode_setpoint(&mut self.buf, from_seq, theta_d);
         self.write(3, self.setpoint, from_seq, publish_ns)
     }
@@ -220,14 +349,28 @@ impl Recorder {
         self.write(5, channel, stats.seq, publish_ns)
     }
 
-    /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`].
+    /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`]; begins the
+    /// next file when the current one has reached its size or duration. Called between drains.
     pub fn flush_if_due(&mut self) -> Result<(), String> {
-        let Some(writer) = self.writer.as_mut() else {
+        if self.writer.is_none() {
             return Ok(());
-        };
+        }
+        let spans = self
+            .last_log_ns
+            .saturating_sub(self.file_first_log_ns.unwrap_or(u64::MAX));
+        if self.split.max_log_ns.is_some_and(|max| spans >= max)
+            || self
+                .split
+                .max_bytes
+                .is_some_and(|max| self.file_bytes >= max)
+        {
+            self.roll();
+            return Ok(());
+        }
         if self.last_flush.elapsed() >= FLUSH_INTERVAL {
             self.last_flush = Instant::now();
-            if let Err(e) = writer.flush() {
+            let flushed = self.writer.as_mut().map_or(Ok(()), |w| w.flush());
+            if let Err(e) = flushed {
                 let message = io_err(&self.path, "cannot flush", e);
                 self.fail(message);
             }

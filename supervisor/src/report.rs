@@ -88,6 +88,10 @@ pub struct RunStats {
     compute: LatencyHistogram,
     sense_to_actuate: LatencyHistogram,
     missed_ticks: Vec<u64>,
+    /// Ticks the plant woke for more than D/2 late (the first TICKS_LISTED), and how many in all.
+    late_wakes: Vec<u64>,
+    late_wake_count: u64,
+    deadline_ns: u64,
     late: u64,
     missing: u64,
     plant_late: u64,
@@ -276,9 +280,10 @@ impl RunStats {
         sums.last = *error;
     }
 
-    pub fn new(period_ns: u64) -> Self {
+    pub fn new(period_ns: u64, deadline_ns: u64) -> Self {
         Self {
             period_ns,
+            deadline_ns,
             ..Self::default()
         }
     }
@@ -340,6 +345,10 @@ impl RunStats {
         }
         if t.nominal_ns != 0 {
             self.wake_latency.record(t.wake_latency_ns.max(0) as u64);
+            if t.wake_latency_ns > (self.deadline_ns / 2) as i64 {
+                self.late_wake_count += 1;
+                list_tick(&mut self.late_wakes, t.seq);
+            }
             if let Some(prev) = self.last_wake_ns {
                 // Checked plausible: wake_ns ≥ prev. In i128, no value a peer sends can overflow.
                 let actual = i128::from(t.wake_ns) - i128::from(prev);
@@ -470,6 +479,11 @@ impl RunStats {
             safe_mode_from_tick: self.safe_mode_from,
             safe_mode: self.safe_mode.clone(),
             missed_ticks: self.missed_ticks.clone(),
+            late_wakes: LateWakes {
+                threshold_ns: self.deadline_ns / 2,
+                count: self.late_wake_count,
+                ticks: self.late_wakes.clone(),
+            },
             wake_latency_ns: self.wake_latency.percentiles(),
             period_deviation_ns: self.period_deviation.percentiles(),
             transport_ns: self.transport.percentiles(),
@@ -482,6 +496,7 @@ impl RunStats {
                 samples_lost: state.lost + self.torque.lost + tick.lost,
             },
             memory,
+            mcap_files: Vec::new(),
         }
     }
 }
@@ -518,6 +533,14 @@ pub struct MissCauses {
 }
 
 #[derive(Debug, Clone, Serialize)]
+pub struct LateWakes {
+    pub threshold_ns: u64,
+    pub count: u64,
+    /// The first [`TICKS_LISTED`] of them.
+    pub ticks: Vec<u64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
 pub struct LoggerCounts {
     pub state: StreamCount,
     pub torque: StreamCount,
@@ -550,6 +573,9 @@ pub struct Report {
     /// States whose torque missed its deadline (the trajectory differs from the next tick on): the first
     /// [`TICKS_LISTED`]; `deadline_misses` counts them all.
     pub missed_ticks: Vec<u64>,
+    /// Ticks the plant woke for more than D/2 late, whether or not a miss followed: with cyclictest's late
+    /// samples, what the benchmark compares for frequency and clustering.
+    pub late_wakes: LateWakes,
     /// Plant wake-up lateness against t_k (cyclictest's latency).
     pub wake_latency_ns: Percentiles,
     /// |actual period − T| between consecutive wake-ups.
@@ -563,6 +589,8 @@ pub struct Report {
     pub logger: LoggerCounts,
     /// Each process's locked and resident memory and the run's shared memory, at the end of the run.
     pub memory: crate::memory::MemoryReport,
+    /// Every log file of the run, in order (one unless `--split-size-mb` or `--split-duration` is given).
+    pub mcap_files: Vec<String>,
 }
 
 fn us(ns: u64) -> String {
@@ -705,8 +733,21 @@ impl Report {
             h.wall_s,
             self.ticks_recorded as f64 / h.wall_s.max(1e-9)
         );
-        if !h.mcap.is_empty() {
-            let _ = writeln!(out, "  log: {}", h.mcap);
+        match self.mcap_files.as_slice() {
+            [] if !h.mcap.is_empty() => {
+                let _ = writeln!(out, "  log: {}", h.mcap);
+            }
+            [] => {}
+            [one] => {
+                let _ = writeln!(out, "  log: {one}");
+            }
+            [first, .., last] => {
+                let _ = writeln!(
+                    out,
+                    "  log: {} files, {first} … {last}",
+                    self.mcap_files.len()
+                );
+            }
         }
         out
     }

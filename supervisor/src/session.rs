@@ -282,7 +282,7 @@ impl Session {
         } else {
             "realtime"
         };
-        let mcap_path = args.out.join(format!("{}.mcap", self.run));
+        let log_base = args.out.join(&self.run);
         let metadata = BTreeMap::from([
             ("run".to_owned(), self.run.clone()),
             ("mode".to_owned(), mode.to_owned()),
@@ -304,7 +304,7 @@ impl Session {
         let recorder = if args.no_record {
             Ok(Recorder::disabled(period_ns))
         } else {
-            Recorder::create(&mcap_path, period_ns, metadata)
+            Recorder::create(&log_base, period_ns, metadata, args.split()?)
         };
         let mut recorder = match recorder {
             Ok(r) => r,
@@ -335,7 +335,7 @@ impl Session {
             );
         }
 
-        let mut stats = RunStats::new(period_ns);
+        let mut stats = RunStats::new(period_ns, peers.plant.deadline_ns);
         let started = Instant::now();
         let mut drain = Drain::default();
         let mut last_progress = Instant::now();
@@ -420,7 +420,10 @@ impl Session {
             mcap: if args.no_record {
                 String::new()
             } else {
-                mcap_path.display().to_string()
+                recorder
+                    .files()
+                    .first()
+                    .map_or(String::new(), |p| p.display().to_string())
             },
             wall_s: wall_s(started, last_state_at),
             dead_peers: deaths
@@ -436,7 +439,7 @@ impl Session {
             plant: peers.plant_info.clone(),
             controller: peers.controller_info.clone(),
         };
-        let report = stats.report(head, memory);
+        let mut report = stats.report(head, memory);
         let summary = BTreeMap::from([
             (
                 "ticks_recorded".to_owned(),
@@ -452,6 +455,11 @@ impl Session {
             ),
             ("ended_by".to_owned(), ended_by.to_owned()),
         ]);
+        report.mcap_files = recorder
+            .files()
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
         let log_failure = recorder.finish(summary).err();
         Ok((report, log_failure))
     }

@@ -1,0 +1,118 @@
+//! A long run's log split into files by duration or size (like rosbag2's max-bag-duration / max-bag-size):
+//! every file complete and readable on its own, every sample in exactly one of them.
+
+mod common;
+
+use common::{read_log, set_arg, Log, RunSpec};
+use std::path::PathBuf;
+
+fn files_of(spec: &RunSpec) -> Vec<PathBuf> {
+    spec.report()["mcap_files"]
+        .as_array()
+        .expect("mcap_files")
+        .iter()
+        .map(|f| PathBuf::from(f.as_str().expect("path")))
+        .collect()
+}
+
+/// The seqs of one stream across the files, in file order.
+fn all_seqs(logs: &[Log], seqs: impl Fn(&Log) -> Vec<u64>) -> Vec<u64> {
+    logs.iter().flat_map(seqs).collect()
+}
+
+#[test]
+fn a_log_split_by_duration_holds_every_tick_exactly_once_in_files_complete_on_their_own() {
+    let mut spec = RunSpec::new("split-t", "i", "lockstep", 20.0);
+    set_arg(&mut spec.supervisor, "--split-duration", "5");
+    set_arg(&mut spec.supervisor, "--setpoint", "7:0.3,-0.2");
+    spec.run_all().assert_success();
+    let files = files_of(&spec);
+    assert!(files.len() >= 3, "{files:?}");
+    for (i, f) in files.iter().enumerate() {
+        assert!(f.ends_with(format!("{}_{i}.mcap", spec.run)), "{f:?}");
+    }
+    let logs: Vec<Log> = files.iter().map(|f| read_log(f)).collect();
+    for (f, log) in files.iter().zip(&logs) {
+        assert!(log.has_summary, "{f:?} is complete on its own");
+        assert!(!log.states.is_empty(), "{f:?}");
+    }
+    let expected: Vec<u64> = (0..20_000).collect();
+    let tick_seqs = |log: &Log| log.ticks.iter().map(|(_, t)| t.seq).collect::<Vec<_>>();
+    let torque_seqs = |log: &Log| log.torques.iter().map(|(_, t)| t.seq).collect::<Vec<_>>();
+    let state_seqs = |log: &Log| {
+        log.states
+            .iter()
+            .map(|(t, _)| t / 1_000_000)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(all_seqs(&logs, state_seqs), expected, "states");
+    assert_eq!(all_seqs(&logs, tick_seqs), expected, "tick reports");
+    assert_eq!(all_seqs(&logs, torque_seqs), expected, "torques");
+    // Each file but the last spans at least the split duration of log time (over all its messages: a drain
+    // may take the torques a little further than the states); each starts knowing the reference.
+    for log in &logs[..logs.len() - 1] {
+        let times: Vec<u64> = log
+            .states
+            .iter()
+            .map(|m| m.0)
+            .chain(log.torques.iter().map(|m| m.0))
+            .chain(log.ticks.iter().map(|m| m.0))
+            .collect();
+        let (first, last) = (
+            times.iter().min().expect("messages"),
+            times.iter().max().expect("messages"),
+        );
+        assert!(last - first >= 5_000_000_000, "{first}..{last}");
+    }
+    for i in 1..logs.len() {
+        let carried = logs[i]
+            .setpoints
+            .first()
+            .expect("a setpoint in every file")
+            .1;
+        let in_effect = logs[i - 1].setpoints.last().expect("setpoints").1;
+        assert_eq!(
+            carried, in_effect,
+            "file {i} starts with the reference in effect"
+        );
+        assert!(
+            logs[i].setpoints[0].0 <= logs[i].states[0].0,
+            "file {i}: the reference comes first"
+        );
+    }
+    let changes: Vec<[f64; 2]> = logs
+        .iter()
+        .flat_map(|l| &l.setpoints)
+        .map(|s| s.1 .1)
+        .collect();
+    assert!(
+        changes.contains(&[0.3, -0.2]),
+        "the change at 7 s is logged: {changes:?}"
+    );
+}
+
+#[test]
+fn a_log_split_by_size_keeps_each_file_near_that_size() {
+    let mut spec = RunSpec::new("split-b", "i", "realtime", 4.0);
+    set_arg(&mut spec.supervisor, "--split-size-mb", "0.1");
+    spec.run_all().assert_success();
+    let files = files_of(&spec);
+    assert!(files.len() >= 3, "{files:?}");
+    let mut states = 0;
+    for (i, f) in files.iter().enumerate() {
+        let size = std::fs::metadata(f).expect("file").len();
+        // Closed at the first drain after 100 kB of messages: a few ms of data over, at most.
+        assert!(size <= 100_000 + 20_000, "{f:?}: {size} bytes");
+        let log = read_log(f);
+        assert!(log.has_summary, "{f:?}");
+        // The official Python reader opens each file alone too, with the same count.
+        let decoded = common::python_decode(f);
+        assert_eq!(
+            decoded["topics"]["/joint_state"]["count"],
+            log.states.len(),
+            "{f:?}"
+        );
+        states += log.states.len();
+    }
+    assert_eq!(states, 4000, "every state in one of the files");
+}

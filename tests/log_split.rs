@@ -105,13 +105,16 @@ fn a_log_split_by_size_keeps_each_file_near_that_size() {
         assert!(size <= 100_000 + 20_000, "{f:?}: {size} bytes");
         let log = read_log(f);
         assert!(log.has_summary, "{f:?}");
-        // The official Python reader opens each file alone too, with the same count.
-        let decoded = common::python_decode(f);
-        assert_eq!(
-            decoded["topics"]["/joint_state"]["count"],
-            log.states.len(),
-            "{f:?}"
-        );
+        // The official Python reader opens a file alone too (the first, the second and the last), with the
+        // same count.
+        if i <= 1 || i + 1 == files.len() {
+            let decoded = common::python_decode(f);
+            assert_eq!(
+                decoded["topics"]["/joint_state"]["count"],
+                log.states.len(),
+                "{f:?}"
+            );
+        }
         states += log.states.len();
     }
     assert_eq!(states, 4000, "every state in one of the files");

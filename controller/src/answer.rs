@@ -30,7 +30,9 @@ pub struct Ports {
     pub hello: Publisher<ipc::Service, Hello, ()>,
     pub info: Publisher<ipc::Service, PeerInfo, ()>,
     pub stats: Publisher<ipc::Service, ControllerStats, ()>,
-    pub state_ready: Listener<ipc::Service>,
+    /// Only with `--wait block`: a listener nobody waits on would make every state's notify a system call
+    /// on the plant's tick that wakes nobody.
+    pub state_ready: Option<Listener<ipc::Service>>,
     pub torque_ready: Notifier<ipc::Service>,
 }
 
@@ -45,7 +47,7 @@ impl Ports {
         ])
     }
 
-    pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
+    pub fn open(node: &Node<ipc::Service>, run: &str, wait: Wait) -> Result<Self, protocol::Error> {
         Ok(Self {
             state: protocol::subscriber(node, run, TOPIC_STATE, 16)?,
             torque: protocol::publisher(node, run, TOPIC_TORQUE)?,
@@ -53,7 +55,11 @@ impl Ports {
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
             info: protocol::publisher(node, run, TOPIC_INFO)?,
             stats: protocol::publisher(node, run, TOPIC_CONTROLLER_STATS)?,
-            state_ready: protocol::listener(node, run, EVENT_STATE)?,
+            state_ready: if wait == Wait::Block {
+                Some(protocol::listener(node, run, EVENT_STATE)?)
+            } else {
+                None
+            },
             torque_ready: protocol::notifier(node, run, EVENT_TORQUE)?,
         })
     }
@@ -115,8 +121,8 @@ impl Answerer {
         let stale_ns = stale_after.as_nanos() as u64;
         let mut last_state_ns = monotonic_ns();
         loop {
-            if wait == Wait::Block {
-                protocol::wait_event(&ports.state_ready, WAIT_SLICE)
+            if let Some(listener) = &ports.state_ready {
+                protocol::wait_event(listener, WAIT_SLICE)
                     .map_err(|e| Failure::transport(format!("waiting for state: {e:?}")))?;
             }
             let answered = self.answer_newest(ports)?;
@@ -130,10 +136,7 @@ impl Answerer {
                 )));
             }
             if wait == Wait::Spin {
-                if answered {
-                    // Keep the event queue empty: nobody sleeps on it in spin mode.
-                    let _ = ports.state_ready.try_wait(|_| {});
-                } else {
+                if !answered {
                     core::hint::spin_loop();
                     spins += 1;
                     if spins < SPIN_CHECK_EVERY {

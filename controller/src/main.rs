@@ -100,7 +100,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let _rt = args.rt.apply()?;
 
     let node = protocol::node("controller", &args.run.run).map_err(Failure::transport)?;
-    let ports = Ports::open(&node, &args.run.run).map_err(Failure::open_ports)?;
+    let ports = Ports::open(&node, &args.run.run, args.wait).map_err(Failure::open_ports)?;
     let hello = Hello {
         role: ROLE_CONTROLLER,
         protocol_version: protocol::PROTOCOL_VERSION,

@@ -114,7 +114,8 @@ fn run(args: Args) -> Result<(), Failure> {
     let _rt = args.rt.apply()?;
 
     let node = protocol::node("plant", &args.run.run).map_err(Failure::transport)?;
-    let ports = Ports::open(&node, &args.run.run).map_err(Failure::open_ports)?;
+    let sleeps_on_torque = args.mode == Mode::Lockstep && args.wait == Wait::Block;
+    let ports = Ports::open(&node, &args.run.run, sleeps_on_torque).map_err(Failure::open_ports)?;
     let hello = Hello {
         role: ROLE_PLANT,
         protocol_version: protocol::PROTOCOL_VERSION,

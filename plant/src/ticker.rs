@@ -66,7 +66,9 @@ pub struct Ports {
     pub hello: Publisher<ipc::Service, Hello, ()>,
     pub info: Publisher<ipc::Service, PeerInfo, ()>,
     pub state_ready: Notifier<ipc::Service>,
-    pub torque_ready: Listener<ipc::Service>,
+    /// Only in lockstep with `--wait block`, the one loop that sleeps on it: a listener nobody waits on
+    /// would make every controller's notify a system call that wakes nobody.
+    pub torque_ready: Option<Listener<ipc::Service>>,
 }
 
 impl Ports {
@@ -81,7 +83,12 @@ impl Ports {
         ])
     }
 
-    pub fn open(node: &Node<ipc::Service>, run: &str) -> Result<Self, protocol::Error> {
+    /// `wait_for_torque`: the loop sleeps on the controller's torque-ready event (lockstep, `--wait block`).
+    pub fn open(
+        node: &Node<ipc::Service>,
+        run: &str,
+        wait_for_torque: bool,
+    ) -> Result<Self, protocol::Error> {
         Ok(Self {
             state: protocol::publisher(node, run, TOPIC_STATE)?,
             tick: protocol::publisher(node, run, TOPIC_TICK)?,
@@ -91,7 +98,11 @@ impl Ports {
             hello: protocol::publisher(node, run, TOPIC_HELLO)?,
             info: protocol::publisher(node, run, TOPIC_INFO)?,
             state_ready: protocol::notifier(node, run, EVENT_STATE)?,
-            torque_ready: protocol::listener(node, run, EVENT_TORQUE)?,
+            torque_ready: if wait_for_torque {
+                Some(protocol::listener(node, run, EVENT_TORQUE)?)
+            } else {
+                None
+            },
         })
     }
 }
@@ -234,10 +245,6 @@ impl Plant {
             loop {
                 answer = self.collect_answer(ports, k, None, 0)?;
                 if answer.sample.is_some() {
-                    if self.strategy.wait == Wait::Spin {
-                        // Nobody sleeps on the event in spin mode: keep its queue empty.
-                        let _ = ports.torque_ready.try_wait(|_| {});
-                    }
                     break;
                 }
                 if let Some(ended) = stop_requested(ports, stop) {
@@ -255,8 +262,11 @@ impl Plant {
                         peer_timeout.as_secs_f64()
                     )));
                 }
-                protocol::wait_event(&ports.torque_ready, Duration::from_millis(50))
-                    .map_err(|e| Failure::transport(format!("waiting for torque: {e:?}")))?;
+                // In spin mode (no listener) the loop only gets here past its timeout, and ends above.
+                if let Some(listener) = &ports.torque_ready {
+                    protocol::wait_event(listener, Duration::from_millis(50))
+                        .map_err(|e| Failure::transport(format!("waiting for torque: {e:?}")))?;
+                }
             }
         }
         Ok(Ended::Completed)

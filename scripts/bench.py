@@ -4,7 +4,9 @@
 Run through scripts/bench.sh (which builds and installs cyclictest and stress-ng). Standard library only.
 Prints one Markdown table (plus the target checks) and writes the same figures as JSON.
 
-Every row runs as cyclictest does by default: mlockall and /dev/cpu_dma_latency held at 0.
+Every armrt and ping-pong row runs with mlockall and the real-time CPU kept out of idle states beyond polling
+(--cpu-resume-latency 0 on that CPU only); cyclictest runs with its defaults (-m, and /dev/cpu_dma_latency held at
+0, which makes every CPU poll).
 Placement on a 2-CPU machine (the recommended configuration, see README):
   plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 81 (above the plant, so
                                         a state is answered the moment it is published)
@@ -146,10 +148,11 @@ def run_procs(specs, timeout=120):
 def pingpong(tag, wait, ping_cpu, pong_cpu, samples, period_us, fifo):
     run = f"bench-pp-{tag}-{os.getpid()}"
     pp = str(BIN / "examples" / "pingpong")
-    pong = [pp, "--role", "pong", "--run", run, "--wait", wait, "--cpu", str(pong_cpu), "--samples", str(samples),
-            "--cpu-dma-latency", "0"]
+    pong = [pp, "--role", "pong", "--run", run, "--wait", wait, "--cpu", str(pong_cpu), "--samples", str(samples)]
     ping = [pp, "--role", "ping", "--run", run, "--wait", wait, "--cpu", str(ping_cpu), "--samples", str(samples),
-            "--period-us", str(period_us), "--cpu-dma-latency", "0"]
+            "--period-us", str(period_us), "--cpu-resume-latency", "0"]
+    if pong_cpu != ping_cpu:
+        pong += ["--cpu-resume-latency", "0"]
     if fifo:
         pong += ["--priority", str(CTRL_PRIO)]
         ping += ["--priority", str(PLANT_PRIO)]
@@ -167,9 +170,8 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
     out_dir.mkdir(parents=True, exist_ok=True)
     plant = [str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
              "--cpu", str(PLANT_CPU), "--priority", str(PLANT_PRIO), "--mlock", "--wait", wait,
-             "--cpu-dma-latency", "0", *plant_extra]
-    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", "--cpu-dma-latency", "0",
-                  *controller_extra]
+             "--cpu-resume-latency", "0", *plant_extra]
+    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", *controller_extra]
     if wait == "block":
         controller += ["--cpu", str(PLANT_CPU), "--priority", str(CTRL_PRIO)]
     else:

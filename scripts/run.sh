@@ -32,7 +32,7 @@ usage: scripts/run.sh [options]
   --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
   --rt                   the recommended real-time configuration, and fail if it is not permitted: plant and
                          controller on the last CPU under SCHED_FIFO 80 (plant) and 81 (controller) with mlock
-                         and cpu_dma_latency 0, supervisor on CPU 0. The default when the user may use
+                         and that CPU kept out of idle states beyond polling, supervisor on CPU 0. The default when the user may use
                          SCHED_FIFO and mlock (root, or CAP_SYS_NICE + CAP_IPC_LOCK) and there are 2+ CPUs
   --no-rt                a plain run: normal priority, no pinning, no mlock
   --no-build             do not run cargo build first
@@ -94,7 +94,7 @@ elif [ "$rt" = 1 ] && ! rt_permitted; then
   echo "run.sh: --rt is not permitted here ($why); run as root, or use --no-rt" >&2; exit 2
 fi
 if [ "$rt" = 1 ]; then
-  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and cpu_dma_latency 0, supervisor on CPU 0 (--no-rt for a plain run)" >&2
+  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and idle polling on that CPU, supervisor on CPU 0 (--no-rt for a plain run)" >&2
 elif [ -z "$why" ]; then
   echo "run.sh: plain run (--no-rt): normal priority, no pinning, no mlock" >&2
 fi
@@ -121,8 +121,20 @@ supervisor_prefix=() controller_rt=() plant_rt=()
 if [ "$rt" = 1 ]; then
   last_cpu=$(( $(nproc) - 1 ))
   supervisor_prefix=(taskset -c 0)
-  controller_rt=(--cpu "$last_cpu" --priority 81 --mlock --cpu-dma-latency 0)
-  plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-dma-latency 0)
+  # Only the real-time CPU polls when idle (the plant holds its resume latency at 0; the controller shares
+  # the CPU): a global cpu_dma_latency 0 made both vCPUs poll, and this VM's host then stalled it for
+  # 5-20 ms at every 100 ms CPU-quota period (docs/timing.md).
+  controller_rt=(--cpu "$last_cpu" --priority 81 --mlock)
+  plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-resume-latency 0)
+  # The plant writes the old value back when it exits; if it is killed, this does.
+  resume_file=/sys/devices/system/cpu/cpu$last_cpu/power/pm_qos_resume_latency_us
+  resume_before=$(cat "$resume_file" 2>/dev/null || true)
+  restore_resume() {
+    [ -n "$resume_before" ] && [ "$(cat "$resume_file" 2>/dev/null)" != "$resume_before" ] &&
+      echo "$resume_before" > "$resume_file" 2>/dev/null
+    return 0
+  }
+  trap restore_resume EXIT
 fi
 
 supervisor_args=(--run "$run" --out "$out")
@@ -166,6 +178,8 @@ stop_all() {
 
 interrupted=0
 trap 'interrupted=1' INT TERM
+# A closed stdout or stderr (`run.sh | head`) must not kill the script before it has stopped its children.
+trap '' PIPE
 
 launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"

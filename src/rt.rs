@@ -95,12 +95,61 @@ pub struct RtArgs {
     /// as cyclictest does by default; waking an idle vCPU is what costs most on a VM).
     #[arg(long)]
     pub cpu_dma_latency: Option<u32>,
+    /// Hold the PM QoS resume latency of the `--cpu` CPU only at this many µs while running (0: it polls
+    /// when idle, every other CPU may halt), restored at exit. Preferred to --cpu-dma-latency, which makes
+    /// every CPU poll: on this VM two polling vCPUs exceeded the host's CPU quota and were stalled for
+    /// 5-20 ms at every 100 ms quota period (docs/timing.md).
+    #[arg(long, requires = "cpu")]
+    pub cpu_resume_latency: Option<u32>,
 }
 
-/// Keeps real-time settings that last only while a file stays open (the PM QoS request).
+/// Keeps real-time settings that last while the guard lives: the PM QoS request file, and the CPU's
+/// resume latency, written back on drop.
 #[derive(Debug)]
 pub struct RtGuard {
     _dma_latency: Option<std::fs::File>,
+    resume_latency: Option<ResumeLatency>,
+}
+
+/// One CPU's `pm_qos_resume_latency_us` as it was before this process changed it.
+#[derive(Debug)]
+struct ResumeLatency {
+    path: std::path::PathBuf,
+    previous: String,
+}
+
+impl Drop for RtGuard {
+    fn drop(&mut self) {
+        if let Some(r) = &self.resume_latency {
+            // Nothing to do about a failure here: the process is ending.
+            let _ = std::fs::write(&r.path, &r.previous);
+        }
+    }
+}
+
+/// Sets `cpu`'s PM QoS resume latency to `us` (0: "n/a", idle states beyond polling are off).
+fn hold_cpu_resume_latency(cpu: usize, us: u32) -> Result<ResumeLatency, Failure> {
+    let path = std::path::PathBuf::from(format!(
+        "/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
+    ));
+    let what = |e: std::io::Error| {
+        Failure::bad_input(format!(
+            "--cpu-resume-latency {us}: cannot use {}: {e}",
+            path.display()
+        ))
+    };
+    let previous = std::fs::read_to_string(&path).map_err(what)?;
+    // In this file "0" means no constraint and "n/a" means no resume latency at all.
+    let value = if us == 0 {
+        "n/a".to_owned()
+    } else {
+        us.to_string()
+    };
+    std::fs::write(&path, value).map_err(what)?;
+    Ok(ResumeLatency {
+        path,
+        previous: previous.trim().to_owned(),
+    })
 }
 
 /// Opens a PM QoS request for at most `us` µs of CPU wake-up latency; it holds while the file is open.
@@ -132,12 +181,18 @@ impl RtArgs {
             lock_memory()?;
         }
         let dma_latency = self.cpu_dma_latency.map(hold_cpu_dma_latency).transpose()?;
+        let resume_latency = match (self.cpu, self.cpu_resume_latency) {
+            (Some(cpu), Some(us)) => Some(hold_cpu_resume_latency(cpu, us)?),
+            _ => None,
+        };
+        let guard = RtGuard {
+            _dma_latency: dma_latency,
+            resume_latency,
+        };
         if let Some(priority) = self.priority {
             set_fifo_priority(priority)?;
         }
-        Ok(RtGuard {
-            _dma_latency: dma_latency,
-        })
+        Ok(guard)
     }
 
     /// A short description for the report ("fifo:80 cpu:1 mlock" or "default").
@@ -154,6 +209,9 @@ impl RtArgs {
         }
         if let Some(us) = self.cpu_dma_latency {
             parts.push(format!("dma-latency:{us}us"));
+        }
+        if let Some(us) = self.cpu_resume_latency {
+            parts.push(format!("resume-latency:{us}us"));
         }
         if parts.is_empty() {
             "default".to_owned()

@@ -66,6 +66,7 @@ fn example_value(option: &str) -> &'static str {
         "cpu" => "0",
         "mlock" | "report-allocations" | "quiet" | "no-record" | "no-warm-start" => "true",
         "cpu-dma-latency" => "10",
+        "cpu-resume-latency" => "10",
         "clock" => "\"hybrid\"",
         "spin-margin-us" => "200",
         "wait" => "\"spin\"",

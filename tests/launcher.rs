@@ -209,9 +209,59 @@ fn under_run_sh_a_killed_supervisor_stops_the_plant_and_the_controller_at_once()
     assert!(is_gone(plant) && is_gone(controller));
 }
 
+/// The tests that change CPU 1's idle setting (the plant restores what it found, so two at once could
+/// restore each other's value).
+static CPU_IDLE_SETTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+const RESUME_LATENCY: &str = "/sys/devices/system/cpu/cpu1/power/pm_qos_resume_latency_us";
+
+#[test]
+fn the_plants_cpu_resume_latency_holds_while_it_runs_and_is_restored_when_it_exits() {
+    let _only = CPU_IDLE_SETTING.lock().unwrap_or_else(|e| e.into_inner());
+    let plant = |timeout: &str| {
+        std::process::Command::new(common::bin("armrt-plant"))
+            .args(["--run", &common::unique_run("resume"), "--cpu", "1"])
+            .args(["--cpu-resume-latency", "0", "--peer-timeout", timeout])
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("armrt-plant")
+    };
+    if std::thread::available_parallelism().map_or(1, |n| n.get()) < 2 {
+        return; // no CPU 1 to pin to (the refusal of a missing CPU has its own test)
+    }
+    let Ok(before) = std::fs::read_to_string(RESUME_LATENCY) else {
+        // No cpuidle PM QoS here: the option is refused at start-up, never silently ignored.
+        let out = plant("1").wait_with_output().expect("wait");
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains(RESUME_LATENCY));
+        return;
+    };
+    // The plant waits for a supervisor that never comes (2 s), holding the setting meanwhile.
+    let mut child = plant("2");
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let mut held = String::new();
+    while Instant::now() < deadline {
+        held = std::fs::read_to_string(RESUME_LATENCY).unwrap_or_default();
+        if held.trim() == "n/a" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait().expect("wait");
+    assert_eq!(out.code(), Some(3), "no supervisor: a peer failure");
+    assert_eq!(
+        held.trim(),
+        "n/a",
+        "held while it ran (no idle state beyond polling)"
+    );
+    let after = std::fs::read_to_string(RESUME_LATENCY).expect("read");
+    assert_eq!(after.trim(), before.trim(), "restored at exit");
+}
+
 #[test]
 fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_time_one_when_permitted(
 ) {
+    let _only = CPU_IDLE_SETTING.lock().unwrap_or_else(|e| e.into_inner());
     let run = common::unique_run("rs-default");
     let out_dir = common::out_dir(&run);
     let out = common::run_script_as_given(&[

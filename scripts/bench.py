@@ -176,7 +176,11 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
         controller += ["--cpu", str(PLANT_CPU), "--priority", str(CTRL_PRIO)]
     else:
         controller += ["--cpu", str(OTHER_CPU)]
-    supervisor = ["taskset", "-c", str(OTHER_CPU), str(BIN / "armrt-supervisor"), "--run", run,
+    # Realtime: a spinning controller gets CPU 0 to itself and the logger goes to the plant's CPU, below the
+    # plant's priority: sharing CPU 0 with the logger put its s2a p99 at 45-51 µs, alone 4.7-4.9 µs
+    # (docs/timing.md). In lockstep the plant spins on CPU 1 itself, so the logger stays on CPU 0.
+    sup_cpu = PLANT_CPU if (wait == "spin" and mode == "realtime") else OTHER_CPU
+    supervisor = ["taskset", "-c", str(sup_cpu), str(BIN / "armrt-supervisor"), "--run", run,
                   "--duration", str(seconds), "--out", str(out_dir), "--quiet"]
     if not record:
         supervisor.append("--no-record")

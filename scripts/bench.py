@@ -207,10 +207,85 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
     return report
 
 
+def rss_kb(pid):
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def slope_per_min(samples):
+    """Least-squares slope of [(t_s, kB)] in kB per minute."""
+    n = len(samples)
+    if n < 2:
+        return None
+    mt = sum(t for t, _ in samples) / n
+    mv = sum(v for _, v in samples) / n
+    var = sum((t - mt) ** 2 for t, _ in samples)
+    return 60.0 * sum((t - mt) * (v - mv) for t, v in samples) / var if var else None
+
+
+def rss_slope(seconds, supervisor_args=()):
+    """A recommended 1 kHz run with recording, each process's VmRSS sampled every second: the slope over the
+    run after its first 10 % (warm-up: the log's first chunks, the histograms' first buckets)."""
+    run = f"bench-rss-{os.getpid()}"
+    out_dir = OUT / "runs"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    procs = {
+        "supervisor": subprocess.Popen(["taskset", "-c", str(OTHER_CPU), str(BIN / "armrt-supervisor"), "--run", run,
+                                        "--duration", str(seconds), "--out", str(out_dir), "--quiet",
+                                        *supervisor_args],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+    }
+    time.sleep(0.05)
+    procs["controller"] = subprocess.Popen([str(BIN / "armrt-controller"), "--run", run, "--cpu", str(PLANT_CPU),
+                                            "--priority", str(CTRL_PRIO), "--mlock"])
+    time.sleep(0.05)
+    procs["plant"] = subprocess.Popen([str(BIN / "armrt-plant"), "--run", run, "--cpu", str(PLANT_CPU), "--priority",
+                                       str(PLANT_PRIO), "--mlock", "--cpu-resume-latency", "0"])
+    began = time.time()
+    samples = {name: [] for name in procs}
+    log_size = []
+    while procs["plant"].poll() is None:
+        t = time.time() - began
+        for name, p in procs.items():
+            kb = rss_kb(p.pid)
+            if kb is not None:
+                samples[name].append((t, kb))
+        logs = list(out_dir.glob(f"{run}*.mcap"))
+        if logs:
+            log_size.append((t, sum(f.stat().st_size for f in logs) / 1024))
+        time.sleep(1.0)
+    for p in procs.values():
+        p.wait()
+    skip = 0.1 * seconds
+    result = {"seconds": seconds}
+    for name, xs in samples.items():
+        kept = [(t, v) for t, v in xs if t >= skip]
+        result[name] = {"rss_first_kb": kept[0][1] if kept else None, "rss_last_kb": kept[-1][1] if kept else None,
+                        "slope_kb_per_min": slope_per_min(kept)}
+    result["log_kb_per_s"] = (slope_per_min(log_size) or 0) / 60.0
+    report = json.loads((out_dir / f"{run}.report.json").read_text())
+    result["samples_lost"] = report["logger"]["samples_lost"]
+    result["log_files"] = len(report.get("mcap_files", []))
+    for f in out_dir.glob(f"{run}*.mcap"):
+        f.unlink()
+    print(json.dumps(result, indent=2))
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
+    ap.add_argument("--rss-slope", type=float, metavar="SECONDS",
+                    help="only: one recommended 1 kHz run of this length, each process's RSS slope (kB/min)")
+    ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
     args = ap.parse_args()
+    if args.rss_slope:
+        return rss_slope(args.rss_slope, args.supervisor_args.split())
     scale = 0.2 if args.quick else 1.0
     rt_seconds = max(1.0, 3.0 * scale)
     long_seconds = max(2.0, 60.0 * scale)

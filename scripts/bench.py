@@ -407,6 +407,9 @@ def targets(d):
             limit = 1.2 * base[q] + 500
             out.append({"target": f"s2a {q} 1 kHz {wait} ≤ 1.2 × ping-pong one-way ({placement}) + 0.5 µs",
                         "measured": f"{us(run[q])} µs", "limit": f"{us(limit)} µs", "met": run[q] <= limit})
+        limit = 1.5 * base["p99"]
+        out.append({"target": f"s2a p99 1 kHz {wait} ≤ 1.5 × ping-pong one-way p99 ({placement}; issue 13's goal)",
+                    "measured": f"{us(run['p99'])} µs", "limit": f"{us(limit)} µs", "met": run["p99"] <= limit})
     for rate in (1000, 5000, 10000):
         base = d["cyclictest"][rate]["p99"]
         run = d["realtime"][f"rt-{rate}-block-idle"]["wake_latency_ns"]["p99"]

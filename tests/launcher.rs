@@ -300,6 +300,15 @@ fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_t
 
 #[test]
 fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
+    // A copy nobody can read (the checkout may be in a private folder); run.sh stops at the check.
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("armrt-nobody-{}", std::process::id()));
+    let script = dir.join("scripts/run.sh");
+    std::fs::create_dir_all(script.parent().expect("folder")).expect("create");
+    std::fs::copy(common::repo_root().join("scripts/run.sh"), &script).expect("copy run.sh");
+    for path in [&dir, &dir.join("scripts"), &script] {
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    }
     let out = std::process::Command::new("setpriv")
         .args([
             "--reuid=65534",
@@ -308,10 +317,12 @@ fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
             "--inh-caps=-all",
         ])
         .arg("bash")
-        .arg(common::repo_root().join("scripts/run.sh"))
+        .arg(&script)
         .args(["--no-build", "--rt"])
+        .current_dir(&dir)
         .output()
         .expect("setpriv (util-linux)");
+    let _ = std::fs::remove_dir_all(&dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(

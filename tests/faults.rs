@@ -431,38 +431,6 @@ fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed(
 
 const FLAG_SAFE_MODE: u32 = armrt::protocol::FLAG_SAFE_MODE;
 
-/// SIGSTOPs `victim` for `stall` once the supervisor reports progress, SIGCONTs it, waits for all three.
-fn stall_mid_run(
-    spec: &RunSpec,
-    victim: Role,
-    stall: Duration,
-) -> (serde_json::Value, common::Log) {
-    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    lines.wait_for_progress();
-    let pid = match victim {
-        Role::Plant => plant.id(),
-        Role::Controller => controller.id(),
-        Role::Supervisor => supervisor.id(),
-    } as i32;
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(pid, libc::SIGSTOP) };
-    std::thread::sleep(stall);
-    unsafe { libc::kill(pid, libc::SIGCONT) };
-    for child in [controller, plant] {
-        let out = common::wait_with_timeout(child, Duration::from_secs(30));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
-    assert!(out.status.success(), "{}", lines.all());
-    (spec.report(), read_log(&spec.mcap()))
-}
-
 /// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
 /// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral; a
 /// `recover_after` of 0 never ends safe mode.
@@ -514,7 +482,8 @@ fn a_plant_stopped_for_200_ms_is_not_the_controllers_miss_and_does_not_trip_the_
     // put the plant in safe mode for the rest of the run.
     let mut spec = RunSpec::new("stop-plant", "ii", "realtime", 2.5);
     set_arg(&mut spec.plant, "--safe-after", "50");
-    let (report, log) = stall_mid_run(&spec, Role::Plant, Duration::from_millis(200));
+    let report = spec.run_with_a_stall(Role::Plant, Duration::from_millis(200));
+    let log = read_log(&spec.mcap());
     assert_eq!(report["safe_mode"], serde_json::json!([]), "{report}");
     assert!(logged_safe_mode(&log).is_empty());
     let plant_late = report["misses_by_cause"]["plant_woke_late"]
@@ -537,7 +506,8 @@ fn a_controller_stopped_for_300_ms_trips_safe_mode_after_exactly_safe_after_miss
         "--recover-after",
         &recover_after.to_string(),
     );
-    let (report, log) = stall_mid_run(&spec, Role::Controller, Duration::from_millis(300));
+    let report = spec.run_with_a_stall(Role::Controller, Duration::from_millis(300));
+    let log = read_log(&spec.mcap());
     let logged = logged_safe_mode(&log);
     assert_eq!(
         logged,

@@ -309,14 +309,7 @@ fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
     for path in [&dir, &dir.join("scripts"), &script] {
         std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     }
-    let out = std::process::Command::new("setpriv")
-        .args([
-            "--reuid=65534",
-            "--regid=65534",
-            "--clear-groups",
-            "--inh-caps=-all",
-        ])
-        .arg("bash")
+    let out = common::as_nobody("bash")
         .arg(&script)
         .args(["--no-build", "--rt"])
         .current_dir(&dir)

@@ -420,36 +420,12 @@ fn supervisor_prints_plain_status_lines_when_not_on_a_terminal() {
     );
 }
 
-/// Stops the supervisor for `stall` once it reports progress, lets the run finish, returns the report.
-fn run_with_a_stalled_logger(spec: &RunSpec, stall: Duration) -> serde_json::Value {
-    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    lines.wait_for_progress();
-    let pid = supervisor.id() as i32;
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(pid, libc::SIGSTOP) };
-    std::thread::sleep(stall);
-    unsafe { libc::kill(pid, libc::SIGCONT) };
-    for child in [controller, plant] {
-        let out = common::wait_with_timeout(child, Duration::from_secs(60));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
-    assert!(out.status.success(), "{}", lines.all());
-    spec.report()
-}
-
 #[test]
 fn a_logger_stalled_for_a_second_in_a_lockstep_run_slows_the_plant_and_loses_nothing() {
     // 100 000 ticks at well over 10 000 ticks/s: a 1 s stall is many times the logger's queue, so only the
     // plant's flow control keeps every sample.
     let spec = RunSpec::new("stall-ls", "i", "lockstep", 100.0);
-    let report = run_with_a_stalled_logger(&spec, Duration::from_secs(1));
+    let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs(1));
     assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
     let log = read_log(&spec.mcap());
     assert_eq!(log.states.len(), 100_000);
@@ -472,7 +448,7 @@ fn fast_realtime_spec(tag: &str) -> RunSpec {
 fn a_realtime_logger_stalled_for_less_than_its_queue_loses_nothing() {
     let spec = fast_realtime_spec("stall-rt");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 0.6;
-    let report = run_with_a_stalled_logger(&spec, Duration::from_secs_f64(stall));
+    let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
     assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
     let log = read_log(&spec.mcap());
     assert_eq!(log.states.len(), 12_000);
@@ -483,7 +459,7 @@ fn a_realtime_logger_stalled_for_less_than_its_queue_loses_nothing() {
 fn a_realtime_logger_stalled_for_longer_than_its_queue_counts_what_it_lost() {
     let spec = fast_realtime_spec("stall-rt-long");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 1.6;
-    let report = run_with_a_stalled_logger(&spec, Duration::from_secs_f64(stall));
+    let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
     let lost = report["logger"]["samples_lost"].as_u64().expect("a count");
     let log = read_log(&spec.mcap());
     let recorded = (log.states.len() + log.ticks.len()) as u64;

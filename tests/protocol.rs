@@ -179,10 +179,9 @@ fn rust_layouts() -> Vec<Layout> {
 
 #[test]
 fn the_python_contract_module_has_the_same_layouts_as_the_rust_payloads() {
-    let script = format!(
+    let python: Vec<Layout> = common::python_json(
         r#"
-import ctypes, json, sys
-sys.path.insert(0, {plants:?})
+import ctypes, json
 import armrt_protocol as ap
 out = []
 for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, ap.Hello, ap.PeerInfo, ap.LoggerProgress):
@@ -190,21 +189,7 @@ for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, a
     out.append([cls.type_name(), ctypes.sizeof(cls), ctypes.alignment(cls), offsets])
 print(json.dumps(out))
 "#,
-        plants = common::repo_root()
-            .join("scripts/plants")
-            .display()
-            .to_string()
     );
-    let out = std::process::Command::new(common::venv_python())
-        .args(["-c", &script])
-        .output()
-        .expect("run python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let python: Vec<Layout> = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(python, rust_layouts());
 }
 
@@ -220,28 +205,13 @@ fn the_python_contract_module_opens_every_topic_with_the_rust_queue_sizes() {
         TOPIC_CONTROLLER_STATS,
         TOPIC_LOGGED,
     ];
-    let script = format!(
+    let python: Vec<[u64; 3]> = common::python_json(&format!(
         r#"
-import json, sys
-sys.path.insert(0, {plants:?})
+import json
 import armrt_protocol as ap
 print(json.dumps([list(ap.TOPIC_QOS.get(t, ap.OTHER_TOPIC_QOS)) + [ap.LOCKSTEP_LOGGER_LEAD] for t in {topics:?}]))
-"#,
-        plants = common::repo_root()
-            .join("scripts/plants")
-            .display()
-            .to_string()
-    );
-    let out = std::process::Command::new(common::venv_python())
-        .args(["-c", &script])
-        .output()
-        .expect("run python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let python: Vec<[u64; 3]> = serde_json::from_slice(&out.stdout).expect("JSON");
+"#
+    ));
     let rust: Vec<[u64; 3]> = topics
         .iter()
         .map(|t| {

@@ -255,14 +255,7 @@ fn a_spin_margin_not_shorter_than_the_period_is_refused() {
 #[test]
 fn fifo_priority_without_permission_is_an_error_not_a_downgrade() {
     // An unprivileged user (nobody) asking for SCHED_FIFO: the OS refuses, the plant must say so.
-    let out = std::process::Command::new("setpriv")
-        .args([
-            "--reuid=65534",
-            "--regid=65534",
-            "--clear-groups",
-            "--inh-caps=-all",
-        ])
-        .arg(common::bin("armrt-plant"))
+    let out = common::as_nobody(common::bin("armrt-plant"))
         .args(["--run", "rt-nobody", "--priority", "50"])
         .output()
         .expect("run setpriv (util-linux)");

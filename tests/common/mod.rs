@@ -209,6 +209,35 @@ impl RunSpec {
         (child, lines)
     }
 
+    /// Runs all three, SIGSTOPs `victim` for `stall` once the supervisor reports progress, SIGCONTs it,
+    /// asserts that all three succeed and returns the report.
+    pub fn run_with_a_stall(&self, victim: Role, stall: Duration) -> serde_json::Value {
+        let (supervisor, mut lines) = self.spawn_watched(Role::Supervisor);
+        let controller = self.spawn(Role::Controller);
+        let plant = self.spawn(Role::Plant);
+        lines.wait_for_progress();
+        let pid = match victim {
+            Role::Plant => plant.id(),
+            Role::Controller => controller.id(),
+            Role::Supervisor => supervisor.id(),
+        } as i32;
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        std::thread::sleep(stall);
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+        for child in [controller, plant] {
+            let out = wait_with_timeout(child, Duration::from_secs(60));
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        let out = wait_with_timeout(supervisor, Duration::from_secs(60));
+        assert!(out.status.success(), "{}", lines.all());
+        self.report()
+    }
+
     /// Starts the three processes in the given order (with a short pause between) and waits for all.
     pub fn run_in_order(&self, order: [Role; 3]) -> Outcome {
         let mut children = Vec::new();
@@ -386,6 +415,39 @@ pub fn run_script_as_given(args: &[&str]) -> Command {
         .args(args)
         .env("CARGO_TARGET_DIR", target);
     command
+}
+
+/// `program` run as the unprivileged user nobody, without capabilities (setpriv, from util-linux).
+pub fn as_nobody(program: impl AsRef<std::ffi::OsStr>) -> Command {
+    let mut command = Command::new("setpriv");
+    command
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "--inh-caps=-all",
+        ])
+        .arg(program);
+    command
+}
+
+/// Runs `script` with the project's Python, `scripts/plants` on its path, and parses what it prints as JSON.
+pub fn python_json<T: serde::de::DeserializeOwned>(script: &str) -> T {
+    let plants = repo_root().join("scripts/plants");
+    let script = format!(
+        "import sys\nsys.path.insert(0, {:?})\n{script}",
+        plants.display().to_string()
+    );
+    let out = Command::new(venv_python())
+        .args(["-c", &script])
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON from python")
 }
 
 /// The project's Python (`.venv`, made by scripts/setup-python.sh, which scripts/test.sh runs).

@@ -32,7 +32,9 @@ fn check_loops_make_no_heap_allocation(
     plant_extra: &[&str],
     controller_extra: &[&str],
 ) {
-    let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, 1.0);
+    // Lockstep: 10 000 ticks, so the plant's flow control (from tick 2048 on) runs inside the window too.
+    let seconds = if mode == "lockstep" { 10.0 } else { 1.0 };
+    let mut spec = RunSpec::new(&format!("alloc-{mode}"), "i", mode, seconds);
     spec.plant.extend(plant_extra.iter().map(|a| a.to_string()));
     spec.controller
         .extend(controller_extra.iter().map(|a| a.to_string()));

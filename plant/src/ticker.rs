@@ -230,7 +230,7 @@ impl Plant {
         let mut ticks_logged = 0;
         for k in 0..ticks {
             if k >= ticks_logged + LOCKSTEP_LOGGER_LEAD {
-                match self.await_logger(ports, k, stop, peer_timeout)? {
+                match self.await_logger(ports, k, ticks_logged, stop, peer_timeout)? {
                     Ok(logged) => ticks_logged = logged,
                     Err(ended) => return Ok(ended),
                 }
@@ -278,11 +278,11 @@ impl Plant {
         &self,
         ports: &Ports,
         k: u64,
+        mut logged: u64,
         stop: &AtomicBool,
         peer_timeout: Duration,
     ) -> Result<Result<u64, Ended>, Failure> {
         let waited = Instant::now();
-        let mut logged = 0;
         loop {
             while let Some(sample) = ports.logged.receive().map_err(|e| {
                 Failure::transport(format!("receiving the logger's progress: {e:?}"))

@@ -65,6 +65,9 @@ pub fn one_malloc_arena() {
     #[cfg(target_env = "gnu")]
     unsafe {
         libc::mallopt(libc::M_ARENA_MAX, 1);
+        // A fixed threshold: large buffers (a log file's chunk and compression buffers) stay mmapped and go
+        // back to the OS when freed, instead of glibc raising the threshold and fragmenting the heap with them.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
     }
 }
 

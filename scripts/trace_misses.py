@@ -6,9 +6,10 @@ given options while tracing sched_switch, sched_wakeup, hrtimer and idle events 
 "mono", the log's CLOCK_MONOTONIC), then, for every tick the plant woke for more than --late-us late, says what
 the CPU did between the tick's nominal time and the wake-up:
 
-  another task ran      a task other than the plant held the CPU (named: armrt's controller, a kernel thread...)
-  vCPU not running      no event at all on the CPU, not even the idle loop's (which polls every ~250 µs): the
-                        hypervisor had stopped it; "on a 100 ms boundary" when the stall ended within 1 ms of one
+  another task ran      tasks other than the plant held the CPU for more than half the lateness (named, with
+                        how long: armrt's controller, a kernel thread, another process...)
+  vCPU not running      no event at all on the CPU for more than half the lateness, not even the idle loop's
+                        (which polls every ~250 µs): the hypervisor had stopped it; "on a 100 ms boundary" when the stall ended within 1 ms of one
                         (the host's CPU-quota period)
   timer fired late      the CPU was idle and running, the timer interrupt came late
 
@@ -17,6 +18,7 @@ Example:  .venv/bin/python scripts/trace_misses.py --duration 20
 import argparse
 import bisect
 import collections
+import os
 import re
 import subprocess
 import sys
@@ -67,7 +69,7 @@ def main():
     ap.add_argument("--late-us", type=float, default=500.0)
     ap.add_argument("--out", default=str(ROOT / "target" / "trace-misses"))
     args = ap.parse_args()
-    cpu = len(open("/proc/cpuinfo").read().split("processor\t:")) - 2
+    cpu = os.cpu_count() - 1  # run.sh --rt puts plant and controller on the last CPU
     run = "trace-misses"
     out = Path(args.out)
     lines = trace(cpu, run, args.duration, out)
@@ -84,18 +86,34 @@ def main():
         if nominal < previous_wake:
             continue  # catching up after the same stall
         previous_wake = wake
-        window = events[bisect.bisect_left(times, nominal):bisect.bisect_right(times, wake)]
-        others = sorted({e[1] for e in window if not e[1].startswith(("armrt-plant", "<idle>"))})
-        gap_start = nominal
-        for e in window:
-            if e[0] > gap_start and e[0] - gap_start > 1_000_000:
+        lateness = wake - nominal
+        lo, hi = bisect.bisect_left(times, nominal), bisect.bisect_right(times, wake)
+        window = events[lo:hi]
+        # Who held the CPU, and for how long, inside the window (from the sched_switch events; the task
+        # running at its start is the last one switched to before it).
+        running, since = None, nominal
+        for e in reversed(events[:lo]):
+            if e[2] == "sched_switch":
+                running = re.search(r"next_comm=(.*?) next_pid", e[3]).group(1)
                 break
-            gap_start = e[0]
-        if others:
-            cause = "another task ran: " + ", ".join(others)
-        elif not window or wake - gap_start > 0.8 * (wake - nominal):
-            boundary = min(wake % 100_000_000, 100_000_000 - wake % 100_000_000) < 1_000_000
+        held = collections.Counter()
+        for e in window:
+            if e[2] == "sched_switch":
+                if running:
+                    held[running] += e[0] - since
+                running, since = re.search(r"next_comm=(.*?) next_pid", e[3]).group(1), e[0]
+        if running:
+            held[running] += wake - since
+        others = {c: t for c, t in held.items() if not c.startswith(("armrt-plant", "swapper"))}
+        # The longest stretch without any event, not even the idle loop's (which polls every ~250 µs).
+        stamps = [nominal] + [e[0] for e in window] + [wake]
+        gap, gap_end = max((b - a, b) for a, b in zip(stamps, stamps[1:]))
+        if gap > lateness / 2:
+            boundary = min(gap_end % 100_000_000, 100_000_000 - gap_end % 100_000_000) < 1_000_000
             cause = "vCPU not running" + (" (ended on a 100 ms boundary)" if boundary else "")
+        elif sum(others.values()) > lateness / 2:
+            cause = "another task ran: " + ", ".join(
+                f"{c} {t / 1e3:.0f} µs" for c, t in sorted(others.items(), key=lambda x: -x[1]))
         else:
             cause = "timer fired late"
         causes[cause] += 1

@@ -370,7 +370,7 @@ impl Session {
                 }
             }
             let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
-            if mode == "lockstep" && progressed {
+            if peers.plant.mode == MODE_LOCKSTEP && progressed {
                 self.report_progress(&drain)?;
             }
             recorder.flush_if_due().map_err(Failure::io)?;

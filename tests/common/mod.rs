@@ -431,15 +431,10 @@ pub fn as_nobody(program: impl AsRef<std::ffi::OsStr>) -> Command {
     command
 }
 
-/// Runs `script` with the project's Python, `scripts/plants` on its path, and parses what it prints as JSON.
-pub fn python_json<T: serde::de::DeserializeOwned>(script: &str) -> T {
-    let plants = repo_root().join("scripts/plants");
-    let script = format!(
-        "import sys\nsys.path.insert(0, {:?})\n{script}",
-        plants.display().to_string()
-    );
+/// Runs the project's Python with `args`, asserts it succeeded, and parses what it printed as JSON.
+fn python_output_json<T: serde::de::DeserializeOwned>(args: &[&std::ffi::OsStr]) -> T {
     let out = Command::new(venv_python())
-        .args(["-c", &script])
+        .args(args)
         .output()
         .expect("run python");
     assert!(
@@ -448,6 +443,16 @@ pub fn python_json<T: serde::de::DeserializeOwned>(script: &str) -> T {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("JSON from python")
+}
+
+/// Runs `script` with the project's Python, `scripts/plants` on its path, and parses what it prints as JSON.
+pub fn python_json<T: serde::de::DeserializeOwned>(script: &str) -> T {
+    let plants = repo_root().join("scripts/plants");
+    let script = format!(
+        "import sys\nsys.path.insert(0, {:?})\n{script}",
+        plants.display().to_string()
+    );
+    python_output_json(&["-c".as_ref(), script.as_ref()])
 }
 
 /// The project's Python (`.venv`, made by scripts/setup-python.sh, which scripts/test.sh runs).
@@ -463,18 +468,8 @@ pub fn venv_python() -> PathBuf {
 
 /// A log decoded by the official Python readers (`scripts/mcap_check.py` in `.venv`), as JSON.
 pub fn python_decode(log: &Path) -> serde_json::Value {
-    let python = venv_python();
-    let out = Command::new(&python)
-        .arg(repo_root().join("scripts/mcap_check.py"))
-        .arg(log)
-        .output()
-        .expect("run mcap_check.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON from mcap_check.py")
+    let checker = repo_root().join("scripts/mcap_check.py");
+    python_output_json(&[checker.as_os_str(), log.as_os_str()])
 }
 
 /// Per-tick figures from the log's own stamps, as the supervisor records them (ns, at least 1).

@@ -26,7 +26,7 @@ fn plant_rk4_step(c: &mut Criterion) {
 
 /// Scenario (ii)'s first state asks for 120 N·m: with ±50 N·m the limits are active, so every call solves.
 fn constrained_mpc_solve(c: &mut Criterion) {
-    use armrt::control::Law;
+    use armrt::law::Law;
     use armrt::trajectory::Trajectory;
     let scenario = Scenario::preset("ii").expect("preset ii exists");
     let reference = Trajectory::Step {

@@ -4,7 +4,7 @@
 //!     cargo run --release --example compare_laws -- --scenario ii --limit 50,50 --horizons 1,10,20 --cold
 
 use armrt::compare::{figures, LawFigures};
-use armrt::control::Law;
+use armrt::law::Law;
 use armrt::plant_model::PlantModel;
 use armrt::sim::run_law;
 use armrt::trajectory::Trajectory;

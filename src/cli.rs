@@ -3,7 +3,7 @@
 use crate::control::{Controller, Gains};
 use crate::model::{ArmParams, Joint, JointState};
 use crate::protocol::validate_run_name;
-use crate::sim::Scenario;
+use crate::scenario::Scenario;
 use clap::Args;
 use std::fmt;
 

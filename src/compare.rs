@@ -50,7 +50,7 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
         }
         compute.record(t.compute_ns);
         match t.solve {
-            Some(crate::mpc::Solve::Solver { .. }) => solver_calls += 1,
+            Some(crate::mpc::Solve::Clarabel { .. }) => solver_calls += 1,
             Some(crate::mpc::Solve::ActiveSet { .. }) => active_set += 1,
             Some(crate::mpc::Solve::Fallback) => {
                 solver_calls += 1;

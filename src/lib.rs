@@ -1,25 +1,30 @@
 //! armrt: a two-link planar arm under feedback linearization + one-step MPC, run as a real-time
 //! pipeline of separate processes over iceoryx2 shared memory.
 //!
-//! The math lives here with no I/O, so the plant and controller processes and the in-process
-//! reference ([`sim`]) run the same functions and can be compared bit for bit.
+//! The layout says what each part is:
+//! - [`math`]: the seed report's model and laws, pure functions with no I/O (re-exported at the top:
+//!   `armrt::model`, `armrt::control`, …), so every process and the in-process reference run the same code;
+//! - [`node`]: the node runtime a plant or controller process is built on (transport seam, handshake,
+//!   clock master, newest-state rule, real-time set-up, the allocation window);
+//! - [`protocol`]: the wire payloads and services, the contract of docs/protocol.md;
+//! - [`log`]: how the supervisor's MCAP log encodes each message;
+//! - [`cli`], [`config`]: options, exit statuses and TOML configuration shared by every process;
+//! - [`sim`], [`compare`]: the in-process reference loop and the figures compared across laws;
+//! - [`timing`]: the clock and latency statistics everything above uses.
 
-pub mod alloc_count;
-pub mod box_qp;
-pub mod cdr;
 pub mod cli;
 pub mod compare;
 pub mod config;
-pub mod control;
-pub mod model;
-pub mod mpc;
-pub mod peer;
-pub mod plant_model;
+pub mod log;
+pub mod math;
+pub mod node;
 pub mod protocol;
-pub mod rt;
 pub mod sim;
 pub mod timing;
-pub mod trajectory;
+
+pub use log::cdr;
+pub use math::{box_qp, control, law, model, mpc, plant_model, scenario, trajectory};
+pub use node::{alloc_count, rt};
 
 pub use control::{Command, Controller, GainDesign, GainError, Gains};
 pub use model::{ArmParams, Joint, JointState, ParamError};

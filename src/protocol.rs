@@ -246,7 +246,7 @@ pub struct ControllerStats {
 /// [`ControllerStats::solve`]: the unconstrained optimum was inside the limits (no solver call).
 pub const SOLVE_UNCONSTRAINED: u32 = 0;
 /// [`ControllerStats::solve`]: Clarabel solved the QP with active limits.
-pub const SOLVE_SOLVED: u32 = 1;
+pub const SOLVE_CLARABEL: u32 = 1;
 /// [`ControllerStats::solve`]: out of budget or failed: the clamped one-step law was applied.
 pub const SOLVE_FALLBACK: u32 = 2;
 /// [`ControllerStats::solve`]: the warm-started active-set method solved the QP with active limits.

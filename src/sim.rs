@@ -6,38 +6,7 @@
 
 use crate::control::Controller;
 use crate::model::{ArmParams, Joint, JointState};
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
-
-/// Initial state and constant reference of a run.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Scenario {
-    pub name: &'static str,
-    pub initial: JointState,
-    pub theta_d: Joint,
-}
-
-impl Scenario {
-    /// Names accepted by [`Scenario::preset`].
-    pub const PRESETS: [&'static str; 2] = ["i", "ii"];
-
-    /// The seed report's scenarios: (i) small move, (ii) large move through the other side.
-    pub fn preset(name: &str) -> Option<Self> {
-        let initial = JointState::at_rest(Joint::new(FRAC_PI_2, -FRAC_PI_2));
-        match name {
-            "i" => Some(Self {
-                name: "i",
-                initial,
-                theta_d: Joint::new(FRAC_PI_4, -FRAC_PI_4),
-            }),
-            "ii" => Some(Self {
-                name: "ii",
-                initial,
-                theta_d: Joint::new(-FRAC_PI_2, FRAC_PI_2),
-            }),
-            _ => None,
-        }
-    }
-}
+pub use crate::scenario::Scenario;
 
 /// Everything a reference run needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -122,7 +91,7 @@ pub struct LawTick {
 /// payload): the same tick model as [`run`] and as the pipeline in lockstep.
 pub fn run_law(
     plant: &crate::plant_model::PlantModel,
-    law: &mut crate::control::Law,
+    law: &mut crate::law::Law,
     reference: &crate::trajectory::Trajectory,
     initial: JointState,
     period: f64,

@@ -4,7 +4,7 @@
 mod common;
 
 use armrt::compare::figures;
-use armrt::control::Law;
+use armrt::law::Law;
 use armrt::mpc::Solve;
 use armrt::plant_model::PlantModel;
 use armrt::sim::{run_law, LawTick};
@@ -267,7 +267,7 @@ fn the_warm_started_active_set_finds_a_plan_at_least_as_good_as_clarabels_on_eve
                     // Clarabel alone on the same state.
                     let (clarabel, cold_solve) =
                         cold_mpc.command(&nominal, &gains, &state, &reference, t);
-                    assert!(matches!(cold_solve, Solve::Solver { .. }), "{cold_solve:?}");
+                    assert!(matches!(cold_solve, Solve::Clarabel { .. }), "{cold_solve:?}");
                     let cold_plan = cold_mpc.plan().to_vec();
                     for (k, w) in warm_plan.iter().enumerate() {
                         assert!(w.abs() <= l[k % 2], "N = {n}, tick {tick}: move {k} τ {w}");
@@ -311,7 +311,7 @@ fn without_the_warm_start_every_tick_with_active_limits_goes_to_clarabel() {
         .all(|t| !matches!(t.solve, Some(Solve::ActiveSet { .. }))));
     assert!(ticks
         .iter()
-        .any(|t| matches!(t.solve, Some(Solve::Solver { .. }))));
+        .any(|t| matches!(t.solve, Some(Solve::Clarabel { .. }))));
 }
 
 #[test]
@@ -329,7 +329,7 @@ fn a_solve_that_runs_out_of_budget_falls_back_to_the_clamped_one_step_law_and_is
         unreachable!()
     };
     assert_eq!(mpc.stats.fallbacks, fallbacks as u64);
-    assert_eq!(mpc.stats.solver, 0);
+    assert_eq!(mpc.stats.clarabel, 0);
     for t in &ticks {
         assert!(t.record.tau[0].abs() <= 50.0 && t.record.tau[1].abs() <= 50.0);
     }
@@ -408,7 +408,7 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
     assert_eq!(total, log.torques.len() as u64, "{mpc}");
     let solved_here = expected
         .iter()
-        .filter(|t| matches!(t.solve, Some(Solve::Solver { .. })))
+        .filter(|t| matches!(t.solve, Some(Solve::Clarabel { .. })))
         .count() as u64;
     assert_eq!(mpc["solved"], solved_here, "{mpc}");
     let warm_here = expected
@@ -450,7 +450,7 @@ fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solvers_worked() {
     )
     .iter()
     .filter_map(|t| match t.solve {
-        Some(Solve::Solver { iterations }) => Some((t.record.tick, 1, iterations as u32)),
+        Some(Solve::Clarabel { iterations }) => Some((t.record.tick, 1, iterations as u32)),
         Some(Solve::ActiveSet { iterations }) => Some((t.record.tick, 3, iterations as u32)),
         _ => None,
     })

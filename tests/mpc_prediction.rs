@@ -105,7 +105,7 @@ fn with_active_limits_no_feasible_plan_has_a_lower_simulated_cost() {
         let delta = law.delta();
         let solve = first_tick(&mut law, &x, &reference);
         assert!(
-            matches!(solve, Solve::ActiveSet { .. } | Solve::Solver { .. }),
+            matches!(solve, Solve::ActiveSet { .. } | Solve::Clarabel { .. }),
             "N = {n}: the limits are active ({solve:?})"
         );
         let plan = law.plan().to_vec();
@@ -250,7 +250,7 @@ fn every_path_counts_its_ticks_and_its_v_realizes_its_torque() {
         ("active set", law_with(5, limit, long, true), |s| {
             s.active_set
         }),
-        ("Clarabel", law_with(5, limit, long, false), |s| s.solver),
+        ("Clarabel", law_with(5, limit, long, false), |s| s.clarabel),
         (
             "fallback",
             law_with(5, limit, Duration::from_nanos(1), true),
@@ -264,13 +264,13 @@ fn every_path_counts_its_ticks_and_its_v_realizes_its_torque() {
             let expected = match path {
                 "unconstrained" => matches!(solve, Solve::Unconstrained),
                 "active set" => matches!(solve, Solve::ActiveSet { .. }),
-                "Clarabel" => matches!(solve, Solve::Solver { .. }),
+                "Clarabel" => matches!(solve, Solve::Clarabel { .. }),
                 _ => matches!(solve, Solve::Fallback),
             };
             assert!(expected, "{path}: {solve:?}");
             let stats = law.stats;
             assert_eq!(count(&stats), tick, "{path}: {stats:?}");
-            let total = stats.unconstrained + stats.active_set + stats.solver + stats.fallbacks;
+            let total = stats.unconstrained + stats.active_set + stats.clarabel + stats.fallbacks;
             assert_eq!(total, tick, "{path}: only its own counter moves: {stats:?}");
             // τ = M v + n: the v the command reports is the one its torque realizes.
             let tau = arm.inertia(&x.theta) * command.v + bias;
@@ -340,7 +340,7 @@ fn the_longest_horizon_is_solved_warm_with_its_limits_kept() {
     let gains = Controller::seed().gains;
     let (command, solve) = law.command(&ArmParams::seed(), &gains, &x, &reference, 0.0);
     assert!(
-        matches!(solve, Solve::ActiveSet { .. } | Solve::Solver { .. }),
+        matches!(solve, Solve::ActiveSet { .. } | Solve::Clarabel { .. }),
         "{solve:?}"
     );
     assert_eq!(law.plan().len(), 2 * armrt::mpc::MAX_HORIZON);

@@ -1,7 +1,7 @@
 //! The controller's choice of law and reference trajectory, as options, and its one-line description.
 
 use armrt::cli::{self, Failure};
-use armrt::control::Law;
+use armrt::law::Law;
 use armrt::trajectory::Trajectory;
 use armrt::{Controller, Joint};
 use std::time::Duration;
@@ -151,42 +151,4 @@ impl TrajectoryArgs {
             .map_err(|e| Failure::bad_input(format!("--trajectory: {e}")))?;
         Ok(trajectory)
     }
-}
-
-/// One line for the report: which law, which gains, which nominal model, which reference.
-pub fn describe(law: &Law, reference: &Trajectory) -> String {
-    let controller = law.controller();
-    let (g, a) = (&controller.gains, &controller.nominal);
-    let name = match law {
-        Law::OneStep(_) => "FL + one-step MPC".to_owned(),
-        Law::Constrained { mpc, .. } => format!(
-            "FL + constrained MPC N = {} (δ {:.4} s{}{})",
-            mpc.horizon(),
-            mpc.delta(),
-            mpc.limit()
-                .map_or(String::new(), |l| format!(", |τ| ≤ {},{} N·m", l[0], l[1])),
-            if mpc.warm_start() {
-                ""
-            } else {
-                ", no warm start"
-            }
-        ),
-    };
-    let reference = match reference {
-        Trajectory::Step { .. } => "step".to_owned(),
-        Trajectory::MinJerk { duration, .. } => format!("min-jerk {duration} s"),
-        Trajectory::Sine { period, .. } => format!("sine {period} s"),
-    };
-    format!(
-        "armrt-controller {}: {name}, k1 {:.6} k2 {:.6} k3 {:.6}, {reference} reference; nominal m1 {} kg, m2 {} kg, l1 {} m, l2 {} m, g {}",
-        env!("CARGO_PKG_VERSION"),
-        g.k1,
-        g.k2,
-        g.k3,
-        a.m1(),
-        a.m2(),
-        a.l1(),
-        a.l2(),
-        a.g()
-    )
 }

@@ -1,10 +1,39 @@
 //! The plant's robustness variants as options: what the real arm has that the controller's nominal model
 //! does not, and the one-line description the report shows.
 
-use crate::Mode;
 use armrt::cli::{self, Failure};
+use armrt::node::plant::{Mode, PlantStep};
 use armrt::plant_model::{PlantModel, SensorNoise};
-use armrt::{ArmParams, Joint};
+use armrt::{ArmParams, Joint, JointState};
+
+/// The simulated arm: the true physics, and noise on what its sensors publish.
+pub struct ArmPlant {
+    pub model: PlantModel,
+    /// Noise on the published state; the integrated state stays exact.
+    pub noise: Option<SensorNoise>,
+    pub description: String,
+}
+
+impl PlantStep for ArmPlant {
+    fn step(&mut self, state: &JointState, tau: &Joint, dt: f64) -> JointState {
+        self.model.step(state, tau, dt)
+    }
+    fn gravity(&self, theta: &Joint) -> Joint {
+        self.model.arm.gravity(theta)
+    }
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
+    fn saturate(&self, tau: &Joint) -> Joint {
+        self.model.saturate(tau)
+    }
+    fn measure(&mut self, state: &JointState) -> JointState {
+        match self.noise.as_mut() {
+            Some(noise) => noise.measure(state),
+            None => *state,
+        }
+    }
+}
 
 /// Robustness variants: what the real arm has that the controller's nominal model does not.
 #[derive(Debug, clap::Args)]

@@ -143,7 +143,7 @@ fn run(args: Args) -> Result<(), Failure> {
             args.out.display()
         ))
     })?;
-    let stop = armrt::peer::install_stop_flag()?;
+    let stop = armrt::node::handshake::install_stop_flag()?;
 
     let mut session = session::Session::open(&args.run.run).map_err(Failure::open_ports)?;
     let peers = session.await_peers(peer_timeout, &stop)?;

@@ -28,8 +28,7 @@
 
 use crate::box_qp::{Bound, BoxQp, BoxQpError};
 use crate::control::{feedback_linearize, Command, Gains};
-use crate::model::{solve_spd, ArmParams, Joint, JointState};
-use crate::plant_model::saturate;
+use crate::model::{saturate, solve_spd, ArmParams, Joint, JointState};
 use crate::timing::monotonic_ns;
 use crate::trajectory::Trajectory;
 use clarabel::algebra::CscMatrix;
@@ -61,7 +60,7 @@ pub enum Solve {
     /// The unconstrained optimum was inside the limits.
     Unconstrained,
     /// Clarabel solved the QP with active limits.
-    Solver { iterations: usize },
+    Clarabel { iterations: usize },
     /// The active-set method, warm-started from the last tick, solved it (iterations = Cholesky solves).
     ActiveSet { iterations: usize },
     /// Not solved within the budget (or both solvers failed): clamped one-step law.
@@ -73,7 +72,7 @@ pub enum Solve {
 pub struct MpcStats {
     pub unconstrained: u64,
     /// Ticks Clarabel solved.
-    pub solver: u64,
+    pub clarabel: u64,
     /// Ticks the warm-started active-set method solved.
     pub active_set: u64,
     pub fallbacks: u64,
@@ -209,6 +208,11 @@ impl ConstrainedMpc {
 
     pub fn horizon(&self) -> usize {
         self.n
+    }
+
+    /// How long one solve may take before the law falls back.
+    pub fn budget(&self) -> Duration {
+        Duration::from_nanos(self.budget_ns)
     }
 
     pub fn delta(&self) -> f64 {
@@ -355,14 +359,14 @@ impl ConstrainedMpc {
             Warm::OutOfTime => None,
             Warm::NotSolved => self
                 .solve(&inertia, &bias, &feedforward)
-                .map(|iterations| Solve::Solver { iterations }),
+                .map(|iterations| Solve::Clarabel { iterations }),
         };
         match solve {
             Some(solve) => {
                 match solve {
                     Solve::ActiveSet { .. } => self.stats.active_set += 1,
-                    Solve::Solver { iterations } => {
-                        self.stats.solver += 1;
+                    Solve::Clarabel { iterations } => {
+                        self.stats.clarabel += 1;
                         self.stats.max_iterations = self.stats.max_iterations.max(iterations);
                     }
                     _ => {}

@@ -2,20 +2,10 @@
 //! friction, actuator torque limits and sensor noise. All deterministic (the noise is seeded), so a
 //! lockstep run with a variant is as reproducible as one without.
 
-use crate::model::{rk4_step, ArmParams, Joint, JointState};
+use crate::model::{rk4_step, saturate, ArmParams, Joint, JointState};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rand_pcg::Pcg64Mcg;
-
-/// τ clamped joint by joint to ±limit (unchanged without a limit): the actuators' saturation, and what the
-/// constrained law keeps its commands to.
-#[inline]
-pub fn saturate(tau: &Joint, limit: Option<Joint>) -> Joint {
-    match limit {
-        Some(l) => Joint::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
-        None => *tau,
-    }
-}
 
 /// The plant's physics: the true arm, its friction and its actuators' limits.
 #[derive(Debug, Clone, Copy, PartialEq)]

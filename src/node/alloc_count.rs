@@ -3,10 +3,8 @@
 //!
 //! Why the pool: iceoryx2 0.10 allocates one 48-byte `Rc` per loaned sample inside
 //! `Publisher::loan_uninit` (there is no loan API without it). On the tick path that would be a malloc per
-//! publish; optimization_engine 0.12's PANOC allocates one 16·n-byte workspace per solve (its Lipschitz
-//! estimate, n = decision variables), so the constrained MPC would too. While a [`RealtimeWindow`] is open,
-//! blocks of up to [`POOL_BLOCK`] bytes come from a 64-slot
-//! pool claimed with one atomic compare-and-swap on a bitmap (no lock, no syscall, no page fault: the pool
+//! publish, and so would any small block a library allocates inside a law's step. While a
+//! [`RealtimeWindow`] is open, blocks of up to [`POOL_BLOCK`] bytes come from a 64-slot pool claimed with one atomic compare-and-swap on a bitmap (no lock, no syscall, no page fault: the pool
 //! is static and touched before the loop) and are returned the same way. Everything else, and anything
 //! that does not fit, goes to the system heap and is counted; the loops' test requires that count to be 0.
 

@@ -253,3 +253,13 @@ where
         state.omega + (k1_omega + (k2_omega + k3_omega) * 2.0 + k4_omega) * sixth,
     )
 }
+
+/// τ clamped joint by joint to ±limit (unchanged without a limit): the actuators' saturation, and what the
+/// constrained law keeps its commands to.
+#[inline]
+pub fn saturate(tau: &Joint, limit: Option<Joint>) -> Joint {
+    match limit {
+        Some(l) => Joint::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
+        None => *tau,
+    }
+}

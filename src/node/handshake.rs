@@ -4,11 +4,9 @@
 //! exists, so a peer first opens all its ports, then says hello until the supervisor, having heard both
 //! peers, sends Start. Whatever the start order, no sample of the run is lost.
 
+use super::transport::{Inbox, Outbox};
 use crate::cli::Failure;
-use crate::protocol::{self, ControlCommand, Hello, PeerInfo, CONTROL_START, CONTROL_STOP};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::ipc;
+use crate::protocol::{ControlCommand, Hello, PeerInfo, CONTROL_START, CONTROL_STOP};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -44,19 +42,21 @@ pub fn install_stop_flag() -> Result<Arc<AtomicBool>, Failure> {
 
 /// What a peer says while it waits: its description first, then its hello (so the description is
 /// there when the supervisor has heard the hello).
-pub struct Greeting<'a> {
-    pub info_pub: &'a Publisher<ipc::Service, PeerInfo, ()>,
+pub struct Greeting<'a, I, H> {
+    pub info_pub: &'a I,
     pub info: PeerInfo,
-    pub hello_pub: &'a Publisher<ipc::Service, Hello, ()>,
+    pub hello_pub: &'a H,
     pub hello: Hello,
 }
 
-impl Greeting<'_> {
+impl<I: Outbox<PeerInfo>, H: Outbox<Hello>> Greeting<'_, I, H> {
     fn send(&self) -> Result<(), Failure> {
-        protocol::send(self.info_pub, self.info)
-            .map_err(|e| Failure::transport(format!("cannot send the peer description: {e:?}")))?;
-        protocol::send(self.hello_pub, self.hello)
-            .map_err(|e| Failure::transport(format!("cannot send hello: {e:?}")))
+        self.info_pub
+            .send(self.info)
+            .map_err(|e| Failure::transport(format!("cannot send the peer description: {e}")))?;
+        self.hello_pub
+            .send(self.hello)
+            .map_err(|e| Failure::transport(format!("cannot send hello: {e}")))
     }
 }
 
@@ -82,8 +82,8 @@ pub fn check_start(ticks: u64, start_at_ns: u64, now_ns: u64) -> Result<(), Fail
 /// Says hello until Start (or Stop, or a signal, or the timeout). Other commands that arrive first
 /// (setpoints sent before Start) go to `on_command`.
 pub fn await_start(
-    greeting: &Greeting<'_>,
-    control_sub: &Subscriber<ipc::Service, ControlCommand, ()>,
+    greeting: &Greeting<'_, impl Outbox<PeerInfo>, impl Outbox<Hello>>,
+    control_sub: &impl Inbox<ControlCommand>,
     stop: &AtomicBool,
     timeout: Duration,
     mut on_command: impl FnMut(&ControlCommand),
@@ -100,17 +100,16 @@ pub fn await_start(
         }
         while let Some(sample) = control_sub
             .receive()
-            .map_err(|e| Failure::transport(format!("cannot receive control commands: {e:?}")))?
+            .map_err(|e| Failure::transport(format!("cannot receive control commands: {e}")))?
         {
-            match sample.payload().kind {
+            match sample.kind {
                 CONTROL_START => {
-                    let (ticks, start_at_ns) =
-                        (sample.payload().ticks, sample.payload().start_at_ns);
+                    let (ticks, start_at_ns) = (sample.ticks, sample.start_at_ns);
                     check_start(ticks, start_at_ns, crate::timing::monotonic_ns())?;
                     return Ok(StartOutcome::Start { ticks, start_at_ns });
                 }
                 CONTROL_STOP => return Ok(StartOutcome::Stopped),
-                _ => on_command(sample.payload()),
+                _ => on_command(&sample),
             }
         }
         if began.elapsed() > timeout {
@@ -126,11 +125,11 @@ pub fn await_start(
 /// Waits (bounded) for the supervisor's Stop after the run, so that samples already in flight stay
 /// readable until the logger has them. Signals do not cut this short: the wait is the clean part of
 /// shutting down, and it is bounded.
-pub fn await_stop(control_sub: &Subscriber<ipc::Service, ControlCommand, ()>, timeout: Duration) {
+pub fn await_stop(control_sub: &impl Inbox<ControlCommand>, timeout: Duration) {
     let began = Instant::now();
     while began.elapsed() < timeout {
         while let Ok(Some(sample)) = control_sub.receive() {
-            if sample.payload().kind == CONTROL_STOP {
+            if sample.kind == CONTROL_STOP {
                 return;
             }
         }

@@ -1,0 +1,3 @@
+//! The log format: how the supervisor's MCAP log encodes each message.
+
+pub mod cdr;

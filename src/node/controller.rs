@@ -1,0 +1,481 @@
+//! The controller's runtime: sleep until the plant signals a state, answer the newest one with the
+//! controller step, publish the torque with the answered state's sequence number and stamp.
+//! Allocation-free inside the loop.
+
+use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
+use super::{alloc_count, handshake, stop_requested, Ended, Wait};
+use crate::cli::{self, Failure, RunArgs};
+use crate::control::Command;
+use crate::law::Law;
+use crate::model::{Joint, JointState};
+use crate::mpc::Solve;
+use crate::protocol::{
+    ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
+    EVENT_STATE, EVENT_TORQUE, FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION,
+    ROLE_CONTROLLER, SOLVE_ACTIVE_SET, SOLVE_FALLBACK, SOLVE_CLARABEL, SOLVE_UNCONSTRAINED,
+    TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
+};
+use crate::timing::monotonic_ns;
+use crate::trajectory::Trajectory;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+/// A controller: a torque for a state. The runtime does the rest (waits, the newest-state rule,
+/// setpoint changes, refusing non-finite states, publishing, the handshake).
+pub trait ControllerStep {
+    /// (v_k, τ_k) for x_k at time `t` (seconds since tick 0) towards `reference`, and, for a law that
+    /// solves a problem, what the solver did (its `seq` is filled in by the runtime).
+    fn command(
+        &mut self,
+        state: &JointState,
+        reference: &Trajectory,
+        t: f64,
+    ) -> (Command, Option<ControllerStats>);
+    /// One line for the report: which law, which gains, which reference.
+    fn describe(&self, reference: &Trajectory) -> String;
+    /// What to print at exit (solver statistics); default nothing.
+    fn summary(&self) -> Option<String> {
+        None
+    }
+}
+
+impl ControllerStep for Law {
+    fn command(
+        &mut self,
+        state: &JointState,
+        reference: &Trajectory,
+        t: f64,
+    ) -> (Command, Option<ControllerStats>) {
+        let (cmd, solve) = Law::command(self, state, reference, t);
+        let stats = match (&*self, solve) {
+            (Law::Constrained { mpc, .. }, Some(solve)) => {
+                let s = mpc.stats;
+                let (outcome, iterations) = match solve {
+                    Solve::Unconstrained => (SOLVE_UNCONSTRAINED, 0),
+                    Solve::Clarabel { iterations } => (SOLVE_CLARABEL, iterations as u32),
+                    Solve::ActiveSet { iterations } => (SOLVE_ACTIVE_SET, iterations as u32),
+                    Solve::Fallback => (SOLVE_FALLBACK, 0),
+                };
+                Some(ControllerStats {
+                    solved: s.clarabel,
+                    fallbacks: s.fallbacks,
+                    horizon: mpc.horizon() as u32,
+                    max_iterations: s.max_iterations as u32,
+                    seq: 0,
+                    solve: outcome,
+                    iterations,
+                    active_set: s.active_set,
+                })
+            }
+            _ => None,
+        };
+        (cmd, stats)
+    }
+
+    fn describe(&self, reference: &Trajectory) -> String {
+        describe(self, reference)
+    }
+
+    fn summary(&self) -> Option<String> {
+        let Law::Constrained { mpc, .. } = self else {
+            return None;
+        };
+        let s = mpc.stats;
+        Some(format!(
+            "constrained MPC (N = {}): {} ticks without active limits, {} solved by the warm-started active \
+             set, {} by Clarabel (at most {} iterations), {} fallbacks to the clamped one-step law (budget {} µs)",
+            mpc.horizon(),
+            s.unconstrained,
+            s.active_set,
+            s.clarabel,
+            s.max_iterations,
+            s.fallbacks,
+            mpc.budget().as_nanos() as f64 / 1e3
+        ))
+    }
+}
+
+/// One line for the report: which law, which gains, which nominal model, which reference.
+fn describe(law: &Law, reference: &Trajectory) -> String {
+    let controller = law.controller();
+    let (g, a) = (&controller.gains, &controller.nominal);
+    let name = match law {
+        Law::OneStep(_) => "FL + one-step MPC".to_owned(),
+        Law::Constrained { mpc, .. } => format!(
+            "FL + constrained MPC N = {} (δ {:.4} s{}{})",
+            mpc.horizon(),
+            mpc.delta(),
+            mpc.limit()
+                .map_or(String::new(), |l| format!(", |τ| ≤ {},{} N·m", l[0], l[1])),
+            if mpc.warm_start() {
+                ""
+            } else {
+                ", no warm start"
+            }
+        ),
+    };
+    let reference = match reference {
+        Trajectory::Step { .. } => "step".to_owned(),
+        Trajectory::MinJerk { duration, .. } => format!("min-jerk {duration} s"),
+        Trajectory::Sine { period, .. } => format!("sine {period} s"),
+    };
+    format!(
+        "armrt-controller {}: {name}, k1 {:.6} k2 {:.6} k3 {:.6}, {reference} reference; nominal m1 {} kg, m2 {} kg, l1 {} m, l2 {} m, g {}",
+        env!("CARGO_PKG_VERSION"),
+        g.k1,
+        g.k2,
+        g.k3,
+        a.m1(),
+        a.m2(),
+        a.l1(),
+        a.l2(),
+        a.g()
+    )
+}
+
+/// Longest single wait: bounds how long a Stop or a signal can go unnoticed.
+const WAIT_SLICE: Duration = Duration::from_millis(20);
+
+/// Polls between checks of the stop flag and the control queue in spin mode.
+const SPIN_CHECK_EVERY: u32 = 4096;
+
+/// Every port the controller uses, opened before the handshake.
+pub struct ControllerPorts<T: Transport> {
+    pub state: T::In<StateSample>,
+    pub torque: T::Out<TorqueSample>,
+    pub control: T::In<ControlCommand>,
+    pub hello: T::Out<Hello>,
+    pub info: T::Out<PeerInfo>,
+    pub stats: T::Out<ControllerStats>,
+    /// Only with `--wait block`: a listener nobody waits on would make every state's notify a system call
+    /// on the plant's tick that wakes nobody.
+    pub state_ready: Option<T::Wait>,
+    pub torque_ready: T::Ring,
+}
+
+impl<T: Transport> ControllerPorts<T> {
+    pub fn open(transport: &T, wait: Wait) -> Result<Self, crate::protocol::Error> {
+        Ok(Self {
+            state: transport.subscriber(TOPIC_STATE, PEER_BUFFER)?,
+            torque: transport.publisher(TOPIC_TORQUE)?,
+            control: transport.subscriber(TOPIC_CONTROL, PEER_BUFFER)?,
+            hello: transport.publisher(TOPIC_HELLO)?,
+            info: transport.publisher(TOPIC_INFO)?,
+            stats: transport.publisher(TOPIC_CONTROLLER_STATS)?,
+            state_ready: if wait == Wait::Block {
+                Some(transport.listener(EVENT_STATE)?)
+            } else {
+                None
+            },
+            torque_ready: transport.notifier(EVENT_TORQUE)?,
+        })
+    }
+
+    pub fn connect_now(&self) -> Result<(), crate::protocol::Error> {
+        self.state.connect_now()?;
+        self.torque.connect_now()?;
+        self.control.connect_now()?;
+        self.stats.connect_now()?;
+        self.torque_ready.connect_now()
+    }
+}
+
+/// A controller step under the runtime's rules: the newest state, the reference and its changes.
+pub struct Responder<S> {
+    pub step: S,
+    reference: Trajectory,
+    /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
+    /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
+    setpoints: Vec<(u64, Joint)>,
+    /// Fault injection: (state seq, extra delay ns) sorted by seq; the answer to that state is held back.
+    delays: Vec<(u64, u64)>,
+    /// Torques published (also each torque's `count`, so a gap is a lost sample).
+    pub published: u64,
+    pub stats_published: u64,
+    pub states_skipped: u64,
+    pub rejected_states: u64,
+    pub refused_setpoints: u64,
+}
+
+impl<S: ControllerStep> Responder<S> {
+    pub fn new(step: S, reference: Trajectory, mut delays: Vec<(u64, u64)>) -> Self {
+        delays.sort_unstable();
+        Self {
+            step,
+            reference,
+            setpoints: Vec::with_capacity(MAX_SETPOINTS),
+            delays,
+            published: 0,
+            stats_published: 0,
+            states_skipped: 0,
+            rejected_states: 0,
+            refused_setpoints: 0,
+        }
+    }
+
+    /// Answers states until Stop or a signal, or fails if no state comes for `stale_after`.
+    pub fn serve<T: Transport>(
+        &mut self,
+        ports: &ControllerPorts<T>,
+        stop: &AtomicBool,
+        wait: Wait,
+        stale_after: Duration,
+    ) -> Result<Ended, Failure> {
+        let mut spins: u32 = 0;
+        let stale_ns = stale_after.as_nanos() as u64;
+        let mut last_state_ns = monotonic_ns();
+        loop {
+            if let Some(listener) = &ports.state_ready {
+                listener
+                    .wait(WAIT_SLICE)
+                    .map_err(|e| Failure::transport(format!("waiting for state: {e}")))?;
+            }
+            let answered = self.answer_newest(ports)?;
+            if answered {
+                last_state_ns = monotonic_ns();
+            } else if monotonic_ns().saturating_sub(last_state_ns) > stale_ns {
+                return Err(Failure::peer(format!(
+                    "the plant is stale: no state for {:.1} s (after {} answered)",
+                    stale_after.as_secs_f64(),
+                    self.published
+                )));
+            }
+            if wait == Wait::Spin {
+                if !answered {
+                    core::hint::spin_loop();
+                    spins += 1;
+                    if spins < SPIN_CHECK_EVERY {
+                        continue;
+                    }
+                }
+                spins = 0;
+            }
+            if let Some(ended) = stop_requested(&ports.control, stop, |c| self.on_command(c)) {
+                return Ok(ended);
+            }
+        }
+    }
+
+    /// Takes every queued state and answers the newest: an older one's deadline has passed already.
+    /// In lockstep there is never more than one. True if a state was answered.
+    pub fn answer_newest<T: Transport>(
+        &mut self,
+        ports: &ControllerPorts<T>,
+    ) -> Result<bool, Failure> {
+        let mut newest: Option<StateSample> = None;
+        while let Some(state) = ports
+            .state
+            .receive()
+            .map_err(|e| Failure::transport(format!("receiving state: {e}")))?
+        {
+            if newest.is_some() {
+                self.states_skipped += 1;
+            }
+            newest = Some(state);
+        }
+        match newest {
+            Some(state) => {
+                self.answer(ports, &state)?;
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    fn answer<T: Transport>(
+        &mut self,
+        ports: &ControllerPorts<T>,
+        state: &StateSample,
+    ) -> Result<(), Failure> {
+        let receive_ns = monotonic_ns();
+        let x = JointState::new(Joint::from(state.theta), Joint::from(state.omega));
+        if !x.is_finite() || !state.sim_time.is_finite() {
+            self.rejected_states += 1;
+            return Ok(());
+        }
+        while let Some(&(from_seq, theta_d)) = self.setpoints.first() {
+            if state.seq < from_seq {
+                break;
+            }
+            // A setpoint change is a step to the new reference, whatever the trajectory was.
+            self.reference = Trajectory::Step { theta_d };
+            self.setpoints.remove(0);
+        }
+        let (cmd, stats) = self.step.command(&x, &self.reference, state.sim_time);
+        self.injected_delay(state.seq);
+        let torque = TorqueSample {
+            seq: state.seq,
+            state_stamp_ns: state.stamp_ns,
+            receive_ns,
+            stamp_ns: monotonic_ns(),
+            tau: cmd.tau.into(),
+            v: cmd.v.into(),
+            theta_d: self.reference.at(state.sim_time).theta.into(),
+            count: self.published,
+            states_skipped: self.states_skipped,
+        };
+        ports
+            .torque
+            .send(torque)
+            .map_err(|e| Failure::transport(format!("publishing torque {}: {e}", state.seq)))?;
+        self.published += 1;
+        ports
+            .torque_ready
+            .ring()
+            .map_err(|e| Failure::transport(format!("notifying torque {}: {e}", state.seq)))?;
+        if let Some(mut stats) = stats {
+            // Nothing new to say on a tick without active limits (the report derives those), except on the
+            // first and the last: the supervisor waits for the last one before it closes the log.
+            let last = state.flags & FLAG_LAST != 0;
+            if stats.solve == SOLVE_UNCONSTRAINED && self.published > 1 && !last {
+                return Ok(());
+            }
+            stats.seq = state.seq;
+            ports.stats.send(stats).map_err(|e| {
+                Failure::transport(format!("publishing controller stats {}: {e}", state.seq))
+            })?;
+            self.stats_published += 1;
+        }
+        Ok(())
+    }
+
+    /// Holds the answer to a scheduled state back by spinning on the clock (no syscall, no sleep
+    /// granularity), as a slow computation would.
+    fn injected_delay(&mut self, seq: u64) {
+        while let Some(&(at, delay_ns)) = self.delays.first() {
+            if at > seq {
+                return;
+            }
+            self.delays.remove(0);
+            if at == seq {
+                let until = monotonic_ns() + delay_ns;
+                while monotonic_ns() < until {
+                    core::hint::spin_loop();
+                }
+                return;
+            }
+        }
+    }
+
+    /// Queues a setpoint change in seq order (no allocation: the capacity is reserved up front).
+    pub fn on_command(&mut self, cmd: &ControlCommand) {
+        if cmd.kind != CONTROL_SETPOINT || !cmd.theta_d.iter().all(|t| t.is_finite()) {
+            return;
+        }
+        if self.setpoints.len() == self.setpoints.capacity() {
+            self.refused_setpoints += 1;
+            return;
+        }
+        let at = self
+            .setpoints
+            .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
+        self.setpoints
+            .insert(at, (cmd.apply_at_seq, Joint::from(cmd.theta_d)));
+    }
+}
+
+/// The options every controller process takes besides its law.
+#[derive(Debug, clap::Args)]
+pub struct ControllerOptions {
+    #[command(flatten)]
+    pub run: RunArgs,
+    #[command(flatten)]
+    pub rt: super::rt::RtArgs,
+    /// How to wait for the next state.
+    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    pub wait: Wait,
+    /// Fault injection: hold the answer to state SEQ back by US microseconds ("SEQ:US", repeatable).
+    #[arg(long = "inject-delay", value_parser = parse_delay)]
+    pub inject_delays: Vec<(u64, u64)>,
+    /// Print the heap allocations made inside the answer loop at exit (expected: 0).
+    #[arg(long)]
+    pub report_allocations: bool,
+    /// How long to wait for the supervisor's Start, and the longest gap between states before the
+    /// plant is reported stale (exit status 3), s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub peer_timeout: f64,
+}
+
+fn parse_delay(s: &str) -> Result<(u64, u64), String> {
+    let (seq, us) = s
+        .split_once(':')
+        .ok_or_else(|| format!("expected SEQ:US, got {s:?}"))?;
+    let seq = seq
+        .trim()
+        .parse()
+        .map_err(|_| format!("{seq:?} is not a tick number"))?;
+    let us: u64 = us
+        .trim()
+        .parse()
+        .map_err(|_| format!("{us:?} is not a whole number of µs"))?;
+    if us > 10_000_000 {
+        return Err(format!("delay {us} µs is longer than 10 s"));
+    }
+    Ok((seq, us * 1_000))
+}
+
+/// Runs a controller process: real-time set-up, the handshake, the answer loop, linger. `process`
+/// names it in messages ("armrt-controller").
+pub fn run<S: ControllerStep>(
+    process: &str,
+    options: &ControllerOptions,
+    step: S,
+    reference: Trajectory,
+) -> Result<(), Failure> {
+    let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
+    let stop = handshake::install_stop_flag()?;
+    // Real-time set-up first: a refused request stops the process before it touches shared memory.
+    let _rt = options.rt.apply()?;
+
+    let transport = super::transport::Iceoryx2::open("controller", &options.run.run)
+        .map_err(Failure::transport)?;
+    let ports = ControllerPorts::open(&transport, options.wait).map_err(Failure::open_ports)?;
+    let greeting = handshake::Greeting {
+        info_pub: &ports.info,
+        info: PeerInfo::new(ROLE_CONTROLLER, &step.describe(&reference)),
+        hello_pub: &ports.hello,
+        hello: Hello {
+            role: ROLE_CONTROLLER,
+            protocol_version: PROTOCOL_VERSION,
+            pid: std::process::id(),
+            mode: 0,
+            period_ns: 0,
+            deadline_ns: 0,
+        },
+    };
+    let mut responder = Responder::new(step, reference, options.inject_delays.clone());
+    let started = handshake::await_start(&greeting, &ports.control, &stop, peer_timeout, |c| {
+        responder.on_command(c);
+    })?;
+    if let handshake::StartOutcome::Stopped = started {
+        return Ok(());
+    }
+
+    ports.connect_now().map_err(Failure::transport)?;
+    let window = alloc_count::open_realtime_window();
+    let served = responder.serve(&ports, &stop, options.wait, peer_timeout);
+    let allocations = window.close();
+    if served? != Ended::StopCommand {
+        handshake::await_stop(&ports.control, handshake::linger(&stop));
+    }
+    if options.report_allocations {
+        let sent = responder.published + responder.stats_published;
+        super::report_allocations(process, "answer loop", allocations, sent);
+    }
+    if let Some(summary) = responder.step.summary() {
+        eprintln!("{process}: {summary}");
+    }
+    if responder.rejected_states > 0 {
+        eprintln!(
+            "{process}: refused {} non-finite states (no torque was computed from them)",
+            responder.rejected_states
+        );
+    }
+    if responder.refused_setpoints > 0 {
+        eprintln!(
+            "{process}: refused {} setpoint changes beyond the {MAX_SETPOINTS} that can be queued",
+            responder.refused_setpoints
+        );
+    }
+    Ok(())
+}

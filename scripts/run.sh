@@ -4,6 +4,7 @@
 #   scripts/run.sh                                  scenario (i), 1 kHz, realtime, 3 s
 #   scripts/run.sh --scenario ii --mode lockstep --duration 5
 #   scripts/run.sh --plant "python3 my_plant.py"    another plant process (gets --run/--rate/--mode/... appended)
+#   scripts/run.sh --controller target/release/examples/pd_controller   another controller process
 #
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
@@ -29,6 +30,8 @@ usage: scripts/run.sh [options]
   --run NAME             run name (default: a fresh one)
   --plant CMD            start CMD instead of the built-in plant (gets the [plant] section of --config as options)
   --plant-args "ARGS"    more options for the plant, e.g. "--torque-limit 50,50 --payload 0.2"
+  --controller CMD       start CMD instead of the built-in controller (gets the [controller] section of --config
+                         as options, and --run/--scenario/--theta0/--theta-d)
   --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
   --rt                   the recommended real-time configuration, and fail if it is not permitted: plant and
                          controller on the last CPU under SCHED_FIFO 80 (plant) and 81 (controller) with mlock
@@ -44,7 +47,7 @@ EOF
 here=$(cd "$(dirname "$0")/.." && pwd)
 # Empty means "not given": the binaries' defaults (or the config file) apply.
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
-out=runs run="" plant_cmd="" build=1 rt=auto max_misses="" plot=1
+out=runs run="" plant_cmd="" controller_cmd="" build=1 rt=auto max_misses="" plot=1
 extra_plant=() extra_controller=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -61,6 +64,7 @@ while [ $# -gt 0 ]; do
     --max-misses) max_misses=$2; shift 2 ;;
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
+    --controller) controller_cmd=$2; shift 2 ;;
     --plant-args) read -r -a extra_plant <<<"$2"; shift 2 ;;
     --controller-args) read -r -a extra_controller <<<"$2"; shift 2 ;;
     --no-build) build=0; shift ;;
@@ -182,24 +186,38 @@ trap 'interrupted=1' INT TERM
 trap '' PIPE
 
 launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
-launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"
-if [ -n "$plant_cmd" ]; then
-  # Another plant gets every choice spelled out, defaults included, so it needs no armrt defaults of its own:
-  # the defaults, then the config's [plant] section (checked against armrt-plant's options), then the command
-  # line's choices; where an option repeats, the last one counts.
-  custom=(--run "$run" --scenario i --rate 1000 --mode realtime --fallback hold)
+# Another plant or controller gets every choice spelled out, defaults included, so it needs no armrt defaults of
+# its own: the defaults, then the config's section (checked against the built-in process's options), then the
+# command line's choices; where an option repeats, the last one counts. Real-time options are not added: give
+# them with --plant-args/--controller-args if the process takes them (the Rust kit's processes do).
+spelled_out() {  # role: fills `custom` for armrt-<role>
+  custom=(--run "$run" --scenario i)
+  [ "$1" = plant ] && custom+=(--rate 1000 --mode realtime --fallback hold)
   if [ -n "$config" ]; then
-    from_config=$("$bin/armrt-plant" --run "$run" --config "$config" --config-as-args) || {
-      echo "run.sh: cannot read [plant] of $config" >&2; stop_all; exit 2; }
+    local from_config
+    from_config=$("$bin/armrt-$1" --run "$run" --config "$config" --config-as-args) || {
+      echo "run.sh: cannot read [$1] of $config" >&2; stop_all; exit 2; }
     [ -n "$from_config" ] && mapfile -t -O "${#custom[@]}" custom <<<"$from_config"
   fi
   [ -n "$scenario" ] && custom+=(--scenario "$scenario")
-  [ -n "$rate" ] && custom+=(--rate "$rate")
-  [ -n "$mode" ] && custom+=(--mode "$mode")
-  [ -n "$fallback" ] && custom+=(--fallback "$fallback")
   [ -n "$theta0" ] && custom+=(--theta0 "$theta0")
   [ -n "$theta_d" ] && custom+=(--theta-d "$theta_d")
-  [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")
+  if [ "$1" = plant ]; then
+    [ -n "$rate" ] && custom+=(--rate "$rate")
+    [ -n "$mode" ] && custom+=(--mode "$mode")
+    [ -n "$fallback" ] && custom+=(--fallback "$fallback")
+    [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")
+  fi
+  return 0
+}
+if [ -n "$controller_cmd" ]; then
+  spelled_out controller
+  launch controller bash -c "exec $controller_cmd \"\$@\"" controller "${custom[@]}" "${extra_controller[@]}"
+else
+  launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"
+fi
+if [ -n "$plant_cmd" ]; then
+  spelled_out plant
   launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${custom[@]}" "${extra_plant[@]}"
 else
   launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}" "${extra_plant[@]}"

@@ -4,9 +4,17 @@
 //! that answered state k−1, then the controller answers x_k. The multi-process pipeline in lockstep
 //! mode must reproduce this trajectory bit for bit.
 
+use crate::cli::Failure;
 use crate::control::Controller;
 use crate::model::{ArmParams, Joint, JointState};
+use crate::node::controller::{ControllerPorts, ControllerStep, Responder};
+use crate::node::memory::Memory;
+use crate::node::plant::{Answer, ClockMaster, PlantPorts, PlantStep, Timing};
+use crate::node::transport::{Inbox, Transport};
+use crate::node::Wait;
+use crate::protocol::{StateSample, TorqueSample, TOPIC_STATE, TOPIC_TORQUE};
 pub use crate::scenario::Scenario;
+pub use crate::timing::tick_time;
 
 /// Everything a reference run needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,12 +52,6 @@ pub struct TickRecord {
     pub omega: Joint,
     pub v: Joint,
     pub tau: Joint,
-}
-
-/// Nominal time of tick k; computed as k·T (not by accumulation) so every process agrees.
-#[inline]
-pub fn tick_time(tick: u64, period: f64) -> f64 {
-    tick as f64 * period
 }
 
 /// Runs the reference loop and returns every tick.
@@ -145,4 +147,54 @@ pub fn ideal_error_fraction(zeta: f64, omega0: f64, t: f64) -> f64 {
     let wd = omega0 * (1.0 - zeta * zeta).sqrt();
     let decay = (-zeta * omega0 * t).exp();
     decay * ((wd * t).cos() + zeta * omega0 / wd * (wd * t).sin())
+}
+
+/// One tick of [`run_in_memory`], as the supervisor would log it: the state the plant published and the
+/// torque that answered it (None for a state the controller refused).
+#[derive(Debug, Clone, Copy)]
+pub struct PipelineTick {
+    pub state: StateSample,
+    pub torque: Option<TorqueSample>,
+}
+
+/// The lockstep pipeline inside one process: the plant and controller steps under the node runtime's
+/// clock master and responder, over the in-memory transport, in the order the processes take in
+/// lockstep (publish x_k, answer it, collect the answer, integrate). With the built-in arm and law it
+/// gives the bits of [`run`], [`run_law`] and the multi-process lockstep run.
+pub fn run_in_memory<P: PlantStep, C: ControllerStep>(
+    plant: P,
+    controller: C,
+    reference: crate::trajectory::Trajectory,
+    initial: JointState,
+    period_ns: u64,
+    ticks: u64,
+) -> Result<Vec<PipelineTick>, Failure> {
+    let bus = Memory::new();
+    let timing = Timing::lockstep(period_ns);
+    let wire = |e| Failure::transport(format!("in-memory transport: {e}"));
+    let plant_ports = PlantPorts::open(&bus, &timing).map_err(wire)?;
+    let controller_ports = ControllerPorts::open(&bus, Wait::Block).map_err(wire)?;
+    let logged_states = bus
+        .subscriber::<StateSample>(TOPIC_STATE, 2)
+        .map_err(wire)?;
+    let logged_torques = bus
+        .subscriber::<TorqueSample>(TOPIC_TORQUE, 2)
+        .map_err(wire)?;
+    let mut master = ClockMaster::new(plant, initial, timing);
+    let mut responder = Responder::new(controller, reference, Vec::new());
+    let mut answer = Answer::INITIAL;
+    let mut out = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    for k in 0..ticks {
+        let now = crate::timing::monotonic_ns();
+        master.tick(&plant_ports, k, 0, now, &answer, k + 1 == ticks)?;
+        responder.answer_newest(&controller_ports)?;
+        answer = master.collect_answer(&plant_ports, k, None, 0)?;
+        let state = logged_states
+            .receive()
+            .map_err(wire)?
+            .ok_or_else(|| Failure::transport(format!("state {k} was not published")))?;
+        let torque = logged_torques.receive().map_err(wire)?;
+        out.push(PipelineTick { state, torque });
+    }
+    Ok(out)
 }

@@ -20,6 +20,12 @@ pub fn period_s(period_ns: u64) -> f64 {
     period_ns as f64 / 1e9
 }
 
+/// Nominal time of tick k; computed as k·T (not by accumulation) so every process agrees.
+#[inline]
+pub fn tick_time(tick: u64, period: f64) -> f64 {
+    tick as f64 * period
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift, restarts on EINTR).
 #[inline]
 pub fn sleep_until_ns(deadline_ns: u64) {

@@ -8,9 +8,12 @@
 
 mod common;
 
+use armrt::law::Law;
+use armrt::plant_model::PlantModel;
 use armrt::protocol::{TorqueSample, LOGGER_BUFFER};
-use armrt::sim::run as reference_run;
-use armrt::{Scenario, SimConfig, TickRecord};
+use armrt::sim::{run as reference_run, run_in_memory};
+use armrt::trajectory::Trajectory;
+use armrt::{ArmParams, Controller, Scenario, SimConfig, TickRecord};
 use common::{read_log, Log, Role, RunSpec};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -20,6 +23,29 @@ const TICKS_3S: u64 = 3000;
 fn reference(scenario: &str, ticks: u64) -> Vec<TickRecord> {
     let s = Scenario::preset(scenario).expect("preset");
     reference_run(&SimConfig::seed(&s, 1e-3, ticks))
+}
+
+/// The same steps as the processes' (the arm's RK4, the seed law) under the node runtime, in memory.
+fn in_memory(scenario: &str, ticks: u64) -> Vec<TickRecord> {
+    let s = Scenario::preset(scenario).expect("preset");
+    let step = Trajectory::Step { theta_d: s.theta_d };
+    let plant = PlantModel::ideal(ArmParams::seed());
+    let law = Law::OneStep(Controller::seed());
+    run_in_memory(plant, law, step, s.initial, 1_000_000, ticks)
+        .expect("in-memory run")
+        .iter()
+        .map(|t| {
+            let torque = t.torque.expect("every state answered");
+            TickRecord {
+                tick: t.state.seq,
+                time: t.state.sim_time,
+                theta: t.state.theta.into(),
+                omega: t.state.omega.into(),
+                v: torque.v.into(),
+                tau: torque.tau.into(),
+            }
+        })
+        .collect()
 }
 
 /// First tick at which the logged state, or a logged torque, differs from the reference in any bit.
@@ -83,7 +109,13 @@ fn lockstep_matches_reference(scenario: &str) {
     let log = read_log(&spec.mcap());
     assert_complete_log(&log, TICKS_3S);
     let expected = reference(scenario, TICKS_3S);
-    assert_eq!(first_difference(&log, &expected), None);
+    assert_eq!(first_difference(&log, &expected), None, "against sim::run");
+    let in_memory = in_memory(scenario, TICKS_3S);
+    assert_eq!(
+        first_difference(&log, &in_memory),
+        None,
+        "against the in-memory run"
+    );
     let theta_d = Scenario::preset(scenario).expect("preset").theta_d;
     assert_eq!(
         log.errors.len() as u64,
@@ -107,12 +139,12 @@ fn lockstep_matches_reference(scenario: &str) {
 }
 
 #[test]
-fn lockstep_scenario_i_equals_the_reference_bit_for_bit() {
+fn lockstep_scenario_i_equals_the_reference_and_the_in_memory_run_bit_for_bit() {
     lockstep_matches_reference("i");
 }
 
 #[test]
-fn lockstep_scenario_ii_equals_the_reference_bit_for_bit() {
+fn lockstep_scenario_ii_equals_the_reference_and_the_in_memory_run_bit_for_bit() {
     lockstep_matches_reference("ii");
 }
 

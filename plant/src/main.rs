@@ -48,7 +48,9 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> Result<(), Failure> {
     let model = args.variant.model(args.arm.params()?)?;
     let (initial, _) = args.scenario.resolve()?;
-    let description = args.variant.describe(&model, args.node.rate, args.node.mode);
+    let description = args
+        .variant
+        .describe(&model, args.node.rate, args.node.mode);
     let arm = ArmPlant {
         model,
         noise: args.variant.noise()?,

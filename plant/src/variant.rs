@@ -16,7 +16,7 @@ pub struct ArmPlant {
 
 impl PlantStep for ArmPlant {
     fn step(&mut self, state: &JointState, tau: &Joint, dt: f64) -> JointState {
-        self.model.step(state, tau, dt)
+        PlantStep::step(&mut self.model, state, tau, dt)
     }
     fn gravity(&self, theta: &Joint) -> Joint {
         self.model.arm.gravity(theta)

@@ -12,7 +12,7 @@ use crate::mpc::Solve;
 use crate::protocol::{
     ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
     EVENT_STATE, EVENT_TORQUE, FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION,
-    ROLE_CONTROLLER, SOLVE_ACTIVE_SET, SOLVE_FALLBACK, SOLVE_CLARABEL, SOLVE_UNCONSTRAINED,
+    ROLE_CONTROLLER, SOLVE_ACTIVE_SET, SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED,
     TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
 use crate::timing::monotonic_ns;
@@ -422,6 +422,8 @@ pub fn run<S: ControllerStep>(
     step: S,
     reference: Trajectory,
 ) -> Result<(), Failure> {
+    // Idempotent: armrt's mains have done it already in config::main; a kit user's main may not have.
+    super::rt::one_malloc_arena();
     let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
     let stop = handshake::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.

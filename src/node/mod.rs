@@ -55,7 +55,12 @@ fn stop_requested(
 }
 
 /// What the allocation window saw, printed at exit with `--report-allocations` (expected: 0 heap).
-fn report_allocations(process: &str, loop_name: &str, counts: alloc_count::WindowCounts, sent: u64) {
+fn report_allocations(
+    process: &str,
+    loop_name: &str,
+    counts: alloc_count::WindowCounts,
+    sent: u64,
+) {
     eprintln!(
         "{process}: {} heap allocations in the {loop_name} ({} pool blocks, {sent} samples published)",
         counts.heap, counts.pool

@@ -13,7 +13,7 @@ use crate::protocol::{
     MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL,
     TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
-use crate::timing::{monotonic_ns, period_s, sleep_until_ns};
+use crate::timing::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
@@ -37,6 +37,22 @@ pub trait PlantStep {
     /// The state as the sensors report it (default: exact).
     fn measure(&mut self, state: &JointState) -> JointState {
         *state
+    }
+}
+
+/// The built-in physics: the arm's RK4 step with friction and actuator limits, sensors exact.
+impl PlantStep for crate::plant_model::PlantModel {
+    fn step(&mut self, state: &JointState, tau: &Joint, dt: f64) -> JointState {
+        crate::plant_model::PlantModel::step(self, state, tau, dt)
+    }
+    fn gravity(&self, theta: &Joint) -> Joint {
+        self.arm.gravity(theta)
+    }
+    fn describe(&self) -> String {
+        format!("the arm's RK4 step ({:?})", self.arm)
+    }
+    fn saturate(&self, tau: &Joint) -> Joint {
+        crate::plant_model::PlantModel::saturate(self, tau)
     }
 }
 
@@ -305,9 +321,11 @@ impl<S: PlantStep> ClockMaster<S> {
     ) -> Result<Result<u64, Ended>, Failure> {
         let waited = Instant::now();
         loop {
-            while let Some(progress) = ports.logged.receive().map_err(|e| {
-                Failure::transport(format!("receiving the logger's progress: {e}"))
-            })? {
+            while let Some(progress) = ports
+                .logged
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving the logger's progress: {e}")))?
+            {
                 logged = logged.max(progress.ticks_logged);
             }
             if k < logged + LOCKSTEP_LOGGER_LEAD {
@@ -468,7 +486,7 @@ impl<S: PlantStep> ClockMaster<S> {
             seq: k,
             stamp_ns: stamp,
             nominal_ns: nominal,
-            sim_time: crate::sim::tick_time(k, self.period_s),
+            sim_time: tick_time(k, self.period_s),
             theta: measured.theta.into(),
             omega: measured.omega.into(),
             tau_applied: self.tau_applied.into(),
@@ -587,14 +605,16 @@ pub fn run<S: PlantStep>(
     step: S,
     initial: JointState,
 ) -> Result<(), Failure> {
+    // Idempotent: armrt's mains have done it already in config::main; a kit user's main may not have.
+    super::rt::one_malloc_arena();
     let timing = options.timing()?;
     let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
     let stop = handshake::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.
     let _rt = options.rt.apply()?;
 
-    let transport = super::transport::Iceoryx2::open("plant", &options.run.run)
-        .map_err(Failure::transport)?;
+    let transport =
+        super::transport::Iceoryx2::open("plant", &options.run.run).map_err(Failure::transport)?;
     let ports = PlantPorts::open(&transport, &timing).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,

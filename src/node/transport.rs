@@ -108,7 +108,9 @@ impl<P: Payload> Inbox<P> for Subscriber<ipc::Service, P, ()> {
 impl Doorbell for Notifier<ipc::Service> {
     #[inline]
     fn ring(&self) -> Result<(), Error> {
-        self.notify().map(|_| ()).map_err(|e| format!("{e:?}").into())
+        self.notify()
+            .map(|_| ())
+            .map_err(|e| format!("{e:?}").into())
     }
 }
 

@@ -1,0 +1,129 @@
+//! The node runtime without processes: the plant and controller steps under the clock master and the
+//! responder, over the in-memory transport, give the reference's bits.
+
+use armrt::law::Law;
+use armrt::node::plant::PlantStep;
+use armrt::plant_model::PlantModel;
+use armrt::sim::{run, run_in_memory, run_law, PipelineTick};
+use armrt::trajectory::Trajectory;
+use armrt::{ArmParams, Controller, Joint, JointState, Scenario, SimConfig};
+use std::time::Duration;
+
+const PERIOD_NS: u64 = 1_000_000;
+
+fn same_bits(a: Joint, b: [f64; 2]) -> bool {
+    (0..2).all(|j| a[j].to_bits() == b[j].to_bits())
+}
+
+fn seed_in_memory(scenario: &Scenario, ticks: u64) -> Vec<PipelineTick> {
+    run_in_memory(
+        PlantModel::ideal(ArmParams::seed()),
+        Law::OneStep(Controller::seed()),
+        Trajectory::Step {
+            theta_d: scenario.theta_d,
+        },
+        scenario.initial,
+        PERIOD_NS,
+        ticks,
+    )
+    .expect("in-memory run")
+}
+
+#[test]
+fn the_in_memory_pipeline_equals_the_reference_bit_for_bit_in_both_seed_scenarios() {
+    for name in Scenario::PRESETS {
+        let scenario = Scenario::preset(name).expect("preset");
+        let reference = run(&SimConfig::seed(&scenario, 1e-3, 3000));
+        let ticks = seed_in_memory(&scenario, 3000);
+        assert_eq!(ticks.len(), reference.len());
+        for (t, r) in ticks.iter().zip(&reference) {
+            let torque = t.torque.expect("every state answered");
+            assert_eq!(t.state.seq, r.tick);
+            assert_eq!(torque.seq, r.tick, "the torque answers its own state");
+            assert!(same_bits(r.theta, t.state.theta), "θ at tick {}", r.tick);
+            assert!(same_bits(r.omega, t.state.omega), "ω at tick {}", r.tick);
+            assert!(same_bits(r.tau, torque.tau), "τ at tick {}", r.tick);
+            assert!(same_bits(r.v, torque.v), "v at tick {}", r.tick);
+        }
+    }
+}
+
+#[test]
+fn the_in_memory_pipeline_equals_run_law_with_torque_limits_and_the_constrained_law() {
+    let scenario = Scenario::preset("ii").expect("preset");
+    let limit = Joint::new(50.0, 50.0);
+    let plant = PlantModel {
+        torque_limit: Some(limit),
+        ..PlantModel::ideal(ArmParams::seed())
+    };
+    let law = || {
+        Law::constrained(
+            Controller::seed(),
+            10,
+            Some(limit),
+            Duration::from_secs(1),
+            true,
+        )
+        .expect("law")
+    };
+    let reference = Trajectory::Step {
+        theta_d: scenario.theta_d,
+    };
+    let expected = run_law(&plant, &mut law(), &reference, scenario.initial, 1e-3, 2000);
+    let ticks = run_in_memory(plant, law(), reference, scenario.initial, PERIOD_NS, 2000)
+        .expect("in-memory run");
+    for (t, e) in ticks.iter().zip(&expected) {
+        let torque = t.torque.expect("every state answered");
+        assert!(
+            same_bits(e.record.theta, t.state.theta),
+            "θ at tick {}",
+            e.record.tick
+        );
+        assert!(
+            same_bits(e.tau_applied, t.state.tau_applied),
+            "applied τ at {}",
+            e.record.tick
+        );
+        assert!(
+            same_bits(e.record.tau, torque.tau),
+            "τ at tick {}",
+            e.record.tick
+        );
+    }
+}
+
+/// A plant whose step is not the arm's: the runtime applies whatever physics the step has.
+struct Frozen;
+
+impl PlantStep for Frozen {
+    fn step(&mut self, state: &JointState, _tau: &Joint, _dt: f64) -> JointState {
+        *state
+    }
+    fn gravity(&self, _theta: &Joint) -> Joint {
+        Joint::zeros()
+    }
+    fn describe(&self) -> String {
+        "a plant that never moves".to_owned()
+    }
+}
+
+#[test]
+fn the_runtime_publishes_what_the_plant_step_computes() {
+    let scenario = Scenario::preset("i").expect("preset");
+    let reference = Trajectory::Step {
+        theta_d: scenario.theta_d,
+    };
+    let ticks = run_in_memory(
+        Frozen,
+        Law::OneStep(Controller::seed()),
+        reference,
+        scenario.initial,
+        PERIOD_NS,
+        100,
+    )
+    .expect("in-memory run");
+    assert!(ticks
+        .iter()
+        .all(|t| same_bits(scenario.initial.theta, t.state.theta)));
+    assert!(ticks.iter().all(|t| t.torque.is_some()));
+}

@@ -1,0 +1,121 @@
+//! The Rust kit as a user meets it: examples/euler_plant.rs and examples/pd_controller.rs, a plant and a
+//! controller of a screenful each on the node runtime, run as processes by scripts/run.sh with the real
+//! other processes. The physics and the law are the examples'; timing, misses, safe mode, the log and the
+//! report are the runtime's.
+
+mod common;
+
+use common::{bin_dir, out_dir, read_log, read_report, run_script, unique_run, Log};
+use std::path::PathBuf;
+
+fn example(name: &str) -> PathBuf {
+    bin_dir().join("examples").join(name)
+}
+
+/// `scripts/run.sh` with one process swapped for an example; returns (report, log).
+fn run_with(tag: &str, swap: &[&str], options: &[&str]) -> (serde_json::Value, Log) {
+    let run = unique_run(tag);
+    let out = out_dir(&run);
+    let out_text = out.to_str().expect("utf-8 path");
+    let mut args = vec!["--run", &run, "--out", out_text, "--no-plot"];
+    args.extend_from_slice(swap);
+    args.extend_from_slice(options);
+    let result = run_script(&args).output().expect("run scripts/run.sh");
+    assert!(
+        result.status.success(),
+        "run.sh failed with {:?}:\n{}",
+        result.status,
+        String::from_utf8_lossy(&result.stderr)
+    );
+    (
+        read_report(&out, &run),
+        read_log(&out.join(format!("{run}.mcap"))),
+    )
+}
+
+fn final_error(report: &serde_json::Value) -> f64 {
+    (0..2)
+        .map(|j| {
+            report["tracking"]["final_error"][j]
+                .as_f64()
+                .expect("final error")
+                .abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+fn assert_every_state_answered(log: &Log, ticks: usize) {
+    assert_eq!(log.states.len(), ticks, "states logged");
+    assert_eq!(log.torques.len(), ticks, "torques logged");
+    for (k, (_, torque)) in log.torques.iter().enumerate() {
+        assert_eq!(torque.seq, k as u64, "torque {k} answers state {k}");
+    }
+}
+
+#[test]
+fn the_example_plant_runs_under_run_sh_in_lockstep_and_the_arm_settles() {
+    let plant = example("euler_plant");
+    let swap = ["--plant", plant.to_str().expect("utf-8 path")];
+    let (report, log) = run_with(
+        "kit-plant",
+        &swap,
+        &["--mode", "lockstep", "--scenario", "ii"],
+    );
+    assert_eq!(report["ticks_recorded"], 3000);
+    assert!(report["plant"]
+        .as_str()
+        .is_some_and(|p| p.starts_with("euler_plant: semi-implicit Euler")));
+    assert_every_state_answered(&log, 3000);
+    assert!(final_error(&report) < 1e-3, "{}", report["tracking"]);
+}
+
+#[test]
+fn the_example_controller_runs_under_run_sh_in_lockstep_and_the_arm_settles() {
+    let controller = example("pd_controller");
+    let swap = ["--controller", controller.to_str().expect("utf-8 path")];
+    let (report, log) = run_with("kit-ctl", &swap, &["--mode", "lockstep", "--scenario", "i"]);
+    assert!(report["controller"]
+        .as_str()
+        .is_some_and(|c| c.starts_with("pd_controller: PD + gravity compensation")));
+    assert_every_state_answered(&log, 3000);
+    assert!(final_error(&report) < 1e-3, "{}", report["tracking"]);
+}
+
+/// Realtime at 20 Hz with a 25 ms deadline (wide margins: every miss is an injected one); the built-in
+/// controller holds the answers to states 10, 11 and 12 back by 35 ms.
+#[test]
+fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtime() {
+    let plant = example("euler_plant");
+    let swap = ["--plant", plant.to_str().expect("utf-8 path")];
+    let options = [
+        "--rate",
+        "20",
+        "--deadline-us",
+        "25000",
+        "--duration",
+        "2",
+        "--plant-args",
+        "--safe-after 3",
+        "--controller-args",
+        "--inject-delay 10:35000 --inject-delay 11:35000 --inject-delay 12:35000",
+    ];
+    let (report, log) = run_with("kit-safe", &swap, &options);
+    assert_eq!(report["misses_by_cause"]["torque_late"], 3, "{report}");
+    let missed: Vec<u64> = report["missed_ticks"]
+        .as_array()
+        .expect("missed ticks")
+        .iter()
+        .filter_map(|t| t.as_u64())
+        .collect();
+    assert_eq!(missed, [10, 11, 12], "the states whose answers were late");
+    assert_eq!(
+        report["safe_mode"][0]["from_tick"], 13,
+        "{}",
+        report["safe_mode"]
+    );
+    assert!(
+        report["wake_latency_ns"]["p50"].as_u64().is_some(),
+        "timing figures"
+    );
+    assert_eq!(log.states.len(), 40);
+}

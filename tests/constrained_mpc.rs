@@ -267,7 +267,10 @@ fn the_warm_started_active_set_finds_a_plan_at_least_as_good_as_clarabels_on_eve
                     // Clarabel alone on the same state.
                     let (clarabel, cold_solve) =
                         cold_mpc.command(&nominal, &gains, &state, &reference, t);
-                    assert!(matches!(cold_solve, Solve::Clarabel { .. }), "{cold_solve:?}");
+                    assert!(
+                        matches!(cold_solve, Solve::Clarabel { .. }),
+                        "{cold_solve:?}"
+                    );
                     let cold_plan = cold_mpc.plan().to_vec();
                     for (k, w) in warm_plan.iter().enumerate() {
                         assert!(w.abs() <= l[k % 2], "N = {n}, tick {tick}: move {k} τ {w}");

@@ -18,6 +18,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import subprocess
 import sys
 import time
@@ -29,6 +30,10 @@ OUT = ROOT / "target" / "bench"
 
 PLANT_CPU, OTHER_CPU = 1, 0
 PLANT_PRIO, CTRL_PRIO = 80, 81
+# --plant CMD / --controller CMD: a process of the user's in place of armrt's (split with shlex). It gets the
+# run's options and is placed by taskset and chrt from outside, the way armrt's own processes place
+# themselves, so it needs no real-time options of its own (it is not mlocked unless it does so itself).
+CUSTOM = {"plant": None, "controller": None}
 
 
 def us(ns):
@@ -171,11 +176,19 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
     plant = [str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
              "--cpu", str(PLANT_CPU), "--priority", str(PLANT_PRIO), "--mlock", "--wait", wait,
              "--cpu-resume-latency", "0", *plant_extra]
-    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", *controller_extra]
-    if wait == "block":
-        controller += ["--cpu", str(PLANT_CPU), "--priority", str(CTRL_PRIO)]
-    else:
-        controller += ["--cpu", str(OTHER_CPU)]
+    if CUSTOM["plant"]:
+        plant = ["taskset", "-c", str(PLANT_CPU), "chrt", "-f", str(PLANT_PRIO), *CUSTOM["plant"],
+                 "--run", run, "--mode", mode, "--rate", str(rate), *plant_extra]
+    controller_cpu, controller_prio = (PLANT_CPU, CTRL_PRIO) if wait == "block" else (OTHER_CPU, None)
+    controller = [str(BIN / "armrt-controller"), "--run", run, "--wait", wait, "--mlock", *controller_extra,
+                  "--cpu", str(controller_cpu)]
+    if controller_prio:
+        controller += ["--priority", str(controller_prio)]
+    if CUSTOM["controller"]:
+        placed = ["taskset", "-c", str(controller_cpu)]
+        if controller_prio:
+            placed += ["chrt", "-f", str(controller_prio)]
+        controller = [*placed, *CUSTOM["controller"], "--run", run, *controller_extra]
     # Realtime: a spinning controller gets CPU 0 to itself and the logger goes to the plant's CPU, below the
     # plant's priority: sharing CPU 0 with the logger put its s2a p99 at 45-51 µs, alone 4.7-4.9 µs
     # (docs/timing.md). In lockstep the plant spins on CPU 1 itself, so the logger stays on CPU 0.
@@ -283,7 +296,12 @@ def main():
     ap.add_argument("--rss-slope", type=float, metavar="SECONDS",
                     help="only: one recommended 1 kHz run of this length, each process's RSS slope (kB/min)")
     ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
+    ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
+    ap.add_argument("--controller", metavar="CMD",
+                    help="this controller command in place of armrt-controller in armrt's rows")
     args = ap.parse_args()
+    CUSTOM["plant"] = shlex.split(args.plant) if args.plant else None
+    CUSTOM["controller"] = shlex.split(args.controller) if args.controller else None
     if args.rss_slope:
         return rss_slope(args.rss_slope, args.supervisor_args.split())
     scale = 0.2 if args.quick else 1.0
@@ -365,7 +383,7 @@ def main():
     # The constrained MPC in the pipeline: scenario (ii) with ±50 N·m actuators, warm start vs Clarabel alone.
     data["constrained"] = {}
     limits = ["--scenario", "ii", "--torque-limit", "50,50"]
-    for n in (10, 20):
+    for n in (10, 20) if not CUSTOM["controller"] else ():  # armrt's own law only
         for warm in (True, False):
             tag = f"mpc-n{n}-{'warm' if warm else 'clarabel'}"
             law = limits + ["--law", "constrained", "--horizon", str(n)] + ([] if warm else ["--no-warm-start"])
@@ -390,7 +408,12 @@ def main():
     for t in data["targets"]:
         lines.append(f"| {t['target']} | {t['measured']} | {t['limit']} | {'yes' if t['met'] else 'no'} |")
     table = "\n".join(lines)
-    print(f"armrt benchmark, {data['date']}, {data['machine']}\n")
+    print(f"armrt benchmark, {data['date']}, {data['machine']}")
+    for role, cmd in CUSTOM.items():
+        if cmd:
+            data[f"custom_{role}"] = cmd
+            print(f"armrt's rows run this {role}: {shlex.join(cmd)} (placed by taskset/chrt; `spin` rows: its own wait)")
+    print()
     print(table)
     (OUT / "bench.json").write_text(json.dumps(data, indent=2) + "\n")
     (OUT / "bench.md").write_text(table + "\n")
@@ -422,7 +445,7 @@ def targets(d):
     lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
     out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
                 "met": lost == 0})
-    for n in (10, 20):
+    for n in (10, 20) if d["constrained"] else ():
         warm = d["constrained"][f"mpc-n{n}-warm"]
         cold = d["constrained"][f"mpc-n{n}-clarabel"]
         out.append({"target": f"constrained MPC N = {n}: warm-started compute p99 ≤ 0.5 × Clarabel alone (same run)",

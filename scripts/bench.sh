@@ -3,6 +3,7 @@
 # scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 5 minutes on 2 vCPUs.
 #   scripts/bench.sh            full run (table + target/bench/bench.json)
 #   scripts/bench.sh --quick    shorter runs, for a smoke test
+#   scripts/bench.sh --plant CMD / --controller CMD   your plant or controller in armrt's rows, same baselines
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then

@@ -8,7 +8,7 @@
 # Not part of CI; mutates a clone of the last commit. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
 # timeout.txt), and a summary line per file at the end. The tests run are the in-process ones (unit tests and
 # the tests/ files that launch no process), built with the `mutants` profile of Cargo.toml: a mutant is
-# caught when one of them fails. The plant's deadline, fallback and watchdog decisions (plant/src/ticker.rs)
+# caught when one of them fails. The plant's deadline, fallback and watchdog decisions (src/node/plant.rs)
 # are covered by process tests only (tests/timing.rs, tests/faults.rs), too slow to run per mutant.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +16,7 @@ command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
 iterate=()
 if [ "${1:-}" = --iterate ]; then iterate=(--iterate); shift; fi
 files=("$@")
-[ ${#files[@]} -gt 0 ] || files=(src/timing.rs src/control.rs src/trajectory.rs src/box_qp.rs src/model.rs src/mpc.rs)
+[ ${#files[@]} -gt 0 ] || files=(src/timing.rs src/math/control.rs src/math/trajectory.rs src/math/box_qp.rs src/math/model.rs src/math/mpc.rs)
 # A clone of the committed tree, mutated in place: one build cache for all files, and the work tree here is
 # never touched.
 out=$PWD/target/mutants
@@ -30,7 +30,7 @@ cd "$tree"
 targets=(lib model control reference trajectory plant_model parsing_props mpc_prediction)
 for f in "${files[@]}"; do
   these=("${targets[@]}")
-  case "$f" in src/mpc.rs|src/box_qp.rs) these+=(constrained_mpc) ;; esac
+  case "$f" in src/math/mpc.rs|src/math/box_qp.rs) these+=(constrained_mpc) ;; esac
   cargo_args=()
   for t in "${these[@]}"; do
     if [ "$t" = lib ]; then cargo_args+=(--cargo-arg=--lib); else cargo_args+=(--cargo-arg=--test="$t"); fi

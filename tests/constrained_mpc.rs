@@ -427,7 +427,7 @@ fn the_torque_answering_the_last_state_has_its_solver_record_in_the_log() {
     let spec = constrained_pipeline("mpc-last", "5000000");
     spec.run_all().assert_success();
     let log = read_log(&spec.mcap());
-    let last = log.mpc.last().map(|&(_, (seq, solve, ..))| (seq, solve));
+    let last = log.mpc.last().map(|(_, m)| (m.seq, m.solve));
     assert_eq!(
         last,
         Some((1999, 0)),
@@ -465,8 +465,8 @@ fn the_log_says_on_which_ticks_and_in_how_many_iterations_the_solvers_worked() {
     let logged: Vec<(u64, u8, u32)> = read_log(&spec.mcap())
         .mpc
         .iter()
-        .filter(|(_, (_, solve, ..))| *solve != 0)
-        .map(|&(_, (seq, solve, iterations, ..))| (seq, solve, iterations))
+        .filter(|(_, m)| m.solve != 0)
+        .map(|(_, m)| (m.seq, m.solve, m.iterations))
         .collect();
     assert_eq!(logged, expected);
 }
@@ -501,8 +501,8 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
     let logged: Vec<u64> = log
         .mpc
         .iter()
-        .filter(|(_, (_, solve, ..))| *solve == 2)
-        .map(|&(_, (seq, ..))| seq)
+        .filter(|(_, m)| m.solve == 2)
+        .map(|(_, m)| m.seq)
         .collect();
     assert_eq!(logged.len() as u64, fallbacks, "one log entry per fallback");
     assert_eq!(

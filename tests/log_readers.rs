@@ -97,12 +97,12 @@ fn python_mcap_ros2_reader_decodes_the_constrained_laws_solver_channel() {
     let log = read_log(&spec.mcap());
     assert!(!log.mpc.is_empty());
     assert_eq!(mpc["count"], log.mpc.len() as u64);
-    let (seq, solve, iterations, active_set, solved, fallbacks) = log.mpc[0].1;
+    let ours = log.mpc[0].1;
     let first = &mpc["first"];
-    assert_eq!(first["seq"], seq);
-    assert_eq!(first["solve"], u64::from(solve));
-    assert_eq!(first["iterations"], u64::from(iterations));
-    assert_eq!(first["active_set"], active_set);
-    assert_eq!(first["solved"], solved);
-    assert_eq!(first["fallbacks"], fallbacks);
+    assert_eq!(first["seq"], ours.seq);
+    assert_eq!(first["solve"], u64::from(ours.solve));
+    assert_eq!(first["iterations"], u64::from(ours.iterations));
+    assert_eq!(first["active_set"], ours.active_set);
+    assert_eq!(first["solved"], ours.clarabel);
+    assert_eq!(first["fallbacks"], ours.fallbacks);
 }

@@ -183,7 +183,7 @@ fn the_parameters_read_back_as_given() {
 }
 
 /// C(θ, θ̇) from the Christoffel symbols of M(θ) alone: C_i = Σ_jk ½ (∂M_ij/∂θ_k + ∂M_ik/∂θ_j − ∂M_jk/∂θ_i)
-/// θ̇_j θ̇_k, with ∂M/∂θ by central differences. Independent of the closed form in src/model.rs.
+/// θ̇_j θ̇_k, with ∂M/∂θ by central differences. Independent of the closed form in src/math/model.rs.
 fn christoffel_coriolis(arm: &ArmParams, theta: &Joint, omega: &Joint) -> Joint {
     let eps = 1e-6;
     let dm = |k: usize| {

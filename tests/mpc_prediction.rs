@@ -1,4 +1,4 @@
-//! An independent check of the constrained MPC's N-step prediction (src/mpc.rs) for N > 1.
+//! An independent check of the constrained MPC's N-step prediction (src/math/mpc.rs) for N > 1.
 //!
 //! The law builds its QP from prediction matrices A, B and a free response; here the same plan is instead
 //! simulated move by move on the double integrators θ̈ = v that feedback linearization leaves (with M, C, G

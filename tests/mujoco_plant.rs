@@ -1,6 +1,7 @@
 //! The plant swapped for one that shares no code with armrt-plant: scripts/plants/mujoco_plant.py, a
 //! Python process that simulates the arm with MuJoCo and speaks docs/protocol.md over iceoryx2's
-//! Python bindings. Also the contract's enforcement: mismatched types, bad tick numbers, NaN states.
+//! Python bindings (the armrt Python package's Plant base class, python/armrt). Also the contract's
+//! enforcement: mismatched types, bad tick numbers, NaN states.
 
 mod common;
 
@@ -234,9 +235,8 @@ fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
 fn mismatched_plant(run: &str, change: &str, hold_s: f64) -> Command {
     let script = format!(
         r#"
-import ctypes, sys, time
-sys.path.insert(0, {plants:?})
-import armrt_protocol as ap
+import ctypes, time
+from armrt import protocol as ap
 
 fields = list(ap.StateSample._fields_)
 name = "armrt.StateSample.v1"
@@ -258,8 +258,7 @@ except ap.ContractError as e:
     ap.fail("mismatched_plant", e)
 print("opened", flush=True)
 time.sleep({hold_s})
-"#,
-        plants = repo_root().join("scripts/plants").display().to_string(),
+"#
     );
     let mut command = Command::new(venv_python());
     command

@@ -2,8 +2,10 @@
 //! responder, over the in-memory transport, give the reference's bits.
 
 use armrt::law::Law;
+use armrt::node::controller::ControllerStep;
 use armrt::node::plant::PlantStep;
 use armrt::plant_model::PlantModel;
+use armrt::protocol::{ControllerStats, FLAG_SAFE_MODE};
 use armrt::sim::{run, run_in_memory, run_law, PipelineTick};
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Joint, JointState, Scenario, SimConfig};
@@ -126,4 +128,77 @@ fn the_runtime_publishes_what_the_plant_step_computes() {
         .iter()
         .all(|t| same_bits(scenario.initial.theta, t.state.theta)));
     assert!(ticks.iter().all(|t| t.torque.is_some()));
+}
+
+/// The seed law, except that it answers the states in `faulty` with a non-finite torque (which the plant
+/// treats as no answer at all).
+struct Faulty {
+    law: Law,
+    faulty: std::ops::Range<u64>,
+    tick: u64,
+}
+
+impl ControllerStep for Faulty {
+    fn command(
+        &mut self,
+        state: &JointState,
+        reference: &Trajectory,
+        t: f64,
+    ) -> (armrt::Command, Option<ControllerStats>) {
+        let (mut cmd, stats) = ControllerStep::command(&mut self.law, state, reference, t);
+        if self.faulty.contains(&self.tick) {
+            cmd.tau = Joint::new(f64::NAN, 0.0);
+        }
+        self.tick += 1;
+        (cmd, stats)
+    }
+    fn describe(&self, _reference: &Trajectory) -> String {
+        "the seed law with NaN answers".to_owned()
+    }
+}
+
+fn safe_mode_ticks(ticks: &[PipelineTick]) -> Vec<u64> {
+    ticks
+        .iter()
+        .filter(|t| t.state.flags & FLAG_SAFE_MODE != 0)
+        .map(|t| t.state.seq)
+        .collect()
+}
+
+#[test]
+fn twenty_missing_answers_put_the_plant_in_safe_mode_and_a_hundred_good_ones_end_it() {
+    let scenario = Scenario::preset("i").expect("preset");
+    let controller = Faulty {
+        law: Law::OneStep(Controller::seed()),
+        faulty: 50..80,
+        tick: 0,
+    };
+    let reference = Trajectory::Step {
+        theta_d: scenario.theta_d,
+    };
+    let plant = PlantModel::ideal(ArmParams::seed());
+    let ticks = run_in_memory(
+        plant,
+        controller,
+        reference,
+        scenario.initial,
+        PERIOD_NS,
+        400,
+    )
+    .expect("in-memory run");
+    // The answers to states 50..80 are missing at ticks 51..81; the 20th miss is at tick 70. Safe mode ends
+    // with the 100th good answer after it: states 80..180, applied at ticks 81..181.
+    let expected: Vec<u64> = (70..180).collect();
+    assert_eq!(safe_mode_ticks(&ticks), expected);
+    // In safe mode the plant brakes: τ = G(θ) − Kd θ̇ of the state it integrates from.
+    let arm = ArmParams::seed();
+    for k in 71..180 {
+        let previous = &ticks[k - 1].state;
+        let x = JointState::new(previous.theta.into(), previous.omega.into());
+        let brake = arm.gravity(&x.theta) - x.omega * 5.0;
+        assert!(
+            same_bits(brake, ticks[k].state.tau_applied),
+            "brake at tick {k}"
+        );
+    }
 }

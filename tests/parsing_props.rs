@@ -22,7 +22,7 @@ proptest! {
         g in prop_oneof![prop::num::f64::ANY, -10.0..2e3f64],
     ) {
         let ok = ArmParams::new(m1, m2, 1.0, 1.0, g).is_ok();
-        // Masses in 1e-6 … 1e6 kg, gravity in 0 … 1000 m/s² (src/model.rs).
+        // Masses in 1e-6 … 1e6 kg, gravity in 0 … 1000 m/s² (src/math/model.rs).
         let mass = |m: f64| (1e-6..=1e6).contains(&m);
         let valid = mass(m1) && mass(m2) && (0.0..=1e3).contains(&g);
         prop_assert_eq!(ok, valid);

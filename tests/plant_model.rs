@@ -1,4 +1,4 @@
-//! The plant's physics beyond the nominal arm (src/plant_model.rs).
+//! The plant's physics beyond the nominal arm (src/math/plant_model.rs).
 
 use armrt::plant_model::{PlantModel, SensorNoise};
 use armrt::{ArmParams, Joint, JointState};

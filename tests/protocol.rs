@@ -182,7 +182,7 @@ fn the_python_contract_module_has_the_same_layouts_as_the_rust_payloads() {
     let python: Vec<Layout> = common::python_json(
         r#"
 import ctypes, json
-import armrt_protocol as ap
+from armrt import protocol as ap
 out = []
 for cls in (ap.StateSample, ap.TorqueSample, ap.TickReport, ap.ControlCommand, ap.Hello, ap.PeerInfo, ap.LoggerProgress):
     offsets = [getattr(cls, name).offset for name, _ in cls._fields_]
@@ -208,7 +208,7 @@ fn the_python_contract_module_opens_every_topic_with_the_rust_queue_sizes() {
     let python: Vec<[u64; 3]> = common::python_json(&format!(
         r#"
 import json
-import armrt_protocol as ap
+from armrt import protocol as ap
 print(json.dumps([list(ap.TOPIC_QOS.get(t, ap.OTHER_TOPIC_QOS)) + [ap.LOCKSTEP_LOGGER_LEAD] for t in {topics:?}]))
 "#
     ));

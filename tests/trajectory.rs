@@ -1,4 +1,4 @@
-//! Reference trajectories (src/trajectory.rs): end points, rest at both ends, derivatives that match.
+//! Reference trajectories (src/math/trajectory.rs): end points, rest at both ends, derivatives that match.
 
 use armrt::trajectory::Trajectory;
 use armrt::Joint;

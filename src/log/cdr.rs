@@ -2,45 +2,12 @@
 //! the Python `mcap-ros2-support` reader and ROS 2 tools decode the MCAP file without armrt.
 //!
 //! Only what armrt logs is implemented: primitive fields, fixed arrays, sequences of f64 and strings.
+//! Which message goes on which channel with which schema is [`super::format`].
+
+use crate::protocol::{TickReport, TorqueOutcome, TorqueSample};
 
 /// CDR encapsulation header: CDR, little endian, no options.
 const ENCAPSULATION_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
-
-const SEPARATOR: &str =
-    "================================================================================";
-
-/// `sensor_msgs/msg/JointState` with its dependencies, as the ros2msg schema text.
-pub fn joint_state_schema() -> String {
-    format!(
-        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n\
-         {SEPARATOR}\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-         {SEPARATOR}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
-    )
-}
-
-pub const JOINT_STATE_SCHEMA_NAME: &str = "sensor_msgs/msg/JointState";
-pub const TORQUE_SCHEMA_NAME: &str = "armrt_msgs/msg/TorqueCommand";
-pub const TICK_SCHEMA_NAME: &str = "armrt_msgs/msg/TickTiming";
-pub const SETPOINT_SCHEMA_NAME: &str = "armrt_msgs/msg/Setpoint";
-
-pub const TORQUE_SCHEMA: &str =
-    "uint64 seq\nuint64 state_stamp_ns\nuint64 receive_ns\nuint64 stamp_ns\n\
-float64[2] tau\nfloat64[2] v\nfloat64[2] theta_d\nuint64 count\nuint64 states_skipped\n";
-
-pub const TICK_SCHEMA: &str = "uint64 seq\nuint64 nominal_ns\nuint64 wake_ns\nuint64 publish_ns\n\
-int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_applied\nuint32 flags\n";
-
-pub const SETPOINT_SCHEMA: &str = "uint64 from_seq\nfloat64[2] theta_d\n";
-
-pub const ERROR_SCHEMA_NAME: &str = "armrt_msgs/msg/JointError";
-/// e = θd − θ of one state, with the reference its torque used.
-pub const ERROR_SCHEMA: &str = "uint64 seq\nfloat64[2] error\n";
-
-pub const MPC_SCHEMA_NAME: &str = "armrt_msgs/msg/MpcTick";
-/// What the constrained law did on one tick (solve: 0 no active limits, 1 solved by Clarabel, 2 fallback,
-/// 3 solved by the warm-started active set) and its totals.
-pub const MPC_SCHEMA: &str = "uint64 seq\nuint8 solve\nuint32 iterations\nuint64 active_set\n\
-uint64 solved\nuint64 fallbacks\n";
 
 /// Appends CDR-encoded fields to a reusable buffer (alignment is relative to the end of the header).
 pub struct CdrWriter<'a> {
@@ -245,8 +212,6 @@ pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
     })
 }
 
-use crate::protocol::{TickReport, TorqueOutcome, TorqueSample};
-
 pub fn encode_torque(buf: &mut Vec<u8>, t: &TorqueSample) {
     let mut w = CdrWriter::new(buf);
     w.u64(t.seq);
@@ -358,31 +323,61 @@ pub fn decode_tick(data: &[u8]) -> Result<TickTiming, CdrError> {
     })
 }
 
-pub fn encode_setpoint(buf: &mut Vec<u8>, from_seq: u64, theta_d: &[f64; 2]) {
+/// A reference change on `/armrt/setpoint`: θd from state `from_seq` on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    pub from_seq: u64,
+    pub theta_d: [f64; 2],
+}
+
+pub fn encode_setpoint(buf: &mut Vec<u8>, s: &Setpoint) {
     let mut w = CdrWriter::new(buf);
-    w.u64(from_seq);
-    w.f64_array(theta_d);
+    w.u64(s.from_seq);
+    w.f64_array(&s.theta_d);
 }
 
-pub fn decode_setpoint(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
+pub fn decode_setpoint(data: &[u8]) -> Result<Setpoint, CdrError> {
     let mut r = CdrReader::new(data)?;
-    Ok((r.u64()?, r.f64_pair()?))
+    Ok(Setpoint {
+        from_seq: r.u64()?,
+        theta_d: r.f64_pair()?,
+    })
 }
 
-pub fn encode_error(buf: &mut Vec<u8>, seq: u64, error: &[f64; 2]) {
+/// e = θd − θ of state `seq`, with the reference its torque used, on `/armrt/error`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointError {
+    pub seq: u64,
+    pub error: [f64; 2],
+}
+
+pub fn encode_error(buf: &mut Vec<u8>, e: &JointError) {
     let mut w = CdrWriter::new(buf);
-    w.u64(seq);
-    w.f64_array(error);
+    w.u64(e.seq);
+    w.f64_array(&e.error);
 }
 
-pub fn decode_error(data: &[u8]) -> Result<(u64, [f64; 2]), CdrError> {
+pub fn decode_error(data: &[u8]) -> Result<JointError, CdrError> {
     let mut r = CdrReader::new(data)?;
-    Ok((r.u64()?, r.f64_pair()?))
+    Ok(JointError {
+        seq: r.u64()?,
+        error: r.f64_pair()?,
+    })
 }
 
-/// One [`crate::protocol::ControllerStats`] as logged: (seq, solve, iterations, active_set, solved,
-/// fallbacks).
-pub type MpcTick = (u64, u8, u32, u64, u64, u64);
+/// One [`crate::protocol::ControllerStats`] as logged on `/armrt/mpc`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MpcTick {
+    /// The state whose torque this solve computed.
+    pub seq: u64,
+    /// 0 no active limits, 1 Clarabel, 2 fallback, 3 warm-started active set.
+    pub solve: u8,
+    pub iterations: u32,
+    /// Totals so far: ticks solved by the active set, by Clarabel, fallbacks.
+    pub active_set: u64,
+    pub clarabel: u64,
+    pub fallbacks: u64,
+}
 
 pub fn encode_mpc(buf: &mut Vec<u8>, s: &crate::protocol::ControllerStats) {
     let mut w = CdrWriter::new(buf);
@@ -396,5 +391,12 @@ pub fn encode_mpc(buf: &mut Vec<u8>, s: &crate::protocol::ControllerStats) {
 
 pub fn decode_mpc(data: &[u8]) -> Result<MpcTick, CdrError> {
     let mut r = CdrReader::new(data)?;
-    Ok((r.u64()?, r.u8()?, r.u32()?, r.u64()?, r.u64()?, r.u64()?))
+    Ok(MpcTick {
+        seq: r.u64()?,
+        solve: r.u8()?,
+        iterations: r.u32()?,
+        active_set: r.u64()?,
+        clarabel: r.u64()?,
+        fallbacks: r.u64()?,
+    })
 }

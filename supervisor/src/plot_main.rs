@@ -1,8 +1,6 @@
 //! armrt-plot: the seed report's figures (θ with θd, τ, e) and the latency histograms, from an MCAP log
 //! alone. Pure-Rust rendering with an embedded font: no system font or library is needed.
 
-mod logread;
-
 use armrt::cli::{self, Failure};
 use clap::Parser;
 use plotters::prelude::*;
@@ -48,7 +46,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<(), Failure> {
-    let log = logread::read(&args.log).map_err(Failure::io)?;
+    let log = armrt::log::read::read(&args.log).map_err(Failure::io)?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)

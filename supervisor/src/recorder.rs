@@ -1,7 +1,8 @@
 //! MCAP recording: one channel per sample stream, ROS 2 CDR with ros2msg schemas, log time = simulated
 //! time of the tick, wall (CLOCK_MONOTONIC) stamps kept inside the messages and as publish time.
 
-use armrt::cdr::{self, TickTiming};
+use armrt::cdr::{JointError, Setpoint, TickTiming};
+use armrt::log::format::{Channel, Logged, CHANNELS, MPC};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -12,14 +13,6 @@ use std::time::{Duration, Instant};
 
 /// At most this much accepted data is lost if the supervisor is killed (each flush closes a chunk).
 const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
-
-pub const TOPIC_JOINT_STATE: &str = "/joint_state";
-pub const TOPIC_TORQUE: &str = "/armrt/torque";
-pub const TOPIC_TICK: &str = "/armrt/tick";
-pub const TOPIC_SETPOINT: &str = "/armrt/setpoint";
-pub const TOPIC_ERROR: &str = "/armrt/error";
-/// Only in logs of the constrained law: its channel is added with the first controller stats.
-pub const TOPIC_MPC: &str = "/armrt/mpc";
 
 /// When a log file is closed and the next one begun (like rosbag2's max-bag-size and max-bag-duration).
 /// Each file is a complete MCAP on its own: channels, the run's metadata, the reference in effect, a summary.
@@ -55,18 +48,14 @@ pub struct Recorder {
     last_log_ns: u64,
     /// Message records written to the current file, bytes.
     file_bytes: u64,
-    /// Log time of the newest state, torque and tick report written (slots 0, 1, 2).
-    last_tick_log_ns: [Option<u64>; 3],
-    /// The reference in effect (from_seq, θd, stamp): repeated at the start of every later file.
-    setpoint_now: Option<(u64, [f64; 2], u64)>,
+    /// Log time of the newest message written, per channel.
+    last_log_ns_of: [Option<u64>; CHANNELS.len()],
+    /// The reference in effect and its stamp: repeated at the start of every later file.
+    setpoint_now: Option<(Setpoint, u64)>,
     period_ns: u64,
-    joint_state: u16,
-    torque: u16,
-    tick: u16,
-    setpoint: u16,
-    error: u16,
-    mpc: Option<u16>,
-    sequence: [u32; 6],
+    /// MCAP channel id per channel of the table; the constrained law's is added with its first record.
+    channel_ids: [Option<u16>; CHANNELS.len()],
+    sequence: [u32; CHANNELS.len()],
     buf: Vec<u8>,
     last_flush: Instant,
     /// The first write failure (disk full, file gone): recording stops, the run goes on.
@@ -76,12 +65,10 @@ pub struct Recorder {
 /// A ros2msg schema and its CDR channel; returns the channel id.
 fn add_channel(
     writer: &mut mcap::Writer<BufWriter<File>>,
-    schema_name: &str,
-    schema: &str,
-    topic: &str,
+    channel: &Channel,
 ) -> Result<u16, mcap::McapError> {
-    let schema_id = writer.add_schema(schema_name, "ros2msg", schema.as_bytes())?;
-    writer.add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+    let schema_id = writer.add_schema(channel.schema_name, "ros2msg", channel.schema.as_bytes())?;
+    writer.add_channel(schema_id, channel.topic, "cdr", &BTreeMap::new())
 }
 
 fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
@@ -121,24 +108,12 @@ impl Recorder {
         let mut writer = options
             .create(BufWriter::new(file))
             .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
-        let mut channel = |schema_name: &str, schema: &str, topic: &str| {
-            add_channel(&mut writer, schema_name, schema, topic)
-                .map_err(|e| io_err(&path, "cannot write channel to", e))
-        };
-        self.joint_state = channel(
-            cdr::JOINT_STATE_SCHEMA_NAME,
-            &cdr::joint_state_schema(),
-            TOPIC_JOINT_STATE,
-        )?;
-        self.torque = channel(cdr::TORQUE_SCHEMA_NAME, cdr::TORQUE_SCHEMA, TOPIC_TORQUE)?;
-        self.tick = channel(cdr::TICK_SCHEMA_NAME, cdr::TICK_SCHEMA, TOPIC_TICK)?;
-        self.setpoint = channel(
-            cdr::SETPOINT_SCHEMA_NAME,
-            cdr::SETPOINT_SCHEMA,
-            TOPIC_SETPOINT,
-        )?;
-        self.error = channel(cdr::ERROR_SCHEMA_NAME, cdr::ERROR_SCHEMA, TOPIC_ERROR)?;
-        self.mpc = None;
+        self.channel_ids = [None; CHANNELS.len()];
+        for channel in CHANNELS.iter().filter(|c| c.index != MPC.index) {
+            let id = add_channel(&mut writer, channel)
+                .map_err(|e| io_err(&path, "cannot write channel to", e))?;
+            self.channel_ids[channel.index] = Some(id);
+        }
         let mut metadata = self.metadata.clone();
         if self.split.is_on() {
             metadata.insert("file_index".into(), self.files.len().to_string());
@@ -183,17 +158,15 @@ impl Recorder {
             self.fail(message);
             return;
         }
-        if let Some((from_seq, theta_d, stamp_ns)) = self.setpoint_now {
+        if let Some((setpoint, stamp_ns)) = self.setpoint_now {
             // Logged at the earliest tick any stream of the new file can start with (the streams of one drain
             // end a few ticks apart), so that a reader of this file alone knows the reference throughout.
-            let next_tick = self
-                .last_tick_log_ns
+            let next_tick = self.last_log_ns_of[..3]
                 .iter()
                 .map(|t| t.map_or(0, |t| t + self.period_ns))
                 .min()
                 .unwrap_or(0);
-            cdr::encode_setpoint(&mut self.buf, from_seq, &theta_d);
-            let _ = self.write_at(3, self.setpoint, next_tick, stamp_ns);
+            self.write_at(&setpoint, next_tick, stamp_ns);
         }
     }
 
@@ -214,16 +187,11 @@ impl Recorder {
             file_first_log_ns: None,
             last_log_ns: 0,
             file_bytes: 0,
-            last_tick_log_ns: [None; 3],
+            last_log_ns_of: [None; CHANNELS.len()],
             setpoint_now: None,
             period_ns,
-            joint_state: 0,
-            torque: 0,
-            tick: 0,
-            setpoint: 0,
-            error: 0,
-            mpc: None,
-            sequence: [0; 6],
+            channel_ids: [None; CHANNELS.len()],
+            sequence: [0; CHANNELS.len()],
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
             failure: None,
@@ -237,116 +205,76 @@ impl Recorder {
         self.failure.get_or_insert(message);
     }
 
-    fn write(
-        &mut self,
-        slot: usize,
-        channel_id: u16,
-        seq: u64,
-        publish_ns: u64,
-    ) -> Result<(), String> {
-        self.write_at(
-            slot,
-            channel_id,
-            seq.saturating_mul(self.period_ns),
-            publish_ns,
-        )
+    /// Writes one message at the log time of tick `seq`.
+    fn write<M: Logged>(&mut self, message: &M, seq: u64, publish_ns: u64) -> Result<(), String> {
+        self.write_at(message, seq.saturating_mul(self.period_ns), publish_ns);
+        Ok(())
     }
 
-    fn write_at(
-        &mut self,
-        slot: usize,
-        channel_id: u16,
-        log_time: u64,
-        publish_ns: u64,
-    ) -> Result<(), String> {
+    /// Writes one message at `log_time`; a failure stops recording (see [`Self::fail`]).
+    fn write_at<M: Logged>(&mut self, message: &M, log_time: u64, publish_ns: u64) {
+        let index = M::CHANNEL.index;
         let Some(writer) = self.writer.as_mut() else {
-            return Ok(());
+            return;
         };
+        let channel_id = match self.channel_ids[index] {
+            Some(id) => id,
+            None => match add_channel(writer, &M::CHANNEL) {
+                Ok(id) => *self.channel_ids[index].insert(id),
+                Err(e) => {
+                    let message = io_err(&self.path, "cannot write channel to", e);
+                    self.fail(message);
+                    return;
+                }
+            },
+        };
+        let Some(writer) = self.writer.as_mut() else {
+            return;
+        };
+        message.encode(&mut self.buf);
         self.file_first_log_ns.get_or_insert(log_time);
         self.last_log_ns = self.last_log_ns.max(log_time);
-        if let Some(last) = self.last_tick_log_ns.get_mut(slot) {
-            *last = Some(log_time);
-        }
+        self.last_log_ns_of[index] = Some(log_time);
         let header = MessageHeader {
             channel_id,
-            sequence: self.sequence[slot],
+            sequence: self.sequence[index],
             log_time,
             publish_time: publish_ns,
         };
-        self.sequence[slot] = self.sequence[slot].wrapping_add(1);
+        self.sequence[index] = self.sequence[index].wrapping_add(1);
         // A message record: opcode, length, channel, sequence, two times, then the data.
         self.file_bytes += 1 + 8 + 2 + 4 + 8 + 8 + self.buf.len() as u64;
         if let Err(e) = writer.write_to_known_channel(&header, &self.buf) {
             let message = io_err(&self.path, "cannot write to", e);
             self.fail(message);
         }
-        Ok(())
     }
 
     pub fn state(&mut self, s: &StateSample) -> Result<(), String> {
-        if self.writer.is_none() {
-            return Ok(());
-        }
-        cdr::encode_joint_state(
-            &mut self.buf,
-            s.stamp_ns,
-            &s.theta,
-            &s.omega,
-            &s.tau_applied,
-        );
-        self.write(0, self.joint_state, s.seq, s.stamp_ns)
+        self.write(s, s.seq, s.stamp_ns)
     }
 
     pub fn torque(&mut self, t: &TorqueSample) -> Result<(), String> {
-        if self.writer.is_none() {
-            return Ok(());
-        }
-        cdr::encode_torque(&mut self.buf, t);
-        self.write(1, self.torque, t.seq, t.stamp_ns)
+        self.write(t, t.seq, t.stamp_ns)
     }
 
     pub fn tick(&mut self, t: &TickTiming) -> Result<(), String> {
-        cdr::encode_tick(&mut self.buf, t);
-        self.write(2, self.tick, t.seq, t.publish_ns)
+        self.write(t, t.seq, t.publish_ns)
     }
 
-    pub fn setpoint(
-        &mut self,
-        from_seq: u64,
-        theta_d: &[f64; 2],
-        publish_ns: u64,
-    ) -> Result<(), String> {
-        self.setpoint_now = Some((from_seq, *theta_d, publish_ns));
-        cdr::encode_setpoint(&mut self.buf, from_seq, theta_d);
-        self.write(3, self.setpoint, from_seq, publish_ns)
+    /// A reference change: θd from state `from_seq` on.
+    pub fn setpoint(&mut self, setpoint: &Setpoint, publish_ns: u64) -> Result<(), String> {
+        self.setpoint_now = Some((*setpoint, publish_ns));
+        self.write(setpoint, setpoint.from_seq, publish_ns)
     }
 
-    pub fn error(&mut self, seq: u64, error: &[f64; 2], publish_ns: u64) -> Result<(), String> {
-        if self.writer.is_none() {
-            return Ok(());
-        }
-        cdr::encode_error(&mut self.buf, seq, error);
-        self.write(4, self.error, seq, publish_ns)
+    pub fn error(&mut self, e: &JointError, publish_ns: u64) -> Result<(), String> {
+        self.write(e, e.seq, publish_ns)
     }
 
     /// One tick of the constrained law (`seq` is the state its torque answered).
     pub fn mpc(&mut self, stats: &ControllerStats, publish_ns: u64) -> Result<(), String> {
-        let Some(writer) = self.writer.as_mut() else {
-            return Ok(());
-        };
-        let channel = match self.mpc {
-            Some(id) => id,
-            None => match add_channel(writer, cdr::MPC_SCHEMA_NAME, cdr::MPC_SCHEMA, TOPIC_MPC) {
-                Ok(id) => *self.mpc.insert(id),
-                Err(e) => {
-                    let message = io_err(&self.path, "cannot write channel to", e);
-                    self.fail(message);
-                    return Ok(());
-                }
-            },
-        };
-        cdr::encode_mpc(&mut self.buf, stats);
-        self.write(5, channel, stats.seq, publish_ns)
+        self.write(stats, stats.seq, publish_ns)
     }
 
     /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`]; begins the

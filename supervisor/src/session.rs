@@ -3,7 +3,7 @@
 use crate::recorder::Recorder;
 use crate::report::{Report, ReportHead, RunStats};
 use crate::Args;
-use armrt::cdr::TickTiming;
+use armrt::cdr::{JointError, Setpoint, TickTiming};
 use armrt::cli::Failure;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
@@ -525,7 +525,9 @@ impl Session {
                 if seq == state.seq {
                     let error = [theta_d[0] - state.theta[0], theta_d[1] - state.theta[1]];
                     stats.on_error(&error);
-                    recorder.error(seq, &error, stamp_ns).map_err(Failure::io)?;
+                    recorder
+                        .error(&JointError { seq, error }, stamp_ns)
+                        .map_err(Failure::io)?;
                 }
             }
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
@@ -537,8 +539,12 @@ impl Session {
             stats.on_torque(&torque, armrt::timing::monotonic_ns());
             if drain.theta_d != Some(torque.theta_d) {
                 drain.theta_d = Some(torque.theta_d);
+                let setpoint = Setpoint {
+                    from_seq: torque.seq,
+                    theta_d: torque.theta_d,
+                };
                 recorder
-                    .setpoint(torque.seq, &torque.theta_d, torque.stamp_ns)
+                    .setpoint(&setpoint, torque.stamp_ns)
                     .map_err(Failure::io)?;
             }
             recorder.torque(&torque).map_err(Failure::io)?;
@@ -547,8 +553,12 @@ impl Session {
                 Some((seq, theta)) if seq == torque.seq => {
                     let error = [torque.theta_d[0] - theta[0], torque.theta_d[1] - theta[1]];
                     stats.on_error(&error);
+                    let error = JointError {
+                        seq: torque.seq,
+                        error,
+                    };
                     recorder
-                        .error(torque.seq, &error, torque.stamp_ns)
+                        .error(&error, torque.stamp_ns)
                         .map_err(Failure::io)?;
                 }
                 _ => drain.waiting_ref[slot] = Some((torque.seq, torque.theta_d, torque.stamp_ns)),

@@ -1,8 +1,9 @@
 //! Helpers for tests that launch the real binaries as separate processes.
 #![allow(dead_code)]
 
-use armrt::cdr::{self, JointStateMsg, TickTiming};
-use armrt::protocol::TorqueSample;
+use armrt::cdr::{self, JointError, JointStateMsg, Setpoint, TickTiming};
+use armrt::log::format::{self, Logged};
+use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -156,13 +157,19 @@ impl RunSpec {
         }
     }
 
-    /// The plant is scripts/plants/mujoco_plant.py run by the project's .venv Python.
-    pub fn with_mujoco_plant(mut self) -> Self {
+    /// The plant is the Python script `script` (a path in the repository) run by the project's .venv
+    /// Python, which has the armrt package (python/) installed.
+    pub fn with_python_plant(mut self, script: &str) -> Self {
         self.plant_program = Some(venv_python());
-        let script = repo_root().join("scripts/plants/mujoco_plant.py");
+        let script = repo_root().join(script);
         self.plant
             .insert(0, script.to_str().expect("utf-8 path").to_owned());
         self
+    }
+
+    /// The plant is scripts/plants/mujoco_plant.py run by the project's .venv Python.
+    pub fn with_mujoco_plant(self) -> Self {
+        self.with_python_plant("scripts/plants/mujoco_plant.py")
     }
 
     pub fn mcap(&self) -> PathBuf {
@@ -243,8 +250,8 @@ impl RunSpec {
         let mut children = Vec::new();
         for role in order {
             children.push((role, self.spawn(role)));
-            // The next one starts once this one's iceoryx2 node exists (the MuJoCo plant names its node
-            // the same way: armrt_protocol.node).
+            // The next one starts once this one's iceoryx2 node exists (a Python plant names its node
+            // the same way: armrt.protocol.node).
             let child = &mut children.last_mut().expect("just pushed").1;
             wait_for_node(&format!("armrt-{}-{}", role.name(), self.run), child);
         }
@@ -326,7 +333,7 @@ pub struct Log {
     pub ticks: Vec<(u64, TickTiming)>,
     pub setpoints: Vec<(u64, (u64, [f64; 2]))>,
     pub errors: Vec<(u64, (u64, [f64; 2]))>,
-    /// `/armrt/mpc`: (seq, solve, iterations, solved, fallbacks), constrained law only.
+    /// `/armrt/mpc`, constrained law only.
     pub mpc: Vec<(u64, cdr::MpcTick)>,
     pub has_summary: bool,
     pub summary_message_count: u64,
@@ -343,27 +350,31 @@ pub fn read_log(path: &Path) -> Log {
     for message in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
         let message = message.expect("valid message");
         let t = message.log_time;
-        match message.channel.topic.as_str() {
-            "/joint_state" => log.states.push((
-                t,
-                cdr::decode_joint_state(&message.data).expect("JointState"),
-            )),
-            "/armrt/torque" => log
+        let data = &message.data;
+        let Some(channel) = format::channel(&message.channel.topic) else {
+            panic!("unexpected topic {}", message.channel.topic);
+        };
+        match channel.index {
+            i if i == format::JOINT_STATE.index => log
+                .states
+                .push((t, StateSample::decode(data).expect("JointState"))),
+            i if i == format::TORQUE.index => log
                 .torques
-                .push((t, cdr::decode_torque(&message.data).expect("torque"))),
-            "/armrt/tick" => log
-                .ticks
-                .push((t, cdr::decode_tick(&message.data).expect("tick"))),
-            "/armrt/setpoint" => log
-                .setpoints
-                .push((t, cdr::decode_setpoint(&message.data).expect("setpoint"))),
-            "/armrt/error" => log
-                .errors
-                .push((t, cdr::decode_error(&message.data).expect("error"))),
-            "/armrt/mpc" => log
+                .push((t, TorqueSample::decode(data).expect("torque"))),
+            i if i == format::TICK.index => {
+                log.ticks.push((t, TickTiming::decode(data).expect("tick")))
+            }
+            i if i == format::SETPOINT.index => {
+                let s = Setpoint::decode(data).expect("setpoint");
+                log.setpoints.push((t, (s.from_seq, s.theta_d)));
+            }
+            i if i == format::ERROR.index => {
+                let e = JointError::decode(data).expect("error");
+                log.errors.push((t, (e.seq, e.error)));
+            }
+            _ => log
                 .mpc
-                .push((t, cdr::decode_mpc(&message.data).expect("mpc"))),
-            other => panic!("unexpected topic {other}"),
+                .push((t, ControllerStats::decode(data).expect("mpc"))),
         }
     }
     log
@@ -445,17 +456,14 @@ fn python_output_json<T: serde::de::DeserializeOwned>(args: &[&std::ffi::OsStr])
     serde_json::from_slice(&out.stdout).expect("JSON from python")
 }
 
-/// Runs `script` with the project's Python, `scripts/plants` on its path, and parses what it prints as JSON.
+/// Runs `script` with the project's Python (which has the armrt package, python/) and parses what it prints
+/// as JSON.
 pub fn python_json<T: serde::de::DeserializeOwned>(script: &str) -> T {
-    let plants = repo_root().join("scripts/plants");
-    let script = format!(
-        "import sys\nsys.path.insert(0, {:?})\n{script}",
-        plants.display().to_string()
-    );
     python_output_json(&["-c".as_ref(), script.as_ref()])
 }
 
-/// The project's Python (`.venv`, made by scripts/setup-python.sh, which scripts/test.sh runs).
+/// The project's Python (`.venv` with the pinned packages and the armrt package, made by
+/// scripts/setup-python.sh, which scripts/test.sh runs).
 pub fn venv_python() -> PathBuf {
     let python = repo_root().join(".venv/bin/python");
     assert!(

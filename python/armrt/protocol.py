@@ -1,8 +1,9 @@
 """The armrt plant contract (docs/protocol.md, protocol version 1) for Python processes.
 
 Written from docs/protocol.md alone, not from the Rust sources: the payload layouts, type names,
-service names, QoS settings, the hello/start/stop handshake and the tick's clock. A Python plant (or a
-hardware bridge) imports this module and gets ports that the Rust controller and supervisor accept.
+service names, QoS settings, the hello/start/stop handshake and the tick's clock. armrt.plant builds its
+Plant base class on it; a process that needs other ports (a monitor, a hardware bridge) can use it alone
+and gets ports that the Rust controller and supervisor accept.
 """
 
 import ctypes

@@ -1,0 +1,157 @@
+//! The log format in one place: for every message the supervisor logs, its topic, ros2msg schema name
+//! and text, how it is encoded and how it is read back. The recorder, the readers (armrt-plot,
+//! armrt-recover, armrt-diff) and the tests all go through this table.
+
+use super::cdr::{self, CdrError, JointError, JointStateMsg, MpcTick, Setpoint, TickTiming};
+use crate::protocol::{ControllerStats, StateSample, TorqueSample};
+
+/// One channel of an armrt log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Channel {
+    pub topic: &'static str,
+    pub schema_name: &'static str,
+    /// The ros2msg schema text, dependencies included.
+    pub schema: &'static str,
+    /// This channel's place in [`CHANNELS`] (the recorder keeps one sequence counter per channel).
+    pub index: usize,
+}
+
+pub const JOINT_STATE: Channel = Channel {
+    topic: "/joint_state",
+    schema_name: "sensor_msgs/msg/JointState",
+    schema: "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n\
+================================================================================\nMSG: std_msgs/Header\n\
+builtin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\nMSG: builtin_interfaces/Time\n\
+int32 sec\nuint32 nanosec\n",
+    index: 0,
+};
+
+pub const TORQUE: Channel = Channel {
+    topic: "/armrt/torque",
+    schema_name: "armrt_msgs/msg/TorqueCommand",
+    schema: "uint64 seq\nuint64 state_stamp_ns\nuint64 receive_ns\nuint64 stamp_ns\n\
+float64[2] tau\nfloat64[2] v\nfloat64[2] theta_d\nuint64 count\nuint64 states_skipped\n",
+    index: 1,
+};
+
+pub const TICK: Channel = Channel {
+    topic: "/armrt/tick",
+    schema_name: "armrt_msgs/msg/TickTiming",
+    schema: "uint64 seq\nuint64 nominal_ns\nuint64 wake_ns\nuint64 publish_ns\n\
+int64 wake_latency_ns\nint64 sense_to_actuate_ns\nuint8 outcome\nfloat64[2] tau_applied\nuint32 flags\n",
+    index: 2,
+};
+
+pub const SETPOINT: Channel = Channel {
+    topic: "/armrt/setpoint",
+    schema_name: "armrt_msgs/msg/Setpoint",
+    schema: "uint64 from_seq\nfloat64[2] theta_d\n",
+    index: 3,
+};
+
+pub const ERROR: Channel = Channel {
+    topic: "/armrt/error",
+    schema_name: "armrt_msgs/msg/JointError",
+    schema: "uint64 seq\nfloat64[2] error\n",
+    index: 4,
+};
+
+/// Only in logs of the constrained law: the recorder adds it with the first solver record.
+pub const MPC: Channel = Channel {
+    topic: "/armrt/mpc",
+    schema_name: "armrt_msgs/msg/MpcTick",
+    schema: "uint64 seq\nuint8 solve\nuint32 iterations\nuint64 active_set\nuint64 solved\nuint64 fallbacks\n",
+    index: 5,
+};
+
+/// Every channel, in index order.
+pub const CHANNELS: [Channel; 6] = [JOINT_STATE, TORQUE, TICK, SETPOINT, ERROR, MPC];
+
+/// The channel of `topic`, if it is one of armrt's.
+pub fn channel(topic: &str) -> Option<&'static Channel> {
+    CHANNELS.iter().find(|c| c.topic == topic)
+}
+
+/// A message as logged: its channel, its encoder and its decoder.
+pub trait Logged {
+    const CHANNEL: Channel;
+    /// What a reader gets back (the joint state comes back as the ROS message).
+    type Decoded;
+    /// Encodes into `buf` (cleared first; it keeps its capacity, so nothing allocates once it is large
+    /// enough).
+    fn encode(&self, buf: &mut Vec<u8>);
+    fn decode(data: &[u8]) -> Result<Self::Decoded, CdrError>;
+}
+
+impl Logged for StateSample {
+    const CHANNEL: Channel = JOINT_STATE;
+    type Decoded = JointStateMsg;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_joint_state(
+            buf,
+            self.stamp_ns,
+            &self.theta,
+            &self.omega,
+            &self.tau_applied,
+        );
+    }
+    fn decode(data: &[u8]) -> Result<JointStateMsg, CdrError> {
+        cdr::decode_joint_state(data)
+    }
+}
+
+impl Logged for TorqueSample {
+    const CHANNEL: Channel = TORQUE;
+    type Decoded = TorqueSample;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_torque(buf, self);
+    }
+    fn decode(data: &[u8]) -> Result<TorqueSample, CdrError> {
+        cdr::decode_torque(data)
+    }
+}
+
+impl Logged for TickTiming {
+    const CHANNEL: Channel = TICK;
+    type Decoded = TickTiming;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_tick(buf, self);
+    }
+    fn decode(data: &[u8]) -> Result<TickTiming, CdrError> {
+        cdr::decode_tick(data)
+    }
+}
+
+impl Logged for Setpoint {
+    const CHANNEL: Channel = SETPOINT;
+    type Decoded = Setpoint;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_setpoint(buf, self);
+    }
+    fn decode(data: &[u8]) -> Result<Setpoint, CdrError> {
+        cdr::decode_setpoint(data)
+    }
+}
+
+impl Logged for JointError {
+    const CHANNEL: Channel = ERROR;
+    type Decoded = JointError;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_error(buf, self);
+    }
+    fn decode(data: &[u8]) -> Result<JointError, CdrError> {
+        cdr::decode_error(data)
+    }
+}
+
+impl Logged for ControllerStats {
+    const CHANNEL: Channel = MPC;
+    type Decoded = MpcTick;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        cdr::encode_mpc(buf, self);
+    }
+    fn decode(data: &[u8]) -> Result<MpcTick, CdrError> {
+        cdr::decode_mpc(data)
+    }
+}

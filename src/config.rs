@@ -43,6 +43,23 @@ pub trait WithConfig {
     fn config_args(&mut self) -> &mut ConfigArgs;
 }
 
+/// Declares a process's `main` ([`main`]) for arguments `$args` with a `config: ConfigArgs` field:
+/// `armrt::process_main!(Args, "plant", "armrt-plant", run);` where `run(Args) -> Result<(), Failure>`.
+#[macro_export]
+macro_rules! process_main {
+    ($args:ty, $section:literal, $process:literal, $run:path) => {
+        impl $crate::config::WithConfig for $args {
+            fn config_args(&mut self) -> &mut $crate::config::ConfigArgs {
+                &mut self.config
+            }
+        }
+
+        fn main() -> std::process::ExitCode {
+            $crate::config::main::<$args>($section, $process, $run)
+        }
+    };
+}
+
 /// The whole `main` of a process: parse (config file, then command line), then `--dump-args` or `run`,
 /// with failures annotated by the config line they came from.
 pub fn main<T>(

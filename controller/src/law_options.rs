@@ -1,10 +1,27 @@
 //! The controller's choice of law and reference trajectory, as options, and its one-line description.
 
-use armrt::cli::{self, Failure};
+use armrt::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
 use armrt::law::Law;
 use armrt::trajectory::Trajectory;
 use armrt::{Controller, Joint};
 use std::time::Duration;
+
+#[derive(Debug, clap::Args)]
+/// The law: its nominal model, gains, kind and reference.
+pub struct LawSetup {
+    /// The controller's nominal arm model.
+    #[command(flatten)]
+    pub nominal: ArmArgs,
+    /// The reference comes from the scenario (or --theta-d); the initial state options are ignored.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    pub gains: GainArgs,
+    #[command(flatten)]
+    pub kind: LawArgs,
+    #[command(flatten)]
+    pub trajectory: TrajectoryArgs,
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LawKind {

@@ -6,11 +6,11 @@
 mod law_options;
 
 use armrt::alloc_count::CountingAllocator;
-use armrt::cli::{ArmArgs, Failure, GainArgs, ScenarioArgs};
-use armrt::config::{ConfigArgs, WithConfig};
+use armrt::cli::Failure;
+use armrt::config::ConfigArgs;
 use armrt::node::controller::{self, ControllerOptions};
 use clap::Parser;
-use law_options::{LawArgs, TrajectoryArgs};
+use law_options::LawSetup;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -23,38 +23,23 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
                   The nominal model (--m1 … --g) defaults to the plant's defaults; set it to model a mismatch."
 )]
 struct Args {
+    /// What every controller takes: run, waiting, fault injection, real-time options.
     #[command(flatten)]
     node: ControllerOptions,
     #[command(flatten)]
     config: ConfigArgs,
-    /// The controller's nominal arm model.
+    /// The law: its nominal model, gains and reference.
     #[command(flatten)]
-    nominal: ArmArgs,
-    /// The reference comes from the scenario (or --theta-d); the initial state options are ignored.
-    #[command(flatten)]
-    scenario: ScenarioArgs,
-    #[command(flatten)]
-    gains: GainArgs,
-    #[command(flatten)]
-    law: LawArgs,
-    #[command(flatten)]
-    trajectory: TrajectoryArgs,
+    law: LawSetup,
 }
 
-impl WithConfig for Args {
-    fn config_args(&mut self) -> &mut ConfigArgs {
-        &mut self.config
-    }
-}
-
-fn main() -> std::process::ExitCode {
-    armrt::config::main::<Args>("controller", "armrt-controller", run)
-}
+armrt::process_main!(Args, "controller", "armrt-controller", run);
 
 fn run(args: Args) -> Result<(), Failure> {
-    let seed_law = args.gains.controller(args.nominal.params()?)?;
-    let (initial, theta_d) = args.scenario.resolve()?;
-    let reference = args.trajectory.trajectory(initial.theta, theta_d)?;
-    let law = args.law.law(seed_law)?;
+    let setup = &args.law;
+    let seed_law = setup.gains.controller(setup.nominal.params()?)?;
+    let (initial, theta_d) = setup.scenario.resolve()?;
+    let reference = setup.trajectory.trajectory(initial.theta, theta_d)?;
+    let law = setup.kind.law(seed_law)?;
     controller::run("armrt-controller", &args.node, law, reference)
 }

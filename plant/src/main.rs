@@ -7,11 +7,11 @@
 mod variant;
 
 use armrt::alloc_count::CountingAllocator;
-use armrt::cli::{ArmArgs, Failure, ScenarioArgs};
-use armrt::config::{ConfigArgs, WithConfig};
+use armrt::cli::Failure;
+use armrt::config::ConfigArgs;
 use armrt::node::plant::{self, PlantOptions};
 use clap::Parser;
-use variant::{ArmPlant, VariantArgs};
+use variant::{ArmPlant, Physics};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -23,38 +23,30 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
     after_help = "Example:\n  armrt-plant --run demo --scenario ii --rate 1000 --mode realtime"
 )]
 struct Args {
+    /// What every plant takes: run, rate, mode, deadline, fallback, watchdog, real-time options.
     #[command(flatten)]
     node: PlantOptions,
     #[command(flatten)]
     config: ConfigArgs,
+    /// The arm's physics and where it starts.
     #[command(flatten)]
-    arm: ArmArgs,
-    #[command(flatten)]
-    scenario: ScenarioArgs,
-    #[command(flatten)]
-    variant: VariantArgs,
+    physics: Physics,
 }
 
-impl WithConfig for Args {
-    fn config_args(&mut self) -> &mut ConfigArgs {
-        &mut self.config
-    }
-}
-
-fn main() -> std::process::ExitCode {
-    armrt::config::main::<Args>("plant", "armrt-plant", run)
-}
+armrt::process_main!(Args, "plant", "armrt-plant", run);
 
 fn run(args: Args) -> Result<(), Failure> {
-    let model = args.variant.model(args.arm.params()?)?;
-    let (initial, _) = args.scenario.resolve()?;
-    let description = args
-        .variant
-        .describe(&model, args.node.rate, args.node.mode);
+    let Physics {
+        arm,
+        scenario,
+        variant,
+    } = &args.physics;
+    let model = variant.model(arm.params()?)?;
+    let (initial, _) = scenario.resolve()?;
     let arm = ArmPlant {
         model,
-        noise: args.variant.noise()?,
-        description,
+        noise: variant.noise()?,
+        description: variant.describe(&model, args.node.rate, args.node.mode),
     };
     plant::run("armrt-plant", &args.node, arm, initial)
 }

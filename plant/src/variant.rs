@@ -1,10 +1,21 @@
 //! The plant's robustness variants as options: what the real arm has that the controller's nominal model
 //! does not, and the one-line description the report shows.
 
-use armrt::cli::{self, Failure};
+use armrt::cli::{self, ArmArgs, Failure, ScenarioArgs};
 use armrt::node::plant::{Mode, PlantStep};
 use armrt::plant_model::{PlantModel, SensorNoise};
 use armrt::{ArmParams, Joint, JointState};
+
+#[derive(Debug, clap::Args)]
+/// The arm's physics and where it starts: the plant's own options.
+pub struct Physics {
+    #[command(flatten)]
+    pub arm: ArmArgs,
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    pub variant: VariantArgs,
+}
 
 /// The simulated arm: the true physics, and noise on what its sensors publish.
 pub struct ArmPlant {

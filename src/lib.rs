@@ -9,6 +9,7 @@
 //! - [`protocol`]: the wire payloads and services, the contract of docs/protocol.md;
 //! - [`log`]: how the supervisor's MCAP log encodes each message;
 //! - [`cli`], [`config`]: options, exit statuses and TOML configuration shared by every process;
+//! - [`report`]: the run's report as types (the supervisor writes it, tests and tools read it back);
 //! - [`sim`], [`compare`]: the in-process reference loop and the figures compared across laws;
 //! - [`timing`]: the clock and latency statistics everything above uses.
 
@@ -19,6 +20,7 @@ pub mod log;
 pub mod math;
 pub mod node;
 pub mod protocol;
+pub mod report;
 pub mod sim;
 pub mod timing;
 

@@ -502,3 +502,30 @@ fn a_realtime_logger_stalled_for_longer_than_its_queue_counts_what_it_lost() {
         "recorded {recorded}, lost {lost}"
     );
 }
+
+/// A moving reference changes θd every tick; the torques carry it, and `/armrt/setpoint` records only where
+/// the reference starts and where the supervisor changes it.
+#[test]
+fn a_moving_reference_logs_its_changes_on_the_setpoint_channel_not_every_tick() {
+    let mut spec = RunSpec::new("moving-ref", "i", "lockstep", 1.0);
+    spec.controller
+        .extend(["--trajectory", "min-jerk", "--move-duration", "0.5"].map(String::from));
+    spec.supervisor
+        .extend(["--setpoint".into(), "0.75:0.5,-0.5".into()]);
+    spec.run_all().assert_success();
+    let log = read_log(&spec.mcap());
+    let distinct_theta_d = log
+        .torques
+        .windows(2)
+        .filter(|w| w[0].1.theta_d != w[1].1.theta_d)
+        .count();
+    assert!(
+        distinct_theta_d > 400,
+        "the reference moves: {distinct_theta_d} changes"
+    );
+    let changes: Vec<(u64, [f64; 2])> = log.setpoints.iter().map(|(_, s)| *s).collect();
+    assert_eq!(
+        changes,
+        vec![(0, log.torques[0].1.theta_d), (750, [0.5, -0.5])]
+    );
+}

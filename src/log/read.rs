@@ -28,8 +28,15 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// θd at simulated time t (the last setpoint at or before t).
+    /// θd at simulated time t: the reference the torque answering the state at t used (a moving reference
+    /// changes every tick), else the last reference change at or before t.
     pub fn theta_d_at(&self, t: f64) -> Option<[f64; 2]> {
+        let i = self.torques.partition_point(|(at, _)| *at < t);
+        if let Some((at, torque)) = self.torques.get(i) {
+            if *at == t {
+                return Some(torque.theta_d);
+            }
+        }
         self.setpoints
             .iter()
             .take_while(|(from, _)| *from <= t)

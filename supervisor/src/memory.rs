@@ -1,39 +1,17 @@
 //! What the run's processes hold in memory, read from /proc at the end of the run (Linux only; a peer on
 //! another host or a platform without /proc is reported as unknown, never guessed).
 
-use serde::Serialize;
+pub use armrt::report::{MemoryReport, ProcessMemory};
 use std::collections::BTreeMap;
 
-/// One process's memory, kB, from /proc/<pid>/status.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
-pub struct ProcessMemory {
-    pub pid: u32,
-    /// Locked in RAM (mlockall): what a real-time process costs a small target.
-    pub vm_lck_kb: u64,
-    pub vm_rss_kb: u64,
-    /// Peak resident set.
-    pub vm_hwm_kb: u64,
-}
-
-/// The run's memory at its end.
-#[derive(Debug, Clone, Serialize, Default)]
-pub struct MemoryReport {
-    pub plant: Option<ProcessMemory>,
-    pub controller: Option<ProcessMemory>,
-    pub supervisor: Option<ProcessMemory>,
-    /// Apparent size of the /dev/shm files the three processes have mapped (the run's iceoryx2 segments).
-    pub shm_kb: Option<u64>,
-}
-
-impl MemoryReport {
-    pub fn measure(plant_pid: u32, controller_pid: u32) -> Self {
-        let own = std::process::id();
-        Self {
-            plant: process(plant_pid),
-            controller: process(controller_pid),
-            supervisor: process(own),
-            shm_kb: shared_memory_kb(&[plant_pid, controller_pid, own]),
-        }
+/// The run's processes' memory now (plant, controller and this supervisor).
+pub fn measure(plant_pid: u32, controller_pid: u32) -> MemoryReport {
+    let own = std::process::id();
+    MemoryReport {
+        plant: process(plant_pid),
+        controller: process(controller_pid),
+        supervisor: process(own),
+        shm_kb: shared_memory_kb(&[plant_pid, controller_pid, own]),
     }
 }
 
@@ -77,17 +55,6 @@ fn shared_memory_kb(pids: &[u32]) -> Option<u64> {
 }
 
 /// "14.4 MB locked, 14.4 MB resident" or "unknown".
-pub fn describe(m: Option<&ProcessMemory>) -> String {
-    match m {
-        Some(m) => format!(
-            "{:.1} MB locked, {:.1} MB resident",
-            m.vm_lck_kb as f64 / 1024.0,
-            m.vm_rss_kb as f64 / 1024.0
-        ),
-        None => "unknown".to_owned(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

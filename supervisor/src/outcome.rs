@@ -5,7 +5,7 @@
 //! misses, so it wins over an incomplete log (4), which wins over a blown deadline budget (6). (A transport
 //! failure ends the supervisor before there is a report to judge.)
 
-use crate::report::Report;
+use crate::report::{EndedBy, Report};
 use armrt::cli::{exit, Failure};
 
 /// Every way the recorded run failed, in no particular order.
@@ -23,18 +23,18 @@ pub fn failures(report: &Report, max_misses: Option<u64>) -> Vec<Failure> {
         }
     }
     if !report.head.dead_peers.is_empty() {
-        let peers: Vec<&str> = report
+        let peers: Vec<String> = report
             .head
             .dead_peers
             .iter()
-            .map(|d| d["peer"].as_str().unwrap_or("peer"))
+            .map(|d| d.peer.to_string())
             .collect();
         failures.push(Failure::peer(format!(
             "the {} died during the run (the log and the report are complete up to that point)",
             peers.join(" and the ")
         )));
     }
-    if report.head.ended_by == "plant-stopped" {
+    if report.head.ended_by == EndedBy::PlantStopped {
         failures.push(Failure::peer(format!(
             "the plant stopped publishing after tick {} of {}",
             report.ticks_recorded, report.head.ticks_expected

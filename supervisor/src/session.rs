@@ -1,7 +1,7 @@
 //! One supervised run: handshake, Start, drain and record, Stop.
 
 use crate::recorder::Recorder;
-use crate::report::{Report, ReportHead, RunStats};
+use crate::report::{EndedBy, Peer, PeerDeath, Report, ReportHead, RunStats};
 use crate::Args;
 use armrt::cdr::{JointError, Setpoint, TickTiming};
 use armrt::cli::Failure;
@@ -179,7 +179,7 @@ impl Session {
 
     /// Peers of this run whose process died without cleaning up (SIGKILL): their nodes are `Dead` in
     /// iceoryx2's node list. Their stale resources are removed, so a restarted peer finds a clean run.
-    fn dead_peers(&self) -> Vec<(&'static str, &'static str)> {
+    fn dead_peers(&self) -> Vec<(Peer, &'static str)> {
         let plant = format!("armrt-plant-{}", self.run);
         let controller = format!("armrt-controller-{}", self.run);
         let role_of = |name: &str| {
@@ -218,16 +218,16 @@ impl Session {
         }
         // A peer stays alive until the supervisor's Stop, so a node that is gone means its process ended:
         // dead (SIGKILL), or dead and already cleaned up by another process's new node.
-        ["plant", "controller"]
+        [(Peer::Plant, "plant"), (Peer::Controller, "controller")]
             .into_iter()
-            .filter(|role| !alive.contains(role))
-            .map(|role| {
+            .filter(|(_, role)| !alive.contains(role))
+            .map(|(peer, role)| {
                 let how = if dead.contains(&role) {
                     "died (its iceoryx2 node is dead; its stale resources were removed)"
                 } else {
                     "is gone (its iceoryx2 node disappeared: the process ended without the supervisor's Stop)"
                 };
-                (role, how)
+                (peer, how)
             })
             .collect()
     }
@@ -253,11 +253,34 @@ impl Session {
         peers: &Peers,
         stop: &AtomicBool,
     ) -> Result<(Report, Option<String>), Failure> {
+        let plan = self.plan(args, peers)?;
+        let mut recorder = self.open_log(args, peers, &plan)?;
+        self.start(args, peers, &plan)?;
+        let mut run = Recording::new(args, peers);
+        let ended_by = self.run_loop(args, peers, &plan, &mut recorder, &mut run, stop)?;
+        // Whatever arrived before Stop is part of the run.
+        self.drain(&mut recorder, &mut run)?;
+        // While the peers are still alive (they exit on Stop).
+        let memory = crate::memory::measure(peers.plant.pid, peers.controller.pid);
+        self.send_control(ControlCommand {
+            kind: CONTROL_STOP,
+            ..Default::default()
+        })?;
+        let ended = Ended {
+            by: ended_by,
+            recorder,
+            run,
+            memory,
+        };
+        Ok(self.outcome(args, peers, &plan, ended))
+    }
+
+    /// The run the options and the plant's hello ask for; a refusal releases the peers.
+    fn plan(&self, args: &Args, peers: &Peers) -> Result<Plan, Failure> {
         let period_ns = peers.plant.period_ns;
         let rate_hz = 1e9 / period_ns as f64;
         let ticks = (args.duration * 1e9 / period_ns as f64).round();
         if ticks < 1.0 {
-            // Nothing has started: release the peers instead of leaving them waiting for Start.
             self.release_peers();
             return Err(Failure::bad_input(format!(
                 "--duration {} s is shorter than one period of the plant ({} ns): the run would have no tick",
@@ -282,16 +305,28 @@ impl Session {
         } else {
             "realtime"
         };
-        let log_base = args.out.join(&self.run);
+        Ok(Plan {
+            ticks,
+            period_ns,
+            rate_hz,
+            mode,
+        })
+    }
+
+    /// The log with the run's metadata (or a recorder that writes nothing, with `--no-record`).
+    fn open_log(&self, args: &Args, peers: &Peers, plan: &Plan) -> Result<Recorder, Failure> {
+        if args.no_record {
+            return Ok(Recorder::disabled(plan.period_ns));
+        }
         let metadata = BTreeMap::from([
             ("run".to_owned(), self.run.clone()),
-            ("mode".to_owned(), mode.to_owned()),
-            ("period_ns".to_owned(), period_ns.to_string()),
+            ("mode".to_owned(), plan.mode.to_owned()),
+            ("period_ns".to_owned(), plan.period_ns.to_string()),
             (
                 "deadline_ns".to_owned(),
                 peers.plant.deadline_ns.to_string(),
             ),
-            ("ticks".to_owned(), ticks.to_string()),
+            ("ticks".to_owned(), plan.ticks.to_string()),
             ("plant_pid".to_owned(), peers.plant.pid.to_string()),
             (
                 "controller_pid".to_owned(),
@@ -301,122 +336,153 @@ impl Session {
             ("plant".to_owned(), peers.plant_info.clone()),
             ("controller".to_owned(), peers.controller_info.clone()),
         ]);
-        let recorder = if args.no_record {
-            Ok(Recorder::disabled(period_ns))
-        } else {
-            Recorder::create(&log_base, period_ns, metadata, args.split()?)
-        };
-        let mut recorder = match recorder {
-            Ok(r) => r,
+        let split = match args.split() {
+            Ok(split) => split,
             Err(e) => {
                 self.release_peers();
-                return Err(Failure::io(format!("{e}; the run was not started")));
+                return Err(e);
             }
         };
+        let log_base = args.out.join(&self.run);
+        Recorder::create(&log_base, plan.period_ns, metadata, split).map_err(|e| {
+            self.release_peers();
+            Failure::io(format!("{e}; the run was not started"))
+        })
+    }
 
+    /// The setpoint changes first (the controller queues them by tick), then Start.
+    fn start(&self, args: &Args, peers: &Peers, plan: &Plan) -> Result<(), Failure> {
         for &(at, theta_d) in &args.setpoints {
             self.send_control(ControlCommand {
                 kind: CONTROL_SETPOINT,
                 theta_d,
-                apply_at_seq: (at * rate_hz).round() as u64,
+                apply_at_seq: (at * plan.rate_hz).round() as u64,
                 ..Default::default()
             })?;
         }
         self.send_control(ControlCommand {
             kind: CONTROL_START,
-            ticks,
+            ticks: plan.ticks,
             start_at_ns: armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64,
             ..Default::default()
         })?;
         if !args.quiet {
             eprintln!(
-                "armrt-supervisor: run {} started: {mode}, {rate_hz} Hz, {ticks} ticks (plant pid {}, controller pid {})",
-                self.run, peers.plant.pid, peers.controller.pid
+                "armrt-supervisor: run {} started: {}, {} Hz, {} ticks (plant pid {}, controller pid {})",
+                self.run, plan.mode, plan.rate_hz, plan.ticks, peers.plant.pid, peers.controller.pid
             );
         }
+        Ok(())
+    }
 
-        let mut stats = RunStats::new(period_ns, peers.plant.deadline_ns);
-        let started = Instant::now();
-        let mut drain = Drain::default();
+    /// Drains and records until the run ends, and says how it ended.
+    fn run_loop(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        plan: &Plan,
+        recorder: &mut Recorder,
+        run: &mut Recording,
+        stop: &AtomicBool,
+    ) -> Result<EndedBy, Failure> {
         let mut last_progress = Instant::now();
-        let mut last_state_at: Option<Instant> = None;
         let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
         let mut status = StatusLine::new(!args.quiet);
         let mut last_liveness = Instant::now();
-        let mut deaths: Vec<PeerDeath> = Vec::new();
+        let last_tick = plan.ticks - 1;
         let ended_by = loop {
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
-                for (role, how) in self.dead_peers() {
-                    if deaths.iter().any(|d| d.peer == role) {
-                        continue;
-                    }
-                    let death = PeerDeath {
-                        peer: role,
-                        detected_after_s: started.elapsed().as_secs_f64(),
-                        last_tick_seen: stats.state.received.checked_sub(1),
-                    };
-                    eprintln!(
-                        "armrt-supervisor: the {role} of run {} {how}, {:.3} s into the run, after tick {}",
-                        self.run,
-                        death.detected_after_s,
-                        death.last_tick_seen.map_or("none".into(), |k| k.to_string())
-                    );
-                    deaths.push(death);
-                }
-                let plant_dead = deaths.iter().any(|d| d.peer == "plant");
-                if plant_dead || (!deaths.is_empty() && args.on_peer_death == OnPeerDeath::End) {
-                    break "peer-died";
+                if self.watch_peers(run, args.on_peer_death) {
+                    break EndedBy::PeerDied;
                 }
             }
-            let progressed = self.drain(&mut recorder, &mut stats, &mut drain)?;
+            let progressed = self.drain(recorder, run)?;
             if peers.plant.mode == MODE_LOCKSTEP && progressed {
-                self.report_progress(&drain)?;
+                self.report_progress(&run.drain)?;
             }
             recorder.flush_if_due().map_err(Failure::io)?;
-            status.maybe_show(|| stats.status(ticks, period_ns, started.elapsed().as_secs_f64()));
+            status.maybe_show(|| {
+                let elapsed = run.started.elapsed().as_secs_f64();
+                run.stats.status(plan.ticks, plan.period_ns, elapsed)
+            });
             if progressed {
                 last_progress = Instant::now();
             }
-            if drain.last_state_seen && last_state_at.is_none() {
-                last_state_at = Some(Instant::now());
+            let drain = &run.drain;
+            if drain.last_state_seen && run.last_state_at.is_none() {
+                run.last_state_at = Some(Instant::now());
             }
-            if let Some(at) = last_state_at {
+            if let Some(at) = run.last_state_at {
                 // A plant may publish the last tick report after the last state (the Python plant does).
-                let answered = drain.last_torque_seq == Some(ticks - 1);
+                let answered = drain.last_torque_seq == Some(last_tick);
                 // A controller that sends ControllerStats sends them for the last torque too.
-                let stats_done = drain.last_stats_seq.is_none_or(|seq| seq == ticks - 1);
+                let stats_done = drain.last_stats_seq.is_none_or(|seq| seq == last_tick);
                 if (answered && drain.last_tick_seen && stats_done)
                     || at.elapsed() > LAST_TORQUE_GRACE
                 {
-                    break "completed";
+                    break EndedBy::Completed;
                 }
             }
             if stop.load(Ordering::SeqCst) {
-                break "signal";
+                break EndedBy::Signal;
             }
             if last_progress.elapsed() > peer_timeout {
-                break "plant-stopped";
+                break EndedBy::PlantStopped;
             }
             std::thread::sleep(POLL);
         };
         status.finish();
-        // Whatever arrived before Stop is part of the run.
-        self.drain(&mut recorder, &mut stats, &mut drain)?;
-        // While the peers are still alive (they exit on Stop).
-        let memory = crate::memory::MemoryReport::measure(peers.plant.pid, peers.controller.pid);
-        self.send_control(ControlCommand {
-            kind: CONTROL_STOP,
-            ..Default::default()
-        })?;
+        Ok(ended_by)
+    }
 
+    /// Notes peers that died since the last look (and says so at once); true if the run must end: the
+    /// plant died, or any peer under `--on-peer-death end`.
+    fn watch_peers(&self, run: &mut Recording, on_death: OnPeerDeath) -> bool {
+        for (peer, how) in self.dead_peers() {
+            if run.deaths.iter().any(|d| d.peer == peer) {
+                continue;
+            }
+            let death = PeerDeath {
+                peer,
+                detected_after_s: run.started.elapsed().as_secs_f64(),
+                last_tick_seen: run.stats.state.received.checked_sub(1),
+            };
+            eprintln!(
+                "armrt-supervisor: the {peer} of run {} {how}, {:.3} s into the run, after tick {}",
+                self.run,
+                death.detected_after_s,
+                death
+                    .last_tick_seen
+                    .map_or("none".into(), |k| k.to_string())
+            );
+            run.deaths.push(death);
+        }
+        let plant_dead = run.deaths.iter().any(|d| d.peer == Peer::Plant);
+        plant_dead || (!run.deaths.is_empty() && on_death == OnPeerDeath::End)
+    }
+
+    /// The report, and the log closed with its summary (or the write failure that stopped it).
+    fn outcome(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        plan: &Plan,
+        ended: Ended,
+    ) -> (Report, Option<String>) {
+        let Ended {
+            by,
+            recorder,
+            run,
+            memory,
+        } = ended;
         let head = ReportHead {
             run: self.run.clone(),
-            mode: mode.to_owned(),
-            rate_hz,
-            period_ns,
-            ticks_expected: ticks,
-            ended_by: ended_by.to_owned(),
+            mode: plan.mode.to_owned(),
+            rate_hz: plan.rate_hz,
+            period_ns: plan.period_ns,
+            ticks_expected: plan.ticks,
+            ended_by: by,
             mcap: if args.no_record {
                 String::new()
             } else {
@@ -425,21 +491,12 @@ impl Session {
                     .first()
                     .map_or(String::new(), |p| p.display().to_string())
             },
-            wall_s: wall_s(started, last_state_at),
-            dead_peers: deaths
-                .iter()
-                .map(|d| {
-                    serde_json::json!({
-                        "peer": d.peer,
-                        "detected_after_s": d.detected_after_s,
-                        "last_tick_seen": d.last_tick_seen,
-                    })
-                })
-                .collect(),
+            wall_s: wall_s(run.started, run.last_state_at),
+            dead_peers: run.deaths,
             plant: peers.plant_info.clone(),
             controller: peers.controller_info.clone(),
         };
-        let mut report = stats.report(head, memory);
+        let mut report = run.stats.report(head, memory);
         let summary = BTreeMap::from([
             (
                 "ticks_recorded".to_owned(),
@@ -453,7 +510,7 @@ impl Session {
                 "samples_lost".to_owned(),
                 report.logger.samples_lost.to_string(),
             ),
-            ("ended_by".to_owned(), ended_by.to_owned()),
+            ("ended_by".to_owned(), by.to_string()),
         ]);
         report.mcap_files = recorder
             .files()
@@ -461,7 +518,7 @@ impl Session {
             .map(|p| p.display().to_string())
             .collect();
         let log_failure = recorder.finish(summary).err();
-        Ok((report, log_failure))
+        (report, log_failure)
     }
 
     /// Lockstep flow control: the ticks whose state, tick report and torque are all in the log.
@@ -485,16 +542,13 @@ impl Session {
     }
 
     /// Moves everything queued into the log and the statistics; true if anything arrived.
-    fn drain(
-        &self,
-        recorder: &mut Recorder,
-        stats: &mut RunStats,
-        drain: &mut Drain,
-    ) -> Result<bool, Failure> {
+    fn drain(&self, recorder: &mut Recorder, run: &mut Recording) -> Result<bool, Failure> {
+        let (stats, drain, pairing) = (&mut run.stats, &mut run.drain, &mut run.pairing);
         let mut progressed = false;
         let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
             Failure::transport(format!("receiving {what}: {e:?}"))
         };
+        let now = armrt::timing::monotonic_ns;
         while let Some(sample) = self
             .controller_stats
             .receive()
@@ -502,33 +556,25 @@ impl Session {
         {
             stats.on_controller_stats(sample.payload());
             drain.last_stats_seq = Some(sample.payload().seq);
-            recorder
-                .mpc(sample.payload(), armrt::timing::monotonic_ns())
-                .map_err(Failure::io)?;
+            recorder.mpc(sample.payload(), now()).map_err(Failure::io)?;
         }
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
-            let timing = TickTiming::from_report(sample.payload());
-            stats.on_tick(sample.payload(), armrt::timing::monotonic_ns());
-            drain.last_tick_seen |= sample.payload().flags & FLAG_LAST != 0;
-            drain.last_tick_seq = Some(sample.payload().seq);
-            recorder.tick(&timing).map_err(Failure::io)?;
+            let report = sample.payload();
+            stats.on_tick(report, now());
+            drain.last_tick_seen |= report.flags & FLAG_LAST != 0;
+            drain.last_tick_seq = Some(report.seq);
+            recorder
+                .tick(&TickTiming::from_report(report))
+                .map_err(Failure::io)?;
             progressed = true;
         }
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
             let state = *sample.payload();
-            stats.on_state(&state, armrt::timing::monotonic_ns());
+            stats.on_state(&state, now());
             recorder.state(&state).map_err(Failure::io)?;
-            let slot = (state.seq % RECENT as u64) as usize;
-            drain.recent_theta[slot] = Some((state.seq, state.theta));
-            // Its torque may have been drained first (published between the two drain loops).
-            if let Some((seq, theta_d, stamp_ns)) = drain.waiting_ref[slot].take() {
-                if seq == state.seq {
-                    let error = [theta_d[0] - state.theta[0], theta_d[1] - state.theta[1]];
-                    stats.on_error(&error);
-                    recorder
-                        .error(&JointError { seq, error }, stamp_ns)
-                        .map_err(Failure::io)?;
-                }
+            if let Some((error, stamp_ns)) = pairing.state(&state) {
+                stats.on_error(&error.error);
+                recorder.error(&error, stamp_ns).map_err(Failure::io)?;
             }
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
             drain.last_state_seq = Some(state.seq);
@@ -536,38 +582,70 @@ impl Session {
         }
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
             let torque = *sample.payload();
-            stats.on_torque(&torque, armrt::timing::monotonic_ns());
-            if drain.theta_d != Some(torque.theta_d) {
-                drain.theta_d = Some(torque.theta_d);
-                let setpoint = Setpoint {
-                    from_seq: torque.seq,
-                    theta_d: torque.theta_d,
-                };
+            stats.on_torque(&torque, now());
+            let (change, error) = pairing.torque(&torque);
+            if let Some(setpoint) = change {
                 recorder
                     .setpoint(&setpoint, torque.stamp_ns)
                     .map_err(Failure::io)?;
             }
             recorder.torque(&torque).map_err(Failure::io)?;
-            let slot = (torque.seq % RECENT as u64) as usize;
-            match drain.recent_theta[slot] {
-                Some((seq, theta)) if seq == torque.seq => {
-                    let error = [torque.theta_d[0] - theta[0], torque.theta_d[1] - theta[1]];
-                    stats.on_error(&error);
-                    let error = JointError {
-                        seq: torque.seq,
-                        error,
-                    };
-                    recorder
-                        .error(&error, torque.stamp_ns)
-                        .map_err(Failure::io)?;
-                }
-                _ => drain.waiting_ref[slot] = Some((torque.seq, torque.theta_d, torque.stamp_ns)),
+            if let Some(error) = error {
+                stats.on_error(&error.error);
+                recorder
+                    .error(&error, torque.stamp_ns)
+                    .map_err(Failure::io)?;
             }
             drain.last_torque_seq = Some(torque.seq);
             progressed = true;
         }
         Ok(progressed)
     }
+}
+
+/// The run the options and the plant ask for.
+struct Plan {
+    ticks: u64,
+    period_ns: u64,
+    rate_hz: f64,
+    mode: &'static str,
+}
+
+/// Everything one run accumulates while it is recorded.
+struct Recording {
+    stats: RunStats,
+    drain: Drain,
+    pairing: Pairing,
+    deaths: Vec<PeerDeath>,
+    started: Instant,
+    last_state_at: Option<Instant>,
+}
+
+impl Recording {
+    fn new(args: &Args, peers: &Peers) -> Self {
+        let rate_hz = 1e9 / peers.plant.period_ns as f64;
+        let changes: Vec<u64> = args
+            .setpoints
+            .iter()
+            .map(|&(at, _)| (at * rate_hz).round() as u64)
+            .collect();
+        Self {
+            stats: RunStats::new(peers.plant.period_ns, peers.plant.deadline_ns),
+            drain: Drain::default(),
+            pairing: Pairing::new(changes),
+            deaths: Vec::new(),
+            started: Instant::now(),
+            last_state_at: None,
+        }
+    }
+}
+
+/// A run that has ended: how, and what it left.
+struct Ended {
+    by: EndedBy,
+    recorder: Recorder,
+    run: Recording,
+    memory: armrt::report::MemoryReport,
 }
 
 /// The live status: one updating line on a terminal, a plain line per second otherwise (stderr).
@@ -627,13 +705,6 @@ fn wall_s(started: Instant, last_state_at: Option<Instant>) -> f64 {
         .as_secs_f64()
 }
 
-/// A peer found dead during the run.
-struct PeerDeath {
-    peer: &'static str,
-    detected_after_s: f64,
-    last_tick_seen: Option<u64>,
-}
-
 /// What the supervisor does when a peer dies mid-run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OnPeerDeath {
@@ -655,6 +726,7 @@ type Waiting = (u64, [f64; 2], u64);
 const RECENT: usize = LOGGER_BUFFER;
 
 /// What the drain loop has seen so far that decides when the run is over.
+#[derive(Default)]
 struct Drain {
     last_state_seen: bool,
     last_tick_seen: bool,
@@ -663,25 +735,70 @@ struct Drain {
     last_tick_seq: Option<u64>,
     /// `seq` of the newest ControllerStats (constrained law only).
     last_stats_seq: Option<u64>,
-    theta_d: Option<[f64; 2]>,
+}
+
+/// Pairs each state with the torque that answered it (they arrive on two queues, in either order) for the
+/// error e = θd − θ, and notes the reference changes worth a `/armrt/setpoint` record.
+struct Pairing {
     /// θ of recent states by seq % RECENT, to log e = θd − θ when their torque arrives.
     recent_theta: Box<[Option<Seen>]>,
     /// (seq, θd, stamp) of torques that arrived before their state.
     waiting_ref: Box<[Option<Waiting>]>,
+    /// The ticks from which the supervisor's setpoint changes apply, latest first: those still to come.
+    changes: Vec<u64>,
+    /// Whether the run's first reference has been recorded.
+    recorded: bool,
 }
 
-impl Default for Drain {
-    fn default() -> Self {
+impl Pairing {
+    fn new(mut changes: Vec<u64>) -> Self {
+        changes.sort_unstable_by(|a, b| b.cmp(a));
         Self {
-            last_state_seen: false,
-            last_tick_seen: false,
-            last_torque_seq: None,
-            last_state_seq: None,
-            last_tick_seq: None,
-            last_stats_seq: None,
-            theta_d: None,
             recent_theta: vec![None; RECENT].into_boxed_slice(),
             waiting_ref: vec![None; RECENT].into_boxed_slice(),
+            changes,
+            recorded: false,
         }
+    }
+
+    /// A state arrived: its error, if its torque came first (with that torque's stamp).
+    fn state(&mut self, state: &StateSample) -> Option<(JointError, u64)> {
+        let slot = (state.seq % RECENT as u64) as usize;
+        self.recent_theta[slot] = Some((state.seq, state.theta));
+        let (seq, theta_d, stamp_ns) = self.waiting_ref[slot].take()?;
+        (seq == state.seq).then(|| (error(seq, &theta_d, &state.theta), stamp_ns))
+    }
+
+    /// A torque arrived: the reference change it starts, if any (the run's first reference, and each of
+    /// the supervisor's setpoint changes from the tick it applies; a moving reference's θd of every tick
+    /// is in the torque itself), and its error, if its state came first.
+    fn torque(&mut self, torque: &TorqueSample) -> (Option<Setpoint>, Option<JointError>) {
+        let mut change = !self.recorded;
+        while self.changes.last().is_some_and(|&at| at <= torque.seq) {
+            self.changes.pop();
+            change = true;
+        }
+        self.recorded = true;
+        let setpoint = change.then_some(Setpoint {
+            from_seq: torque.seq,
+            theta_d: torque.theta_d,
+        });
+        let slot = (torque.seq % RECENT as u64) as usize;
+        let error = match self.recent_theta[slot] {
+            Some((seq, theta)) if seq == torque.seq => Some(error(seq, &torque.theta_d, &theta)),
+            _ => {
+                self.waiting_ref[slot] = Some((torque.seq, torque.theta_d, torque.stamp_ns));
+                None
+            }
+        };
+        (setpoint, error)
+    }
+}
+
+/// e = θd − θ of state `seq`.
+fn error(seq: u64, theta_d: &[f64; 2], theta: &[f64; 2]) -> JointError {
+    JointError {
+        seq,
+        error: [theta_d[0] - theta[0], theta_d[1] - theta[1]],
     }
 }

@@ -398,27 +398,21 @@ fn the_constrained_law_in_the_pipeline_equals_the_in_process_loop_bit_for_bit() 
     let stderr = String::from_utf8_lossy(&outcome.of(Role::Controller).stderr).into_owned();
     assert!(stderr.contains("0 fallbacks"), "{stderr}");
     let report = spec.report();
-    assert!(report["controller"]
-        .as_str()
-        .unwrap_or("")
-        .contains("constrained MPC N = 10"));
+    assert!(report.head.controller.contains("constrained MPC N = 10"));
     // Every torque is counted once: without active limits (derived), solved (either way) or fallen back.
-    let mpc = &report["constrained_mpc"];
-    let total = ["unconstrained", "active_set", "solved", "fallbacks"]
-        .map(|k| mpc[k].as_u64().expect("count"))
-        .iter()
-        .sum::<u64>();
-    assert_eq!(total, log.torques.len() as u64, "{mpc}");
+    let mpc = report.constrained_mpc.as_ref().expect("constrained_mpc");
+    let total = mpc.unconstrained + mpc.active_set + mpc.solved + mpc.fallbacks;
+    assert_eq!(total, log.torques.len() as u64, "{mpc:?}");
     let solved_here = expected
         .iter()
         .filter(|t| matches!(t.solve, Some(Solve::Clarabel { .. })))
         .count() as u64;
-    assert_eq!(mpc["solved"], solved_here, "{mpc}");
+    assert_eq!(mpc.solved, solved_here, "{mpc:?}");
     let warm_here = expected
         .iter()
         .filter(|t| matches!(t.solve, Some(Solve::ActiveSet { .. })))
         .count() as u64;
-    assert_eq!(mpc["active_set"], warm_here, "{mpc}");
+    assert_eq!(mpc.active_set, warm_here, "{mpc:?}");
 }
 
 #[test]
@@ -434,7 +428,14 @@ fn the_torque_answering_the_last_state_has_its_solver_record_in_the_log() {
         "the last tick, without active limits"
     );
     let report = spec.report();
-    assert_eq!(report["constrained_mpc"]["messages_lost"], 0);
+    assert_eq!(
+        report
+            .constrained_mpc
+            .as_ref()
+            .expect("constrained_mpc")
+            .messages_lost,
+        0
+    );
 }
 
 #[test]
@@ -492,11 +493,30 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
     assert!(fallbacks > 100, "{line}");
     let report = spec.report();
     assert_eq!(
-        report["constrained_mpc"]["fallbacks"], fallbacks,
+        report
+            .constrained_mpc
+            .as_ref()
+            .expect("constrained_mpc")
+            .fallbacks,
+        fallbacks,
         "the supervisor's report counts the same fallbacks"
     );
-    assert_eq!(report["constrained_mpc"]["solved"], 0);
-    assert_eq!(report["constrained_mpc"]["messages_lost"], 0);
+    assert_eq!(
+        report
+            .constrained_mpc
+            .as_ref()
+            .expect("constrained_mpc")
+            .solved,
+        0
+    );
+    assert_eq!(
+        report
+            .constrained_mpc
+            .as_ref()
+            .expect("constrained_mpc")
+            .messages_lost,
+        0
+    );
     let log = read_log(&spec.mcap());
     let logged: Vec<u64> = log
         .mpc
@@ -506,8 +526,12 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .collect();
     assert_eq!(logged.len() as u64, fallbacks, "one log entry per fallback");
     assert_eq!(
-        report["constrained_mpc"]["fallback_ticks"],
-        serde_json::json!(logged),
+        report
+            .constrained_mpc
+            .as_ref()
+            .expect("constrained_mpc")
+            .fallback_ticks,
+        logged,
         "the report lists the ticks the log shows"
     );
     assert!(log
@@ -554,12 +578,7 @@ fn a_moving_reference_through_the_pipeline_equals_the_in_process_loop_bit_for_bi
     for ((_, torque), e) in log.torques.iter().zip(&expected) {
         assert_eq!(torque.theta_d, [e.theta_d[0], e.theta_d[1]]);
     }
-    assert!(
-        spec.report()["tracking"]["max_abs_error"][0]
-            .as_f64()
-            .unwrap_or(1.0)
-            < 1e-3
-    );
+    assert!(spec.report().tracking.expect("tracking").max_abs_error[0] < 1e-3);
 }
 
 #[test]

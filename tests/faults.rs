@@ -2,6 +2,8 @@
 
 mod common;
 
+use armrt::report::Peer;
+
 use common::{read_log, set_arg, Role, RunSpec};
 use std::time::Duration;
 
@@ -44,15 +46,8 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     );
 
     let report = spec.report();
-    let missed: std::collections::BTreeSet<u64> = report["missed_ticks"]
-        .as_array()
-        .expect("missed_ticks")
-        .iter()
-        .map(|v| v.as_u64().expect("tick"))
-        .collect();
-    let safe_from = report["safe_mode_from_tick"]
-        .as_u64()
-        .expect("safe mode was entered");
+    let missed: std::collections::BTreeSet<u64> = report.missed_ticks.iter().copied().collect();
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
     // The streak of consecutive misses that the kill started (a VM stall may add isolated misses earlier).
     let mut first_miss = safe_from - 1;
     while first_miss > 0 && missed.contains(&(first_miss - 1)) {
@@ -70,9 +65,9 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     assert!(String::from_utf8_lossy(&supervisor_out.stdout).contains("SAFE MODE from tick"));
     // The supervisor saw the controller's node dead within 500 ms (500 ticks) of its last answer. Its
     // logger may lag the plant by a few ticks, so detection can come before it drained the first miss.
-    let death = &report["dead_peers"][0];
-    assert_eq!(death["peer"], "controller");
-    let seen = death["last_tick_seen"].as_u64().expect("tick at detection");
+    let death = &report.head.dead_peers[0];
+    assert_eq!(death.peer, Peer::Controller);
+    let seen = death.last_tick_seen.expect("tick at detection");
     assert!(
         seen + 100 >= first_miss && seen <= first_miss + 500,
         "detected at tick {seen}, first miss {first_miss}"
@@ -172,8 +167,8 @@ fn kill_mid_run(tag: &str, victim: Role) -> String {
     }
     if victim != Role::Supervisor {
         let report = spec.report();
-        let death = &report["dead_peers"][0];
-        let seen = death["last_tick_seen"].as_u64().expect("tick at detection");
+        let death = &report.head.dead_peers[0];
+        let seen = death.last_tick_seen.expect("tick at detection");
         assert!(
             seen > 0 && seen < TICKS - 1,
             "the {victim:?} was killed mid-run: after tick {seen} of {TICKS}"
@@ -484,14 +479,12 @@ fn a_plant_stopped_for_200_ms_is_not_the_controllers_miss_and_does_not_trip_the_
     set_arg(&mut spec.plant, "--safe-after", "50");
     let report = spec.run_with_a_stall(Role::Plant, Duration::from_millis(200));
     let log = read_log(&spec.mcap());
-    assert_eq!(report["safe_mode"], serde_json::json!([]), "{report}");
+    assert_eq!(report.safe_mode, [], "{report:?}");
     assert!(logged_safe_mode(&log).is_empty());
-    let plant_late = report["misses_by_cause"]["plant_woke_late"]
-        .as_u64()
-        .expect("count");
+    let plant_late = report.misses_by_cause.plant_woke_late;
     assert!(
         plant_late >= 150,
-        "the stall's ticks are the plant's: {report}"
+        "the stall's ticks are the plant's: {report:?}"
     );
     assert_eq!(log.ticks.len(), 2500, "every tick is logged");
 }
@@ -515,22 +508,16 @@ fn a_controller_stopped_for_300_ms_trips_safe_mode_after_exactly_safe_after_miss
         "the plant followed the rule on the outcomes it logged"
     );
     // One stretch, from the stall, ended once the controller answered again.
-    let stretches: Vec<(u64, Option<u64>)> = report["safe_mode"]
-        .as_array()
-        .expect("safe_mode")
+    let stretches: Vec<(u64, Option<u64>)> = report
+        .safe_mode
         .iter()
-        .map(|e| {
-            (
-                e["from_tick"].as_u64().expect("from"),
-                e["until_tick"].as_u64(),
-            )
-        })
+        .map(|e| (e.from_tick, e.until_tick))
         .collect();
-    assert_eq!(stretches, logged, "{report}");
+    assert_eq!(stretches, logged, "{report:?}");
     let (from, until) = *logged.last().expect("safe mode was entered");
     let until = until.expect("safe mode ended before the run did");
     assert!(until >= from + u64::from(recover_after), "{from}..{until}");
     assert!(until < 2500, "back under the controller before the end");
-    assert_eq!(report["safe_mode_from_tick"], logged[0].0);
+    assert_eq!(report.safe_mode_from_tick, Some(logged[0].0));
     assert_eq!(log.ticks.len(), 2500);
 }

@@ -3,6 +3,8 @@
 
 mod common;
 
+use armrt::report::{EndedBy, Report};
+
 use common::Lines;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
@@ -85,7 +87,7 @@ impl Launch {
     }
 
     /// Waits for run.sh to end; its exit status, stdout, the whole stderr and the report.
-    fn finish(mut self) -> (Option<i32>, String, String, serde_json::Value) {
+    fn finish(mut self) -> (Option<i32>, String, String, Report) {
         let (code, _) = self.wait();
         let mut stdout = String::new();
         use std::io::Read as _;
@@ -111,12 +113,11 @@ fn is_gone(pid: i32) -> bool {
     }
 }
 
-fn dead_peer(report: &serde_json::Value) -> (String, u64) {
-    let deaths = report["dead_peers"].as_array().expect("dead_peers");
+fn dead_peer(report: &Report) -> (String, u64) {
+    let deaths = &report.head.dead_peers;
     assert_eq!(deaths.len(), 1, "{deaths:?}");
-    let peer = deaths[0]["peer"].as_str().expect("peer").to_owned();
-    let tick = deaths[0]["last_tick_seen"].as_u64().expect("tick seen");
-    (peer, tick)
+    let tick = deaths[0].last_tick_seen.expect("tick seen");
+    (deaths[0].peer.to_string(), tick)
 }
 
 #[test]
@@ -138,14 +139,12 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
     );
     // Safe mode came from the kill: after it, and within --safe-after (200) ticks plus the supervisor's
     // detection lag (it checks liveness every 100 ms) of the death it saw.
-    let safe_from = report["safe_mode_from_tick"]
-        .as_u64()
-        .expect("the plant entered safe mode");
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
     assert!(
         safe_from > before_kill && safe_from <= tick + 500,
         "safe mode at {safe_from}; kill after tick {before_kill}, seen dead after tick {tick}"
     );
-    assert_eq!(report["ticks_recorded"], 4000, "the run went on to its end");
+    assert_eq!(report.ticks_recorded, 4000, "the run went on to its end");
     assert!(
         stdout.contains("DEAD PEER: the controller died"),
         "{stdout}"
@@ -177,8 +176,8 @@ fn under_run_sh_a_killed_plant_ends_the_run_through_the_supervisor() {
         (before_kill..4000).contains(&tick),
         "killed after tick {before_kill}, seen dead after {tick}"
     );
-    assert_eq!(report["ended_by"], "peer-died");
-    let recorded = report["ticks_recorded"].as_u64().expect("ticks");
+    assert_eq!(report.head.ended_by, EndedBy::PeerDied);
+    let recorded = report.ticks_recorded;
     assert!(recorded < 4000, "{recorded} ticks");
     assert!(stdout.contains("DEAD PEER: the plant died"), "{stdout}");
     assert!(
@@ -278,7 +277,8 @@ fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_t
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let first = stderr.lines().next().unwrap_or_default();
-    let memory = &common::read_report(&out_dir, &run)["memory"];
+    let memory = common::read_report(&out_dir, &run).memory;
+    let plant_locked_kb = memory.plant.expect("the plant's memory").vm_lck_kb;
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } == 0
         && std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2
@@ -288,13 +288,10 @@ fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_t
             "{stderr}"
         );
         // mlock was applied: the plant's memory is locked.
-        assert!(
-            memory["plant"]["vm_lck_kb"].as_u64().expect("VmLck") > 0,
-            "{memory}"
-        );
+        assert!(plant_locked_kb > 0, "{memory:?}");
     } else {
         assert!(first.starts_with("run.sh: unprivileged run"), "{stderr}");
-        assert_eq!(memory["plant"]["vm_lck_kb"], 0, "{memory}");
+        assert_eq!(plant_locked_kb, 0, "{memory:?}");
     }
 }
 

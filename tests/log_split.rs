@@ -7,12 +7,7 @@ use common::{read_log, set_arg, Log, RunSpec};
 use std::path::PathBuf;
 
 fn files_of(spec: &RunSpec) -> Vec<PathBuf> {
-    spec.report()["mcap_files"]
-        .as_array()
-        .expect("mcap_files")
-        .iter()
-        .map(|f| PathBuf::from(f.as_str().expect("path")))
-        .collect()
+    spec.report().mcap_files.iter().map(PathBuf::from).collect()
 }
 
 /// The seqs of one stream across the files, in file order.

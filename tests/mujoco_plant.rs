@@ -40,13 +40,13 @@ fn mujoco_lockstep_settles_and_agrees_with_the_rust_plant(scenario: &str) {
     let (mujoco, rust_log, log) = lockstep_pair(scenario);
     let report = mujoco.report();
     assert!(
-        report["plant"].as_str().unwrap_or("").contains("MuJoCo"),
+        report.head.plant.contains("MuJoCo"),
         "the report names the plant that ran: {}",
-        report["plant"]
+        report.head.plant
     );
-    assert_eq!(report["ticks_recorded"], TICKS_3S as u64);
-    assert_eq!(report["deadline_misses"], 0);
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.ticks_recorded, TICKS_3S as u64);
+    assert_eq!(report.deadline_misses, 0);
+    assert_eq!(report.logger.samples_lost, 0);
     assert_eq!(log.states.len(), TICKS_3S);
     assert_eq!(log.torques.len(), TICKS_3S);
     assert_eq!(log.errors.len(), TICKS_3S);
@@ -110,9 +110,10 @@ fn mujoco_plant_saturates_its_actuators_at_the_torque_limit() {
     let peak = peak_applied(&log);
     assert_eq!(peak[0], 50.0, "joint 1 clipped at its limit");
     assert!(peak[1] <= 50.0, "joint 2: {}", peak[1]);
-    assert!(spec.report()["plant"]
-        .as_str()
-        .unwrap_or("")
+    assert!(spec
+        .report()
+        .head
+        .plant
         .contains("torque limit ±50,±50 N·m"));
 }
 
@@ -158,7 +159,7 @@ fn with_payload_and_friction_mujoco_and_the_rust_plant_agree_within_1e6_rad() {
         }
         spec.plant.extend(variant.clone());
         spec.run_all().assert_success();
-        let plant = spec.report()["plant"].as_str().unwrap_or("").to_owned();
+        let plant = spec.report().head.plant;
         assert!(
             plant.contains("payload 0.2 kg") && plant.contains("friction"),
             "{plant}"
@@ -181,23 +182,18 @@ fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
     spec.run_all().assert_success();
     let report = spec.report();
     eprintln!(
-        "MuJoCo plant realtime 1 kHz: wake {}, s2a {}, misses {}",
-        report["wake_latency_ns"], report["sense_to_actuate_ns"], report["deadline_misses"]
+        "MuJoCo plant realtime 1 kHz: wake {:?}, s2a {:?}, misses {}",
+        report.wake_latency_ns, report.sense_to_actuate_ns, report.deadline_misses
     );
-    assert_eq!(report["ticks_recorded"], 2000);
-    assert_eq!(report["mode"], "realtime");
-    assert_eq!(
-        report["wake_latency_ns"]["count"], 2000,
-        "one wake-up per tick"
-    );
-    assert_eq!(report["period_deviation_ns"]["count"], 1999);
+    assert_eq!(report.ticks_recorded, 2000);
+    assert_eq!(report.head.mode, "realtime");
+    assert_eq!(report.wake_latency_ns.count, 2000, "one wake-up per tick");
+    assert_eq!(report.period_deviation_ns.count, 1999);
     // Every state is answered or skipped as stale (the answer to the very last one may come after the
     // supervisor's grace period under load).
     let log = read_log(&spec.mcap());
     let torques = log.torques.len() as u64;
-    let skipped = report["controller_states_skipped"]
-        .as_u64()
-        .expect("skipped");
+    let skipped = report.controller_states_skipped;
     assert!(
         (1999..=2000).contains(&(torques + skipped)),
         "{torques} torques + {skipped} skipped for 2000 states"
@@ -211,23 +207,15 @@ fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
             .filter(|(_, t)| t.outcome == wanted)
             .count() as u64
     };
-    let causes = &report["misses_by_cause"];
-    assert_eq!(causes["torque_late"].as_u64(), Some(outcomes(2)), "late");
+    let causes = &report.misses_by_cause;
+    assert_eq!(causes.torque_late, outcomes(2), "late");
+    assert_eq!(causes.torque_missing, outcomes(3), "missing");
+    assert_eq!(causes.plant_woke_late, outcomes(4), "plant late");
     assert_eq!(
-        causes["torque_missing"].as_u64(),
-        Some(outcomes(3)),
-        "missing"
+        report.deadline_misses,
+        outcomes(2) + outcomes(3) + outcomes(4)
     );
-    assert_eq!(
-        causes["plant_woke_late"].as_u64(),
-        Some(outcomes(4)),
-        "plant late"
-    );
-    assert_eq!(
-        report["deadline_misses"].as_u64(),
-        Some(outcomes(2) + outcomes(3) + outcomes(4))
-    );
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.logger.samples_lost, 0);
 }
 
 /// A Python plant whose StateSample differs from docs/protocol.md (`change`: "name" or "size").
@@ -382,13 +370,11 @@ fn a_nan_state_is_refused_by_the_controller_and_reported_by_the_supervisor() {
         "every torque is finite"
     );
     let report = spec.report();
-    assert_eq!(report["plant_contract"]["non_finite_states"], 1);
+    assert_eq!(report.plant_contract.non_finite_states, 1);
     assert!(
-        report["missed_ticks"]
-            .as_array()
-            .is_some_and(|m| m.contains(&50.into())),
-        "the unanswered state is a deadline miss: {}",
-        report["missed_ticks"]
+        report.missed_ticks.contains(&50),
+        "the unanswered state is a deadline miss: {:?}",
+        report.missed_ticks
     );
 }
 
@@ -401,9 +387,9 @@ fn repeated_and_out_of_order_tick_numbers_are_detected_and_reported() {
     assert!(message.contains("1 repeated, 1 out-of-order"), "{message}");
     assert!(message.contains("first at tick 30: repeated"), "{message}");
     let report = spec.report();
-    assert_eq!(report["plant_contract"]["repeated_ticks"], 1);
-    assert_eq!(report["plant_contract"]["out_of_order_ticks"], 1);
-    assert_eq!(report["logger"]["state"]["lost"], 0);
+    assert_eq!(report.plant_contract.repeated_ticks, 1);
+    assert_eq!(report.plant_contract.out_of_order_ticks, 1);
+    assert_eq!(report.logger.state.lost, 0);
 }
 
 /// A foreign plant's `fault` at tick 40 is a contract violation: exit 3, one line naming it, and the
@@ -420,12 +406,17 @@ fn contract_violation(tag: &str, fault: &str, counter: &str, needle: &str) {
     assert!(message.contains("first at tick 40"), "{message}");
     assert!(!message.contains("panicked"), "{message}");
     let report = spec.report();
-    assert_eq!(
-        report["plant_contract"][counter], 1,
-        "{}",
-        report["plant_contract"]
-    );
-    assert_eq!(report["controller_contract"]["implausible_stamps"], 0);
+    let c = &report.plant_contract;
+    let count = match counter {
+        "implausible_stamps" => c.implausible_stamps,
+        "invalid_outcomes" => c.invalid_outcomes,
+        "repeated_ticks" => c.repeated_ticks,
+        "out_of_order_ticks" => c.out_of_order_ticks,
+        "non_finite_states" => c.non_finite_states,
+        other => panic!("no contract counter {other}"),
+    };
+    assert_eq!(count, 1, "{counter}: {c:?}");
+    assert_eq!(report.controller_contract.implausible_stamps, 0);
 }
 
 #[test]
@@ -475,9 +466,9 @@ fn the_supervisor_waits_for_a_last_tick_report_that_follows_the_last_state() {
     let supervisor = outcome.of(Role::Supervisor);
     assert!(supervisor.status.success(), "{}", stderr(supervisor));
     let report = spec.report();
-    assert_eq!(report["ticks_recorded"], 100);
-    assert_eq!(report["wake_latency_ns"]["count"], 100, "every tick report");
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.ticks_recorded, 100);
+    assert_eq!(report.wake_latency_ns.count, 100, "every tick report");
+    assert_eq!(report.logger.samples_lost, 0);
     let log = read_log(&spec.mcap());
     assert_eq!(log.ticks.last().map(|(_, t)| t.seq), Some(99));
 }
@@ -544,10 +535,10 @@ fn run_script_hands_the_configs_plant_section_to_a_foreign_plant_and_the_command
     .expect("run.sh");
     assert!(output.status.success(), "{}", stderr(&output));
     let report = common::read_report(&out, &run);
-    let plant = report["plant"].as_str().unwrap_or("");
+    let plant = report.head.plant;
     // torque-limit from the config's [plant]; lockstep from the command line over the config's realtime.
     assert!(plant.contains("MuJoCo"), "{plant}");
     assert!(plant.contains("torque limit ±50,±50 N·m"), "{plant}");
     assert!(plant.contains("lockstep"), "{plant}");
-    assert_eq!(report["mode"], "lockstep");
+    assert_eq!(report.head.mode, "lockstep");
 }

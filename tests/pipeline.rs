@@ -133,9 +133,9 @@ fn lockstep_matches_reference(scenario: &str) {
         }
     }
     let report = spec.report();
-    assert_eq!(report["ticks_recorded"], TICKS_3S);
-    assert_eq!(report["deadline_misses"], 0);
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.ticks_recorded, TICKS_3S);
+    assert_eq!(report.deadline_misses, 0);
+    assert_eq!(report.logger.samples_lost, 0);
 }
 
 #[test]
@@ -179,15 +179,13 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
     let spec = RunSpec::new("rt", "i", "realtime", 2.0);
     spec.run_all().assert_success();
     let report = spec.report();
-    let ticks = report["ticks_recorded"].as_u64().expect("ticks");
+    let ticks = report.ticks_recorded;
     assert!(
         (1999..=2001).contains(&ticks),
         "{ticks} ticks in 2 s at 1 kHz"
     );
     let log = read_log(&spec.mcap());
-    let skipped = report["controller_states_skipped"]
-        .as_u64()
-        .expect("skipped");
+    let skipped = report.controller_states_skipped;
     let torques = log.torques.len() as u64;
     // Every state is answered or skipped; under heavy load the answer to the very last state may come
     // after the supervisor's grace period and is then not in the run.
@@ -198,19 +196,11 @@ fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() 
     // The report's figures are the log's per-tick stamps, summarized.
     assert_eq!(log.ticks.len() as u64, ticks, "one tick report per tick");
     common::assert_latency_figures_match_the_log(&report, &log);
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.logger.samples_lost, 0);
 
     let lockstep = reference("i", ticks);
-    let missed: Vec<u64> = report["missed_ticks"]
-        .as_array()
-        .expect("missed_ticks")
-        .iter()
-        .map(|v| v.as_u64().expect("tick number"))
-        .collect();
-    assert_eq!(
-        missed.len() as u64,
-        report["deadline_misses"].as_u64().expect("misses")
-    );
+    let missed: Vec<u64> = report.missed_ticks.clone();
+    assert_eq!(missed.len() as u64, report.deadline_misses);
     match missed.first() {
         None => assert_eq!(
             first_difference(&log, &lockstep),
@@ -458,7 +448,7 @@ fn a_logger_stalled_for_a_second_in_a_lockstep_run_slows_the_plant_and_loses_not
     // plant's flow control keeps every sample.
     let spec = RunSpec::new("stall-ls", "i", "lockstep", 100.0);
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs(1));
-    assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
+    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
     let log = read_log(&spec.mcap());
     assert_eq!(log.states.len(), 100_000);
     assert_eq!(log.torques.len(), 100_000);
@@ -481,7 +471,7 @@ fn a_realtime_logger_stalled_for_less_than_its_queue_loses_nothing() {
     let spec = fast_realtime_spec("stall-rt");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 0.6;
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
-    assert_eq!(report["logger"]["samples_lost"], 0, "{report}");
+    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
     let log = read_log(&spec.mcap());
     assert_eq!(log.states.len(), 12_000);
     assert_eq!(log.ticks.len(), 12_000);
@@ -492,11 +482,11 @@ fn a_realtime_logger_stalled_for_longer_than_its_queue_counts_what_it_lost() {
     let spec = fast_realtime_spec("stall-rt-long");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 1.6;
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
-    let lost = report["logger"]["samples_lost"].as_u64().expect("a count");
+    let lost = report.logger.samples_lost;
     let log = read_log(&spec.mcap());
     let recorded = (log.states.len() + log.ticks.len()) as u64;
     // Every state and tick report is either in the log or counted as lost (torques: the controller may skip).
-    assert!(lost > 0, "{report}");
+    assert!(lost > 0, "{report:?}");
     assert!(
         recorded + lost >= 24_000 && recorded < 24_000,
         "recorded {recorded}, lost {lost}"

@@ -13,27 +13,20 @@ fn variant_run(tag: &str, scenario: &str, duration: f64, plant_args: &[&str]) ->
     (spec, log)
 }
 
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().expect("a number")
-}
-
 #[test]
 fn a_20_percent_payload_mismatch_stays_stable_and_the_report_shows_the_steady_state_error() {
     let (spec, log) = variant_run("payload", "i", 10.0, &["--payload", "0.2"]);
     let report = spec.report();
     assert!(
-        report["plant"]
-            .as_str()
-            .unwrap_or("")
-            .contains("m2 1.2 kg (payload 0.2 kg)"),
+        report.head.plant.contains("m2 1.2 kg (payload 0.2 kg)"),
         "{}",
-        report["plant"]
+        report.head.plant
     );
-    let final_error = &report["tracking"]["final_error"];
+    let final_error = &report.tracking.as_ref().expect("tracking").final_error;
     // Uncompensated gravity of the payload: a constant offset, no integral action removes it. README gives
     // (−0.059, 0.102) rad, rounded to 1e-3: the lockstep run is deterministic, so the bound is that rounding.
     for (j, documented) in [-0.059, 0.102].into_iter().enumerate() {
-        let e = f(&final_error[j]);
+        let e = final_error[j];
         assert!(
             (e - documented).abs() <= 5e-4,
             "final e{j} = {e}, documented {documented}"
@@ -47,7 +40,7 @@ fn a_20_percent_payload_mismatch_stays_stable_and_the_report_shows_the_steady_st
             .map(|(_, (_, e))| e[j])
             .fold((f64::MAX, f64::MIN), |(lo, hi), e| (lo.min(e), hi.max(e)));
         assert!(spread.1 - spread.0 < 1e-4, "e{j} still moves: {spread:?}");
-        assert_eq!(last_second[999].1 .1[j], f(&final_error[j]));
+        assert_eq!(last_second[999].1 .1[j], final_error[j]);
     }
 }
 
@@ -75,11 +68,11 @@ fn torque_limits_bound_every_applied_torque_and_do_saturate() {
     );
     assert!(saturated[0] > 0, "joint 1 never saturated");
     let report = spec.report();
-    assert_eq!(f(&report["tracking"]["peak_tau_applied"][0]), 50.0);
-    assert!(report["plant"]
-        .as_str()
-        .unwrap_or("")
-        .contains("torque limit ±50,±20 N·m"));
+    assert_eq!(
+        report.tracking.as_ref().expect("tracking").peak_tau_applied[0],
+        50.0
+    );
+    assert!(report.head.plant.contains("torque limit ±50,±20 N·m"));
 }
 
 #[test]

@@ -6,6 +6,8 @@
 
 mod common;
 
+use armrt::report::Peer;
+
 use armrt::sim::settling_time;
 use common::{read_log, repo_root, set_arg, venv_python, wait_with_timeout, Log, Role, RunSpec};
 use std::process::{Command, Output};
@@ -61,14 +63,14 @@ fn the_python_example_plant_settles_in_lockstep_and_agrees_with_the_rust_plant()
     python.run_all().assert_success();
     rust.run_all().assert_success();
     let report = python.report();
-    let plant = report["plant"].as_str().unwrap_or("");
+    let plant = report.head.plant;
     assert!(
         plant.starts_with("arm_plant (1000 Hz, lockstep): m1 1 kg"),
         "the report names the plant that ran: {plant}"
     );
-    assert_eq!(report["ticks_recorded"], 3000);
-    assert_eq!(report["deadline_misses"], 0);
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.ticks_recorded, 3000);
+    assert_eq!(report.deadline_misses, 0);
+    assert_eq!(report.logger.samples_lost, 0);
     let log = read_log(&python.mcap());
     assert_every_state_has_its_torque(&log, 3000);
     assert_eq!(log.errors.len(), 3000);
@@ -102,13 +104,11 @@ fn the_python_example_plant_brakes_in_safe_mode_when_the_controller_dies() {
         supervisor_lines.all()
     );
     let report = spec.report();
-    assert_eq!(report["dead_peers"][0]["peer"], "controller");
-    let safe_from = report["safe_mode_from_tick"]
-        .as_u64()
-        .expect("safe mode was entered");
+    assert_eq!(report.head.dead_peers[0].peer, Peer::Controller);
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
     assert_eq!(
-        report["safe_mode"][0]["until_tick"],
-        serde_json::Value::Null
+        report.safe_mode[0].until_tick, None,
+        "to the end of the run"
     );
 
     let log = read_log(&spec.mcap());
@@ -185,15 +185,15 @@ fn run_script_runs_the_python_example_plant_with_the_configs_plant_section() {
     .expect("run.sh");
     assert!(output.status.success(), "{}", stderr(&output));
     let report = common::read_report(&out, &run);
-    let plant = report["plant"].as_str().unwrap_or("");
+    let plant = report.head.plant;
     // The config's torque limit is the base class's option: every Python plant takes it.
     assert!(
         plant.starts_with("arm_plant (1000 Hz, lockstep)"),
         "{plant}"
     );
     assert!(plant.contains("torque limit ±50,±50 N·m"), "{plant}");
-    assert_eq!(report["mode"], "lockstep");
-    assert_eq!(report["ticks_recorded"], 500);
+    assert_eq!(report.head.mode, "lockstep");
+    assert_eq!(report.ticks_recorded, 500);
     let log = read_log(&out.join(format!("{run}.mcap")));
     assert_every_state_has_its_torque(&log, 500);
     assert!(

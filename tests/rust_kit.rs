@@ -5,6 +5,7 @@
 
 mod common;
 
+use armrt::report::Report;
 use common::{bin_dir, out_dir, read_log, read_report, run_script, unique_run, Log};
 use std::path::PathBuf;
 
@@ -13,7 +14,7 @@ fn example(name: &str) -> PathBuf {
 }
 
 /// `scripts/run.sh` with one process swapped for an example; returns (report, log).
-fn run_with(tag: &str, swap: &[&str], options: &[&str]) -> (serde_json::Value, Log) {
+fn run_with(tag: &str, swap: &[&str], options: &[&str]) -> (Report, Log) {
     let run = unique_run(tag);
     let out = out_dir(&run);
     let out_text = out.to_str().expect("utf-8 path");
@@ -33,15 +34,9 @@ fn run_with(tag: &str, swap: &[&str], options: &[&str]) -> (serde_json::Value, L
     )
 }
 
-fn final_error(report: &serde_json::Value) -> f64 {
-    (0..2)
-        .map(|j| {
-            report["tracking"]["final_error"][j]
-                .as_f64()
-                .expect("final error")
-                .abs()
-        })
-        .fold(0.0, f64::max)
+fn final_error(report: &Report) -> f64 {
+    let tracking = report.tracking.as_ref().expect("tracking figures");
+    tracking.final_error.iter().fold(0.0, |m, e| e.abs().max(m))
 }
 
 fn assert_every_state_answered(log: &Log, ticks: usize) {
@@ -61,12 +56,12 @@ fn the_example_plant_runs_under_run_sh_in_lockstep_and_the_arm_settles() {
         &swap,
         &["--mode", "lockstep", "--scenario", "ii"],
     );
-    assert_eq!(report["ticks_recorded"], 3000);
-    assert!(report["plant"]
-        .as_str()
-        .is_some_and(|p| p.starts_with("euler_plant: semi-implicit Euler")));
+    assert_eq!(report.ticks_recorded, 3000);
+    assert!(
+        Some(&report.head.plant).is_some_and(|p| p.starts_with("euler_plant: semi-implicit Euler"))
+    );
     assert_every_state_answered(&log, 3000);
-    assert!(final_error(&report) < 1e-3, "{}", report["tracking"]);
+    assert!(final_error(&report) < 1e-3, "{:?}", report.tracking);
 }
 
 #[test]
@@ -74,11 +69,10 @@ fn the_example_controller_runs_under_run_sh_in_lockstep_and_the_arm_settles() {
     let controller = example("pd_controller");
     let swap = ["--controller", controller.to_str().expect("utf-8 path")];
     let (report, log) = run_with("kit-ctl", &swap, &["--mode", "lockstep", "--scenario", "i"]);
-    assert!(report["controller"]
-        .as_str()
+    assert!(Some(&report.head.controller)
         .is_some_and(|c| c.starts_with("pd_controller: PD + gravity compensation")));
     assert_every_state_answered(&log, 3000);
-    assert!(final_error(&report) < 1e-3, "{}", report["tracking"]);
+    assert!(final_error(&report) < 1e-3, "{:?}", report.tracking);
 }
 
 /// Realtime at 20 Hz with a 25 ms deadline (wide margins: every miss is an injected one); the built-in
@@ -100,22 +94,16 @@ fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtim
         "--inject-delay 10:35000 --inject-delay 11:35000 --inject-delay 12:35000",
     ];
     let (report, log) = run_with("kit-safe", &swap, &options);
-    assert_eq!(report["misses_by_cause"]["torque_late"], 3, "{report}");
-    let missed: Vec<u64> = report["missed_ticks"]
-        .as_array()
-        .expect("missed ticks")
-        .iter()
-        .filter_map(|t| t.as_u64())
-        .collect();
-    assert_eq!(missed, [10, 11, 12], "the states whose answers were late");
+    assert_eq!(report.misses_by_cause.torque_late, 3, "{report:?}");
     assert_eq!(
-        report["safe_mode"][0]["from_tick"], 13,
-        "{}",
-        report["safe_mode"]
+        report.missed_ticks,
+        [10, 11, 12],
+        "the states whose answers were late"
     );
-    assert!(
-        report["wake_latency_ns"]["p50"].as_u64().is_some(),
-        "timing figures"
+    assert_eq!(report.safe_mode[0].from_tick, 13, "{:?}", report.safe_mode);
+    assert_eq!(
+        report.wake_latency_ns.count, 40,
+        "timing figures for every tick"
     );
     assert_eq!(log.states.len(), 40);
 }

@@ -3,6 +3,8 @@
 
 mod common;
 
+use armrt::report::Report;
+
 use armrt::sim::run as reference_run;
 use armrt::{Scenario, SimConfig};
 use common::{read_log, refused, set_arg, Role, RunSpec};
@@ -115,13 +117,8 @@ fn faulty_run(tag: &str, delays: &[u64], seconds: f64, fallback: &str) -> RunSpe
     spec
 }
 
-fn missed_ticks(report: &serde_json::Value) -> Vec<u64> {
-    report["missed_ticks"]
-        .as_array()
-        .expect("missed_ticks")
-        .iter()
-        .map(|v| v.as_u64().expect("tick"))
-        .collect()
+fn missed_ticks(report: &Report) -> Vec<u64> {
+    report.missed_ticks.clone()
 }
 
 #[test]
@@ -130,9 +127,9 @@ fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
     let spec = faulty_run("inject", &[12, 30], 2.0, "hold");
     let report = spec.report();
     assert_eq!(missed_ticks(&report), vec![12, 30]);
-    assert_eq!(report["misses_by_cause"]["torque_late"], 2);
-    assert_eq!(report["misses_by_cause"]["torque_missing"], 0);
-    assert_eq!(report["misses_by_cause"]["plant_woke_late"], 0);
+    assert_eq!(report.misses_by_cause.torque_late, 2);
+    assert_eq!(report.misses_by_cause.torque_missing, 0);
+    assert_eq!(report.misses_by_cause.plant_woke_late, 0);
 
     // Up to the first miss the realtime run is the lockstep (reference) run, bit for bit.
     let log = read_log(&spec.mcap());
@@ -167,7 +164,7 @@ fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
     let delays: Vec<u64> = (4..=40).step_by(4).collect();
     let spec = faulty_run("hold", &delays, 5.0, "hold");
     let report = spec.report();
-    assert_eq!(report["ticks_recorded"], 100);
+    assert_eq!(report.ticks_recorded, 100);
     assert_eq!(missed_ticks(&report), delays);
     let log = read_log(&spec.mcap());
     let scenario = Scenario::preset("ii").expect("preset");
@@ -211,8 +208,8 @@ fn hybrid_clock_run_completes_with_wake_figures() {
     set_arg(&mut spec.plant, "--spin-margin-us", "200");
     spec.run_all().assert_success();
     let report = spec.report();
-    assert_eq!(report["wake_latency_ns"]["count"], report["ticks_recorded"]);
-    assert_eq!(report["logger"]["samples_lost"], 0);
+    assert_eq!(report.wake_latency_ns.count, report.ticks_recorded);
+    assert_eq!(report.logger.samples_lost, 0);
 }
 
 #[test]
@@ -285,7 +282,7 @@ fn more_misses_than_max_misses_fail_the_run_with_status_6() {
         "{stderr}"
     );
     assert_eq!(
-        spec.report()["deadline_misses"],
+        spec.report().deadline_misses,
         2,
         "the report is written all the same"
     );
@@ -300,15 +297,16 @@ fn with_mlock_each_real_time_process_locks_at_most_16_mb_and_a_run_maps_at_most_
     spec.plant.push("--mlock".into());
     spec.controller.push("--mlock".into());
     spec.run_all().assert_success();
-    let memory = &spec.report()["memory"];
-    for role in ["plant", "controller"] {
-        let locked = memory[role]["vm_lck_kb"].as_u64().expect("VmLck");
+    let memory = spec.report().memory;
+    for (role, process) in [("plant", memory.plant), ("controller", memory.controller)] {
+        let locked = process.expect("the process's memory").vm_lck_kb;
         assert!(
             (1024..=16 * 1024).contains(&locked),
-            "{role} locked {locked} kB: {memory}"
+            "{role} locked {locked} kB: {memory:?}"
         );
     }
-    assert_eq!(memory["supervisor"]["vm_lck_kb"], 0, "{memory}");
-    let shm = memory["shm_kb"].as_u64().expect("shm_kb");
+    let supervisor = memory.supervisor.expect("the supervisor's memory");
+    assert_eq!(supervisor.vm_lck_kb, 0, "{memory:?}");
+    let shm = memory.shm_kb.expect("shm_kb");
     assert!((64..=32 * 1024).contains(&shm), "{shm} kB of /dev/shm");
 }

@@ -4,6 +4,8 @@
 use armrt::cdr::{self, JointError, JointStateMsg, Setpoint, TickTiming};
 use armrt::log::format::{self, Logged};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
+use armrt::report::Report;
+use armrt::timing::Percentiles;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -176,7 +178,7 @@ impl RunSpec {
         self.out.join(format!("{}.mcap", self.run))
     }
 
-    pub fn report(&self) -> serde_json::Value {
+    pub fn report(&self) -> Report {
         read_report(&self.out, &self.run)
     }
 
@@ -218,7 +220,7 @@ impl RunSpec {
 
     /// Runs all three, SIGSTOPs `victim` for `stall` once the supervisor reports progress, SIGCONTs it,
     /// asserts that all three succeed and returns the report.
-    pub fn run_with_a_stall(&self, victim: Role, stall: Duration) -> serde_json::Value {
+    pub fn run_with_a_stall(&self, victim: Role, stall: Duration) -> Report {
         let (supervisor, mut lines) = self.spawn_watched(Role::Supervisor);
         let controller = self.spawn(Role::Controller);
         let plant = self.spawn(Role::Plant);
@@ -318,11 +320,13 @@ pub fn exited_with(status: &ExitStatus, code: i32) -> bool {
 }
 
 /// `<out>/<run>.report.json`, as the supervisor wrote it.
-pub fn read_report(out: &Path, run: &str) -> serde_json::Value {
+/// The run's `<run>.report.json`, read back as the supervisor's own type.
+pub fn read_report(out: &Path, run: &str) -> Report {
     let path = out.join(format!("{run}.report.json"));
     let text =
         std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-    serde_json::from_str(&text).expect("report is JSON")
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{} is not a report: {e}", path.display()))
 }
 
 /// Everything an MCAP log holds, decoded.
@@ -498,10 +502,10 @@ pub fn sense_to_actuate(log: &Log) -> Vec<u64> {
 }
 
 /// The report's wake-up and sense-to-actuate figures are the log's per-tick stamps, summarized.
-pub fn assert_latency_figures_match_the_log(report: &serde_json::Value, log: &Log) {
-    assert_percentiles_of(&report["wake_latency_ns"], &wake_latencies(log), "wake-up");
+pub fn assert_latency_figures_match_the_log(report: &Report, log: &Log) {
+    assert_percentiles_of(&report.wake_latency_ns, &wake_latencies(log), "wake-up");
     assert_percentiles_of(
-        &report["sense_to_actuate_ns"],
+        &report.sense_to_actuate_ns,
         &sense_to_actuate(log),
         "sense-to-actuate",
     );
@@ -509,20 +513,23 @@ pub fn assert_latency_figures_match_the_log(report: &serde_json::Value, log: &Lo
 
 /// Checks that a report's figures (count, min, p50 … p99.9, max) are those of `samples`, within the
 /// histogram's resolution (3 significant digits), so that a report computed from anything else fails.
-pub fn assert_percentiles_of(report: &serde_json::Value, samples: &[u64], what: &str) {
+pub fn assert_percentiles_of(report: &Percentiles, samples: &[u64], what: &str) {
     let mut sorted = samples.to_vec();
     sorted.sort_unstable();
     let n = sorted.len();
-    assert_eq!(report["count"].as_u64(), Some(n as u64), "{what}: count");
+    assert_eq!(report.count, n as u64, "{what}: count");
     assert!(n > 0, "{what}: no samples");
     let close = |reported: u64, exact: u64| {
         let tolerance = exact as f64 * 2e-3 + 1.0;
         (reported as f64 - exact as f64).abs() <= tolerance
     };
-    let value = |q: &str| {
-        report[q]
-            .as_u64()
-            .unwrap_or_else(|| panic!("{what}.{q} = {}", report[q]))
+    let value = |q: &str| match q {
+        "min" => report.min,
+        "max" => report.max,
+        "p50" => report.p50,
+        "p90" => report.p90,
+        "p99" => report.p99,
+        _ => report.p999,
     };
     assert!(
         close(value("min"), sorted[0]),

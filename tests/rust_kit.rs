@@ -107,3 +107,37 @@ fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtim
     );
     assert_eq!(log.states.len(), 40);
 }
+
+#[test]
+fn the_example_plant_and_controller_make_no_heap_allocation_in_their_loops() {
+    let (plant, controller) = (example("euler_plant"), example("pd_controller"));
+    let run = unique_run("kit-alloc");
+    let out = out_dir(&run);
+    let result = run_script(&[
+        "--run",
+        &run,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--no-plot",
+        "--plant",
+        plant.to_str().expect("utf-8 path"),
+        "--controller",
+        controller.to_str().expect("utf-8 path"),
+        "--duration",
+        "1",
+        "--plant-args",
+        "--report-allocations",
+        "--controller-args",
+        "--report-allocations",
+    ])
+    .output()
+    .expect("run scripts/run.sh");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    for line in [
+        "euler_plant: 0 heap allocations in the tick loop",
+        "pd_controller: 0 heap allocations in the answer loop",
+    ] {
+        assert!(stderr.contains(line), "{line:?} not in:\n{stderr}");
+    }
+}

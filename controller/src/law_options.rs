@@ -1,10 +1,32 @@
-//! The controller's choice of law and reference trajectory, as options, and its one-line description.
+//! The controller's command line: the runtime's options, the choice of law and reference trajectory, and the
+//! law's one-line description.
 
 use armrt::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
+use armrt::config::ConfigArgs;
 use armrt::law::Law;
+use armrt::node::controller::ControllerOptions;
 use armrt::trajectory::Trajectory;
 use armrt::{Controller, Joint};
+use clap::Parser;
 use std::time::Duration;
+
+/// The armrt controller process: answers every joint state with a torque.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Example:\n  armrt-controller --run demo --scenario ii --zeta 0.7071 --omega0 4 --priority 79 --cpu 1\n  armrt-controller --run demo --scenario ii --law constrained --horizon 10 --torque-limit 50,50\n\n\
+                  The nominal model (--m1 … --g) defaults to the plant's defaults; set it to model a mismatch."
+)]
+pub struct Args {
+    /// What every controller takes: run, waiting, fault injection, real-time options.
+    #[command(flatten)]
+    pub node: ControllerOptions,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// The law: its nominal model, gains and reference.
+    #[command(flatten)]
+    pub law: LawSetup,
+}
 
 #[derive(Debug, clap::Args)]
 /// The law: its nominal model, gains, kind and reference.

@@ -7,31 +7,11 @@ mod law_options;
 
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
-use armrt::config::ConfigArgs;
-use armrt::node::controller::{self, ControllerOptions};
-use clap::Parser;
-use law_options::LawSetup;
+use armrt::node::controller;
+use law_options::Args;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
-
-/// The armrt controller process: answers every joint state with a torque.
-#[derive(Debug, Parser)]
-#[command(
-    version,
-    after_help = "Example:\n  armrt-controller --run demo --scenario ii --zeta 0.7071 --omega0 4 --priority 79 --cpu 1\n  armrt-controller --run demo --scenario ii --law constrained --horizon 10 --torque-limit 50,50\n\n\
-                  The nominal model (--m1 … --g) defaults to the plant's defaults; set it to model a mismatch."
-)]
-struct Args {
-    /// What every controller takes: run, waiting, fault injection, real-time options.
-    #[command(flatten)]
-    node: ControllerOptions,
-    #[command(flatten)]
-    config: ConfigArgs,
-    /// The law: its nominal model, gains and reference.
-    #[command(flatten)]
-    law: LawSetup,
-}
 
 armrt::process_main!(Args, "controller", "armrt-controller", run);
 

@@ -4,34 +4,15 @@
 //! sensor noise); the node runtime does the rest: the clock, deadlines, fallback, safe mode, the log's
 //! samples and the handshake.
 
-mod variant;
+mod arm;
 
+use arm::{Args, ArmPlant, Physics};
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
-use armrt::config::ConfigArgs;
-use armrt::node::plant::{self, PlantOptions};
-use clap::Parser;
-use variant::{ArmPlant, Physics};
+use armrt::node::plant;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
-
-/// The armrt plant process: simulates the two-link arm and publishes its joint state every tick.
-#[derive(Debug, Parser)]
-#[command(
-    version,
-    after_help = "Example:\n  armrt-plant --run demo --scenario ii --rate 1000 --mode realtime"
-)]
-struct Args {
-    /// What every plant takes: run, rate, mode, deadline, fallback, watchdog, real-time options.
-    #[command(flatten)]
-    node: PlantOptions,
-    #[command(flatten)]
-    config: ConfigArgs,
-    /// The arm's physics and where it starts.
-    #[command(flatten)]
-    physics: Physics,
-}
 
 armrt::process_main!(Args, "plant", "armrt-plant", run);
 

@@ -1,10 +1,31 @@
-//! The plant's robustness variants as options: what the real arm has that the controller's nominal model
-//! does not, and the one-line description the report shows.
+//! The plant's command line: the runtime's options, and the arm's physics with its robustness variants (what
+//! the real arm has that the controller's nominal model does not); the plant step, and the one-line
+//! description the report shows.
 
 use armrt::cli::{self, ArmArgs, Failure, ScenarioArgs};
+use armrt::config::ConfigArgs;
+use armrt::node::plant::PlantOptions;
 use armrt::node::plant::{Mode, PlantStep};
 use armrt::plant_model::{PlantModel, SensorNoise};
 use armrt::{ArmParams, Joint, JointState};
+use clap::Parser;
+
+/// The armrt plant process: simulates the two-link arm and publishes its joint state every tick.
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    after_help = "Example:\n  armrt-plant --run demo --scenario ii --rate 1000 --mode realtime"
+)]
+pub struct Args {
+    /// What every plant takes: run, rate, mode, deadline, fallback, watchdog, real-time options.
+    #[command(flatten)]
+    pub node: PlantOptions,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// The arm's physics and where it starts.
+    #[command(flatten)]
+    pub physics: Physics,
+}
 
 #[derive(Debug, clap::Args)]
 /// The arm's physics and where it starts: the plant's own options.

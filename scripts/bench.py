@@ -383,7 +383,7 @@ def main():
     # The constrained MPC in the pipeline: scenario (ii) with ±50 N·m actuators, warm start vs Clarabel alone.
     data["constrained"] = {}
     limits = ["--scenario", "ii", "--torque-limit", "50,50"]
-    for n in (10, 20) if not CUSTOM["controller"] else ():  # armrt's own law only
+    for n in (10, 20) if not (CUSTOM["plant"] or CUSTOM["controller"]) else ():  # armrt's own plant and law only
         for warm in (True, False):
             tag = f"mpc-n{n}-{'warm' if warm else 'clarabel'}"
             law = limits + ["--law", "constrained", "--horizon", str(n)] + ([] if warm else ["--no-warm-start"])

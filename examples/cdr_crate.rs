@@ -73,7 +73,7 @@ fn hand_state(buf: &mut Vec<u8>, s: &StateSample) {
     hand_written::encode_joint_state(buf, s.stamp_ns, &s.theta, &s.omega, &s.tau_applied);
 }
 
-/// The hand-written encoder armrt had before (src/log/cdr.rs until the crate replaced it), as the
+/// The hand-written encoder armrt had before (src/cdr.rs until the crate replaced it), as the
 /// baseline.
 mod hand_written {
     use armrt::protocol::TorqueSample;

@@ -98,7 +98,7 @@ elif [ "$rt" = 1 ] && ! rt_permitted; then
   echo "run.sh: --rt is not permitted here ($why); run as root, or use --no-rt" >&2; exit 2
 fi
 if [ "$rt" = 1 ]; then
-  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and idle polling on that CPU, supervisor on CPU 0 (--no-rt for a plain run)" >&2
+  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and idle polling on that CPU, supervisor on CPU 0 (--no-rt for a plain run; a --plant or --controller command gets none of it unless given in --plant-args/--controller-args)" >&2
 elif [ -z "$why" ]; then
   echo "run.sh: plain run (--no-rt): normal priority, no pinning, no mlock" >&2
 fi

@@ -71,15 +71,23 @@ fn armrt_diff_names_the_first_tick_and_field_where_two_plants_part_and_exits_1()
         !text.contains("expected:"),
         "no deadline was missed: {text}"
     );
-    // Euler in 20 sub-steps stays within 1e-3 rad of RK4 in θ over the first 50 ms.
-    let close = diff(
+    // Within a tolerance: Euler in 20 sub-steps keeps the tracking error within 1e-3 rad of RK4's over the
+    // whole second, while the applied torque parts by more than 1e-3 N·m at tick 55 (both runs lockstep).
+    let error = diff(
+        &reference.mcap(),
+        &euler.mcap(),
+        &["--channel", "/armrt/error", "--tolerance", "1e-3"],
+    );
+    assert_eq!(error.status.code(), Some(0), "{}", stdout(&error));
+    let state = stdout(&diff(
         &reference.mcap(),
         &euler.mcap(),
         &["--channel", "/joint_state", "--tolerance", "1e-3"],
-    );
+    ));
     assert!(
-        stdout(&close).contains("differs from tick"),
-        "ω and τ part sooner"
+        line_of(&state, "/joint_state")
+            .contains("differs from tick 55 (t = 0.055 s): tau_applied1"),
+        "{state}"
     );
 }
 

@@ -37,6 +37,7 @@ fn the_in_memory_pipeline_equals_the_reference_bit_for_bit_in_both_seed_scenario
         let scenario = Scenario::preset(name).expect("preset");
         let reference = run(&SimConfig::seed(&scenario, 1e-3, 3000));
         let ticks = seed_in_memory(&scenario, 3000);
+        assert_eq!(ticks.len(), 3000);
         assert_eq!(ticks.len(), reference.len());
         for (t, r) in ticks.iter().zip(&reference) {
             let torque = t.torque.expect("every state answered");
@@ -74,6 +75,7 @@ fn the_in_memory_pipeline_equals_run_law_with_torque_limits_and_the_constrained_
     let expected = run_law(&plant, &mut law(), &reference, scenario.initial, 1e-3, 2000);
     let ticks = run_in_memory(plant, law(), reference, scenario.initial, PERIOD_NS, 2000)
         .expect("in-memory run");
+    assert_eq!((ticks.len(), expected.len()), (2000, 2000));
     for (t, e) in ticks.iter().zip(&expected) {
         let torque = t.torque.expect("every state answered");
         assert!(
@@ -94,29 +96,37 @@ fn the_in_memory_pipeline_equals_run_law_with_torque_limits_and_the_constrained_
     }
 }
 
-/// A plant whose step is not the arm's: the runtime applies whatever physics the step has.
-struct Frozen;
+/// A plant whose step is not the arm's: it moves θ1 by the torque it is given, and remembers every torque.
+struct Recording {
+    taus: Vec<Joint>,
+}
 
-impl PlantStep for Frozen {
-    fn step(&mut self, state: &JointState, _tau: &Joint, _dt: f64) -> JointState {
-        *state
+impl PlantStep for Recording {
+    fn step(&mut self, state: &JointState, tau: &Joint, dt: f64) -> JointState {
+        self.taus.push(*tau);
+        JointState::new(
+            state.theta + Joint::new(tau[0] * dt * 1e-3, 0.0),
+            state.omega,
+        )
     }
     fn gravity(&self, _theta: &Joint) -> Joint {
         Joint::zeros()
     }
     fn describe(&self) -> String {
-        "a plant that never moves".to_owned()
+        "a plant that records its torques".to_owned()
     }
 }
 
 #[test]
-fn the_runtime_publishes_what_the_plant_step_computes() {
+fn the_runtime_publishes_what_the_plant_step_computes_under_the_torque_that_answered_the_last_state(
+) {
     let scenario = Scenario::preset("i").expect("preset");
     let reference = Trajectory::Step {
         theta_d: scenario.theta_d,
     };
+    let plant = Recording { taus: Vec::new() };
     let ticks = run_in_memory(
-        Frozen,
+        plant,
         Law::OneStep(Controller::seed()),
         reference,
         scenario.initial,
@@ -124,10 +134,22 @@ fn the_runtime_publishes_what_the_plant_step_computes() {
         100,
     )
     .expect("in-memory run");
-    assert!(ticks
-        .iter()
-        .all(|t| same_bits(scenario.initial.theta, t.state.theta)));
-    assert!(ticks.iter().all(|t| t.torque.is_some()));
+    assert_eq!(ticks.len(), 100);
+    for k in 1..ticks.len() {
+        let answer = ticks[k - 1].torque.expect("answered");
+        // Tick k applied the torque for state k−1 (no limits: as commanded) and published what the step made.
+        assert!(
+            same_bits(Joint::from(answer.tau), ticks[k].state.tau_applied),
+            "τ at {k}"
+        );
+        let moved = ticks[k - 1].state.theta[0] + answer.tau[0] * 1e-3 * 1e-3;
+        assert_eq!(
+            ticks[k].state.theta[0].to_bits(),
+            moved.to_bits(),
+            "θ1 at {k}"
+        );
+        assert_eq!(ticks[k].state.theta[1], scenario.initial.theta[1]);
+    }
 }
 
 /// The seed law, except that it answers the states in `faulty` with a non-finite torque (which the plant

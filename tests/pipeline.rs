@@ -519,3 +519,37 @@ fn a_moving_reference_logs_its_changes_on_the_setpoint_channel_not_every_tick() 
         vec![(0, log.torques[0].1.theta_d), (750, [0.5, -0.5])]
     );
 }
+
+/// Tests read the report through its type; the JSON file's key names are what other tools (bench.py, a
+/// user's scripts) read, so they are checked as text once.
+#[test]
+fn the_report_file_keeps_its_key_names() {
+    let spec = RunSpec::new("report-keys", "i", "lockstep", 0.2);
+    spec.run_all().assert_success();
+    let path = spec.out.join(format!("{}.report.json", spec.run));
+    let text = std::fs::read_to_string(&path).expect("report file");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    for key in [
+        "run",
+        "mode",
+        "ticks_expected",
+        "ended_by",
+        "dead_peers",
+        "plant",
+        "controller",
+        "ticks_recorded",
+        "deadline_misses",
+        "misses_by_cause",
+        "missed_ticks",
+        "safe_mode",
+        "wake_latency_ns",
+        "sense_to_actuate_ns",
+        "logger",
+        "memory",
+        "mcap_files",
+    ] {
+        assert!(json.get(key).is_some(), "no {key:?} in {text}");
+    }
+    assert_eq!(json["ended_by"], "completed");
+    assert_eq!(json["logger"]["samples_lost"], 0);
+}

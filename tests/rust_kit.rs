@@ -106,6 +106,11 @@ fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtim
         "timing figures for every tick"
     );
     assert_eq!(log.states.len(), 40);
+    // The fallback (hold): ticks 11 and 12 apply tick 10's torque again; tick 13 brakes in safe mode.
+    let applied = |k: usize| log.ticks[k].1.tau_applied;
+    assert_eq!(applied(11), applied(10), "held at tick 11");
+    assert_eq!(applied(12), applied(10), "held at tick 12");
+    assert_ne!(applied(13), applied(10), "safe mode's brake at tick 13");
 }
 
 #[test]

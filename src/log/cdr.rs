@@ -5,8 +5,9 @@
 //! schema is [`super::format`].
 //!
 //! Why the crate and not a hand-written encoder (there was one): `cargo run --release --example cdr_crate`
-//! shows the same bytes for every message, no allocation per message into a reused buffer, and a cost per
-//! message that is a few tens of nanoseconds either way (README, "Log format").
+//! shows the same bytes for the joint state and the torque command (the other channels are checked by the
+//! Python ROS 2 reader in tests/log_readers.rs), no allocation per message into a reused buffer, and a
+//! cost per message of a few tens of nanoseconds either way (README, "What a run writes").
 
 use crate::protocol::{TickReport, TorqueOutcome, TorqueSample};
 use serde::{Deserialize, Serialize};
@@ -24,8 +25,46 @@ fn encode<T: Serialize>(buf: &mut Vec<u8>, message: &T) {
     let _ = cdr::serialize_into::<_, _, _, cdr::CdrLe>(&mut *buf, message, cdr::Infinite);
 }
 
+/// CDR encapsulation header: CDR, little endian, no options (what armrt writes, and all it reads).
+const ENCAPSULATION_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
 fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
+    if data.get(..4) != Some(&ENCAPSULATION_LE[..]) {
+        return Err(CdrError("message is not little-endian CDR".to_owned()));
+    }
     cdr::deserialize::<T>(data).map_err(|e| CdrError(e.to_string()))
+}
+
+/// cdr 0.2.4 allocates (and zeroes) a string's stated length before it checks it against the data, so a
+/// corrupt length in a log would allocate up to 4 GiB: the joint state's strings (frame_id, name[]) are
+/// checked against the bytes that are there first.
+fn check_joint_state_strings(data: &[u8]) -> Result<(), CdrError> {
+    let body = data.get(4..).unwrap_or_default();
+    let truncated = |at: usize| CdrError(format!("message ends early at byte {}", at + 4));
+    let u32_at = |at: usize| -> Result<usize, CdrError> {
+        let bytes: [u8; 4] = body
+            .get(at..at + 4)
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| truncated(at))?;
+        Ok(u32::from_le_bytes(bytes) as usize)
+    };
+    let align4 = |at: usize| at.div_ceil(4) * 4;
+    // A string: its length (aligned to 4), then that many bytes.
+    let skip_string = |at: usize| -> Result<usize, CdrError> {
+        let at = align4(at);
+        let len = u32_at(at)?;
+        let end = (at + 4).checked_add(len).filter(|&end| end <= body.len());
+        end.ok_or_else(|| truncated(at))
+    };
+    // header.stamp (sec, nanosec), then header.frame_id.
+    let mut at = skip_string(8)?;
+    let at_names = align4(at);
+    let names = u32_at(at_names)?;
+    at = at_names + 4;
+    for _ in 0..names {
+        at = skip_string(at)?;
+    }
+    Ok(())
 }
 
 /// A decoded `sensor_msgs/msg/JointState` (header.stamp.sec, header.stamp.nanosec, header.frame_id, …).
@@ -75,6 +114,7 @@ pub fn encode_joint_state(
 }
 
 pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
+    check_joint_state_strings(data)?;
     decode(data)
 }
 
@@ -257,6 +297,42 @@ mod tests {
         for cut in 0..buf.len() {
             assert!(decode_torque(&buf[..cut]).is_err(), "cut at {cut}");
         }
+    }
+
+    #[test]
+    fn a_joint_state_with_a_corrupt_string_length_or_cut_short_is_an_error() {
+        let mut buf = Vec::new();
+        encode_joint_state(
+            &mut buf,
+            1_000_000_123,
+            &[0.1, 0.2],
+            &[0.3, 0.4],
+            &[0.5, 0.6],
+        );
+        assert!(decode_joint_state(&buf).is_ok());
+        // frame_id's length (body offset 8) and the first name's length (after "arm\0" and the count).
+        for at in [4 + 8, 4 + 16 + 4] {
+            let mut corrupt = buf.clone();
+            corrupt[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            assert!(decode_joint_state(&corrupt).is_err(), "length at {at}");
+        }
+        for cut in 0..buf.len() {
+            assert!(decode_joint_state(&buf[..cut]).is_err(), "cut at {cut}");
+        }
+    }
+
+    #[test]
+    fn a_big_endian_message_is_refused() {
+        let mut buf = Vec::new();
+        encode_setpoint(
+            &mut buf,
+            &Setpoint {
+                from_seq: 1,
+                theta_d: [0.5, -0.5],
+            },
+        );
+        buf[1] = 0x00;
+        assert!(decode_setpoint(&buf).is_err());
     }
 
     #[test]

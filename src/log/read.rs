@@ -28,20 +28,23 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// θd at simulated time t: the reference the torque answering the state at t used (a moving reference
-    /// changes every tick), else the last reference change at or before t.
+    /// θd at simulated time t: the reference of the newest torque at or before t (a moving reference
+    /// changes every tick; a state without a torque keeps the last one), or of a later reference change.
     pub fn theta_d_at(&self, t: f64) -> Option<[f64; 2]> {
-        let i = self.torques.partition_point(|(at, _)| *at < t);
-        if let Some((at, torque)) = self.torques.get(i) {
-            if *at == t {
-                return Some(torque.theta_d);
-            }
-        }
-        self.setpoints
+        let torque = self.torques[..self.torques.partition_point(|(at, _)| *at <= t)]
+            .last()
+            .map(|(at, torque)| (*at, torque.theta_d));
+        let change = self
+            .setpoints
             .iter()
             .take_while(|(from, _)| *from <= t)
             .last()
-            .map(|(_, theta_d)| *theta_d)
+            .copied();
+        match (torque, change) {
+            (Some((at, theta_d)), Some((from, _))) if at >= from => Some(theta_d),
+            (_, Some((_, theta_d))) => Some(theta_d),
+            (torque, None) => torque.map(|(_, theta_d)| theta_d),
+        }
     }
 
     pub fn deadline_ns(&self) -> Option<u64> {
@@ -166,6 +169,9 @@ fn parse_fields(bytes: &[u8]) -> Result<LoggedFields, String> {
             }
         };
         log.channels[channel.index].push((message.log_time, fields));
+    }
+    if log.channels[format::JOINT_STATE.index].is_empty() {
+        return Err("it holds no /joint_state messages".into());
     }
     if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
         for index in &summary.metadata_indexes {

@@ -61,7 +61,8 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), Failure> {
 /// reservation counted as 64 MB locked (VmLck) per process for a signal-handling thread that barely
 /// allocates. Nothing here allocates on the tick path, so the shared arena costs no contention there.
 pub fn one_malloc_arena() {
-    // SAFETY: mallopt only changes allocator tuning; called before any other thread exists.
+    // SAFETY: mallopt only changes allocator tuning. armrt's processes call it before they have a second
+    // thread (the node runtime's `run` again, harmlessly); a kit user's main should not start threads first.
     #[cfg(target_env = "gnu")]
     unsafe {
         libc::mallopt(libc::M_ARENA_MAX, 1);

@@ -9,7 +9,8 @@ use armrt::log::read::{self as logread, Fields, LoggedFields};
 use clap::Parser;
 use std::path::PathBuf;
 
-/// Compares two armrt MCAP logs channel by channel and tick by tick (exit 0: they agree, 1: they differ).
+/// Compares two armrt MCAP logs channel by channel and tick by tick (exit 0: they agree, 1: they differ,
+/// 2: bad options, 4: a file that is not an armrt log).
 #[derive(Debug, Parser)]
 #[command(
     version,
@@ -61,7 +62,20 @@ fn run(args: &Args) -> Result<bool, Failure> {
     }
     let a = logread::read_fields(&args.a).map_err(Failure::io)?;
     let b = logread::read_fields(&args.b).map_err(Failure::io)?;
-    let period_ns = a.period_ns.or(b.period_ns).unwrap_or(1);
+    let period_ns = match (a.period_ns, b.period_ns) {
+        (Some(pa), Some(pb)) if pa != pb => return Err(Failure::bad_input(format!(
+            "the logs have different tick periods ({pa} and {pb} ns): their ticks do not line up"
+        ))),
+        (Some(p), _) | (_, Some(p)) => p,
+        (None, None) => {
+            return Err(Failure::io(format!(
+                "neither {} nor {} says its tick period (no run metadata: a log cut short? \
+                 armrt-recover rewrites it complete)",
+                args.a.display(),
+                args.b.display()
+            )))
+        }
+    };
     let mut agree = true;
     for channel in &CHANNELS {
         if !args.channels.is_empty() && !args.channels.iter().any(|c| c == channel.topic) {
@@ -110,7 +124,9 @@ fn first_difference(
         match (ta, tb) {
             (Some(x), Some(y)) if x == y => {
                 for ((field, va), (_, vb)) in a[i].1.iter().zip(&b[j].1) {
-                    let same = va.to_bits() == vb.to_bits() || (va - vb).abs() <= tolerance;
+                    // Bit for bit at tolerance 0 (0.0 and −0.0 differ, two NaNs of the same bits agree).
+                    let same = va.to_bits() == vb.to_bits()
+                        || (tolerance > 0.0 && (va - vb).abs() <= tolerance);
                     if !same {
                         return Some(Difference {
                             log_ns: x,

@@ -26,7 +26,8 @@ pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Builds the three release binaries once per test process and returns their folder.
+/// Builds the three release binaries and the examples (the kit's plant and controller) once per test
+/// process and returns their folder.
 pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -43,6 +44,10 @@ pub fn bin_dir() -> &'static Path {
                 "armrt-controller",
                 "-p",
                 "armrt-supervisor",
+                "-p",
+                "armrt",
+                "--bins",
+                "--examples",
             ])
             .status()
             .expect("run cargo build");

@@ -63,9 +63,11 @@ fn run(args: &Args) -> Result<bool, Failure> {
     let a = logread::read_fields(&args.a).map_err(Failure::io)?;
     let b = logread::read_fields(&args.b).map_err(Failure::io)?;
     let period_ns = match (a.period_ns, b.period_ns) {
-        (Some(pa), Some(pb)) if pa != pb => return Err(Failure::bad_input(format!(
+        (Some(pa), Some(pb)) if pa != pb => {
+            return Err(Failure::bad_input(format!(
             "the logs have different tick periods ({pa} and {pb} ns): their ticks do not line up"
-        ))),
+        )))
+        }
         (Some(p), _) | (_, Some(p)) => p,
         (None, None) => {
             return Err(Failure::io(format!(

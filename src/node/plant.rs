@@ -401,20 +401,6 @@ impl<S: PlantStep> ClockMaster<S> {
         })
     }
 
-    /// Tick k: integrate x_{k−1} → x_k with the answer (or the fallback), publish x_k and the tick report.
-    pub fn tick<T: Transport>(
-        &mut self,
-        ports: &PlantPorts<T>,
-        k: u64,
-        nominal: u64,
-        wake: u64,
-        answer: &Answer,
-        last: bool,
-    ) -> Result<(), Failure> {
-        self.advance(k, answer);
-        self.publish(ports, k, nominal, wake, answer, last)
-    }
-
     fn advance(&mut self, k: u64, answer: &Answer) {
         if k == 0 {
             return;
@@ -470,7 +456,8 @@ impl<S: PlantStep> ClockMaster<S> {
         }
     }
 
-    fn publish<T: Transport>(
+    /// Tick k: integrate x_{k−1} → x_k with the answer (or the fallback), publish x_k and the tick report.
+    pub fn tick<T: Transport>(
         &mut self,
         ports: &PlantPorts<T>,
         k: u64,
@@ -479,6 +466,7 @@ impl<S: PlantStep> ClockMaster<S> {
         answer: &Answer,
         last: bool,
     ) -> Result<(), Failure> {
+        self.advance(k, answer);
         let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
         let measured = self.step.measure(&self.state);
         let stamp = monotonic_ns();

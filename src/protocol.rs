@@ -92,7 +92,10 @@ pub struct StateSample {
 }
 
 /// The controller's answer to one state.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+/// Also the log's `armrt_msgs/msg/TorqueCommand`, field for field (serde, src/log/cdr.rs).
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("armrt.TorqueSample.v1")]
 #[repr(C)]
 pub struct TorqueSample {

@@ -9,7 +9,7 @@
 //! Python ROS 2 reader in tests/log_readers.rs), no allocation per message into a reused buffer, and a
 //! cost per message of a few tens of nanoseconds either way (README, "What a run writes").
 
-use crate::protocol::{TickReport, TorqueOutcome, TorqueSample};
+use crate::protocol::{TickReport, TorqueOutcome};
 use serde::{Deserialize, Serialize};
 
 /// A log message that is not what its schema says (truncated, another encapsulation, bad UTF-8).
@@ -19,7 +19,7 @@ pub struct CdrError(String);
 
 /// Encodes `message` into `buf` (cleared first; its capacity is kept, so nothing allocates once it is
 /// large enough), with the little-endian CDR encapsulation header.
-fn encode<T: Serialize>(buf: &mut Vec<u8>, message: &T) {
+pub fn encode<T: Serialize>(buf: &mut Vec<u8>, message: &T) {
     buf.clear();
     // Writing into a Vec cannot fail, and `Infinite` sets no size limit: there is no error to report.
     let _ = cdr::serialize_into::<_, _, _, cdr::CdrLe>(&mut *buf, message, cdr::Infinite);
@@ -28,7 +28,8 @@ fn encode<T: Serialize>(buf: &mut Vec<u8>, message: &T) {
 /// CDR encapsulation header: CDR, little endian, no options (what armrt writes, and all it reads).
 const ENCAPSULATION_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
+/// Decodes one message, little-endian CDR only (what armrt writes).
+pub fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
     if data.get(..4) != Some(&ENCAPSULATION_LE[..]) {
         return Err(CdrError("message is not little-endian CDR".to_owned()));
     }
@@ -118,50 +119,6 @@ pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
     decode(data)
 }
 
-/// `armrt_msgs/msg/TorqueCommand`: the torque sample's own fields, in its order.
-#[derive(Serialize, Deserialize)]
-struct TorqueCommand {
-    seq: u64,
-    state_stamp_ns: u64,
-    receive_ns: u64,
-    stamp_ns: u64,
-    tau: [f64; 2],
-    v: [f64; 2],
-    theta_d: [f64; 2],
-    count: u64,
-    states_skipped: u64,
-}
-
-pub fn encode_torque(buf: &mut Vec<u8>, t: &TorqueSample) {
-    let message = TorqueCommand {
-        seq: t.seq,
-        state_stamp_ns: t.state_stamp_ns,
-        receive_ns: t.receive_ns,
-        stamp_ns: t.stamp_ns,
-        tau: t.tau,
-        v: t.v,
-        theta_d: t.theta_d,
-        count: t.count,
-        states_skipped: t.states_skipped,
-    };
-    encode(buf, &message);
-}
-
-pub fn decode_torque(data: &[u8]) -> Result<TorqueSample, CdrError> {
-    let t: TorqueCommand = decode(data)?;
-    Ok(TorqueSample {
-        seq: t.seq,
-        state_stamp_ns: t.state_stamp_ns,
-        receive_ns: t.receive_ns,
-        stamp_ns: t.stamp_ns,
-        tau: t.tau,
-        v: t.v,
-        theta_d: t.theta_d,
-        count: t.count,
-        states_skipped: t.states_skipped,
-    })
-}
-
 /// One tick's timing as logged: the plant's report plus the figures derived from its stamps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TickTiming {
@@ -217,14 +174,6 @@ impl TickTiming {
     }
 }
 
-pub fn encode_tick(buf: &mut Vec<u8>, t: &TickTiming) {
-    encode(buf, t);
-}
-
-pub fn decode_tick(data: &[u8]) -> Result<TickTiming, CdrError> {
-    decode(data)
-}
-
 /// A reference change on `/armrt/setpoint`: θd from state `from_seq` on.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Setpoint {
@@ -232,27 +181,11 @@ pub struct Setpoint {
     pub theta_d: [f64; 2],
 }
 
-pub fn encode_setpoint(buf: &mut Vec<u8>, s: &Setpoint) {
-    encode(buf, s);
-}
-
-pub fn decode_setpoint(data: &[u8]) -> Result<Setpoint, CdrError> {
-    decode(data)
-}
-
 /// e = θd − θ of state `seq`, with the reference its torque used, on `/armrt/error`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JointError {
     pub seq: u64,
     pub error: [f64; 2],
-}
-
-pub fn encode_error(buf: &mut Vec<u8>, e: &JointError) {
-    encode(buf, e);
-}
-
-pub fn decode_error(data: &[u8]) -> Result<JointError, CdrError> {
-    decode(data)
 }
 
 /// One [`crate::protocol::ControllerStats`] as logged on `/armrt/mpc` (the schema calls `clarabel`
@@ -270,32 +203,30 @@ pub struct MpcTick {
     pub fallbacks: u64,
 }
 
-pub fn encode_mpc(buf: &mut Vec<u8>, s: &crate::protocol::ControllerStats) {
-    let message = MpcTick {
-        seq: s.seq,
-        solve: u8::try_from(s.solve).unwrap_or(u8::MAX),
-        iterations: s.iterations,
-        active_set: s.active_set,
-        clarabel: s.solved,
-        fallbacks: s.fallbacks,
-    };
-    encode(buf, &message);
-}
-
-pub fn decode_mpc(data: &[u8]) -> Result<MpcTick, CdrError> {
-    decode(data)
+impl MpcTick {
+    pub fn of(s: &crate::protocol::ControllerStats) -> Self {
+        Self {
+            seq: s.seq,
+            solve: u8::try_from(s.solve).unwrap_or(u8::MAX),
+            iterations: s.iterations,
+            active_set: s.active_set,
+            clarabel: s.solved,
+            fallbacks: s.fallbacks,
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::protocol::TorqueSample;
 
     #[test]
     fn a_truncated_message_is_an_error_not_a_panic() {
         let mut buf = Vec::new();
-        encode_torque(&mut buf, &TorqueSample::default());
+        encode(&mut buf, &TorqueSample::default());
         for cut in 0..buf.len() {
-            assert!(decode_torque(&buf[..cut]).is_err(), "cut at {cut}");
+            assert!(decode::<TorqueSample>(&buf[..cut]).is_err(), "cut at {cut}");
         }
     }
 
@@ -324,7 +255,7 @@ mod tests {
     #[test]
     fn a_big_endian_message_is_refused() {
         let mut buf = Vec::new();
-        encode_setpoint(
+        encode(
             &mut buf,
             &Setpoint {
                 from_seq: 1,
@@ -332,13 +263,13 @@ mod tests {
             },
         );
         buf[1] = 0x00;
-        assert!(decode_setpoint(&buf).is_err());
+        assert!(decode::<Setpoint>(&buf).is_err());
     }
 
     #[test]
     fn the_header_says_little_endian_cdr() {
         let mut buf = Vec::new();
-        encode_setpoint(
+        encode(
             &mut buf,
             &Setpoint {
                 from_seq: 1,
@@ -349,7 +280,7 @@ mod tests {
         // from_seq at offset 0 of the body, then θd aligned to 8.
         assert_eq!(&buf[4..12], &1u64.to_le_bytes());
         assert_eq!(
-            decode_setpoint(&buf),
+            decode::<Setpoint>(&buf),
             Ok(Setpoint {
                 from_seq: 1,
                 theta_d: [0.5, -0.5]

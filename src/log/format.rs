@@ -105,10 +105,10 @@ impl Logged for TorqueSample {
     const CHANNEL: Channel = TORQUE;
     type Decoded = TorqueSample;
     fn encode(&self, buf: &mut Vec<u8>) {
-        cdr::encode_torque(buf, self);
+        cdr::encode(buf, self);
     }
     fn decode(data: &[u8]) -> Result<TorqueSample, CdrError> {
-        cdr::decode_torque(data)
+        cdr::decode(data)
     }
 }
 
@@ -116,10 +116,10 @@ impl Logged for TickTiming {
     const CHANNEL: Channel = TICK;
     type Decoded = TickTiming;
     fn encode(&self, buf: &mut Vec<u8>) {
-        cdr::encode_tick(buf, self);
+        cdr::encode(buf, self);
     }
     fn decode(data: &[u8]) -> Result<TickTiming, CdrError> {
-        cdr::decode_tick(data)
+        cdr::decode(data)
     }
 }
 
@@ -127,10 +127,10 @@ impl Logged for Setpoint {
     const CHANNEL: Channel = SETPOINT;
     type Decoded = Setpoint;
     fn encode(&self, buf: &mut Vec<u8>) {
-        cdr::encode_setpoint(buf, self);
+        cdr::encode(buf, self);
     }
     fn decode(data: &[u8]) -> Result<Setpoint, CdrError> {
-        cdr::decode_setpoint(data)
+        cdr::decode(data)
     }
 }
 
@@ -138,10 +138,10 @@ impl Logged for JointError {
     const CHANNEL: Channel = ERROR;
     type Decoded = JointError;
     fn encode(&self, buf: &mut Vec<u8>) {
-        cdr::encode_error(buf, self);
+        cdr::encode(buf, self);
     }
     fn decode(data: &[u8]) -> Result<JointError, CdrError> {
-        cdr::decode_error(data)
+        cdr::decode(data)
     }
 }
 
@@ -149,9 +149,9 @@ impl Logged for ControllerStats {
     const CHANNEL: Channel = MPC;
     type Decoded = MpcTick;
     fn encode(&self, buf: &mut Vec<u8>) {
-        cdr::encode_mpc(buf, self);
+        cdr::encode(buf, &MpcTick::of(self));
     }
     fn decode(data: &[u8]) -> Result<MpcTick, CdrError> {
-        cdr::decode_mpc(data)
+        cdr::decode(data)
     }
 }

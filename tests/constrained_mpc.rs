@@ -427,15 +427,8 @@ fn the_torque_answering_the_last_state_has_its_solver_record_in_the_log() {
         Some((1999, 0)),
         "the last tick, without active limits"
     );
-    let report = spec.report();
-    assert_eq!(
-        report
-            .constrained_mpc
-            .as_ref()
-            .expect("constrained_mpc")
-            .messages_lost,
-        0
-    );
+    let mpc = spec.report().constrained_mpc.expect("constrained_mpc");
+    assert_eq!(mpc.messages_lost, 0);
 }
 
 #[test]
@@ -491,32 +484,13 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("{line}"));
     assert!(fallbacks > 100, "{line}");
-    let report = spec.report();
+    let mpc = spec.report().constrained_mpc.expect("constrained_mpc");
     assert_eq!(
-        report
-            .constrained_mpc
-            .as_ref()
-            .expect("constrained_mpc")
-            .fallbacks,
-        fallbacks,
+        mpc.fallbacks, fallbacks,
         "the supervisor's report counts the same fallbacks"
     );
-    assert_eq!(
-        report
-            .constrained_mpc
-            .as_ref()
-            .expect("constrained_mpc")
-            .solved,
-        0
-    );
-    assert_eq!(
-        report
-            .constrained_mpc
-            .as_ref()
-            .expect("constrained_mpc")
-            .messages_lost,
-        0
-    );
+    assert_eq!(mpc.solved, 0);
+    assert_eq!(mpc.messages_lost, 0);
     let log = read_log(&spec.mcap());
     let logged: Vec<u64> = log
         .mpc
@@ -526,12 +500,7 @@ fn the_pipeline_controller_counts_its_budget_fallbacks() {
         .collect();
     assert_eq!(logged.len() as u64, fallbacks, "one log entry per fallback");
     assert_eq!(
-        report
-            .constrained_mpc
-            .as_ref()
-            .expect("constrained_mpc")
-            .fallback_ticks,
-        logged,
+        mpc.fallback_ticks, logged,
         "the report lists the ticks the log shows"
     );
     assert!(log

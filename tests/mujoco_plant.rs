@@ -512,29 +512,10 @@ fn mujoco_plant_refuses_bad_parameters_with_one_line_and_status_2() {
 
 #[test]
 fn run_script_hands_the_configs_plant_section_to_a_foreign_plant_and_the_command_line_wins() {
-    let run = common::unique_run("mj-config");
-    let out = common::out_dir(&run);
-    let config = repo_root().join("configs/constrained_ii.toml");
-    let output = common::run_script(&[
-        "--plant",
+    let (report, _, _) = common::run_foreign_plant_with_the_constrained_config(
+        "mj-config",
         "scripts/plants/mujoco-plant",
-        "--config",
-        config.to_str().expect("utf-8 path"),
-        "--mode",
-        "lockstep",
-        "--duration",
-        "0.5",
-        "--no-plot",
-        "--run",
-        &run,
-        "--out",
-        out.to_str().expect("utf-8 path"),
-    ])
-    .current_dir(repo_root())
-    .output()
-    .expect("run.sh");
-    assert!(output.status.success(), "{}", stderr(&output));
-    let report = common::read_report(&out, &run);
+    );
     let plant = report.head.plant;
     // torque-limit from the config's [plant]; lockstep from the command line over the config's realtime.
     assert!(plant.contains("MuJoCo"), "{plant}");

@@ -157,34 +157,13 @@ fn the_python_example_plant_brakes_in_safe_mode_when_the_controller_dies() {
 
 #[test]
 fn run_script_runs_the_python_example_plant_with_the_configs_plant_section() {
-    let run = common::unique_run("py-ex-script");
-    let out = common::out_dir(&run);
-    let config = repo_root().join("configs/constrained_ii.toml");
     let plant = format!(
         "{} {}",
         venv_python().display(),
         repo_root().join(EXAMPLE).display()
     );
-    let output = common::run_script(&[
-        "--plant",
-        &plant,
-        "--config",
-        config.to_str().expect("utf-8 path"),
-        "--mode",
-        "lockstep",
-        "--duration",
-        "0.5",
-        "--no-plot",
-        "--run",
-        &run,
-        "--out",
-        out.to_str().expect("utf-8 path"),
-    ])
-    .current_dir(repo_root())
-    .output()
-    .expect("run.sh");
-    assert!(output.status.success(), "{}", stderr(&output));
-    let report = common::read_report(&out, &run);
+    let (report, out, run) =
+        common::run_foreign_plant_with_the_constrained_config("py-ex-script", &plant);
     let plant = report.head.plant;
     // The config's torque limit is the base class's option: every Python plant takes it.
     assert!(

@@ -425,6 +425,42 @@ pub fn run_script(args: &[&str]) -> Command {
     command
 }
 
+/// `scripts/run.sh --plant PLANT --config configs/constrained_ii.toml --mode lockstep --duration 0.5` from the
+/// repository root (the config's [plant] section handed to a foreign plant, the command line's mode over its
+/// realtime); asserts it succeeded and returns the run's report and output folder.
+pub fn run_foreign_plant_with_the_constrained_config(
+    tag: &str,
+    plant: &str,
+) -> (Report, PathBuf, String) {
+    let run = unique_run(tag);
+    let out = out_dir(&run);
+    let config = repo_root().join("configs/constrained_ii.toml");
+    let output = run_script(&[
+        "--plant",
+        plant,
+        "--config",
+        config.to_str().expect("utf-8 path"),
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.5",
+        "--no-plot",
+        "--run",
+        &run,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ])
+    .current_dir(repo_root())
+    .output()
+    .expect("run.sh");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    (read_report(&out, &run), out, run)
+}
+
 /// `scripts/run.sh --no-build` with exactly `args` (its own choice of real-time configuration).
 pub fn run_script_as_given(args: &[&str]) -> Command {
     let target = bin_dir().parent().expect("target folder").to_path_buf();

@@ -2,7 +2,7 @@
 //! time of the tick, wall (CLOCK_MONOTONIC) stamps kept inside the messages and as publish time.
 
 use armrt::cdr::{JointError, Setpoint, TickTiming};
-use armrt::log::format::{Channel, Logged, CHANNELS, MPC};
+use armrt::log::format::{Channel, Logged, CHANNELS, JOINT_STATE, MPC};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -48,6 +48,8 @@ pub struct Recorder {
     last_log_ns: u64,
     /// Message records written to the current file, bytes.
     file_bytes: u64,
+    /// The current file has reached its size or duration: the next state begins the next file.
+    roll_due: bool,
     /// Log time of the newest message written, per channel.
     last_log_ns_of: [Option<u64>; CHANNELS.len()],
     /// The reference in effect and its stamp: repeated at the start of every later file.
@@ -187,6 +189,7 @@ impl Recorder {
             file_first_log_ns: None,
             last_log_ns: 0,
             file_bytes: 0,
+            roll_due: false,
             last_log_ns_of: [None; CHANNELS.len()],
             setpoint_now: None,
             period_ns,
@@ -214,6 +217,10 @@ impl Recorder {
     /// Writes one message at `log_time`; a failure stops recording (see [`Self::fail`]).
     fn write_at<M: Logged>(&mut self, message: &M, log_time: u64, publish_ns: u64) {
         let index = M::CHANNEL.index;
+        if self.roll_due && index == JOINT_STATE.index {
+            self.roll_due = false;
+            self.roll();
+        }
         let Some(writer) = self.writer.as_mut() else {
             return;
         };
@@ -292,7 +299,9 @@ impl Recorder {
                 .max_bytes
                 .is_some_and(|max| self.file_bytes >= max)
         {
-            self.roll();
+            // The next file begins with the next state: a file is never opened only for the last ticks'
+            // torques and reports, which arrive after their states.
+            self.roll_due = true;
             return Ok(());
         }
         if self.last_flush.elapsed() >= FLUSH_INTERVAL {

@@ -45,6 +45,9 @@ impl PlantStep for EulerArm {
     fn gravity(&self, theta: &Joint) -> Joint {
         self.arm.gravity(theta)
     }
+    fn arm(&self) -> Option<ArmParams> {
+        Some(self.arm)
+    }
     fn describe(&self) -> String {
         format!(
             "euler_plant: semi-implicit Euler, {} sub-steps per tick",

@@ -11,7 +11,8 @@
 //! - [`cli`], [`config`]: options, exit statuses and TOML configuration shared by every process;
 //! - [`report`]: the run's report as types (the supervisor writes it, tests and tools read it back);
 //! - [`sim`], [`compare`]: the in-process reference loop and the figures compared across laws;
-//! - [`timing`]: the clock and latency statistics everything above uses.
+//! - [`timing`]: the clock and latency statistics everything above uses;
+//! - [`urdf`]: the arm as a 3D viewer draws it (its URDF and link frames).
 
 pub mod cli;
 pub mod compare;
@@ -23,6 +24,7 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod timing;
+pub mod urdf;
 
 pub use log::cdr;
 pub use math::{box_qp, control, law, model, mpc, plant_model, scenario, trajectory};

@@ -12,8 +12,10 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt::Debug;
 
-/// Bumped whenever a payload layout or the tick protocol changes; also part of every type name.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// Bumped whenever a payload layout or the tick protocol changes. Each type name carries the version of
+/// its own layout (`armrt.Control.v2`): version 2 added gain changes to the control command and the arm's
+/// geometry and the peer's capabilities to the peer description.
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// The logger's queue on every per-tick topic, in samples: a realtime logger stalled for up to this many
 /// periods (4.096 s at 1 kHz) loses nothing; a longer stall loses samples and counts them. In lockstep the
@@ -177,7 +179,7 @@ pub struct TickReport {
 
 /// Supervisor → peers.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("armrt.Control.v1")]
+#[type_name("armrt.Control.v2")]
 #[repr(C)]
 pub struct ControlCommand {
     /// One of the `CONTROL_*` constants.
@@ -190,6 +192,8 @@ pub struct ControlCommand {
     pub apply_at_seq: u64,
     /// Start: CLOCK_MONOTONIC time of tick 0 (ns), far enough ahead that every peer is in its loop.
     pub start_at_ns: u64,
+    /// Gains: the new (k1, k2, k3) of v = k3 θd − k1 θ − k2 θ̇, applied from state `apply_at_seq` on.
+    pub gains: [f64; 3],
 }
 
 /// Supervisor → plant, lockstep only: how far the log has got, for the plant's flow control.
@@ -204,6 +208,8 @@ pub struct LoggerProgress {
 pub const CONTROL_START: u32 = 1;
 pub const CONTROL_STOP: u32 = 2;
 pub const CONTROL_SETPOINT: u32 = 3;
+/// New gains from `apply_at_seq` on; only a controller that says [`CAN_RETUNE`] gets one.
+pub const CONTROL_GAINS: u32 = 4;
 
 /// Peer → supervisor, repeated until the run starts: "I am here, with these ports open".
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -262,15 +268,24 @@ pub const PEER_INFO_TEXT: usize = 248;
 /// one line of UTF-8 (NUL-padded), so the report and the log can say which plant and controller ran.
 /// Optional: a peer that never sends one is reported as "not described".
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("armrt.PeerInfo.v1")]
+#[type_name("armrt.PeerInfo.v2")]
 #[repr(C)]
 pub struct PeerInfo {
     /// `ROLE_PLANT` or `ROLE_CONTROLLER`.
     pub role: u32,
     /// Bytes of `text` in use.
     pub len: u32,
+    /// What the peer takes besides the protocol's minimum: [`CAN_RETUNE`].
+    pub capabilities: u32,
+    pub reserved: u32,
+    /// Plant only: the arm it simulates or drives, (l1, l2, m1, m2) in m and kg, for the 3D view's URDF;
+    /// all zero when it does not say.
+    pub arm: [f64; 4],
     pub text: [u8; PEER_INFO_TEXT],
 }
+
+/// [`PeerInfo::capabilities`]: the controller applies [`CONTROL_GAINS`] without leaving its budget.
+pub const CAN_RETUNE: u32 = 1;
 
 impl PeerInfo {
     /// Cuts the description at a character boundary if it is longer than the payload holds.
@@ -284,8 +299,30 @@ impl PeerInfo {
         Self {
             role,
             len: end as u32,
+            capabilities: 0,
+            reserved: 0,
+            arm: [0.0; 4],
             text,
         }
+    }
+
+    pub fn with_capabilities(mut self, capabilities: u32) -> Self {
+        self.capabilities = capabilities;
+        self
+    }
+
+    /// (l1, l2, m1, m2) of the plant's arm.
+    pub fn with_arm(mut self, arm: [f64; 4]) -> Self {
+        self.arm = arm;
+        self
+    }
+
+    /// The arm's (l1, l2, m1, m2), if the peer gave one that can be drawn (every value finite, > 0).
+    pub fn arm(&self) -> Option<[f64; 4]> {
+        self.arm
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+            .then_some(self.arm)
     }
 
     /// The description; invalid UTF-8 from a foreign peer is replaced, never trusted.

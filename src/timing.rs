@@ -89,6 +89,11 @@ impl LatencyHistogram {
         self.hist.len()
     }
 
+    /// Empties it, keeping its memory.
+    pub fn reset(&mut self) {
+        self.hist.reset();
+    }
+
     pub fn is_empty(&self) -> bool {
         self.hist.is_empty()
     }

@@ -56,6 +56,9 @@ impl PlantStep for ArmPlant {
     fn describe(&self) -> String {
         self.description.clone()
     }
+    fn arm(&self) -> Option<armrt::model::ArmParams> {
+        Some(self.model.arm)
+    }
     fn saturate(&self, tau: &Joint) -> Joint {
         self.model.saturate(tau)
     }

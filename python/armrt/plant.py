@@ -126,6 +126,11 @@ class Plant:
             f"m1 {a.m1:g} kg, m2 {a.m2:g} kg, l1 {a.l1:g} m, l2 {a.l2:g} m, g {a.g:g}"
         )
 
+    def arm(self):
+        """(l1, l2, m1, m2) of the arm, for the supervisor's 3D view (URDF); None says nothing."""
+        a = self.args
+        return (a.l1, a.l2, a.m1, a.m2)
+
     def gravity(self, theta):
         """G(θ) = ∂U/∂θ of the seed's arm with --m1 --m2 --l1 --l2 --g (docs/model.md), for safe mode."""
         a = self.args
@@ -189,7 +194,7 @@ class Plant:
             period_ns=self.period_ns,
             deadline_ns=self.deadline_ns,
         )
-        info = ap.PeerInfo.describe(ap.ROLE_PLANT, self.description())
+        info = ap.PeerInfo.describe(ap.ROLE_PLANT, self.description(), self.arm())
         started = ap.await_start(self.ports, hello, info, stop, args.peer_timeout)
         if started is None:
             return 0

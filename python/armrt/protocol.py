@@ -16,7 +16,7 @@ import time
 
 import iceoryx2 as iox2
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 # Roles, modes, commands, flags and outcomes (docs/protocol.md, "Payloads").
 ROLE_PLANT = 1
@@ -26,6 +26,7 @@ MODE_LOCKSTEP = 1
 CONTROL_START = 1
 CONTROL_STOP = 2
 CONTROL_SETPOINT = 3
+CONTROL_GAINS = 4
 FLAG_LAST = 1
 FLAG_SAFE_MODE = 2
 OUTCOME_INITIAL = 0
@@ -119,7 +120,7 @@ class TickReport(ctypes.Structure):
 
 
 class ControlCommand(ctypes.Structure):
-    """Supervisor to peers (48 bytes)."""
+    """Supervisor to peers (72 bytes)."""
 
     _fields_ = [
         ("kind", ctypes.c_uint32),
@@ -128,11 +129,12 @@ class ControlCommand(ctypes.Structure):
         ("theta_d", F64x2),
         ("apply_at_seq", ctypes.c_uint64),
         ("start_at_ns", ctypes.c_uint64),
+        ("gains", ctypes.c_double * 3),
     ]
 
     @staticmethod
     def type_name():
-        return "armrt.Control.v1"
+        return "armrt.Control.v2"
 
 
 class LoggerProgress(ctypes.Structure):
@@ -163,20 +165,24 @@ class Hello(ctypes.Structure):
 
 
 class PeerInfo(ctypes.Structure):
-    """Peer to supervisor with each hello: one line saying what this peer is (256 bytes)."""
+    """Peer to supervisor with each hello: one line saying what this peer is, and (plant) the arm's
+    (l1, l2, m1, m2) for the 3D view (296 bytes)."""
 
     _fields_ = [
         ("role", ctypes.c_uint32),
         ("len", ctypes.c_uint32),
+        ("capabilities", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("arm", ctypes.c_double * 4),
         ("text", ctypes.c_uint8 * PEER_INFO_TEXT),
     ]
 
     @staticmethod
     def type_name():
-        return "armrt.PeerInfo.v1"
+        return "armrt.PeerInfo.v2"
 
     @classmethod
-    def describe(cls, role, text):
+    def describe(cls, role, text, arm=None):
         data = text.encode("utf-8")[:PEER_INFO_TEXT]
         while data:
             try:
@@ -185,6 +191,8 @@ class PeerInfo(ctypes.Structure):
             except UnicodeDecodeError:
                 data = data[:-1]
         info = cls(role=role, len=len(data))
+        if arm is not None:
+            info.arm = (ctypes.c_double * 4)(*arm)
         ctypes.memmove(info.text, data, len(data))
         return info
 

@@ -216,6 +216,136 @@ impl MpcTick {
     }
 }
 
+/// ROS 2's builtin_interfaces/Time of a log time in ns.
+fn ros_time(ns: u64) -> (i32, u32) {
+    ((ns / 1_000_000_000) as i32, (ns % 1_000_000_000) as u32)
+}
+
+/// One geometry_msgs/TransformStamped, borrowed (frame names are static).
+#[derive(Serialize)]
+struct TransformRef {
+    sec: i32,
+    nanosec: u32,
+    frame_id: &'static str,
+    child_frame_id: &'static str,
+    translation: [f64; 3],
+    rotation: [f64; 4],
+}
+
+#[derive(Serialize)]
+struct TfRef<'a> {
+    transforms: &'a [TransformRef],
+}
+
+/// The arm's link frames of one state on `/tf` (tf2_msgs/TFMessage), stamped with the tick's log time
+/// k·T so that a viewer looks them up at the time it shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmFrames {
+    pub log_time_ns: u64,
+    pub frames: [crate::urdf::Frame; 3],
+}
+
+/// `/tf` as read back.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TransformStamped {
+    pub sec: i32,
+    pub nanosec: u32,
+    pub frame_id: String,
+    pub child_frame_id: String,
+    pub translation: [f64; 3],
+    pub rotation: [f64; 4],
+}
+
+impl ArmFrames {
+    pub fn encode(&self, buf: &mut Vec<u8>) {
+        let (sec, nanosec) = ros_time(self.log_time_ns);
+        let transform = |f: &crate::urdf::Frame| TransformRef {
+            sec,
+            nanosec,
+            frame_id: f.parent,
+            child_frame_id: f.child,
+            translation: f.translation,
+            rotation: f.rotation,
+        };
+        let transforms = [
+            transform(&self.frames[0]),
+            transform(&self.frames[1]),
+            transform(&self.frames[2]),
+        ];
+        encode(
+            buf,
+            &TfRef {
+                transforms: &transforms,
+            },
+        );
+    }
+}
+
+/// The arm's URDF on `/robot_description` (std_msgs/String), where Foxglove's 3D panel finds it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotDescription {
+    pub data: String,
+}
+
+/// Once a second of the run, on `/armrt/timing`: the timing so far and over the last second, as
+/// Foxglove plots it live. Latencies in µs, on the plant's clock (it stamps every one of them).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TimingSummary {
+    /// The newest tick in the figures.
+    pub seq: u64,
+    /// Wall time since Start, s.
+    pub elapsed_s: f64,
+    pub ticks: u64,
+    /// Tick reports in the last second, per second.
+    pub ticks_per_s: f64,
+    pub wake_p50_us: f64,
+    pub wake_p99_us: f64,
+    pub wake_max_us: f64,
+    pub s2a_p50_us: f64,
+    pub s2a_p99_us: f64,
+    pub s2a_max_us: f64,
+    pub last_wake_p50_us: f64,
+    pub last_wake_p99_us: f64,
+    pub last_wake_max_us: f64,
+    pub last_s2a_p50_us: f64,
+    pub last_s2a_p99_us: f64,
+    pub last_s2a_max_us: f64,
+    /// Deadline misses so far, by cause (docs/timing.md).
+    pub misses: u64,
+    pub torque_late: u64,
+    pub torque_missing: u64,
+    pub plant_late: u64,
+    /// Misses in the last second.
+    pub last_misses: u64,
+    /// Samples the supervisor lost so far (its queues overflowed).
+    pub samples_lost: u64,
+}
+
+/// A change asked for while the run goes on (or replayed from a log), on `/armrt/steering`: accepted
+/// ones apply from state `from_seq` on, refused ones say why (and have `from_seq` 0).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Steering {
+    pub from_seq: u64,
+    /// "setpoint" or "gains".
+    pub kind: String,
+    pub theta_d: [f64; 2],
+    /// (k1, k2, k3) of v = k3 θd − k1 θ − k2 θ̇.
+    pub gains: [f64; 3],
+    /// The response asked for, if the change was given as one (NaN otherwise).
+    pub zeta: f64,
+    pub omega0: f64,
+    pub accepted: bool,
+    /// Why it was refused; empty when accepted.
+    pub reason: String,
+    /// Who asked: "foxglove client 3", "--steer-from run.mcap".
+    pub source: String,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,7 +2,10 @@
 //! and text, how it is encoded and how it is read back. The recorder, the readers (armrt-plot, armrt-diff)
 //! and the tests all go through this table; armrt-recover copies every channel as it is.
 
-use super::cdr::{self, CdrError, JointError, JointStateMsg, MpcTick, Setpoint, TickTiming};
+use super::cdr::{
+    self, ArmFrames, CdrError, JointError, JointStateMsg, MpcTick, RobotDescription, Setpoint,
+    Steering, TfMessage, TickTiming, TimingSummary,
+};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 
 /// One channel of an armrt log.
@@ -65,8 +68,76 @@ pub const MPC: Channel = Channel {
     index: 5,
 };
 
+/// The arm's link frames each state, at the tick's log time (only when the plant described its arm).
+pub const TF: Channel = Channel {
+    topic: "/tf",
+    schema_name: "tf2_msgs/msg/TFMessage",
+    schema: concat!(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        "================================================================================\n",
+        "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n\
+         geometry_msgs/Transform transform\n",
+        "================================================================================\n",
+        "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n",
+        "================================================================================\n",
+        "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n",
+        "================================================================================\n",
+        "MSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
+        "================================================================================\n",
+        "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+        "================================================================================\n",
+        "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+    ),
+    index: 6,
+};
+
+/// The arm's URDF (src/urdf.rs) at the start of the run and of every file of a split log.
+pub const ROBOT_DESCRIPTION: Channel = Channel {
+    topic: "/robot_description",
+    schema_name: "std_msgs/msg/String",
+    schema: "string data\n",
+    index: 7,
+};
+
+/// Once a second: the timing so far and over the last second.
+pub const TIMING: Channel = Channel {
+    topic: "/armrt/timing",
+    schema_name: "armrt_msgs/msg/TimingSummary",
+    schema: "uint64 seq\nfloat64 elapsed_s\nuint64 ticks\nfloat64 ticks_per_s\n\
+float64 wake_p50_us\nfloat64 wake_p99_us\nfloat64 wake_max_us\n\
+float64 s2a_p50_us\nfloat64 s2a_p99_us\nfloat64 s2a_max_us\n\
+float64 last_wake_p50_us\nfloat64 last_wake_p99_us\nfloat64 last_wake_max_us\n\
+float64 last_s2a_p50_us\nfloat64 last_s2a_p99_us\nfloat64 last_s2a_max_us\n\
+uint64 misses\nuint64 torque_late\nuint64 torque_missing\nuint64 plant_late\nuint64 last_misses\n\
+uint64 samples_lost\n",
+    index: 8,
+};
+
+/// Every change asked for during the run (live or replayed), accepted or refused.
+pub const STEERING: Channel = Channel {
+    topic: "/armrt/steering",
+    schema_name: "armrt_msgs/msg/Steering",
+    schema: "uint64 from_seq\nstring kind\nfloat64[2] theta_d\nfloat64[3] gains\nfloat64 zeta\n\
+float64 omega0\nbool accepted\nstring reason\nstring source\n",
+    index: 9,
+};
+
 /// Every channel, in index order.
-pub const CHANNELS: [Channel; 6] = [JOINT_STATE, TORQUE, TICK, SETPOINT, ERROR, MPC];
+pub const CHANNELS: [Channel; 10] = [
+    JOINT_STATE,
+    TORQUE,
+    TICK,
+    SETPOINT,
+    ERROR,
+    MPC,
+    TF,
+    ROBOT_DESCRIPTION,
+    TIMING,
+    STEERING,
+];
+
+/// The channels every log has from its start; the others begin with their first message.
+pub const ALWAYS: [Channel; 5] = [JOINT_STATE, TORQUE, TICK, SETPOINT, ERROR];
 
 /// The channel of `topic`, if it is one of armrt's.
 pub fn channel(topic: &str) -> Option<&'static Channel> {
@@ -155,3 +226,36 @@ impl Logged for ControllerStats {
         cdr::decode(data)
     }
 }
+
+impl Logged for ArmFrames {
+    const CHANNEL: Channel = TF;
+    type Decoded = TfMessage;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        ArmFrames::encode(self, buf);
+    }
+    fn decode(data: &[u8]) -> Result<TfMessage, CdrError> {
+        cdr::decode(data)
+    }
+}
+
+/// The impls whose message is read back as itself.
+macro_rules! logged_as_itself {
+    ($($message:ty => $channel:expr),* $(,)?) => {$(
+        impl Logged for $message {
+            const CHANNEL: Channel = $channel;
+            type Decoded = $message;
+            fn encode(&self, buf: &mut Vec<u8>) {
+                cdr::encode(buf, self);
+            }
+            fn decode(data: &[u8]) -> Result<$message, CdrError> {
+                cdr::decode(data)
+            }
+        }
+    )*};
+}
+
+logged_as_itself!(
+    RobotDescription => ROBOT_DESCRIPTION,
+    TimingSummary => TIMING,
+    Steering => STEERING,
+);

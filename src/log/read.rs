@@ -2,7 +2,7 @@
 //! runs are compared by (armrt-diff). Any malformed input is an error, never a panic: the mcap
 //! crate can panic on crafted files, so parsing runs inside `catch_unwind`.
 
-use crate::cdr::{self, JointError, Setpoint, TickTiming};
+use crate::cdr::{self, ArmFrames, JointError, Setpoint, Steering, TickTiming};
 use crate::log::format::{self, Logged, CHANNELS};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 use std::collections::BTreeMap;
@@ -24,6 +24,8 @@ pub struct RunLog {
     pub ticks: Vec<TickTiming>,
     /// (simulated time s from which it applies, θd)
     pub setpoints: Vec<(f64, [f64; 2])>,
+    /// `/armrt/steering`, accepted and refused, in log order.
+    pub steering: Vec<Steering>,
     pub metadata: BTreeMap<String, String>,
 }
 
@@ -45,6 +47,20 @@ impl RunLog {
             (_, Some((_, theta_d))) => Some(theta_d),
             (torque, None) => torque.map(|(_, theta_d)| theta_d),
         }
+    }
+
+    /// The plant's arm (l1, l2, m1, m2) as the run's metadata records it ("arm"), if the plant said.
+    pub fn arm(&self) -> Option<crate::urdf::ArmGeometry> {
+        let values: Vec<f64> = self
+            .metadata
+            .get("arm")?
+            .split(',')
+            .map(|v| v.trim().parse().ok())
+            .collect::<Option<_>>()?;
+        let arm: [f64; 4] = values.try_into().ok()?;
+        arm.iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+            .then(|| crate::urdf::ArmGeometry::from_array(arm))
     }
 
     pub fn deadline_ns(&self) -> Option<u64> {
@@ -157,6 +173,33 @@ fn parse_fields(bytes: &[u8]) -> Result<LoggedFields, String> {
                 let e = JointError::decode(data).map_err(bad)?;
                 pair(["error1", "error2"], &e.error).collect()
             }
+            i if i == format::TF.index => {
+                let tf = ArmFrames::decode(data).map_err(bad)?;
+                tf.transforms
+                    .iter()
+                    .flat_map(|t| {
+                        pair(["x", "y"], &t.translation[..2])
+                            .chain([("z", t.translation[2])])
+                            .chain(pair(["qx", "qy"], &t.rotation[..2]))
+                            .chain(pair(["qz", "qw"], &t.rotation[2..]))
+                    })
+                    .collect()
+            }
+            // The same URDF in both runs, or the figures of two runs' wall clocks: nothing to compare.
+            i if i == format::ROBOT_DESCRIPTION.index || i == format::TIMING.index => continue,
+            i if i == format::STEERING.index => {
+                let s = Steering::decode(data).map_err(bad)?;
+                // A refusal changed nothing; a replay (--steer-from) repeats only the accepted changes.
+                if !s.accepted {
+                    continue;
+                }
+                [("from_seq", s.from_seq as f64)]
+                    .into_iter()
+                    .chain(pair(["theta_d1", "theta_d2"], &s.theta_d))
+                    .chain(pair(["k1", "k2"], &s.gains[..2]))
+                    .chain([("k3", s.gains[2])])
+                    .collect()
+            }
             _ => {
                 let m = ControllerStats::decode(data).map_err(bad)?;
                 vec![
@@ -209,6 +252,8 @@ fn parse(bytes: &[u8]) -> Result<RunLog, String> {
         } else if topic == format::SETPOINT.topic {
             log.setpoints
                 .push((t, Setpoint::decode(data).map_err(bad)?.theta_d));
+        } else if topic == format::STEERING.topic {
+            log.steering.push(Steering::decode(data).map_err(bad)?);
         }
     }
     // Metadata records (run configuration) if the file has a summary index.

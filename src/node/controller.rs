@@ -5,12 +5,13 @@
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
 use crate::cli::{self, Failure, RunArgs};
-use crate::control::Command;
+use crate::control::{Command, Gains};
 use crate::law::Law;
 use crate::model::{Joint, JointState};
 use crate::mpc::Solve;
 use crate::protocol::{
-    ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CONTROL_SETPOINT,
+    ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CAN_RETUNE,
+    CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_STOP,
     EVENT_STATE, EVENT_TORQUE, FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION,
     ROLE_CONTROLLER, SOLVE_ACTIVE_SET, SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED,
     TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
@@ -37,6 +38,13 @@ pub trait ControllerStep {
     fn summary(&self) -> Option<String> {
         None
     }
+    /// Whether [`Self::retune`] works: only then does the supervisor accept gain changes for this run.
+    fn retunable(&self) -> bool {
+        false
+    }
+    /// New gains (valid: finite and positive) from this tick on; called inside the loop, so it must not
+    /// allocate, lock or wait.
+    fn retune(&mut self, _gains: &Gains) {}
 }
 
 impl ControllerStep for Law {
@@ -74,6 +82,18 @@ impl ControllerStep for Law {
 
     fn describe(&self, reference: &Trajectory) -> String {
         describe(self, reference)
+    }
+
+    /// The one-step law's gains are three numbers; the constrained law's QP is built from them (its
+    /// prediction step δ and weight ρ), which would allocate, so it takes no gain changes.
+    fn retunable(&self) -> bool {
+        matches!(self, Law::OneStep(_))
+    }
+
+    fn retune(&mut self, gains: &Gains) {
+        if let Law::OneStep(controller) = self {
+            controller.gains = *gains;
+        }
     }
 
     fn summary(&self) -> Option<String> {
@@ -187,6 +207,10 @@ pub struct Responder<S> {
     /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
     /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
     setpoints: Vec<(u64, Joint)>,
+    /// Gain changes still to come, by seq, the same way.
+    gain_changes: Vec<(u64, Gains)>,
+    /// The supervisor's Stop, seen while taking commands before a state: the loop ends after this answer.
+    stop_seen: bool,
     /// Fault injection: (state seq, extra delay ns) sorted by seq; the answer to that state is held back.
     delays: Vec<(u64, u64)>,
     /// Torques published (also each torque's `count`, so a gap is a lost sample).
@@ -195,6 +219,10 @@ pub struct Responder<S> {
     pub states_skipped: u64,
     pub rejected_states: u64,
     pub refused_setpoints: u64,
+    /// Gain changes refused: invalid, beyond the queue, or for a step that does not retune.
+    pub refused_gains: u64,
+    /// Changes that arrived after the state they were to apply from: applied from the next state instead.
+    pub late_changes: u64,
 }
 
 impl<S: ControllerStep> Responder<S> {
@@ -204,12 +232,16 @@ impl<S: ControllerStep> Responder<S> {
             step,
             reference,
             setpoints: Vec::with_capacity(MAX_SETPOINTS),
+            gain_changes: Vec::with_capacity(MAX_SETPOINTS),
+            stop_seen: false,
             delays,
             published: 0,
             stats_published: 0,
             states_skipped: 0,
             rejected_states: 0,
             refused_setpoints: 0,
+            refused_gains: 0,
+            late_changes: 0,
         }
     }
 
@@ -249,6 +281,9 @@ impl<S: ControllerStep> Responder<S> {
                     }
                 }
                 spins = 0;
+            }
+            if self.stop_seen {
+                return Ok(Ended::StopCommand);
             }
             if let Some(ended) = stop_requested(&ports.control, stop, |c| self.on_command(c)) {
                 return Ok(ended);
@@ -293,13 +328,31 @@ impl<S: ControllerStep> Responder<S> {
             self.rejected_states += 1;
             return Ok(());
         }
+        // Commands first: a change the supervisor sent before this state was published applies to it, so
+        // a change lands on its stated tick in lockstep whatever the two processes' timing.
+        while let Ok(Some(command)) = ports.control.receive() {
+            if command.kind == CONTROL_STOP {
+                self.stop_seen = true;
+            } else {
+                self.on_command(&command);
+            }
+        }
         while let Some(&(from_seq, theta_d)) = self.setpoints.first() {
             if state.seq < from_seq {
                 break;
             }
             // A setpoint change is a step to the new reference, whatever the trajectory was.
             self.reference = Trajectory::Step { theta_d };
+            self.late_changes += u64::from(state.seq > from_seq && self.published > 0);
             self.setpoints.remove(0);
+        }
+        while let Some(&(from_seq, gains)) = self.gain_changes.first() {
+            if state.seq < from_seq {
+                break;
+            }
+            self.step.retune(&gains);
+            self.late_changes += u64::from(state.seq > from_seq && self.published > 0);
+            self.gain_changes.remove(0);
         }
         let (cmd, stats) = self.step.command(&x, &self.reference, state.sim_time);
         self.injected_delay(state.seq);
@@ -357,20 +410,40 @@ impl<S: ControllerStep> Responder<S> {
         }
     }
 
-    /// Queues a setpoint change in seq order (no allocation: the capacity is reserved up front).
+    /// Queues a setpoint or gain change in seq order (no allocation: the capacity is reserved up front).
     pub fn on_command(&mut self, cmd: &ControlCommand) {
-        if cmd.kind != CONTROL_SETPOINT || !cmd.theta_d.iter().all(|t| t.is_finite()) {
-            return;
+        match cmd.kind {
+            CONTROL_SETPOINT if cmd.theta_d.iter().all(|t| t.is_finite()) => {
+                if self.setpoints.len() == self.setpoints.capacity() {
+                    self.refused_setpoints += 1;
+                    return;
+                }
+                let at = self
+                    .setpoints
+                    .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
+                self.setpoints
+                    .insert(at, (cmd.apply_at_seq, Joint::from(cmd.theta_d)));
+            }
+            CONTROL_GAINS => {
+                let [k1, k2, k3] = cmd.gains;
+                let gains = match Gains::direct(k1, k2, k3) {
+                    Ok(gains) if self.step.retunable() => gains,
+                    _ => {
+                        self.refused_gains += 1;
+                        return;
+                    }
+                };
+                if self.gain_changes.len() == self.gain_changes.capacity() {
+                    self.refused_gains += 1;
+                    return;
+                }
+                let at = self
+                    .gain_changes
+                    .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
+                self.gain_changes.insert(at, (cmd.apply_at_seq, gains));
+            }
+            _ => {}
         }
-        if self.setpoints.len() == self.setpoints.capacity() {
-            self.refused_setpoints += 1;
-            return;
-        }
-        let at = self
-            .setpoints
-            .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
-        self.setpoints
-            .insert(at, (cmd.apply_at_seq, Joint::from(cmd.theta_d)));
     }
 }
 
@@ -434,7 +507,8 @@ pub fn run<S: ControllerStep>(
     let ports = ControllerPorts::open(&transport, options.wait).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,
-        info: PeerInfo::new(ROLE_CONTROLLER, &step.describe(&reference)),
+        info: PeerInfo::new(ROLE_CONTROLLER, &step.describe(&reference))
+            .with_capabilities(if step.retunable() { CAN_RETUNE } else { 0 }),
         hello_pub: &ports.hello,
         hello: Hello {
             role: ROLE_CONTROLLER,
@@ -471,6 +545,20 @@ pub fn run<S: ControllerStep>(
         eprintln!(
             "{process}: refused {} non-finite states (no torque was computed from them)",
             responder.rejected_states
+        );
+    }
+    if responder.refused_gains > 0 {
+        eprintln!(
+            "{process}: refused {} gain changes (not finite and positive, beyond the {MAX_SETPOINTS} that can \
+             be queued, or for a law that takes none)",
+            responder.refused_gains
+        );
+    }
+    if responder.late_changes > 0 {
+        eprintln!(
+            "{process}: {} setpoint or gain changes arrived after the state they were for and applied from \
+             the next one",
+            responder.late_changes
         );
     }
     if responder.refused_setpoints > 0 {

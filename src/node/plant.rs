@@ -38,6 +38,15 @@ pub trait PlantStep {
     fn measure(&mut self, state: &JointState) -> JointState {
         *state
     }
+    /// The arm's geometry and masses, for the supervisor's 3D view (default: not said, no arm is drawn).
+    fn arm(&self) -> Option<crate::model::ArmParams> {
+        None
+    }
+}
+
+/// (l1, l2, m1, m2) as [`PeerInfo::arm`] carries them.
+fn arm_of(arm: Option<crate::model::ArmParams>) -> [f64; 4] {
+    arm.map_or([0.0; 4], |a| [a.l1(), a.l2(), a.m1(), a.m2()])
 }
 
 /// The built-in physics: the arm's RK4 step with friction and actuator limits, sensors exact.
@@ -50,6 +59,9 @@ impl PlantStep for crate::plant_model::PlantModel {
     }
     fn describe(&self) -> String {
         format!("the arm's RK4 step ({:?})", self.arm)
+    }
+    fn arm(&self) -> Option<crate::model::ArmParams> {
+        Some(self.arm)
     }
     fn saturate(&self, tau: &Joint) -> Joint {
         crate::plant_model::PlantModel::saturate(self, tau)
@@ -606,7 +618,7 @@ pub fn run<S: PlantStep>(
     let ports = PlantPorts::open(&transport, &timing).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,
-        info: PeerInfo::new(ROLE_PLANT, &step.describe()),
+        info: PeerInfo::new(ROLE_PLANT, &step.describe()).with_arm(arm_of(step.arm())),
         hello_pub: &ports.hello,
         hello: Hello {
             role: ROLE_PLANT,

@@ -1,11 +1,14 @@
 //! armrt-supervisor: waits for the plant and the controller, starts the run, records every sample to
 //! MCAP, stops the run at the end (or on Ctrl-C) and reports timing, misses and logger loss.
 
+mod live;
+mod live_timing;
 mod memory;
 mod outcome;
 mod recorder;
 mod report;
 mod session;
+mod steering;
 
 use armrt::cli::{self, Failure, RunArgs};
 use clap::Parser;
@@ -53,6 +56,30 @@ pub struct Args {
     /// Print only the final report.
     #[arg(long)]
     quiet: bool,
+    /// Serve the run live to Foxglove (WebSocket, ws://HOST:PORT) and take changes from it on
+    /// /armrt/steer; `--live` alone: 127.0.0.1:8765, this host only. Port 0: any free port (printed).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
+          value_parser = parse_listen)]
+    live: Option<(String, u16)>,
+    /// Apply the accepted changes of an earlier run's log (its /armrt/steering) at the same ticks: a
+    /// lockstep replay of a steered run gives the same bits.
+    #[arg(long, value_name = "MCAP")]
+    steer_from: Option<PathBuf>,
+}
+
+/// "HOST:PORT" (an IPv6 host in brackets: "[::1]:8765").
+fn parse_listen(s: &str) -> Result<(String, u16), String> {
+    let (host, port) = s
+        .rsplit_once(':')
+        .ok_or_else(|| format!("expected HOST:PORT, got {s:?}"))?;
+    let port = port
+        .parse()
+        .map_err(|_| format!("{port:?} is not a port number (0 to 65535)"))?;
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.is_empty() {
+        return Err(format!("expected HOST:PORT, got {s:?}: the host is missing"));
+    }
+    Ok((host.to_owned(), port))
 }
 
 impl Args {
@@ -144,13 +171,25 @@ fn run(args: Args) -> Result<(), Failure> {
         ))
     })?;
     let stop = armrt::node::handshake::install_stop_flag()?;
+    // Before the peers: a viewer may connect while the run is still being set up.
+    let live = match &args.live {
+        Some((host, port)) => {
+            let live = live::Live::start(host, *port).map_err(Failure::bad_input)?;
+            eprintln!(
+                "armrt-supervisor: live view on ws://{host}:{} (open it in Foxglove)",
+                live.port()
+            );
+            Some(live)
+        }
+        None => None,
+    };
 
     let mut session = session::Session::open(&args.run.run).map_err(Failure::open_ports)?;
     let peers = session.await_peers(peer_timeout, &stop)?;
     let Some(peers) = peers else {
         return Ok(());
     };
-    let (report, log_failure) = session.record(&args, &peers, &stop)?;
+    let (report, log_failure) = session.record(&args, &peers, live, &stop)?;
 
     let json_path = args.out.join(format!("{}.report.json", args.run.run));
     // The text report first: it must reach the user even when the output folder cannot take the JSON.

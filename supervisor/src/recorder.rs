@@ -1,8 +1,12 @@
 //! MCAP recording: one channel per sample stream, ROS 2 CDR with ros2msg schemas, log time = simulated
 //! time of the tick, wall (CLOCK_MONOTONIC) stamps kept inside the messages and as publish time.
 
-use armrt::cdr::{JointError, Setpoint, TickTiming};
-use armrt::log::format::{Channel, Logged, CHANNELS, JOINT_STATE, MPC};
+use crate::live::Live;
+use armrt::cdr::{
+    ArmFrames, JointError, RobotDescription, Setpoint, Steering, TickTiming, TimingSummary,
+};
+use armrt::log::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
+use armrt::urdf::{self, ArmGeometry};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -62,6 +66,10 @@ pub struct Recorder {
     last_flush: Instant,
     /// The first write failure (disk full, file gone): recording stops, the run goes on.
     failure: Option<String>,
+    /// The live view: every message written is also streamed to its clients (`--live`).
+    live: Option<Live>,
+    /// The plant's arm, if it described one: `/tf` each state and its URDF on `/robot_description`.
+    arm: Option<(ArmGeometry, RobotDescription)>,
 }
 
 /// A ros2msg schema and its CDR channel; returns the channel id.
@@ -111,7 +119,7 @@ impl Recorder {
             .create(BufWriter::new(file))
             .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
         self.channel_ids = [None; CHANNELS.len()];
-        for channel in CHANNELS.iter().filter(|c| c.index != MPC.index) {
+        for channel in &ALWAYS {
             let id = add_channel(&mut writer, channel)
                 .map_err(|e| io_err(&path, "cannot write channel to", e))?;
             self.channel_ids[channel.index] = Some(id);
@@ -170,6 +178,10 @@ impl Recorder {
                 .unwrap_or(0);
             self.write_at(&setpoint, next_tick, stamp_ns);
         }
+        if let Some((arm, description)) = self.arm.take() {
+            self.write_at(&description, self.last_log_ns, 0);
+            self.arm = Some((arm, description));
+        }
     }
 
     /// Every file begun so far.
@@ -198,6 +210,34 @@ impl Recorder {
             buf: Vec::with_capacity(256),
             last_flush: Instant::now(),
             failure: None,
+            live: None,
+            arm: None,
+        }
+    }
+
+    /// Streams everything written from now on to the live view's clients too.
+    pub fn attach_live(&mut self, live: Live) {
+        self.live = Some(live);
+    }
+
+    pub fn live(&self) -> Option<&Live> {
+        self.live.as_ref()
+    }
+
+    /// The plant's arm: its URDF now (log time 0), its link frames with every state from now on.
+    pub fn describe_arm(&mut self, arm: ArmGeometry) {
+        let description = RobotDescription {
+            data: urdf::urdf(&arm),
+        };
+        self.write_at(&description, 0, 0);
+        self.arm = Some((arm, description));
+    }
+
+    /// The URDF again, to the live view only: a client that connects later finds the arm.
+    pub fn repeat_arm_live(&mut self) {
+        if let (Some(live), Some((_, description))) = (&self.live, &self.arm) {
+            description.encode(&mut self.buf);
+            live.log(&RobotDescription::CHANNEL, &self.buf, self.last_log_ns);
         }
     }
 
@@ -221,6 +261,13 @@ impl Recorder {
             self.roll_due = false;
             self.roll();
         }
+        if self.live.is_none() && self.writer.is_none() {
+            return;
+        }
+        message.encode(&mut self.buf);
+        if let Some(live) = &self.live {
+            live.log(&M::CHANNEL, &self.buf, log_time);
+        }
         let Some(writer) = self.writer.as_mut() else {
             return;
         };
@@ -238,7 +285,6 @@ impl Recorder {
         let Some(writer) = self.writer.as_mut() else {
             return;
         };
-        message.encode(&mut self.buf);
         self.file_first_log_ns.get_or_insert(log_time);
         self.last_log_ns = self.last_log_ns.max(log_time);
         self.last_log_ns_of[index] = Some(log_time);
@@ -257,8 +303,29 @@ impl Recorder {
         }
     }
 
+    /// A state, and the arm's link frames in it.
     pub fn state(&mut self, s: &StateSample) -> Result<(), String> {
-        self.write(s, s.seq, s.stamp_ns)
+        self.write(s, s.seq, s.stamp_ns)?;
+        if let Some((arm, _)) = &self.arm {
+            let log_time_ns = s.seq.saturating_mul(self.period_ns);
+            let frames = ArmFrames {
+                log_time_ns,
+                frames: urdf::frames(arm, &s.theta),
+            };
+            self.write_at(&frames, log_time_ns, s.stamp_ns);
+        }
+        Ok(())
+    }
+
+    /// The live timing summary, at the log time of its newest tick.
+    pub fn timing(&mut self, summary: &TimingSummary, publish_ns: u64) -> Result<(), String> {
+        self.write(summary, summary.seq, publish_ns)
+    }
+
+    /// A change asked for during the run, at the log time of the tick it applies from (a refusal at the
+    /// newest tick seen).
+    pub fn steering(&mut self, steering: &Steering, at_seq: u64, publish_ns: u64) -> Result<(), String> {
+        self.write(steering, at_seq, publish_ns)
     }
 
     pub fn torque(&mut self, t: &TorqueSample) -> Result<(), String> {

@@ -6,7 +6,7 @@ use armrt::protocol::{
     SOLVE_UNCONSTRAINED,
 };
 pub use armrt::report::*;
-use armrt::timing::LatencyHistogram;
+use armrt::timing::{LatencyHistogram, Percentiles};
 
 /// Running figures of the tracking error (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
 #[derive(Default)]
@@ -271,6 +271,17 @@ impl RunStats {
                 true
             }
         }
+    }
+
+    /// The timing so far, for the live summary: wake-up latency, sense-to-actuate, misses by cause
+    /// (torque late, torque missing, plant late) and samples lost.
+    pub fn so_far(&self) -> (Percentiles, Percentiles, [u64; 3], u64) {
+        (
+            self.wake_latency.percentiles(),
+            self.sense_to_actuate.percentiles(),
+            [self.late, self.missing, self.plant_late],
+            self.state.lost + self.torque.lost + self.tick.lost,
+        )
     }
 
     /// One status line: progress, tick rate, p99 sense-to-actuate so far, misses.

@@ -1,14 +1,18 @@
 //! One supervised run: handshake, Start, drain and record, Stop.
 
+use crate::live::{Live, STEER_TOPIC};
+use crate::live_timing::LiveTiming;
 use crate::recorder::Recorder;
 use crate::report::{EndedBy, Peer, PeerDeath, Report, ReportHead, RunStats};
+use crate::steering::{self, Change};
 use crate::Args;
 use armrt::cdr::{JointError, Setpoint, TickTiming};
 use armrt::cli::Failure;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
-    TickReport, TorqueSample, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST,
-    LOGGER_BUFFER, MODE_LOCKSTEP, MODE_REALTIME, PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
+    TickReport, TorqueSample, CAN_RETUNE, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST,
+    LOCKSTEP_LOGGER_LEAD, LOGGER_BUFFER, MAX_SETPOINTS, MODE_LOCKSTEP, MODE_REALTIME,
+    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
     TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE,
     TOPIC_TICK, TOPIC_TORQUE,
 };
@@ -32,6 +36,14 @@ const START_LEAD: Duration = Duration::from_millis(50);
 /// After the last state, how long to wait for its torque and tick report before closing the log.
 const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
 
+/// Realtime: a live change applies this far after the tick now due, so that it reaches the controller
+/// before the state it applies from (a control command takes microseconds; the supervisor's loop polls
+/// every millisecond).
+const STEER_LEAD: Duration = Duration::from_millis(20);
+
+/// How often the live view gets the URDF again, for clients that connected after the start.
+const ARM_REPEAT_EVERY: Duration = Duration::from_secs(2);
+
 pub struct Session {
     run: String,
     _node: Node<ipc::Service>,
@@ -54,6 +66,10 @@ pub struct Peers {
     /// Their self-descriptions ("not described" if a peer sends no `PeerInfo`).
     pub plant_info: String,
     pub controller_info: String,
+    /// The plant's arm (l1, l2, m1, m2), if it described one.
+    pub plant_arm: Option<[f64; 4]>,
+    /// The controller says it applies gain changes ([`CAN_RETUNE`]).
+    pub controller_retunes: bool,
 }
 
 const NOT_DESCRIBED: &str = "(not described: the process sent no armrt.PeerInfo)";
@@ -89,6 +105,7 @@ impl Session {
         let began = Instant::now();
         let (mut plant, mut controller) = (None, None);
         let (mut plant_info, mut controller_info) = (None, None);
+        let (mut plant_arm, mut controller_retunes) = (None, false);
         loop {
             // Descriptions first: a peer sends its description before each hello.
             while let Some(sample) = self
@@ -98,8 +115,14 @@ impl Session {
             {
                 let info = sample.payload();
                 match info.role {
-                    ROLE_PLANT => plant_info = Some(info.description()),
-                    ROLE_CONTROLLER => controller_info = Some(info.description()),
+                    ROLE_PLANT => {
+                        plant_info = Some(info.description());
+                        plant_arm = info.arm();
+                    }
+                    ROLE_CONTROLLER => {
+                        controller_info = Some(info.description());
+                        controller_retunes = info.capabilities & CAN_RETUNE != 0;
+                    }
                     _ => {}
                 }
             }
@@ -153,6 +176,8 @@ impl Session {
                     controller,
                     plant_info: plant_info.unwrap_or_else(|| NOT_DESCRIBED.to_owned()),
                     controller_info: controller_info.unwrap_or_else(|| NOT_DESCRIBED.to_owned()),
+                    plant_arm,
+                    controller_retunes,
                 }));
             }
             if stop.load(Ordering::SeqCst) {
@@ -251,12 +276,31 @@ impl Session {
         &mut self,
         args: &Args,
         peers: &Peers,
+        live: Option<Live>,
         stop: &AtomicBool,
     ) -> Result<(Report, Option<String>), Failure> {
         let plan = self.plan(args, peers)?;
         let mut recorder = self.open_log(args, peers, &plan)?;
-        self.start(args, peers, &plan)?;
-        let mut run = Recording::new(args, peers);
+        if let Some(live) = live {
+            recorder.attach_live(live);
+        }
+        if let Some(arm) = peers.plant_arm {
+            recorder.describe_arm(armrt::urdf::ArmGeometry::from_array(arm));
+        }
+        let replayed = self.replayed_changes(args, peers, &plan)?;
+        let start_at_ns = self.start(args, peers, &plan, &replayed)?;
+        let mut run = Recording::new(args, peers, start_at_ns);
+        if let Some(path) = &args.steer_from {
+            let source = format!("--steer-from {}", path.display());
+            for (from_seq, change) in &replayed {
+                if let Change::Setpoint(_) = change {
+                    run.pairing.expect_change(*from_seq);
+                }
+                recorder
+                    .steering(&change.record(Ok(*from_seq), &source), *from_seq, 0)
+                    .map_err(Failure::io)?;
+            }
+        }
         let ended_by = self.run_loop(args, peers, &plan, &mut recorder, &mut run, stop)?;
         // Whatever arrived before Stop is part of the run.
         self.drain(&mut recorder, &mut run)?;
@@ -336,6 +380,11 @@ impl Session {
             ("plant".to_owned(), peers.plant_info.clone()),
             ("controller".to_owned(), peers.controller_info.clone()),
         ]);
+        let mut metadata = metadata;
+        if let Some(arm) = peers.plant_arm {
+            let arm: Vec<String> = arm.iter().map(|v| v.to_string()).collect();
+            metadata.insert("arm".to_owned(), arm.join(","));
+        }
         let split = match args.split() {
             Ok(split) => split,
             Err(e) => {
@@ -350,8 +399,54 @@ impl Session {
         })
     }
 
-    /// The setpoint changes first (the controller queues them by tick), then Start.
-    fn start(&self, args: &Args, peers: &Peers, plan: &Plan) -> Result<(), Failure> {
+    /// `--steer-from`'s changes, checked against this run: inside it, gains only for a controller that
+    /// takes them, no more than the controller can queue. A refusal releases the peers.
+    fn replayed_changes(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        plan: &Plan,
+    ) -> Result<Vec<(u64, Change)>, Failure> {
+        let Some(path) = &args.steer_from else {
+            return Ok(Vec::new());
+        };
+        let refuse = |why: String| {
+            self.release_peers();
+            Failure::bad_input(format!("--steer-from {}: {why}", path.display()))
+        };
+        let changes = steering::from_log(path).map_err(|e| refuse(e))?;
+        if let Some((at, _)) = changes.iter().find(|(at, _)| *at >= plan.ticks) {
+            return Err(refuse(format!(
+                "a change applies from tick {at}, after this run's last tick {}",
+                plan.ticks - 1
+            )));
+        }
+        let gains = changes
+            .iter()
+            .filter(|(_, c)| matches!(c, Change::Gains { .. }))
+            .count();
+        if gains > 0 && !peers.controller_retunes {
+            return Err(refuse(format!(
+                "it changes the gains {gains} times, and this controller takes no gain changes"
+            )));
+        }
+        if gains > MAX_SETPOINTS || changes.len() - gains + args.setpoints.len() > MAX_SETPOINTS {
+            return Err(refuse(format!(
+                "more changes than the {MAX_SETPOINTS} of each kind a controller queues"
+            )));
+        }
+        Ok(changes)
+    }
+
+    /// The setpoint and replayed changes first (the controller queues them by tick), then Start; returns
+    /// tick 0's time.
+    fn start(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        plan: &Plan,
+        replayed: &[(u64, Change)],
+    ) -> Result<u64, Failure> {
         for &(at, theta_d) in &args.setpoints {
             self.send_control(ControlCommand {
                 kind: CONTROL_SETPOINT,
@@ -360,10 +455,14 @@ impl Session {
                 ..Default::default()
             })?;
         }
+        for (from_seq, change) in replayed {
+            self.send_control(change.command(*from_seq))?;
+        }
+        let start_at_ns = armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64;
         self.send_control(ControlCommand {
             kind: CONTROL_START,
             ticks: plan.ticks,
-            start_at_ns: armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64,
+            start_at_ns,
             ..Default::default()
         })?;
         if !args.quiet {
@@ -372,7 +471,7 @@ impl Session {
                 self.run, plan.mode, plan.rate_hz, plan.ticks, peers.plant.pid, peers.controller.pid
             );
         }
-        Ok(())
+        Ok(start_at_ns)
     }
 
     /// Drains and records until the run ends, and says how it ended.
@@ -389,8 +488,19 @@ impl Session {
         let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
         let mut status = StatusLine::new(!args.quiet);
         let mut last_liveness = Instant::now();
+        let mut last_arm_repeat = Instant::now();
         let last_tick = plan.ticks - 1;
         let ended_by = loop {
+            self.steer(args, peers, plan, recorder, run)?;
+            if let Some(summary) = run.live_timing.due(&run.stats, run.started) {
+                recorder
+                    .timing(&summary, armrt::timing::monotonic_ns())
+                    .map_err(Failure::io)?;
+            }
+            if last_arm_repeat.elapsed() >= ARM_REPEAT_EVERY {
+                last_arm_repeat = Instant::now();
+                recorder.repeat_arm_live();
+            }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
                 if self.watch_peers(run, args.on_peer_death) {
@@ -399,7 +509,7 @@ impl Session {
             }
             let progressed = self.drain(recorder, run)?;
             if peers.plant.mode == MODE_LOCKSTEP && progressed {
-                self.report_progress(&run.drain)?;
+                run.progress_sent = self.report_progress(&run.drain)?;
             }
             recorder.flush_if_due().map_err(Failure::io)?;
             status.maybe_show(|| {
@@ -521,8 +631,123 @@ impl Session {
         (report, log_failure)
     }
 
-    /// Lockstep flow control: the ticks whose state, tick report and torque are all in the log.
-    fn report_progress(&self, drain: &Drain) -> Result<(), Failure> {
+    /// Decides on every change the live view's clients sent since the last look: an accepted one goes to
+    /// the controller with the tick it applies from; each is logged and answered.
+    fn steer(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        plan: &Plan,
+        recorder: &mut Recorder,
+        run: &mut Recording,
+    ) -> Result<(), Failure> {
+        let requests: Vec<_> = match recorder.live() {
+            Some(live) => live.requests().collect(),
+            None => return Ok(()),
+        };
+        for request in requests {
+            let source = request.source();
+            let newest = run.drain.last_state_seq.unwrap_or(0);
+            let decided = if request.topic != STEER_TOPIC {
+                Err(format!(
+                    "armrt takes changes on {STEER_TOPIC} only, not on {}",
+                    request.topic
+                ))
+            } else {
+                steering::parse(&request.payload)
+            };
+            let change = match decided {
+                Ok(change) => change,
+                Err(reason) => {
+                    let record = steering::refused_message(&reason, &source);
+                    recorder
+                        .steering(&record, newest, armrt::timing::monotonic_ns())
+                        .map_err(Failure::io)?;
+                    self.say(args, &format!("{source}: refused: {reason}"));
+                    request.answer(false, &format!("refused: {reason}"));
+                    continue;
+                }
+            };
+            let outcome = self.schedule(&change, peers, plan, run);
+            let record = change.record(outcome.as_ref().copied().map_err(String::as_str), &source);
+            let at_seq = *outcome.as_ref().unwrap_or(&newest);
+            match &outcome {
+                Ok(from_seq) => {
+                    self.send_control(change.command(*from_seq))?;
+                    if let Change::Setpoint(_) = change {
+                        run.pairing.expect_change(*from_seq);
+                    }
+                    let message = format!(
+                        "accepted: {} from tick {from_seq} (t = {:.3} s)",
+                        change.describe(),
+                        *from_seq as f64 / plan.rate_hz
+                    );
+                    self.say(args, &format!("{source}: {message}"));
+                    request.answer(true, &message);
+                }
+                Err(reason) => {
+                    self.say(args, &format!("{source}: refused: {reason}"));
+                    request.answer(false, &format!("refused: {reason}"));
+                }
+            }
+            recorder
+                .steering(&record, at_seq, armrt::timing::monotonic_ns())
+                .map_err(Failure::io)?;
+        }
+        Ok(())
+    }
+
+    /// The tick a valid change applies from, or why it cannot apply. Realtime: [`STEER_LEAD`] after the
+    /// tick now due by the clock. Lockstep: the first state the plant may not publish before the log's
+    /// next progress report, which the supervisor sends only after this command.
+    fn schedule(
+        &self,
+        change: &Change,
+        peers: &Peers,
+        plan: &Plan,
+        run: &mut Recording,
+    ) -> Result<u64, String> {
+        if let Change::Gains { .. } = change {
+            if !peers.controller_retunes {
+                return Err(format!(
+                    "this controller takes no gain changes ({})",
+                    peers.controller_info
+                ));
+            }
+        }
+        let from_seq = if peers.plant.mode == MODE_LOCKSTEP {
+            run.progress_sent + LOCKSTEP_LOGGER_LEAD
+        } else {
+            let due = armrt::timing::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
+            due + (STEER_LEAD.as_nanos() as u64).div_ceil(plan.period_ns).max(1)
+        };
+        if from_seq >= plan.ticks {
+            return Err(format!(
+                "the run ends at tick {} before the change could apply (tick {from_seq})",
+                plan.ticks - 1
+            ));
+        }
+        let newest = run.drain.last_state_seq.unwrap_or(0);
+        let pending = run.pending.entry(std::mem::discriminant(change)).or_default();
+        pending.retain(|&at| at > newest);
+        if pending.len() >= MAX_SETPOINTS {
+            return Err(format!(
+                "{MAX_SETPOINTS} changes of this kind are still to apply: the controller queues no more"
+            ));
+        }
+        pending.push(from_seq);
+        Ok(from_seq)
+    }
+
+    fn say(&self, args: &Args, line: &str) {
+        if !args.quiet {
+            eprintln!("armrt-supervisor: {line}");
+        }
+    }
+
+    /// Lockstep flow control: the ticks whose state, tick report and torque are all in the log; returns
+    /// the count it sent.
+    fn report_progress(&self, drain: &Drain) -> Result<u64, Failure> {
         let logged = [
             drain.last_state_seq,
             drain.last_tick_seq,
@@ -538,12 +763,14 @@ impl Session {
                 ticks_logged: logged,
             },
         )
-        .map_err(|e| Failure::transport(format!("publishing the logger's progress: {e:?}")))
+        .map_err(|e| Failure::transport(format!("publishing the logger's progress: {e:?}")))?;
+        Ok(logged)
     }
 
     /// Moves everything queued into the log and the statistics; true if anything arrived.
     fn drain(&self, recorder: &mut Recorder, run: &mut Recording) -> Result<bool, Failure> {
         let (stats, drain, pairing) = (&mut run.stats, &mut run.drain, &mut run.pairing);
+        let live_timing = &mut run.live_timing;
         let mut progressed = false;
         let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
             Failure::transport(format!("receiving {what}: {e:?}"))
@@ -563,9 +790,9 @@ impl Session {
             stats.on_tick(report, now());
             drain.last_tick_seen |= report.flags & FLAG_LAST != 0;
             drain.last_tick_seq = Some(report.seq);
-            recorder
-                .tick(&TickTiming::from_report(report))
-                .map_err(Failure::io)?;
+            let timing = TickTiming::from_report(report);
+            live_timing.on_tick(&timing);
+            recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;
         }
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
@@ -583,6 +810,7 @@ impl Session {
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
             let torque = *sample.payload();
             stats.on_torque(&torque, now());
+            live_timing.on_torque(&torque);
             let (change, error) = pairing.torque(&torque);
             if let Some(setpoint) = change {
                 recorder
@@ -619,10 +847,17 @@ struct Recording {
     deaths: Vec<PeerDeath>,
     started: Instant,
     last_state_at: Option<Instant>,
+    live_timing: LiveTiming,
+    /// Tick 0's time (CLOCK_MONOTONIC, ns): realtime steering counts ticks from it.
+    start_at_ns: u64,
+    /// Lockstep: the last progress sent to the plant.
+    progress_sent: u64,
+    /// Ticks of the accepted changes not yet reached, per kind (the controller's queues are bounded).
+    pending: std::collections::HashMap<std::mem::Discriminant<Change>, Vec<u64>>,
 }
 
 impl Recording {
-    fn new(args: &Args, peers: &Peers) -> Self {
+    fn new(args: &Args, peers: &Peers, start_at_ns: u64) -> Self {
         let rate_hz = 1e9 / peers.plant.period_ns as f64;
         let changes: Vec<u64> = args
             .setpoints
@@ -636,6 +871,10 @@ impl Recording {
             deaths: Vec::new(),
             started: Instant::now(),
             last_state_at: None,
+            live_timing: LiveTiming::new(),
+            start_at_ns,
+            progress_sent: 0,
+            pending: Default::default(),
         }
     }
 }
@@ -759,6 +998,12 @@ impl Pairing {
             changes,
             recorded: false,
         }
+    }
+
+    /// A reference change from tick `at` on, decided during the run.
+    fn expect_change(&mut self, at: u64) {
+        let place = self.changes.partition_point(|&c| c > at);
+        self.changes.insert(place, at);
     }
 
     /// A state arrived: its error, if its torque came first (with that torque's stamp).

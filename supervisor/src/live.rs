@@ -1,0 +1,132 @@
+//! The live view: a Foxglove WebSocket server (the `foxglove` crate's) on the supervisor's side, never in
+//! a real-time loop. Every message the recorder writes goes to it too, on the same topic, schema and log
+//! time (k·T) as in the MCAP. Each client has its own bounded queue on the server's threads, and a client
+//! too slow to keep up loses its own oldest messages: logging to it never waits. Clients may publish
+//! changes on [`STEER_TOPIC`] (JSON); the session decides on each and answers the client.
+
+use armrt::log::format::{Channel, CHANNELS};
+use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener, Status};
+use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use std::sync::mpsc;
+use std::sync::Arc;
+
+/// Where clients publish changes: `{"theta_d": [θ1, θ2]}`, `{"zeta": ζ, "omega0": ω0}` or
+/// `{"k1": k1, "k2": k2}` (k3 = k1 unless given), as JSON.
+pub const STEER_TOPIC: &str = "/armrt/steer";
+
+/// Messages per client the server holds before it drops that client's oldest: 2 s of a 1 kHz run's
+/// per-tick channels.
+const BACKLOG: usize = 16_384;
+
+/// One message a client published, for the session to decide on.
+pub struct Request {
+    pub client: Client,
+    /// The client's channel topic (only [`STEER_TOPIC`] is taken).
+    pub topic: String,
+    pub payload: Vec<u8>,
+}
+
+impl Request {
+    pub fn source(&self) -> String {
+        format!("foxglove client {}", self.client.id())
+    }
+
+    /// Answers the client that sent this request.
+    pub fn answer(&self, accepted: bool, message: &str) {
+        let status = if accepted {
+            Status::info(message)
+        } else {
+            Status::error(message)
+        };
+        self.client.send_status(status);
+    }
+}
+
+struct Listener {
+    requests: mpsc::Sender<Request>,
+}
+
+impl ServerListener for Listener {
+    fn on_message_data(&self, client: Client, channel: &ClientChannel, payload: &[u8]) {
+        let request = Request {
+            client,
+            topic: channel.topic.clone(),
+            payload: payload.to_vec(),
+        };
+        // The session has ended when nobody receives: the request has no run to change.
+        let _ = self.requests.send(request);
+    }
+}
+
+pub struct Live {
+    /// The server holds its context weakly: it must live as long as the server.
+    _context: Arc<Context>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    /// By [`Channel::index`].
+    channels: Vec<Arc<RawChannel>>,
+    requests: mpsc::Receiver<Request>,
+}
+
+impl Live {
+    /// Listens on `host:port` (port 0: any free one, see [`Self::port`]).
+    pub fn start(host: &str, port: u16) -> Result<Self, String> {
+        let context = Context::new();
+        let channels = CHANNELS
+            .iter()
+            .map(|c| {
+                context
+                    .channel_builder(c.topic)
+                    .message_encoding("cdr")
+                    .schema(Schema::new(c.schema_name, "ros2msg", c.schema.as_bytes()))
+                    .build_raw()
+                    .map_err(|e| format!("live channel {}: {e}", c.topic))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let (tx, requests) = mpsc::channel();
+        let server = WebSocketServer::new()
+            .name("armrt")
+            .bind(host, port)
+            .context(&context)
+            .capabilities([Capability::ClientPublish])
+            .supported_encodings(["json"])
+            .message_backlog_size(BACKLOG)
+            .listener(Arc::new(Listener { requests: tx }))
+            .start_blocking()
+            .map_err(|e| format!("cannot start the live view on {host}:{port}: {e}"))?;
+        Ok(Self {
+            _context: context,
+            server: Some(server),
+            channels,
+            requests,
+        })
+    }
+
+    pub fn port(&self) -> u16 {
+        self.server.as_ref().map_or(0, |s| s.port())
+    }
+
+    /// Streams one encoded message to every client subscribed to its channel.
+    pub fn log(&self, channel: &Channel, data: &[u8], log_time_ns: u64) {
+        if let Some(raw) = self.channels.get(channel.index) {
+            raw.log_with_meta(
+                data,
+                PartialMetadata {
+                    log_time: Some(log_time_ns),
+                },
+            );
+        }
+    }
+
+    /// The requests clients sent since the last call.
+    pub fn requests(&self) -> impl Iterator<Item = Request> + '_ {
+        self.requests.try_iter()
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        if let Some(server) = self.server.take() {
+            server.stop().wait_blocking();
+        }
+    }
+}

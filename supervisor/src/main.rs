@@ -77,7 +77,9 @@ fn parse_listen(s: &str) -> Result<(String, u16), String> {
         .map_err(|_| format!("{port:?} is not a port number (0 to 65535)"))?;
     let host = host.trim_start_matches('[').trim_end_matches(']');
     if host.is_empty() {
-        return Err(format!("expected HOST:PORT, got {s:?}: the host is missing"));
+        return Err(format!(
+            "expected HOST:PORT, got {s:?}: the host is missing"
+        ));
     }
     Ok((host.to_owned(), port))
 }

@@ -6,8 +6,8 @@ use armrt::cdr::{
     ArmFrames, JointError, RobotDescription, Setpoint, Steering, TickTiming, TimingSummary,
 };
 use armrt::log::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
-use armrt::urdf::{self, ArmGeometry};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
+use armrt::urdf::{self, ArmGeometry};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -324,7 +324,12 @@ impl Recorder {
 
     /// A change asked for during the run, at the log time of the tick it applies from (a refusal at the
     /// newest tick seen).
-    pub fn steering(&mut self, steering: &Steering, at_seq: u64, publish_ns: u64) -> Result<(), String> {
+    pub fn steering(
+        &mut self,
+        steering: &Steering,
+        at_seq: u64,
+        publish_ns: u64,
+    ) -> Result<(), String> {
         self.write(steering, at_seq, publish_ns)
     }
 

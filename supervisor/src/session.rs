@@ -12,9 +12,8 @@ use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
     TickReport, TorqueSample, CAN_RETUNE, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST,
     LOCKSTEP_LOGGER_LEAD, LOGGER_BUFFER, MAX_SETPOINTS, MODE_LOCKSTEP, MODE_REALTIME,
-    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
-    TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE,
-    TOPIC_TICK, TOPIC_TORQUE,
+    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
+    TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -718,8 +717,11 @@ impl Session {
         let from_seq = if peers.plant.mode == MODE_LOCKSTEP {
             run.progress_sent + LOCKSTEP_LOGGER_LEAD
         } else {
-            let due = armrt::timing::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
-            due + (STEER_LEAD.as_nanos() as u64).div_ceil(plan.period_ns).max(1)
+            let due =
+                armrt::timing::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
+            due + (STEER_LEAD.as_nanos() as u64)
+                .div_ceil(plan.period_ns)
+                .max(1)
         };
         if from_seq >= plan.ticks {
             return Err(format!(
@@ -728,7 +730,10 @@ impl Session {
             ));
         }
         let newest = run.drain.last_state_seq.unwrap_or(0);
-        let pending = run.pending.entry(std::mem::discriminant(change)).or_default();
+        let pending = run
+            .pending
+            .entry(std::mem::discriminant(change))
+            .or_default();
         pending.retain(|&at| at > newest);
         if pending.len() >= MAX_SETPOINTS {
             return Err(format!(

@@ -31,7 +31,8 @@ struct Asked {
     k3: Option<f64>,
 }
 
-const FORMS: &str = r#"send {"theta_d": [θ1, θ2]}, {"zeta": ζ, "omega0": ω0} or {"k1": k1, "k2": k2}"#;
+const FORMS: &str =
+    r#"send {"theta_d": [θ1, θ2]}, {"zeta": ζ, "omega0": ω0} or {"k1": k1, "k2": k2}"#;
 
 /// The change a client's JSON asks for, checked: finite values, ζ ≥ 1/√2, ω0 > 0, positive gains.
 pub fn parse(payload: &[u8]) -> Result<Change, String> {

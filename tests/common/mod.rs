@@ -344,6 +344,13 @@ pub struct Log {
     pub errors: Vec<(u64, (u64, [f64; 2]))>,
     /// `/armrt/mpc`, constrained law only.
     pub mpc: Vec<(u64, cdr::MpcTick)>,
+    /// `/tf` and `/robot_description` (a plant that describes its arm).
+    pub tf: Vec<(u64, cdr::TfMessage)>,
+    pub robot_description: Vec<(u64, String)>,
+    /// `/armrt/timing`, once a second.
+    pub timing: Vec<(u64, cdr::TimingSummary)>,
+    /// `/armrt/steering`.
+    pub steering: Vec<(u64, cdr::Steering)>,
     pub has_summary: bool,
     pub summary_message_count: u64,
 }
@@ -381,9 +388,24 @@ pub fn read_log(path: &Path) -> Log {
                 let e = JointError::decode(data).expect("error");
                 log.errors.push((t, (e.seq, e.error)));
             }
-            _ => log
+            i if i == format::MPC.index => log
                 .mpc
                 .push((t, ControllerStats::decode(data).expect("mpc"))),
+            i if i == format::TF.index => {
+                log.tf.push((t, cdr::ArmFrames::decode(data).expect("tf")))
+            }
+            i if i == format::ROBOT_DESCRIPTION.index => log.robot_description.push((
+                t,
+                cdr::RobotDescription::decode(data)
+                    .expect("robot description")
+                    .data,
+            )),
+            i if i == format::TIMING.index => log
+                .timing
+                .push((t, cdr::TimingSummary::decode(data).expect("timing"))),
+            _ => log
+                .steering
+                .push((t, cdr::Steering::decode(data).expect("steering"))),
         }
     }
     log

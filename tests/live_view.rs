@@ -1,0 +1,438 @@
+//! The live view, with a real third-party client: Foxglove's own WebSocket protocol client
+//! (`@foxglove/ws-protocol` over `ws`, decoding with `@foxglove/rosmsg2-serialization`) connects to a
+//! running supervisor, reads what it streams, and steers the run (tests/live_client/client.mjs).
+
+mod common;
+
+use armrt::cdr::Steering;
+use armrt::protocol::TorqueSample;
+use common::{read_log, Log, Role, RunSpec};
+use serde_json::Value;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// A 100 Hz realtime run of scenario (i) with the supervisor's live view on a free localhost port.
+fn live_spec(tag: &str, duration: f64) -> RunSpec {
+    let mut spec = RunSpec::new(tag, "i", "realtime", duration);
+    common::set_arg(&mut spec.plant, "--rate", "100");
+    spec.supervisor
+        .extend(["--live".into(), "127.0.0.1:0".into()]);
+    spec
+}
+
+/// What one client saw, in order.
+struct Seen {
+    events: Vec<Value>,
+}
+
+impl Seen {
+    fn messages(&self, topic: &str) -> Vec<&Value> {
+        self.events
+            .iter()
+            .filter(|e| e["event"] == "message" && e["topic"] == topic)
+            .collect()
+    }
+
+    fn statuses(&self) -> Vec<(u64, String)> {
+        self.events
+            .iter()
+            .filter(|e| e["event"] == "status")
+            .map(|e| {
+                (
+                    e["level"].as_u64().expect("level"),
+                    e["message"].as_str().expect("message").to_owned(),
+                )
+            })
+            .collect()
+    }
+}
+
+/// Runs the three processes with the client connected (`client_args` go to client.mjs after the URL);
+/// returns what the client saw, the log and the supervisor's stderr, all three having succeeded.
+fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log, String) {
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .expect("ws:// URL")
+        .to_owned();
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    let client = Command::new("node")
+        .arg(common::repo_root().join("tests/live_client/client.mjs"))
+        .args(["--url", &url])
+        .args(client_args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("node (scripts/setup-node.sh installs the client's packages)");
+    let client = common::wait_with_timeout(client, Duration::from_secs(60));
+    assert!(
+        client.status.success(),
+        "client: {}",
+        String::from_utf8_lossy(&client.stderr)
+    );
+    let events = String::from_utf8_lossy(&client.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("client prints JSON lines"))
+        .collect();
+    for child in [controller, plant] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
+    let stderr = lines.all();
+    assert!(out.status.success(), "supervisor: {stderr}");
+    (Seen { events }, read_log(&spec.mcap()), stderr)
+}
+
+/// A decoded float64[2] (the reader gives a Float64Array, which JSON writes as {"0": a, "1": b}).
+fn pair(v: &Value) -> [f64; 2] {
+    let at = |i: usize| {
+        v.get(i)
+            .or_else(|| v.get(i.to_string()))
+            .and_then(Value::as_f64)
+            .unwrap_or_else(|| panic!("no element {i} in {v}"))
+    };
+    [at(0), at(1)]
+}
+
+fn log_time(event: &Value) -> u64 {
+    event["log_time"]
+        .as_str()
+        .and_then(|s| s.parse().ok())
+        .expect("log_time")
+}
+
+/// The tick a status like "accepted: … from tick 174 (t = 1.740 s)" names.
+fn stated_tick(status: &str) -> u64 {
+    status
+        .split("from tick ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|k| k.parse().ok())
+        .unwrap_or_else(|| panic!("no tick in {status:?}"))
+}
+
+fn torque_of(log: &Log, seq: u64) -> &TorqueSample {
+    &log.torques
+        .iter()
+        .find(|(_, t)| t.seq == seq)
+        .unwrap_or_else(|| panic!("no torque for state {seq}"))
+        .1
+}
+
+fn accepted(log: &Log) -> Vec<&Steering> {
+    log.steering
+        .iter()
+        .map(|(_, s)| s)
+        .filter(|s| s.accepted)
+        .collect()
+}
+
+#[test]
+fn a_live_client_decodes_the_same_joint_states_and_frames_as_the_log_at_the_same_ticks() {
+    let spec = live_spec("live-read", 2.0);
+    let (seen, log, _) = run_with_client(
+        &spec,
+        &["--topic", "/joint_state", "--topic", "/tf", "--count", "30"],
+    );
+    let states = seen.messages("/joint_state");
+    assert_eq!(states.len(), 30);
+    for event in &states {
+        let t = log_time(event);
+        let (_, logged) = log
+            .states
+            .iter()
+            .find(|(at, _)| *at == t)
+            .unwrap_or_else(|| panic!("no logged state at log time {t}"));
+        assert_eq!(pair(&event["msg"]["position"]), logged.position[..]);
+        assert_eq!(pair(&event["msg"]["velocity"]), logged.velocity[..]);
+        assert_eq!(pair(&event["msg"]["effort"]), logged.effort[..]);
+        assert_eq!(
+            event["msg"]["name"],
+            serde_json::json!(["joint1", "joint2"])
+        );
+    }
+    let frames = seen.messages("/tf");
+    assert_eq!(frames.len(), 30);
+    for event in &frames {
+        let t = log_time(event);
+        let (_, logged) = log.tf.iter().find(|(at, _)| *at == t).expect("logged /tf");
+        let live = event["msg"]["transforms"].as_array().expect("transforms");
+        assert_eq!(live.len(), logged.transforms.len());
+        for (l, ours) in live.iter().zip(&logged.transforms) {
+            assert_eq!(l["child_frame_id"], ours.child_frame_id.as_str());
+            let r = &l["transform"]["rotation"];
+            let q = ["x", "y", "z", "w"].map(|k| r[k].as_f64().expect("quaternion"));
+            assert_eq!(q, ours.rotation);
+        }
+    }
+}
+
+#[test]
+fn a_setpoint_from_a_live_client_applies_from_the_tick_the_supervisor_states() {
+    let spec = live_spec("live-setpoint", 3.0);
+    let (seen, log, _) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "20",
+            "--send",
+            r#"{"theta_d": [0.5, -0.3]}"#,
+        ],
+    );
+    let statuses = seen.statuses();
+    assert_eq!(statuses.len(), 1, "{statuses:?}");
+    let (level, message) = &statuses[0];
+    assert_eq!(*level, 0, "info, not an error: {message}");
+    let k = stated_tick(message);
+    let changes = accepted(&log);
+    assert_eq!(changes.len(), 1);
+    assert_eq!(changes[0].from_seq, k);
+    assert_eq!(changes[0].theta_d, [0.5, -0.3]);
+    assert!(changes[0].source.starts_with("foxglove client"));
+    // The scenario's reference up to tick k − 1, the new one from tick k on, in the torques themselves.
+    let before = torque_of(&log, k - 1).theta_d;
+    assert_ne!(before, [0.5, -0.3]);
+    assert_eq!(torque_of(&log, k).theta_d, [0.5, -0.3]);
+    assert!(log
+        .torques
+        .iter()
+        .all(|(_, t)| (t.seq < k) == (t.theta_d == before)));
+    // And the setpoint channel records the change at its tick.
+    assert!(log
+        .setpoints
+        .iter()
+        .any(|(_, (from, theta_d))| *from == k && *theta_d == [0.5, -0.3]));
+}
+
+/// The first state at which two logs differ, bit for bit.
+fn first_difference(a: &Log, b: &Log) -> Option<u64> {
+    let seq = |t: u64| t / 10_000_000;
+    a.states
+        .iter()
+        .zip(&b.states)
+        .find(|((ta, sa), (tb, sb))| {
+            ta != tb || sa.position != sb.position || sa.velocity != sb.velocity
+        })
+        .map(|((t, _), _)| seq(*t))
+}
+
+/// Asserts the realtime log equals the lockstep one up to the first deadline miss (after one, the
+/// plant applied its fallback, so the next state differs and every later one may).
+fn assert_matches_until_the_first_miss(realtime: &Log, lockstep: &Log) {
+    let first_miss = realtime
+        .ticks
+        .iter()
+        .find(|(_, t)| t.outcome().is_some_and(|o| o.is_miss()))
+        .map(|(_, t)| t.seq - 1);
+    let diff = first_difference(realtime, lockstep);
+    match first_miss {
+        None => assert_eq!(diff, None, "a run without misses is bit-exact"),
+        Some(miss) => assert_eq!(
+            diff,
+            Some(miss + 1),
+            "first difference vs first miss {miss}"
+        ),
+    }
+}
+
+#[test]
+fn invalid_changes_from_a_live_client_are_refused_with_the_reason_and_change_nothing() {
+    let spec = live_spec("live-refuse", 2.0);
+    let (seen, log, _) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "10",
+            "--send",
+            r#"{"zeta": 0.5, "omega0": 4}"#,
+            "--send",
+            r#"{"zeta": "stiff", "omega0": 4}"#,
+            "--send",
+            r#"{"k1": -16, "k2": 5.6}"#,
+            "--send",
+            r#"{"theta_d": [0.5]}"#,
+        ],
+    );
+    let statuses = seen.statuses();
+    assert_eq!(statuses.len(), 4, "{statuses:?}");
+    // Foxglove's status levels: 0 info, 1 warning, 2 error.
+    assert!(
+        statuses
+            .iter()
+            .all(|(level, m)| *level == 2 && m.starts_with("refused")),
+        "{statuses:?}"
+    );
+    assert!(
+        statuses[0].1.contains("below 1/sqrt(2)"),
+        "{}",
+        statuses[0].1
+    );
+    assert!(statuses[1].1.contains("invalid type"), "{}", statuses[1].1);
+    assert!(statuses[2].1.contains("k1 = -16"), "{}", statuses[2].1);
+    let refused: Vec<&Steering> = log.steering.iter().map(|(_, s)| s).collect();
+    assert_eq!(refused.len(), 4);
+    assert!(refused.iter().all(|s| !s.accepted && !s.reason.is_empty()));
+    // The run went on as if nothing had been sent: the same bits as a lockstep run of it.
+    let report = spec.report();
+    assert_eq!(report.ticks_recorded, report.head.ticks_expected);
+    let lockstep = RunSpec::new("live-refuse-ref", "i", "lockstep", 2.0);
+    let mut lockstep = lockstep;
+    common::set_arg(&mut lockstep.plant, "--rate", "100");
+    lockstep.run_all().assert_success();
+    assert_matches_until_the_first_miss(&log, &read_log(&lockstep.mcap()));
+}
+
+#[test]
+fn a_run_steered_live_replays_in_lockstep_to_the_same_bits() {
+    let spec = live_spec("live-steer", 3.0);
+    let (seen, live_log, _) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "20",
+            "--send",
+            r#"{"theta_d": [0.5, -0.3]}"#,
+            "--send",
+            r#"{"zeta": 1.0, "omega0": 6}"#,
+            "--send",
+            r#"{"k1": 30, "k2": 12}"#,
+        ],
+    );
+    assert!(
+        seen.statuses().iter().all(|(level, _)| *level == 0),
+        "{:?}",
+        seen.statuses()
+    );
+    let changes = accepted(&live_log);
+    assert_eq!(changes.len(), 3);
+    assert_eq!(changes[1].gains, {
+        let g = armrt::control::design(1.0, 6.0).unwrap().gains;
+        [g.k1, g.k2, g.k3]
+    });
+    assert_eq!(changes[2].gains, [30.0, 12.0, 30.0]);
+
+    let mut replay = RunSpec::new("live-replay", "i", "lockstep", 3.0);
+    common::set_arg(&mut replay.plant, "--rate", "100");
+    replay.supervisor.extend([
+        "--steer-from".into(),
+        spec.mcap().to_str().expect("utf-8").into(),
+    ]);
+    replay.run_all().assert_success();
+    let replay_log = read_log(&replay.mcap());
+    let replayed = accepted(&replay_log);
+    assert_eq!(
+        replayed
+            .iter()
+            .map(|s| (s.from_seq, s.gains.map(f64::to_bits)))
+            .collect::<Vec<_>>(),
+        changes
+            .iter()
+            .map(|s| (s.from_seq, s.gains.map(f64::to_bits)))
+            .collect::<Vec<_>>()
+    );
+    assert_matches_until_the_first_miss(&live_log, &replay_log);
+    // Without the changes the run differs from the first of them on: the replay proves they applied.
+    let mut plain = RunSpec::new("live-plain", "i", "lockstep", 3.0);
+    common::set_arg(&mut plain.plant, "--rate", "100");
+    plain.run_all().assert_success();
+    assert_eq!(
+        first_difference(&replay_log, &read_log(&plain.mcap())),
+        Some(changes[0].from_seq + 1)
+    );
+}
+
+#[test]
+fn the_constrained_law_refuses_gain_changes_and_says_why() {
+    let mut spec = live_spec("live-constrained", 2.0);
+    spec.controller.extend(
+        [
+            "--law",
+            "constrained",
+            "--horizon",
+            "5",
+            "--torque-limit",
+            "50,50",
+        ]
+        .map(String::from),
+    );
+    let (seen, log, _) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "10",
+            "--send",
+            r#"{"zeta": 1.0, "omega0": 5}"#,
+        ],
+    );
+    let statuses = seen.statuses();
+    assert_eq!(statuses.len(), 1);
+    assert_eq!(statuses[0].0, 2);
+    assert!(
+        statuses[0].1.contains("takes no gain changes"),
+        "{}",
+        statuses[0].1
+    );
+    assert!(accepted(&log).is_empty());
+}
+
+#[test]
+fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
+    let mut spec = RunSpec::new("live-stall", "ii", "realtime", 3.0);
+    spec.supervisor
+        .extend(["--live".into(), "127.0.0.1:0".into()]);
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .expect("URL")
+        .to_owned();
+    let mut client = Command::new("node")
+        .arg(common::repo_root().join("tests/live_client/client.mjs"))
+        .args(["--url", &url, "--stall", "--timeout", "120"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("node");
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    for child in [controller, plant] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", lines.all());
+    let _ = client.kill();
+    let client_out = client.wait_with_output().expect("client");
+    assert!(
+        String::from_utf8_lossy(&client_out.stdout).contains("\"stalled\""),
+        "the client subscribed and stalled"
+    );
+    let report = spec.report();
+    assert_eq!(report.ticks_recorded, report.head.ticks_expected);
+    assert_eq!(report.logger.samples_lost, 0);
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.states.len() as u64, report.head.ticks_expected);
+    assert_eq!(log.tf.len() as u64, report.head.ticks_expected);
+}

@@ -436,3 +436,41 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
     assert_eq!(log.states.len() as u64, report.head.ticks_expected);
     assert_eq!(log.tf.len() as u64, report.head.ticks_expected);
 }
+
+#[test]
+fn the_python_ros2_reader_decodes_the_live_timing_and_steering_channels() {
+    let spec = live_spec("live-pyread", 2.0);
+    let (_, log, _) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "10",
+            "--send",
+            r#"{"zeta": 0.5, "omega0": 4}"#,
+        ],
+    );
+    let decoded = common::python_decode(&spec.mcap());
+    let topics = &decoded["topics"];
+    // Once a second of a 2 s run.
+    assert!(!log.timing.is_empty());
+    assert_eq!(topics["/armrt/timing"]["count"], log.timing.len() as u64);
+    let (ours, py) = (&log.timing[0].1, &topics["/armrt/timing"]["first"]);
+    assert_eq!(py["seq"], ours.seq);
+    assert_eq!(py["ticks"], ours.ticks);
+    assert_eq!(py["s2a_p99_us"].as_f64(), Some(ours.s2a_p99_us));
+    assert_eq!(py["last_misses"], ours.last_misses);
+    assert!(
+        ours.ticks_per_s > 50.0 && ours.ticks_per_s < 150.0,
+        "{} ticks/s at 100 Hz",
+        ours.ticks_per_s
+    );
+    let steering = &topics["/armrt/steering"];
+    assert_eq!(steering["count"], 1);
+    assert_eq!(steering["first"]["accepted"], false);
+    assert_eq!(
+        steering["first"]["reason"].as_str(),
+        Some(log.steering[0].1.reason.as_str())
+    );
+}

@@ -25,6 +25,14 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
         assert_eq!(topics[topic]["last_log_time"], 499_000_000u64, "{topic}");
     }
     assert_eq!(topics["/armrt/setpoint"]["count"], 1);
+    // The 3D view's channels: the arm's frames every state, its URDF once.
+    assert_eq!(topics["/tf"]["schema"], "tf2_msgs/msg/TFMessage");
+    assert_eq!(topics["/tf"]["count"], 500);
+    assert_eq!(topics["/robot_description"]["count"], 1);
+    assert_eq!(
+        topics["/robot_description"]["first"]["data"],
+        armrt::urdf::urdf(&armrt::urdf::ArmGeometry::seed())
+    );
 
     // Python and Rust decode the same values.
     let log = read_log(&spec.mcap());
@@ -41,10 +49,37 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
         );
     }
     assert_eq!(py_state["header"]["frame_id"], "arm");
+    let py_tf = &topics["/tf"]["first"]["transforms"];
+    for (i, ours) in log.tf[0].1.transforms.iter().enumerate() {
+        let t = &py_tf[i];
+        assert_eq!(t["header"]["frame_id"], ours.frame_id.as_str());
+        assert_eq!(t["child_frame_id"], ours.child_frame_id.as_str());
+        let q = &t["transform"]["rotation"];
+        assert_eq!(
+            ["x", "y", "z", "w"].map(|k| q[k].as_f64().expect("quaternion")),
+            ours.rotation
+        );
+        let v = &t["transform"]["translation"];
+        assert_eq!(
+            ["x", "y", "z"].map(|k| v[k].as_f64().expect("vector")),
+            ours.translation
+        );
+    }
+}
+
+/// The type of `field` in a channel's ros2msg schema (its own fields, before any dependency).
+fn schema_type(channel: &armrt::log::format::Channel, field: &str) -> Option<String> {
+    channel
+        .schema
+        .lines()
+        .take_while(|l| !l.starts_with("===="))
+        .filter_map(|l| l.split_once(' '))
+        .find(|(_, name)| *name == field)
+        .map(|(ty, _)| ty.to_owned())
 }
 
 #[test]
-fn foxglove_layout_plots_only_fields_the_log_has() {
+fn foxglove_layout_shows_only_fields_and_topics_armrt_logs() {
     let spec = RunSpec::new("layout", "i", "lockstep", 0.2);
     spec.run_all().assert_success();
     let decoded = common::python_decode(&spec.mcap());
@@ -53,10 +88,15 @@ fn foxglove_layout_plots_only_fields_the_log_has() {
             .expect("layout"),
     )
     .expect("layout is JSON");
+    let channel = |topic: &str| {
+        armrt::log::format::channel(topic).unwrap_or_else(|| panic!("{topic} is no armrt channel"))
+    };
     let mut checked = 0;
     for (panel, config) in layout["configById"].as_object().expect("panels") {
-        for path in config["paths"].as_array().expect("paths") {
-            // "/topic.field[index]" → the topic's first decoded message must have that field and index.
+        for path in config["paths"].as_array().into_iter().flatten() {
+            // "/topic.field[index]": a number field of the channel's schema (an array for an index); where
+            // this short lockstep log has the topic (the timing summary and the solver channel come from
+            // other runs), its first decoded message has that number too.
             let value = path["value"].as_str().expect("path");
             let (topic, field) = value.rsplit_once('.').expect("topic.field");
             let (name, index) = match field.split_once('[') {
@@ -66,14 +106,55 @@ fn foxglove_layout_plots_only_fields_the_log_has() {
                 ),
                 None => (field, None),
             };
-            let first = &decoded["topics"][topic]["first"];
-            assert!(!first.is_null(), "{panel}: topic {topic} is not in the log");
-            let v = &first[name];
-            let v = index.map_or(v, |i| &v[i]);
-            assert!(
-                v.is_number(),
-                "{panel}: {value} is not a number in the log ({first})"
+            let ty = schema_type(channel(topic), name)
+                .unwrap_or_else(|| panic!("{panel}: {topic} has no field {name}"));
+            assert_eq!(
+                ty.ends_with(']'),
+                index.is_some(),
+                "{panel}: {value} is {ty}"
             );
+            let first = &decoded["topics"][topic]["first"];
+            if !first.is_null() {
+                let v = &first[name];
+                let v = index.map_or(v, |i| &v[i]);
+                assert!(
+                    v.is_number(),
+                    "{panel}: {value} is not a number in the log ({first})"
+                );
+            }
+            checked += 1;
+        }
+        // The 3D panel: the arm's URDF and frames, both in the log.
+        for layer in config["layers"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(_, l)| l)
+        {
+            if layer["layerId"] == "foxglove.Urdf" {
+                let topic = layer["topic"].as_str().expect("URDF topic");
+                assert_eq!(decoded["topics"][topic]["count"], 1, "{panel}: {topic}");
+                checked += 1;
+            }
+        }
+        for topic in config["topics"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(t, _)| t)
+        {
+            assert!(
+                decoded["topics"][topic]["count"].as_u64() > Some(0),
+                "{panel}: {topic}"
+            );
+            checked += 1;
+        }
+        if let Some(topic) = config["topicPath"].as_str() {
+            channel(topic);
+            checked += 1;
+        }
+        if let Some(topic) = config["topicName"].as_str() {
+            assert_eq!(topic, "/armrt/steer", "{panel}: the steering topic");
             checked += 1;
         }
         let layout_text = layout["layout"].to_string();
@@ -82,7 +163,7 @@ fn foxglove_layout_plots_only_fields_the_log_has() {
             "{panel} is not placed in the layout"
         );
     }
-    assert_eq!(checked, 10);
+    assert_eq!(checked, 21);
 }
 
 #[test]

@@ -98,6 +98,8 @@ fn example_value(option: &str) -> &'static str {
         "move-duration" => "1.5",
         "amplitude" => "[0.25, 0.1]",
         "sine-period" => "3.0",
+        "live" => "\"127.0.0.1:9876\"",
+        "steer-from" => "\"/tmp/armrt-cfg/steered.mcap\"",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

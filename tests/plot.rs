@@ -124,3 +124,74 @@ fn run_script_renders_the_figures_by_default() {
         );
     }
 }
+
+/// (frames, width, height) of a GIF, decoded with the `gif` crate.
+fn gif_frames(path: &std::path::Path) -> (usize, u16, u16) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut decoder = gif::DecodeOptions::new()
+        .read_info(file)
+        .expect("a valid GIF");
+    let (width, height) = (decoder.width(), decoder.height());
+    let mut frames = 0;
+    while let Some(frame) = decoder.read_next_frame().expect("a valid frame") {
+        assert_eq!((frame.width, frame.height), (width, height), "full frames");
+        frames += 1;
+    }
+    (frames, width, height)
+}
+
+#[test]
+fn animate_writes_one_frame_per_frame_period_of_the_run_at_the_size_asked() {
+    let spec = RunSpec::new("animate", "ii", "lockstep", 2.0);
+    spec.run_all().assert_success();
+    let gif = spec.out.join("arm.gif");
+    let out = Command::new(common::bin("armrt-plot"))
+        .arg(spec.mcap())
+        .args([
+            "--animate",
+            gif.to_str().expect("utf-8"),
+            "--fps",
+            "10",
+            "--size",
+            "320",
+        ])
+        .output()
+        .expect("run armrt-plot");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // States at 0 … 1.999 s: frames at 0, 0.1, …, 1.9 s.
+    assert_eq!(gif_frames(&gif), (20, 320, 320));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("20 frames"));
+}
+
+#[test]
+fn animate_caps_a_long_run_at_max_frames_and_refuses_a_bad_rate() {
+    let spec = RunSpec::new("animate-cap", "i", "lockstep", 3.0);
+    spec.run_all().assert_success();
+    let gif = spec.out.join("arm.gif");
+    let plot = |extra: &[&str]| {
+        Command::new(common::bin("armrt-plot"))
+            .arg(spec.mcap())
+            .args(["--animate", gif.to_str().expect("utf-8"), "--size", "128"])
+            .args(extra)
+            .output()
+            .expect("run armrt-plot")
+    };
+    let out = plot(&["--max-frames", "12"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(gif_frames(&gif), (12, 128, 128));
+    let refused = plot(&["--fps", "0"]);
+    assert!(
+        common::exited_with(&refused.status, 2),
+        "{:?}",
+        refused.status
+    );
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--fps"));
+}

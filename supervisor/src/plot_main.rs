@@ -1,5 +1,8 @@
 //! armrt-plot: the seed report's figures (θ with θd, τ, e) and the latency histograms, from an MCAP log
-//! alone. Pure-Rust rendering with an embedded font: no system font or library is needed.
+//! alone, and the arm moving as an animated GIF (`--animate`). Pure-Rust rendering with an embedded font:
+//! no system font or library is needed.
+
+mod animate;
 
 use armrt::cli::{self, Failure};
 use clap::Parser;
@@ -14,14 +17,27 @@ pub const SIZE: (u32, u32) = (1000, 600);
 #[derive(Debug, Parser)]
 #[command(
     version,
-    after_help = "Example:\n  armrt-plot runs/demo.mcap --out runs/demo-figures"
+    after_help = "Example:\n  armrt-plot runs/demo.mcap --out runs/demo-figures\n  armrt-plot runs/demo.mcap --animate runs/demo.gif"
 )]
+#[command(group(clap::ArgGroup::new("what").required(true).multiple(true).args(["out", "animate"])))]
 struct Args {
     /// The MCAP file a run wrote.
     log: PathBuf,
     /// Folder for the PNG files and figures.json (created if missing).
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+    /// Write the arm moving to this animated GIF, θd as a grey ghost arm.
+    #[arg(long, value_name = "GIF")]
+    animate: Option<PathBuf>,
+    /// Animation frames per second of simulated time (it plays at the run's speed).
+    #[arg(long, default_value_t = 20)]
+    fps: u32,
+    /// Animation width and height, pixels.
+    #[arg(long, default_value_t = 480)]
+    size: u32,
+    /// At most this many frames: a longer run's frames are spaced further apart.
+    #[arg(long, default_value_t = 600)]
+    max_frames: usize,
 }
 
 /// What each figure shows, so a test (or a person) can check it against the log.
@@ -47,10 +63,33 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> Result<(), Failure> {
     let log = armrt::log::read::read(&args.log).map_err(Failure::io)?;
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
         .map_err(|_| Failure::io("the embedded font cannot be loaded"))?;
+    if let Some(gif) = &args.animate {
+        let options = animate::Animation {
+            fps: args.fps,
+            size: args.size,
+            max_frames: args.max_frames,
+        };
+        let frames = animate::write(&log, gif, &options)?;
+        println!(
+            "armrt-plot: {frames} frames ({} × {} px, {} fps) in {}",
+            args.size,
+            args.size,
+            args.fps,
+            gif.display()
+        );
+    }
+    match &args.out {
+        Some(out) => figures(&log, out),
+        None => Ok(()),
+    }
+}
+
+/// The PNG figures and figures.json in `out`.
+fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
+    std::fs::create_dir_all(out)
+        .map_err(|e| Failure::io(format!("cannot create {}: {e}", out.display())))?;
 
     let mut figures = Vec::new();
     for joint in 0..2 {
@@ -62,7 +101,7 @@ fn run(args: Args) -> Result<(), Failure> {
             .filter_map(|s| log.theta_d_at(s.t).map(|d| (s.t, d[joint])))
             .collect();
         figures.push(lines(
-            &args.out,
+            out,
             &format!("theta{n}.png"),
             &format!("θ{n} and θ{n}d"),
             "rad",
@@ -78,7 +117,7 @@ fn run(args: Args) -> Result<(), Failure> {
         })
         .collect();
     figures.push(lines(
-        &args.out,
+        out,
         "torque.png",
         "commanded torques τ1, τ2",
         "N·m",
@@ -95,7 +134,7 @@ fn run(args: Args) -> Result<(), Failure> {
         })
         .collect();
     figures.push(lines(
-        &args.out,
+        out,
         "error.png",
         "joint errors e = θd − θ",
         "rad",
@@ -110,7 +149,7 @@ fn run(args: Args) -> Result<(), Failure> {
         .map(|t| t.wake_latency_ns.max(0) as f64 / 1e3)
         .collect();
     figures.push(histogram(
-        &args.out,
+        out,
         "wake_latency.png",
         "plant wake-up latency",
         &wake,
@@ -122,7 +161,7 @@ fn run(args: Args) -> Result<(), Failure> {
         .map(|(_, q)| q.stamp_ns.saturating_sub(q.state_stamp_ns) as f64 / 1e3)
         .collect();
     figures.push(histogram(
-        &args.out,
+        out,
         "sense_to_actuate.png",
         "sense-to-actuate latency",
         &s2a,
@@ -130,14 +169,10 @@ fn run(args: Args) -> Result<(), Failure> {
     )?);
 
     let json = serde_json::to_string_pretty(&figures).map_err(|e| Failure::io(e.to_string()))?;
-    let index = args.out.join("figures.json");
+    let index = out.join("figures.json");
     std::fs::write(&index, json + "\n")
         .map_err(|e| Failure::io(format!("cannot write {}: {e}", index.display())))?;
-    println!(
-        "armrt-plot: {} figures in {}",
-        figures.len(),
-        args.out.display()
-    );
+    println!("armrt-plot: {} figures in {}", figures.len(), out.display());
     Ok(())
 }
 

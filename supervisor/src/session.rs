@@ -413,7 +413,7 @@ impl Session {
             self.release_peers();
             Failure::bad_input(format!("--steer-from {}: {why}", path.display()))
         };
-        let changes = steering::from_log(path).map_err(|e| refuse(e))?;
+        let changes = steering::from_log(path).map_err(&refuse)?;
         if let Some((at, _)) = changes.iter().find(|(at, _)| *at >= plan.ticks) {
             return Err(refuse(format!(
                 "a change applies from tick {at}, after this run's last tick {}",

@@ -5,6 +5,7 @@ one JSON line per topic: message count, first and last log time, and the first d
     scripts/mcap_check.py runs/<run>.mcap
 """
 import json
+import math
 import sys
 
 from mcap.reader import make_reader
@@ -41,6 +42,9 @@ def to_plain(msg):
         return [to_plain(x) for x in msg]
     if isinstance(msg, (bytes, bytearray)):
         return list(msg)
+    if isinstance(msg, float) and not math.isfinite(msg):
+        # JSON has no NaN or infinity (the steering channel's unused fields are NaN): as strings.
+        return str(msg)
     return msg
 
 

@@ -78,10 +78,10 @@ fn tick_report_layout_matches_the_contract() {
 
 #[test]
 fn control_and_hello_layouts_match_the_contract() {
-    assert_eq!(type_name::<ControlCommand>(), "armrt.Control.v1");
+    assert_eq!(type_name::<ControlCommand>(), "armrt.Control.v2");
     assert_eq!(
         (size_of::<ControlCommand>(), align_of::<ControlCommand>()),
-        (48, 8)
+        (72, 8)
     );
     assert_eq!(
         [
@@ -91,8 +91,9 @@ fn control_and_hello_layouts_match_the_contract() {
             offset_of!(ControlCommand, theta_d),
             offset_of!(ControlCommand, apply_at_seq),
             offset_of!(ControlCommand, start_at_ns),
+            offset_of!(ControlCommand, gains),
         ],
-        [0, 4, 8, 16, 32, 40]
+        [0, 4, 8, 16, 32, 40, 48]
     );
     assert_eq!(type_name::<Hello>(), "armrt.Hello.v1");
     assert_eq!((size_of::<Hello>(), align_of::<Hello>()), (32, 8));
@@ -111,15 +112,18 @@ fn control_and_hello_layouts_match_the_contract() {
 
 #[test]
 fn peer_info_layout_matches_the_contract() {
-    assert_eq!(type_name::<PeerInfo>(), "armrt.PeerInfo.v1");
-    assert_eq!((size_of::<PeerInfo>(), align_of::<PeerInfo>()), (256, 4));
+    assert_eq!(type_name::<PeerInfo>(), "armrt.PeerInfo.v2");
+    assert_eq!((size_of::<PeerInfo>(), align_of::<PeerInfo>()), (296, 8));
     assert_eq!(
         [
             offset_of!(PeerInfo, role),
             offset_of!(PeerInfo, len),
+            offset_of!(PeerInfo, capabilities),
+            offset_of!(PeerInfo, reserved),
+            offset_of!(PeerInfo, arm),
             offset_of!(PeerInfo, text)
         ],
-        [0, 4, 8]
+        [0, 4, 8, 12, 16, 48]
     );
 }
 
@@ -170,9 +174,9 @@ fn rust_layouts() -> Vec<Layout> {
         layout::<StateSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 84]),
         layout::<TorqueSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 88]),
         layout::<TickReport>(vec![0, 8, 16, 24, 32, 40, 48, 64, 68]),
-        layout::<ControlCommand>(vec![0, 4, 8, 16, 32, 40]),
+        layout::<ControlCommand>(vec![0, 4, 8, 16, 32, 40, 48]),
         layout::<Hello>(vec![0, 4, 8, 12, 16, 24]),
-        layout::<PeerInfo>(vec![0, 4, 8]),
+        layout::<PeerInfo>(vec![0, 4, 8, 12, 16, 48]),
         layout::<LoggerProgress>(vec![0]),
     ]
 }

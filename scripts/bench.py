@@ -19,8 +19,10 @@ import os
 import platform
 import re
 import shlex
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -169,7 +171,29 @@ def pingpong(tag, wait, ping_cpu, pong_cpu, samples, period_us, fifo):
     return result
 
 
-def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(), controller_extra=()):
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_stalled_client(port, stall_s):
+    """tests/live_client/stalled_client.py once the live view listens: it subscribes to every channel and
+    reads nothing for `stall_s`."""
+    deadline = time.time() + 20
+    while time.time() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            break
+        except OSError:
+            time.sleep(0.02)
+    script = ROOT / "tests" / "live_client" / "stalled_client.py"
+    return subprocess.Popen([sys.executable, str(script), f"ws://127.0.0.1:{port}", str(stall_s)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(), controller_extra=(),
+          live=None):
     run = f"bench-{tag}-{os.getpid()}"
     out_dir = OUT / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -197,6 +221,15 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
                   "--duration", str(seconds), "--out", str(out_dir), "--quiet"]
     if not record:
         supervisor.append("--no-record")
+    port = free_port() if live else None
+    if live:
+        supervisor += ["--live", f"127.0.0.1:{port}"]
+    client, client_thread = {}, None
+    if live == "stalled":
+        # Started beside the run (its start waits for the port): reads nothing for the whole run.
+        client_thread = threading.Thread(
+            target=lambda: client.setdefault("p", start_stalled_client(port, seconds + 5)), daemon=True)
+        client_thread.start()
     stress = None
     if load:
         stress = subprocess.Popen(["stress-ng", "--cpu", "2", "--timeout", f"{int(seconds) + 5}s", "--quiet"],
@@ -214,6 +247,14 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
         raise RuntimeError(f"{tag}: " + "; ".join(failed))
     report = json.loads((out_dir / f"{run}.report.json").read_text())
     report["cpu_s"] = {n: round(r[3], 3) for n, r in zip(["supervisor", "controller", "plant"], results)}
+    if client_thread:
+        client_thread.join(timeout=30)
+        stdout, _ = client["p"].communicate(timeout=30)
+        events = [json.loads(line) for line in stdout.splitlines()]
+        stalled = next(e for e in events if e["event"] == "stalled")
+        resumed = next(e for e in events if e["event"] == "resumed")
+        report["live_client"] = {"channels": stalled["channels"],
+                                 "joint_states_received": resumed["received"].get("/joint_state", [0])[0]}
     mcap = out_dir / f"{run}.mcap"
     if mcap.exists():
         mcap.unlink()
@@ -290,30 +331,8 @@ def rss_slope(seconds, supervisor_args=()):
     return 0
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
-    ap.add_argument("--rss-slope", type=float, metavar="SECONDS",
-                    help="only: one recommended 1 kHz run of this length, each process's RSS slope (kB/min)")
-    ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
-    ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
-    ap.add_argument("--controller", metavar="CMD",
-                    help="this controller command in place of armrt-controller in armrt's rows")
-    args = ap.parse_args()
-    CUSTOM["plant"] = shlex.split(args.plant) if args.plant else None
-    CUSTOM["controller"] = shlex.split(args.controller) if args.controller else None
-    if args.rss_slope:
-        return rss_slope(args.rss_slope, args.supervisor_args.split())
-    scale = 0.2 if args.quick else 1.0
-    rt_seconds = max(1.0, 3.0 * scale)
-    long_seconds = max(2.0, 60.0 * scale)
-    OUT.mkdir(parents=True, exist_ok=True)
-    rows, data = [], {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": machine()}
-
-    def row(name, wake=None, s2a=None, misses="", cpu="", rate="", note=""):
-        rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
-                     fmt(s2a, "max"), misses, cpu, rate, note])
-
+def run_sections(args, data, row, scale, rt_seconds, long_seconds):
+    """Every row but the live view's: the baselines, the pipeline realtime and lockstep, the constrained MPC."""
     # Baselines.
     data["cyclictest"] = {}
     for rate in (1000, 5000, 10000):
@@ -397,6 +416,54 @@ def main():
                 note=f"compute p50/p99/max {us(c['p50'])}/{us(c['p99'])}/{us(c['max'])} µs; warm {m['active_set']}, "
                      f"Clarabel {m['solved']}, fallbacks {m['fallbacks']}")
 
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
+    ap.add_argument("--rss-slope", type=float, metavar="SECONDS",
+                    help="only: one recommended 1 kHz run of this length, each process's RSS slope (kB/min)")
+    ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
+    ap.add_argument("--live-only", action="store_true",
+                    help="only the live-view rows (off / no client / a stalled client), in one run")
+    ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
+    ap.add_argument("--controller", metavar="CMD",
+                    help="this controller command in place of armrt-controller in armrt's rows")
+    args = ap.parse_args()
+    CUSTOM["plant"] = shlex.split(args.plant) if args.plant else None
+    CUSTOM["controller"] = shlex.split(args.controller) if args.controller else None
+    if args.rss_slope:
+        return rss_slope(args.rss_slope, args.supervisor_args.split())
+    scale = 0.2 if args.quick else 1.0
+    rt_seconds = max(1.0, 3.0 * scale)
+    long_seconds = max(2.0, 60.0 * scale)
+    OUT.mkdir(parents=True, exist_ok=True)
+    rows, data = [], {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": machine()}
+
+    def row(name, wake=None, s2a=None, misses="", cpu="", rate="", note=""):
+        rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
+                     fmt(s2a, "max"), misses, cpu, rate, note])
+
+    if not args.live_only:
+        run_sections(args, data, row, scale, rt_seconds, long_seconds)
+
+    # The live view (Foxglove WebSocket) on the supervisor's side: off, on with no client, and on with a
+    # client subscribed to every channel that reads nothing (it stalls for the whole run). A stalled client
+    # must cost the run nothing: the same figures as without one.
+    data["live"] = {}
+    for live in (None, "idle", "stalled"):
+        tag = f"live-{live or 'off'}"
+        r = armrt(tag, "realtime", 1000, "block", rt_seconds, live=live)
+        data["live"][tag] = r
+        note = f"lost {r['logger']['samples_lost']}"
+        if live == "stalled":
+            c = r["live_client"]
+            note += (f"; client subscribed to {c['channels']} channels, got {c['joint_states_received']} of "
+                     f"{r['ticks_recorded']} states")
+        row(f"armrt realtime 1 kHz, block, live view {'off' if live is None else 'on, ' + ('no client' if live == 'idle' else 'a stalled client')}",
+            wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r),
+            cpu=cpu_text(r["cpu_s"]), note=note)
+
     data["targets"] = targets(data)
     header = ["run", "wake p50 µs", "wake p99 µs", "wake max µs", "s2a p50 µs", "s2a p99 µs", "s2a max µs",
               "misses (late/missing/plant)", "CPU s (per process)", "rate", "note"]
@@ -423,29 +490,30 @@ def main():
 
 def targets(d):
     out = []
-    for wait, placement in (("block", "block-same-cpu"), ("spin", "spin-across-cpus")):
-        base = d["pingpong"][placement]["one_way_ns"]
-        run = d["realtime"][f"rt-1000-{wait}-idle"]["sense_to_actuate_ns"]
-        for q in ("p50", "p99"):
-            limit = 1.2 * base[q] + 500
-            out.append({"target": f"s2a {q} 1 kHz {wait} ≤ 1.2 × ping-pong one-way ({placement}) + 0.5 µs",
-                        "measured": f"{us(run[q])} µs", "limit": f"{us(limit)} µs", "met": run[q] <= limit})
-        limit = 1.5 * base["p99"]
-        out.append({"target": f"s2a p99 1 kHz {wait} ≤ 1.5 × ping-pong one-way p99 ({placement}; issue 13's goal)",
-                    "measured": f"{us(run['p99'])} µs", "limit": f"{us(limit)} µs", "met": run["p99"] <= limit})
-    for rate in (1000, 5000, 10000):
-        base = d["cyclictest"][rate]["p99"]
-        run = d["realtime"][f"rt-{rate}-block-idle"]["wake_latency_ns"]["p99"]
-        out.append({"target": f"wake p99 {rate // 1000} kHz ≤ 1.1 × cyclictest p99", "measured": f"{us(run)} µs",
-                    "limit": f"{us(1.1 * base)} µs", "met": run <= 1.1 * base})
-    rt_rate = d["pingpong"]["spin-back-to-back"]["round_trips_per_s"]
-    lock = d["lockstep"]["lock-spin-nolog"]["ticks_per_s"]
-    out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
-                "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
-    lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
-    out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
-                "met": lost == 0})
-    for n in (10, 20) if d["constrained"] else ():
+    if "pingpong" in d:
+        for wait, placement in (("block", "block-same-cpu"), ("spin", "spin-across-cpus")):
+            base = d["pingpong"][placement]["one_way_ns"]
+            run = d["realtime"][f"rt-1000-{wait}-idle"]["sense_to_actuate_ns"]
+            for q in ("p50", "p99"):
+                limit = 1.2 * base[q] + 500
+                out.append({"target": f"s2a {q} 1 kHz {wait} ≤ 1.2 × ping-pong one-way ({placement}) + 0.5 µs",
+                            "measured": f"{us(run[q])} µs", "limit": f"{us(limit)} µs", "met": run[q] <= limit})
+            limit = 1.5 * base["p99"]
+            out.append({"target": f"s2a p99 1 kHz {wait} ≤ 1.5 × ping-pong one-way p99 ({placement}; issue 13's goal)",
+                        "measured": f"{us(run['p99'])} µs", "limit": f"{us(limit)} µs", "met": run["p99"] <= limit})
+        for rate in (1000, 5000, 10000):
+            base = d["cyclictest"][rate]["p99"]
+            run = d["realtime"][f"rt-{rate}-block-idle"]["wake_latency_ns"]["p99"]
+            out.append({"target": f"wake p99 {rate // 1000} kHz ≤ 1.1 × cyclictest p99", "measured": f"{us(run)} µs",
+                        "limit": f"{us(1.1 * base)} µs", "met": run <= 1.1 * base})
+        rt_rate = d["pingpong"]["spin-back-to-back"]["round_trips_per_s"]
+        lock = d["lockstep"]["lock-spin-nolog"]["ticks_per_s"]
+        out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
+                    "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
+        lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
+        out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
+                    "met": lost == 0})
+    for n in (10, 20) if d.get("constrained") else ():
         warm = d["constrained"][f"mpc-n{n}-warm"]
         cold = d["constrained"][f"mpc-n{n}-clarabel"]
         out.append({"target": f"constrained MPC N = {n}: warm-started compute p99 ≤ 0.5 × Clarabel alone (same run)",
@@ -455,30 +523,39 @@ def targets(d):
         out.append({"target": f"constrained MPC N = {n}, warm start: no fallback within the 500 µs budget",
                     "measured": str(warm["constrained_mpc"]["fallbacks"]), "limit": "0",
                     "met": warm["constrained_mpc"]["fallbacks"] == 0})
-    long_run, cyc = d["realtime"]["rt-1000-block-long"], d["cyclictest_late_1000"]
-    limit = 1.5 * cyc["bursts"] + 3
-    out.append({"target": "1 kHz recommended: late wake-up bursts ≤ 1.5 × cyclictest's + 3 (same run)",
-                "measured": str(long_run["late_wake_bursts"]), "limit": f"{limit:.0f}",
-                "met": long_run["late_wake_bursts"] <= limit})
-    limit = cyc["phase_share"] + 0.25
-    out.append({"target": "1 kHz recommended: largest 100 ms phase share of those bursts ≤ cyclictest's + 0.25",
-                "measured": f"{long_run['late_wake_phase_share']:.2f}", "limit": f"{limit:.2f}",
-                "met": long_run["late_wake_phase_share"] <= limit})
-    memory = long_run["memory"]
-    for role in ("plant", "controller"):
-        locked = (memory.get(role) or {}).get("vm_lck_kb")
-        out.append({"target": f"1 kHz recommended: {role} locks ≤ 16 MB (VmLck)",
-                    "measured": "?" if locked is None else f"{locked / 1024:.1f} MB", "limit": "16 MB",
-                    "met": locked is not None and locked <= 16 * 1024})
-    shm = memory.get("shm_kb")
-    out.append({"target": "1 kHz recommended: the run's /dev/shm ≤ 32 MB", "measured":
-                "?" if shm is None else f"{shm / 1024:.1f} MB", "limit": "32 MB",
-                "met": shm is not None and shm <= 32 * 1024})
-    long = long_run["misses_by_cause"]
-    pipeline = long["torque_late"] + long["torque_missing"]
-    out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",
-                "measured": f"{pipeline} (plant woke late: {long['plant_woke_late']})", "limit": "0",
-                "met": pipeline == 0})
+    if "realtime" in d:
+        long_run, cyc = d["realtime"]["rt-1000-block-long"], d["cyclictest_late_1000"]
+        limit = 1.5 * cyc["bursts"] + 3
+        out.append({"target": "1 kHz recommended: late wake-up bursts ≤ 1.5 × cyclictest's + 3 (same run)",
+                    "measured": str(long_run["late_wake_bursts"]), "limit": f"{limit:.0f}",
+                    "met": long_run["late_wake_bursts"] <= limit})
+        limit = cyc["phase_share"] + 0.25
+        out.append({"target": "1 kHz recommended: largest 100 ms phase share of those bursts ≤ cyclictest's + 0.25",
+                    "measured": f"{long_run['late_wake_phase_share']:.2f}", "limit": f"{limit:.2f}",
+                    "met": long_run["late_wake_phase_share"] <= limit})
+        memory = long_run["memory"]
+        for role in ("plant", "controller"):
+            locked = (memory.get(role) or {}).get("vm_lck_kb")
+            out.append({"target": f"1 kHz recommended: {role} locks ≤ 16 MB (VmLck)",
+                        "measured": "?" if locked is None else f"{locked / 1024:.1f} MB", "limit": "16 MB",
+                        "met": locked is not None and locked <= 16 * 1024})
+        shm = memory.get("shm_kb")
+        out.append({"target": "1 kHz recommended: the run's /dev/shm ≤ 32 MB", "measured":
+                    "?" if shm is None else f"{shm / 1024:.1f} MB", "limit": "32 MB",
+                    "met": shm is not None and shm <= 32 * 1024})
+        long = long_run["misses_by_cause"]
+        pipeline = long["torque_late"] + long["torque_missing"]
+        out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",
+                    "measured": f"{pipeline} (plant woke late: {long['plant_woke_late']})", "limit": "0",
+                    "met": pipeline == 0})
+    if d.get("live"):
+        off, stalled = d["live"]["live-off"], d["live"]["live-stalled"]
+        out.append({"target": "live view with a stalled client: the run loses no sample", "measured":
+                    str(stalled["logger"]["samples_lost"]), "limit": "0", "met": stalled["logger"]["samples_lost"] == 0})
+        limit = 1.5 * off["sense_to_actuate_ns"]["p99"] + 5000
+        out.append({"target": "live view with a stalled client: s2a p99 ≤ 1.5 × live view off + 5 µs (same run)",
+                    "measured": f"{us(stalled['sense_to_actuate_ns']['p99'])} µs", "limit": f"{us(limit)} µs",
+                    "met": stalled["sense_to_actuate_ns"]["p99"] <= limit})
     return out
 
 

@@ -5,6 +5,7 @@
 #   scripts/run.sh --scenario ii --mode lockstep --duration 5
 #   scripts/run.sh --plant "python3 my_plant.py"    another plant process (gets --run/--rate/--mode/... appended)
 #   scripts/run.sh --controller target/release/examples/pd_controller   another controller process
+#   scripts/run.sh --live --duration 120             watch and steer it in Foxglove at ws://127.0.0.1:8765
 #
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
@@ -24,6 +25,9 @@ usage: scripts/run.sh [options]
   --deadline-us US       torque deadline after its state (default: one period)
   --fallback hold|zero   torque when the answer is late or missing (default hold)
   --max-misses N         exit 6 if the run has more than N deadline misses
+  --live [HOST:PORT]     serve the run live to Foxglove (WebSocket) and take setpoints and gains from it
+                         (default 127.0.0.1:8765, this host only; see README, "Watch it live")
+  --steer-from MCAP      apply the accepted changes of an earlier (steered) run's log at the same ticks
   --config FILE          TOML config with [plant], [controller], [supervisor] sections (see configs/);
                          options given here override it
   --out DIR              folder for <run>.mcap and <run>.report.json (default runs)
@@ -47,7 +51,7 @@ EOF
 here=$(cd "$(dirname "$0")/.." && pwd)
 # Empty means "not given": the binaries' defaults (or the config file) apply.
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
-out=runs run="" plant_cmd="" controller_cmd="" build=1 rt=auto max_misses="" plot=1
+out=runs run="" plant_cmd="" controller_cmd="" build=1 rt=auto max_misses="" plot=1 live="" steer_from=""
 extra_plant=() extra_controller=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -62,6 +66,10 @@ while [ $# -gt 0 ]; do
     --out) out=$2; shift 2 ;;
     --config) config=$2; shift 2 ;;
     --max-misses) max_misses=$2; shift 2 ;;
+    --live)
+      # An optional HOST:PORT: the next word unless it is another option.
+      if [ $# -gt 1 ] && [[ $2 != --* ]]; then live=$2; shift 2; else live=127.0.0.1:8765; shift; fi ;;
+    --steer-from) steer_from=$2; shift 2 ;;
     --run) run=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
     --controller) controller_cmd=$2; shift 2 ;;
@@ -145,6 +153,8 @@ supervisor_args=(--run "$run" --out "$out")
 [ -n "$config" ] && supervisor_args+=(--config "$config")
 [ -n "$duration" ] && supervisor_args+=(--duration "$duration")
 [ -n "$max_misses" ] && supervisor_args+=(--max-misses "$max_misses")
+[ -n "$live" ] && supervisor_args+=(--live "$live")
+[ -n "$steer_from" ] && supervisor_args+=(--steer-from "$steer_from")
 
 pids=() names=()
 launch() {

@@ -394,7 +394,10 @@ fn the_constrained_law_refuses_gain_changes_and_says_why() {
 
 #[test]
 fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
-    let mut spec = RunSpec::new("live-stall", "ii", "realtime", 3.0);
+    // 5 kHz: about 4 MB/s of live data, more than the server's queue and the kernel's socket buffers hold
+    // for the stall.
+    let mut spec = RunSpec::new("live-stall", "ii", "realtime", 4.0);
+    common::set_arg(&mut spec.plant, "--rate", "5000");
     spec.supervisor
         .extend(["--live".into(), "127.0.0.1:0".into()]);
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
@@ -404,11 +407,12 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
         .find(|w| w.starts_with("ws://"))
         .expect("URL")
         .to_owned();
-    let mut client = Command::new("node")
-        .arg(common::repo_root().join("tests/live_client/client.mjs"))
-        .args(["--url", &url, "--stall", "--timeout", "120"])
+    // Stalled for the whole run, then it reads what is left.
+    let client = Command::new("python3")
+        .arg(common::repo_root().join("tests/live_client/stalled_client.py"))
+        .args([&url, "3"])
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .expect("node");
     let controller = spec.spawn(Role::Controller);
@@ -423,18 +427,37 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
     }
     let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
     assert!(out.status.success(), "{}", lines.all());
-    let _ = client.kill();
-    let client_out = client.wait_with_output().expect("client");
-    assert!(
-        String::from_utf8_lossy(&client_out.stdout).contains("\"stalled\""),
-        "the client subscribed and stalled"
-    );
+    let client = common::wait_with_timeout(client, Duration::from_secs(60));
+    assert!(client.status.success(), "{}", String::from_utf8_lossy(&client.stderr));
+    let events: Vec<Value> = String::from_utf8_lossy(&client.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON"))
+        .collect();
+    let stalled = events.iter().find(|e| e["event"] == "stalled").expect("it stalled");
+    assert!(stalled["channels"].as_u64() >= Some(5), "subscribed to every channel: {stalled}");
     let report = spec.report();
-    assert_eq!(report.ticks_recorded, report.head.ticks_expected);
+    let ticks = report.head.ticks_expected;
+    assert_eq!(report.ticks_recorded, ticks);
     assert_eq!(report.logger.samples_lost, 0);
     let log = read_log(&spec.mcap());
-    assert_eq!(log.states.len() as u64, report.head.ticks_expected);
-    assert_eq!(log.tf.len() as u64, report.head.ticks_expected);
+    assert_eq!(log.states.len() as u64, ticks);
+    assert_eq!(log.tf.len() as u64, ticks);
+    // Over TCP nothing is lost on the way: states missing between the first and the last the client
+    // received are the ones the server dropped from this client's queue while it read nothing.
+    let resumed = events.iter().find(|e| e["event"] == "resumed").expect("it resumed");
+    let received = &resumed["received"]["/joint_state"];
+    let at = |i: usize| {
+        received[i]
+            .as_u64()
+            .or_else(|| received[i].as_str().and_then(|s| s.parse().ok()))
+            .expect("count and log times")
+    };
+    let (count, first, last) = (at(0), at(1), at(2));
+    let spanned = (last - first) / 200_000 + 1;
+    assert!(
+        count < spanned,
+        "the stalled client received {count} of the {spanned} states between its first and last"
+    );
 }
 
 #[test]

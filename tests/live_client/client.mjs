@@ -2,13 +2,13 @@
 // protocol client (@foxglove/ws-protocol) over `ws`, decoding with Foxglove's ROS 2 CDR reader.
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topic /joint_state ...] [--count N]
-//                   [--send '{"theta_d": [0.5, -0.3]}' ...] [--stall] [--timeout S]
+//                   [--send '{"theta_d": [0.5, -0.3]}' ...] [--timeout S]
 //
 // Prints one JSON line per event on stdout: {"event": "message", "topic", "log_time", "msg"} for the
 // first N messages of each --topic, {"event": "status", "level", "message"} for each status, and
 // {"event": "sent", "payload"} for each --send. The --send payloads go out on /armrt/steer (JSON) once
-// N messages of the first topic have arrived, each after the answer to the one before. --stall
-// subscribes to every channel and then never reads again (a stalled viewer); it runs until killed.
+// N messages of the first topic have arrived, each after the answer to the one before. (A stalled viewer
+// is stalled_client.py: it needs a small socket buffer, which `ws` cannot set.)
 // The packages are CommonJS: their exports come through the default import.
 import wsProtocol from "@foxglove/ws-protocol";
 import rosmsg from "@foxglove/rosmsg";
@@ -19,7 +19,7 @@ const { FoxgloveClient } = wsProtocol;
 const { parse } = rosmsg;
 const { MessageReader } = rosmsg2;
 
-const args = { topics: [], sends: [], count: 20, stall: false, timeout: 30, url: "" };
+const args = { topics: [], sends: [], count: 20, timeout: 30, url: "" };
 const argv = process.argv.slice(2);
 for (let i = 0; i < argv.length; i++) {
   const key = argv[i];
@@ -28,7 +28,6 @@ for (let i = 0; i < argv.length; i++) {
   else if (key === "--topic") args.topics.push(value());
   else if (key === "--count") args.count = Number(value());
   else if (key === "--send") args.sends.push(value());
-  else if (key === "--stall") args.stall = true;
   else if (key === "--timeout") args.timeout = Number(value());
   else {
     console.error(`client.mjs: unknown option ${key}`);
@@ -88,7 +87,7 @@ client.on("status", (s) => {
 });
 client.on("advertise", (channels) => {
   for (const channel of channels) {
-    const wanted = args.stall || args.topics.includes(channel.topic);
+    const wanted = args.topics.includes(channel.topic);
     if (!wanted) continue;
     const reader =
       channel.encoding === "cdr" && channel.schemaEncoding === "ros2msg"
@@ -97,15 +96,10 @@ client.on("advertise", (channels) => {
     const id = client.subscribe(channel.id);
     bySubscription.set(id, { topic: channel.topic, reader });
   }
-  if (args.stall) {
-    // Subscribed to everything: from now on read nothing, so the server's queue for this client fills.
-    setTimeout(() => ws._socket.pause(), 200);
-    print({ event: "stalled", channels: bySubscription.size });
-  }
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const sub = bySubscription.get(subscriptionId);
-  if (!sub || args.stall) return;
+  if (!sub) return;
   const seen = counts.get(sub.topic) ?? 0;
   if (seen >= args.count) return;
   counts.set(sub.topic, seen + 1);

@@ -47,9 +47,10 @@ impl Seen {
     }
 }
 
-/// Runs the three processes with the client connected (`client_args` go to client.mjs after the URL);
-/// returns what the client saw, the log and the supervisor's stderr, all three having succeeded.
-fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log, String) {
+/// Runs the three processes and a client (`client`: its command for the live view's URL), which starts
+/// once the supervisor listens; returns the JSON lines the client printed and the log, all four having
+/// succeeded.
+fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>, Log) {
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
     let url = line
@@ -59,15 +60,12 @@ fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log, String) 
         .to_owned();
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
-    let client = Command::new("node")
-        .arg(common::repo_root().join("tests/live_client/client.mjs"))
-        .args(["--url", &url])
-        .args(client_args)
+    let client = client(&url)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("node (scripts/setup-node.sh installs the client's packages)");
+        .expect("the client (scripts/setup-node.sh installs the Node.js client's packages)");
     let client = common::wait_with_timeout(client, Duration::from_secs(60));
     assert!(
         client.status.success(),
@@ -87,9 +85,21 @@ fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log, String) 
         );
     }
     let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
-    let stderr = lines.all();
-    assert!(out.status.success(), "supervisor: {stderr}");
-    (Seen { events }, read_log(&spec.mcap()), stderr)
+    assert!(out.status.success(), "supervisor: {}", lines.all());
+    (events, read_log(&spec.mcap()))
+}
+
+/// Runs the three processes with Foxglove's client connected (`client_args` go to client.mjs after the
+/// URL); returns what it saw and the log.
+fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log) {
+    let (events, log) = run_with(spec, |url| {
+        let mut node = Command::new("node");
+        node.arg(common::repo_root().join("tests/live_client/client.mjs"))
+            .args(["--url", url])
+            .args(client_args);
+        node
+    });
+    (Seen { events }, log)
 }
 
 /// A decoded float64[2] (the reader gives a Float64Array, which JSON writes as {"0": a, "1": b}).
@@ -139,7 +149,7 @@ fn accepted(log: &Log) -> Vec<&Steering> {
 #[test]
 fn a_live_client_decodes_the_same_joint_states_and_frames_as_the_log_at_the_same_ticks() {
     let spec = live_spec("live-read", 2.0);
-    let (seen, log, _) = run_with_client(
+    let (seen, log) = run_with_client(
         &spec,
         &["--topic", "/joint_state", "--topic", "/tf", "--count", "30"],
     );
@@ -179,7 +189,7 @@ fn a_live_client_decodes_the_same_joint_states_and_frames_as_the_log_at_the_same
 #[test]
 fn a_setpoint_from_a_live_client_applies_from_the_tick_the_supervisor_states() {
     let spec = live_spec("live-setpoint", 3.0);
-    let (seen, log, _) = run_with_client(
+    let (seen, log) = run_with_client(
         &spec,
         &[
             "--topic",
@@ -249,7 +259,7 @@ fn assert_matches_until_the_first_miss(realtime: &Log, lockstep: &Log) {
 #[test]
 fn invalid_changes_from_a_live_client_are_refused_with_the_reason_and_change_nothing() {
     let spec = live_spec("live-refuse", 2.0);
-    let (seen, log, _) = run_with_client(
+    let (seen, log) = run_with_client(
         &spec,
         &[
             "--topic",
@@ -298,7 +308,7 @@ fn invalid_changes_from_a_live_client_are_refused_with_the_reason_and_change_not
 #[test]
 fn a_run_steered_live_replays_in_lockstep_to_the_same_bits() {
     let spec = live_spec("live-steer", 3.0);
-    let (seen, live_log, _) = run_with_client(
+    let (seen, live_log) = run_with_client(
         &spec,
         &[
             "--topic",
@@ -370,7 +380,7 @@ fn the_constrained_law_refuses_gain_changes_and_says_why() {
         ]
         .map(String::from),
     );
-    let (seen, log, _) = run_with_client(
+    let (seen, log) = run_with_client(
         &spec,
         &[
             "--topic",
@@ -400,51 +410,34 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
     common::set_arg(&mut spec.plant, "--rate", "5000");
     spec.supervisor
         .extend(["--live".into(), "127.0.0.1:0".into()]);
-    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
-    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("ws://"))
-        .expect("URL")
-        .to_owned();
-    // Stalled for the whole run, then it reads what is left.
-    let client = Command::new("python3")
-        .arg(common::repo_root().join("tests/live_client/stalled_client.py"))
-        .args([&url, "3"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("node");
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    for child in [controller, plant] {
-        let out = common::wait_with_timeout(child, Duration::from_secs(60));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
-    assert!(out.status.success(), "{}", lines.all());
-    let client = common::wait_with_timeout(client, Duration::from_secs(60));
-    assert!(client.status.success(), "{}", String::from_utf8_lossy(&client.stderr));
-    let events: Vec<Value> = String::from_utf8_lossy(&client.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("JSON"))
-        .collect();
-    let stalled = events.iter().find(|e| e["event"] == "stalled").expect("it stalled");
-    assert!(stalled["channels"].as_u64() >= Some(5), "subscribed to every channel: {stalled}");
+    // Stalled for most of the run, then it reads what is left.
+    let (events, log) = run_with(&spec, |url| {
+        let mut python = Command::new("python3");
+        python
+            .arg(common::repo_root().join("tests/live_client/stalled_client.py"))
+            .args([url, "3"]);
+        python
+    });
+    let stalled = events
+        .iter()
+        .find(|e| e["event"] == "stalled")
+        .expect("it stalled");
+    assert!(
+        stalled["channels"].as_u64() >= Some(5),
+        "subscribed to every channel: {stalled}"
+    );
     let report = spec.report();
     let ticks = report.head.ticks_expected;
     assert_eq!(report.ticks_recorded, ticks);
     assert_eq!(report.logger.samples_lost, 0);
-    let log = read_log(&spec.mcap());
     assert_eq!(log.states.len() as u64, ticks);
     assert_eq!(log.tf.len() as u64, ticks);
     // Over TCP nothing is lost on the way: states missing between the first and the last the client
     // received are the ones the server dropped from this client's queue while it read nothing.
-    let resumed = events.iter().find(|e| e["event"] == "resumed").expect("it resumed");
+    let resumed = events
+        .iter()
+        .find(|e| e["event"] == "resumed")
+        .expect("it resumed");
     let received = &resumed["received"]["/joint_state"];
     let at = |i: usize| {
         received[i]
@@ -463,7 +456,7 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
 #[test]
 fn the_python_ros2_reader_decodes_the_live_timing_and_steering_channels() {
     let spec = live_spec("live-pyread", 2.0);
-    let (_, log, _) = run_with_client(
+    let (_, log) = run_with_client(
         &spec,
         &[
             "--topic",

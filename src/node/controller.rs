@@ -205,10 +205,9 @@ pub struct Responder<S> {
     pub step: S,
     reference: Trajectory,
     /// Reference changes still to come, by the state seq they apply from (deterministic in lockstep).
-    /// Capacity fixed before the loop; changes beyond it are refused and counted, never allocated.
-    setpoints: Vec<(u64, Joint)>,
-    /// Gain changes still to come, by seq, the same way.
-    gain_changes: Vec<(u64, Gains)>,
+    setpoints: Changes<Joint>,
+    /// Gain changes still to come, the same way.
+    gain_changes: Changes<Gains>,
     /// The supervisor's Stop, seen while taking commands before a state: the loop ends after this answer.
     stop_seen: bool,
     /// Fault injection: (state seq, extra delay ns) sorted by seq; the answer to that state is held back.
@@ -231,8 +230,8 @@ impl<S: ControllerStep> Responder<S> {
         Self {
             step,
             reference,
-            setpoints: Vec::with_capacity(MAX_SETPOINTS),
-            gain_changes: Vec::with_capacity(MAX_SETPOINTS),
+            setpoints: Changes::new(),
+            gain_changes: Changes::new(),
             stop_seen: false,
             delays,
             published: 0,
@@ -337,22 +336,15 @@ impl<S: ControllerStep> Responder<S> {
                 self.on_command(&command);
             }
         }
-        while let Some(&(from_seq, theta_d)) = self.setpoints.first() {
-            if state.seq < from_seq {
-                break;
-            }
+        let late = |from_seq: u64| u64::from(state.seq > from_seq && self.published > 0);
+        while let Some((from_seq, theta_d)) = self.setpoints.due(state.seq) {
             // A setpoint change is a step to the new reference, whatever the trajectory was.
             self.reference = Trajectory::Step { theta_d };
-            self.late_changes += u64::from(state.seq > from_seq && self.published > 0);
-            self.setpoints.remove(0);
+            self.late_changes += late(from_seq);
         }
-        while let Some(&(from_seq, gains)) = self.gain_changes.first() {
-            if state.seq < from_seq {
-                break;
-            }
+        while let Some((from_seq, gains)) = self.gain_changes.due(state.seq) {
             self.step.retune(&gains);
-            self.late_changes += u64::from(state.seq > from_seq && self.published > 0);
-            self.gain_changes.remove(0);
+            self.late_changes += late(from_seq);
         }
         let (cmd, stats) = self.step.command(&x, &self.reference, state.sim_time);
         self.injected_delay(state.seq);
@@ -414,36 +406,53 @@ impl<S: ControllerStep> Responder<S> {
     pub fn on_command(&mut self, cmd: &ControlCommand) {
         match cmd.kind {
             CONTROL_SETPOINT if cmd.theta_d.iter().all(|t| t.is_finite()) => {
-                if self.setpoints.len() == self.setpoints.capacity() {
-                    self.refused_setpoints += 1;
-                    return;
-                }
-                let at = self
+                let queued = self
                     .setpoints
-                    .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
-                self.setpoints
-                    .insert(at, (cmd.apply_at_seq, Joint::from(cmd.theta_d)));
+                    .push(cmd.apply_at_seq, Joint::from(cmd.theta_d));
+                self.refused_setpoints += u64::from(!queued);
             }
             CONTROL_GAINS => {
                 let [k1, k2, k3] = cmd.gains;
-                let gains = match Gains::direct(k1, k2, k3) {
-                    Ok(gains) if self.step.retunable() => gains,
-                    _ => {
-                        self.refused_gains += 1;
-                        return;
+                let queued = match Gains::direct(k1, k2, k3) {
+                    Ok(gains) if self.step.retunable() => {
+                        self.gain_changes.push(cmd.apply_at_seq, gains)
                     }
+                    _ => false,
                 };
-                if self.gain_changes.len() == self.gain_changes.capacity() {
-                    self.refused_gains += 1;
-                    return;
-                }
-                let at = self
-                    .gain_changes
-                    .partition_point(|&(seq, _)| seq <= cmd.apply_at_seq);
-                self.gain_changes.insert(at, (cmd.apply_at_seq, gains));
+                self.refused_gains += u64::from(!queued);
             }
             _ => {}
         }
+    }
+}
+
+/// Changes still to come, in the order of the state seq they apply from. The capacity is fixed before
+/// the loop: a change beyond it is refused (and counted by the caller), never allocated.
+struct Changes<T> {
+    queue: Vec<(u64, T)>,
+}
+
+impl<T: Copy> Changes<T> {
+    fn new() -> Self {
+        Self {
+            queue: Vec::with_capacity(MAX_SETPOINTS),
+        }
+    }
+
+    /// Queues `change` from state `at` on (after any change queued for the same state); false if full.
+    fn push(&mut self, at: u64, change: T) -> bool {
+        if self.queue.len() == self.queue.capacity() {
+            return false;
+        }
+        let place = self.queue.partition_point(|&(seq, _)| seq <= at);
+        self.queue.insert(place, (at, change));
+        true
+    }
+
+    /// The next change due at state `seq` (its own seq and the change), taken off the queue.
+    fn due(&mut self, seq: u64) -> Option<(u64, T)> {
+        let &(from_seq, _) = self.queue.first()?;
+        (from_seq <= seq).then(|| self.queue.remove(0))
     }
 }
 

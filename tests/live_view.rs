@@ -48,9 +48,9 @@ impl Seen {
 }
 
 /// Runs the three processes and a client (`client`: its command for the live view's URL), which starts
-/// once the supervisor listens; returns the JSON lines the client printed and the log, all four having
-/// succeeded.
-fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>, Log) {
+/// once the supervisor listens; returns the JSON lines the client printed, the log and the controller's
+/// stderr, all four having succeeded.
+fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>, Log, String) {
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
     let url = line
@@ -76,23 +76,24 @@ fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>
         .lines()
         .map(|l| serde_json::from_str(l).expect("client prints JSON lines"))
         .collect();
-    for child in [controller, plant] {
+    let mut controller_stderr = String::new();
+    for (child, role) in [(controller, Role::Controller), (plant, Role::Plant)] {
         let out = common::wait_with_timeout(child, Duration::from_secs(60));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{role:?}: {stderr}");
+        if role == Role::Controller {
+            controller_stderr = stderr;
+        }
     }
     let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
     assert!(out.status.success(), "supervisor: {}", lines.all());
-    (events, read_log(&spec.mcap()))
+    (events, read_log(&spec.mcap()), controller_stderr)
 }
 
 /// Runs the three processes with Foxglove's client connected (`client_args` go to client.mjs after the
 /// URL); returns what it saw and the log.
 fn run_with_client(spec: &RunSpec, client_args: &[&str]) -> (Seen, Log) {
-    let (events, log) = run_with(spec, |url| {
+    let (events, log, _) = run_with(spec, |url| {
         let mut node = Command::new("node");
         node.arg(common::repo_root().join("tests/live_client/client.mjs"))
             .args(["--url", url])
@@ -411,7 +412,7 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
     spec.supervisor
         .extend(["--live".into(), "127.0.0.1:0".into()]);
     // Stalled for most of the run, then it reads what is left.
-    let (events, log) = run_with(&spec, |url| {
+    let (events, log, _) = run_with(&spec, |url| {
         let mut python = Command::new("python3");
         python
             .arg(common::repo_root().join("tests/live_client/stalled_client.py"))
@@ -489,4 +490,30 @@ fn the_python_ros2_reader_decodes_the_live_timing_and_steering_channels() {
         steering["first"]["reason"].as_str(),
         Some(log.steering[0].1.reason.as_str())
     );
+}
+
+#[test]
+fn live_changes_reach_the_controller_without_a_heap_allocation_in_its_loop() {
+    let mut spec = live_spec("live-alloc", 2.0);
+    spec.controller.push("--report-allocations".into());
+    let (events, log, controller) = run_with(&spec, |url| {
+        let mut node = Command::new("node");
+        node.arg(common::repo_root().join("tests/live_client/client.mjs"))
+            .args(["--url", url, "--topic", "/joint_state", "--count", "10"])
+            .args(["--send", r#"{"theta_d": [0.4, 0.1]}"#])
+            .args(["--send", r#"{"zeta": 0.9, "omega0": 5}"#]);
+        node
+    });
+    assert_eq!(events.iter().filter(|e| e["event"] == "status").count(), 2);
+    assert_eq!(accepted(&log).len(), 2);
+    let report = controller
+        .lines()
+        .find(|l| l.contains("heap allocations in the answer loop"))
+        .unwrap_or_else(|| panic!("no allocation report:\n{controller}"));
+    assert!(
+        report.starts_with("armrt-controller: 0 heap allocations"),
+        "{report}"
+    );
+    assert!(!controller.contains("refused"), "{controller}");
+    assert!(!controller.contains("arrived after"), "{controller}");
 }

@@ -40,6 +40,10 @@ const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
 /// every millisecond).
 const STEER_LEAD: Duration = Duration::from_millis(20);
 
+/// Live requests decided (and logged) per second at most; beyond that a client that floods the steering
+/// topic is answered with a refusal and counted, not logged, so it cannot grow the log without bound.
+const STEER_PER_SECOND: u32 = 20;
+
 /// How often the live view gets the URDF again, for clients that connected after the start.
 const ARM_REPEAT_EVERY: Duration = Duration::from_secs(2);
 
@@ -542,6 +546,12 @@ impl Session {
             std::thread::sleep(POLL);
         };
         status.finish();
+        if run.steer_flooded > 0 {
+            eprintln!(
+                "armrt-supervisor: {} live requests refused without a log record: more than {STEER_PER_SECOND} a second",
+                run.steer_flooded
+            );
+        }
         Ok(ended_by)
     }
 
@@ -645,6 +655,19 @@ impl Session {
             None => return Ok(()),
         };
         for request in requests {
+            if run.steer_window.elapsed() >= Duration::from_secs(1) {
+                run.steer_window = Instant::now();
+                run.steer_in_window = 0;
+            }
+            if run.steer_in_window >= STEER_PER_SECOND {
+                run.steer_flooded += 1;
+                request.answer(
+                    false,
+                    &format!("refused: more than {STEER_PER_SECOND} changes a second (not logged)"),
+                );
+                continue;
+            }
+            run.steer_in_window += 1;
             let source = request.source();
             let newest = run.drain.last_state_seq.unwrap_or(0);
             let decided = if request.topic != STEER_TOPIC {
@@ -859,6 +882,10 @@ struct Recording {
     progress_sent: u64,
     /// Ticks of the accepted changes not yet reached, per kind (the controller's queues are bounded).
     pending: std::collections::HashMap<std::mem::Discriminant<Change>, Vec<u64>>,
+    /// Live requests decided in the current second, since when, and those refused unlogged beyond it.
+    steer_in_window: u32,
+    steer_window: Instant,
+    steer_flooded: u64,
 }
 
 impl Recording {
@@ -880,6 +907,9 @@ impl Recording {
             start_at_ns,
             progress_sent: 0,
             pending: Default::default(),
+            steer_in_window: 0,
+            steer_window: Instant::now(),
+            steer_flooded: 0,
         }
     }
 }

@@ -30,6 +30,10 @@ pub const LOCKSTEP_LOGGER_LEAD: u64 = LOGGER_BUFFER as u64 / 2;
 /// ever wants the newest sample, a deeper queue would only hold stale ones.
 pub const PEER_BUFFER: usize = 16;
 
+/// A peer's queue of control commands: every setpoint and gain change the controller can hold, plus Start
+/// and Stop, so that a burst (all of them sent before Start, or a live client's) loses none.
+pub const CONTROL_BUFFER: usize = 2 * MAX_SETPOINTS + 8;
+
 /// Queue sizes one service is created with. iceoryx2 sizes each publisher's shared memory for
 /// `max_subscribers × (subscriber_max_buffer + borrowed)` samples, whatever the subscribers ask for, so
 /// both are per topic: only the topics the logger records get a deep queue, and only as many
@@ -49,7 +53,7 @@ pub fn topic_qos(topic: &str) -> TopicQos {
         TOPIC_TORQUE => (3, LOGGER_BUFFER),
         TOPIC_TICK | TOPIC_CONTROLLER_STATS => (2, LOGGER_BUFFER),
         // The plant, the controller and one monitor.
-        TOPIC_CONTROL => (3, PEER_BUFFER),
+        TOPIC_CONTROL => (3, CONTROL_BUFFER),
         // Only the newest count matters.
         TOPIC_LOGGED => (2, 1),
         // Hello and PeerInfo, repeated until Start: the supervisor keeps up with a few per peer.

@@ -517,3 +517,57 @@ fn live_changes_reach_the_controller_without_a_heap_allocation_in_its_loop() {
     assert!(!controller.contains("refused"), "{controller}");
     assert!(!controller.contains("arrived after"), "{controller}");
 }
+
+#[test]
+fn a_client_that_subscribes_late_gets_the_arms_urdf_at_once() {
+    let spec = live_spec("live-urdf", 3.0);
+    // It connects a second and a half into the run, long after the URDF went out.
+    let (seen, log) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/robot_description",
+            "--count",
+            "1",
+            "--connect-after",
+            "1.5",
+        ],
+    );
+    let urdf = seen.messages("/robot_description");
+    assert_eq!(urdf.len(), 1);
+    assert_eq!(
+        urdf[0]["msg"]["data"].as_str(),
+        Some(armrt::urdf::urdf(&armrt::urdf::ArmGeometry::seed()).as_str())
+    );
+    // Once in the log, at the start.
+    assert_eq!(log.robot_description.len(), 1);
+    assert_eq!(log.robot_description[0].0, 0);
+}
+
+#[test]
+fn a_setpoint_from_a_live_client_in_lockstep_lands_exactly_on_its_stated_tick() {
+    // The pure-Python plant keeps lockstep slow enough (thousands of ticks a second) for a client to
+    // take part; it honours the logger's flow control, which is what makes the tick exact.
+    let mut spec = RunSpec::new("live-lockstep", "i", "lockstep", 100.0)
+        .with_python_plant("examples/python/arm_plant.py");
+    common::set_arg(&mut spec.plant, "--rate", "100");
+    spec.supervisor
+        .extend(["--live".into(), "127.0.0.1:0".into()]);
+    let (seen, log) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "5",
+            "--send",
+            r#"{"theta_d": [0.2, 0.1]}"#,
+        ],
+    );
+    let statuses = seen.statuses();
+    assert_eq!(statuses.len(), 1, "{statuses:?}");
+    assert_eq!(statuses[0].0, 0, "{}", statuses[0].1);
+    let k = stated_tick(&statuses[0].1);
+    assert_eq!(torque_of(&log, k).theta_d, [0.2, 0.1]);
+    assert_ne!(torque_of(&log, k - 1).theta_d, [0.2, 0.1]);
+}

@@ -46,7 +46,7 @@ class Ports:
         self.hello = ap.publisher(node, run, "hello", ap.Hello)
         self.info = ap.publisher(node, run, "info", ap.PeerInfo)
         self.torque = ap.subscriber(node, run, "torque", ap.TorqueSample)
-        self.control = ap.subscriber(node, run, "control", ap.ControlCommand)
+        self.control = ap.subscriber(node, run, "control", ap.ControlCommand, buffer=ap.CONTROL_BUFFER)
         self.state_ready = ap.notifier(node, run, "state-ready")
         self.torque_ready = ap.listener(node, run, "torque-ready") if lockstep else None
         self.logged = ap.subscriber(node, run, "logged", ap.LoggerProgress, buffer=1)

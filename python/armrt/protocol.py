@@ -1,4 +1,4 @@
-"""The armrt plant contract (docs/protocol.md, protocol version 1) for Python processes.
+"""The armrt plant contract (docs/protocol.md, protocol version 2) for Python processes.
 
 Written from docs/protocol.md alone, not from the Rust sources: the payload layouts, type names,
 service names, QoS settings, the hello/start/stop handshake and the tick's clock. armrt.plant builds its
@@ -39,6 +39,9 @@ OUTCOME_PLANT_LATE = 4
 # armrt::protocol::topic_qos, (max subscribers, subscriber max buffer size) per topic.
 LOGGER_BUFFER = 4096
 PEER_BUFFER = 16
+# Every setpoint and gain change a controller can hold (64 each), plus Start and Stop.
+MAX_SETPOINTS = 64
+CONTROL_BUFFER = 2 * MAX_SETPOINTS + 8
 # Lockstep: state k waits until the supervisor has logged tick k − this (half its queue).
 LOCKSTEP_LOGGER_LEAD = LOGGER_BUFFER // 2
 TOPIC_QOS = {
@@ -46,7 +49,7 @@ TOPIC_QOS = {
     "torque": (3, LOGGER_BUFFER),
     "tick": (2, LOGGER_BUFFER),
     "controller-stats": (2, LOGGER_BUFFER),
-    "control": (3, PEER_BUFFER),
+    "control": (3, CONTROL_BUFFER),
     "logged": (2, 1),
 }
 OTHER_TOPIC_QOS = (2, 64)

@@ -36,11 +36,26 @@ pub fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, CdrError
     cdr::deserialize::<T>(data).map_err(|e| CdrError(e.to_string()))
 }
 
+/// One field of a message, as far as the length check needs to know it.
+#[derive(Debug, Clone, Copy)]
+pub enum Field {
+    /// A primitive of this size (aligned to it).
+    Fixed(usize),
+    Str,
+    /// A sequence: its u32 length, then that many elements of these fields.
+    Seq(&'static [Field]),
+}
+
 /// cdr 0.2.4 allocates (and zeroes) a string's stated length before it checks it against the data, so a
-/// corrupt length in a log would allocate up to 4 GiB: the joint state's strings (frame_id, name[]) are
-/// checked against the bytes that are there first.
-fn check_joint_state_strings(data: &[u8]) -> Result<(), CdrError> {
+/// corrupt length in a log would allocate up to 4 GiB: every string and sequence length of a message with
+/// strings is checked against the bytes that are there first (`fields`: the message's layout).
+pub fn check_lengths(data: &[u8], fields: &[Field]) -> Result<(), CdrError> {
     let body = data.get(4..).unwrap_or_default();
+    let mut at = 0;
+    walk(body, fields, &mut at)
+}
+
+fn walk(body: &[u8], fields: &[Field], at: &mut usize) -> Result<(), CdrError> {
     let truncated = |at: usize| CdrError(format!("message ends early at byte {}", at + 4));
     let u32_at = |at: usize| -> Result<usize, CdrError> {
         let bytes: [u8; 4] = body
@@ -49,23 +64,53 @@ fn check_joint_state_strings(data: &[u8]) -> Result<(), CdrError> {
             .ok_or_else(|| truncated(at))?;
         Ok(u32::from_le_bytes(bytes) as usize)
     };
-    let align4 = |at: usize| at.div_ceil(4) * 4;
-    // A string: its length (aligned to 4), then that many bytes.
-    let skip_string = |at: usize| -> Result<usize, CdrError> {
-        let at = align4(at);
-        let len = u32_at(at)?;
-        let end = (at + 4).checked_add(len).filter(|&end| end <= body.len());
-        end.ok_or_else(|| truncated(at))
-    };
-    // header.stamp (sec, nanosec), then header.frame_id.
-    let mut at = skip_string(8)?;
-    let at_names = align4(at);
-    let names = u32_at(at_names)?;
-    at = at_names + 4;
-    for _ in 0..names {
-        at = skip_string(at)?;
+    let align = |at: usize, to: usize| at.div_ceil(to) * to;
+    for field in fields {
+        match *field {
+            Field::Fixed(size) => {
+                *at = align(*at, size) + size;
+                if *at > body.len() {
+                    return Err(truncated(*at));
+                }
+            }
+            Field::Str => {
+                let start = align(*at, 4);
+                let len = u32_at(start)?;
+                *at = (start + 4)
+                    .checked_add(len)
+                    .filter(|&end| end <= body.len())
+                    .ok_or_else(|| truncated(start))?;
+            }
+            Field::Seq(element) => {
+                let start = align(*at, 4);
+                let count = u32_at(start)?;
+                *at = start + 4;
+                // Every element takes at least one byte: a count beyond the bytes left is corrupt.
+                if count > body.len() - *at {
+                    return Err(truncated(start));
+                }
+                for _ in 0..count {
+                    walk(body, element, at)?;
+                }
+            }
+        }
     }
     Ok(())
+}
+
+/// `sensor_msgs/msg/JointState`: header (stamp, frame_id), name[], position[], velocity[], effort[].
+const JOINT_STATE_FIELDS: &[Field] = &[
+    Field::Fixed(4),
+    Field::Fixed(4),
+    Field::Str,
+    Field::Seq(&[Field::Str]),
+    Field::Seq(&[Field::Fixed(8)]),
+    Field::Seq(&[Field::Fixed(8)]),
+    Field::Seq(&[Field::Fixed(8)]),
+];
+
+fn check_joint_state_strings(data: &[u8]) -> Result<(), CdrError> {
+    check_lengths(data, JOINT_STATE_FIELDS)
 }
 
 /// A decoded `sensor_msgs/msg/JointState` (header.stamp.sec, header.stamp.nanosec, header.frame_id, …).
@@ -245,6 +290,21 @@ pub struct ArmFrames {
     pub frames: [crate::urdf::Frame; 3],
 }
 
+/// `tf2_msgs/msg/TFMessage`'s layout: transforms[] of (stamp, frame_id, child_frame_id, 7 × f64).
+pub const TF_FIELDS: &[Field] = &[Field::Seq(&[
+    Field::Fixed(4),
+    Field::Fixed(4),
+    Field::Str,
+    Field::Str,
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+])];
+
 /// `/tf` as read back.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct TfMessage {
@@ -286,6 +346,8 @@ impl ArmFrames {
     }
 }
 
+pub const ROBOT_DESCRIPTION_FIELDS: &[Field] = &[Field::Str];
+
 /// The arm's URDF on `/robot_description` (std_msgs/String), where Foxglove's 3D panel finds it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotDescription {
@@ -325,6 +387,22 @@ pub struct TimingSummary {
     /// Samples the supervisor lost so far (its queues overflowed).
     pub samples_lost: u64,
 }
+
+/// [`Steering`]'s layout.
+pub const STEERING_FIELDS: &[Field] = &[
+    Field::Fixed(8),
+    Field::Str,
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(8),
+    Field::Fixed(1),
+    Field::Str,
+    Field::Str,
+];
 
 /// A change asked for while the run goes on (or replayed from a log), on `/armrt/steering`: accepted
 /// ones apply from state `from_seq` on, refused ones say why (and have `from_seq` 0).

@@ -234,13 +234,15 @@ impl Logged for ArmFrames {
         ArmFrames::encode(self, buf);
     }
     fn decode(data: &[u8]) -> Result<TfMessage, CdrError> {
+        cdr::check_lengths(data, cdr::TF_FIELDS)?;
         cdr::decode(data)
     }
 }
 
-/// The impls whose message is read back as itself.
+/// The impls whose message is read back as itself; a message with strings names its layout, whose lengths
+/// are checked before it is decoded ([`cdr::check_lengths`]).
 macro_rules! logged_as_itself {
-    ($($message:ty => $channel:expr),* $(,)?) => {$(
+    ($($message:ty => $channel:expr, $fields:expr);* $(;)?) => {$(
         impl Logged for $message {
             const CHANNEL: Channel = $channel;
             type Decoded = $message;
@@ -248,6 +250,9 @@ macro_rules! logged_as_itself {
                 cdr::encode(buf, self);
             }
             fn decode(data: &[u8]) -> Result<$message, CdrError> {
+                if let Some(fields) = $fields {
+                    cdr::check_lengths(data, fields)?;
+                }
                 cdr::decode(data)
             }
         }
@@ -255,7 +260,86 @@ macro_rules! logged_as_itself {
 }
 
 logged_as_itself!(
-    RobotDescription => ROBOT_DESCRIPTION,
-    TimingSummary => TIMING,
-    Steering => STEERING,
+    RobotDescription => ROBOT_DESCRIPTION, Some(cdr::ROBOT_DESCRIPTION_FIELDS);
+    TimingSummary => TIMING, None::<&[cdr::Field]>;
+    Steering => STEERING, Some(cdr::STEERING_FIELDS);
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::urdf::{frames, ArmGeometry};
+
+    /// Every 4-byte window of a valid message set to u32::MAX, and every cut: an error or a message, never a
+    /// 4 GiB allocation (which would abort the test process) or a panic.
+    /// `lengths`: where the message's first string or sequence lengths are, which the check must refuse
+    /// when corrupt (the cdr crate alone would allocate what they say first).
+    fn corrupt_lengths_are_refused<M: Logged>(
+        message: &M,
+        fields: &[cdr::Field],
+        lengths: &[usize],
+    ) {
+        let mut buf = Vec::new();
+        message.encode(&mut buf);
+        assert!(
+            M::decode(&buf).is_ok(),
+            "{}: the valid message decodes",
+            M::CHANNEL.topic
+        );
+        assert!(cdr::check_lengths(&buf, fields).is_ok());
+        for &at in lengths {
+            let mut corrupt = buf.clone();
+            corrupt[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            assert!(
+                cdr::check_lengths(&corrupt, fields).is_err(),
+                "{} length at {at}",
+                M::CHANNEL.topic
+            );
+        }
+        for at in 4..buf.len().saturating_sub(4) {
+            let mut corrupt = buf.clone();
+            corrupt[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            let _ = M::decode(&corrupt);
+        }
+        for cut in 0..buf.len() {
+            assert!(
+                M::decode(&buf[..cut]).is_err(),
+                "{} cut at {cut}",
+                M::CHANNEL.topic
+            );
+        }
+    }
+
+    #[test]
+    fn messages_with_strings_check_their_lengths_before_decoding() {
+        // The transform count, the first frame_id.
+        corrupt_lengths_are_refused(
+            &ArmFrames {
+                log_time_ns: 1_500_000_000,
+                frames: frames(&ArmGeometry::seed(), &[0.3, -0.2]),
+            },
+            cdr::TF_FIELDS,
+            &[4, 16],
+        );
+        corrupt_lengths_are_refused(
+            &RobotDescription {
+                data: crate::urdf::urdf(&ArmGeometry::seed()),
+            },
+            cdr::ROBOT_DESCRIPTION_FIELDS,
+            &[4],
+        );
+        let steering = Steering {
+            from_seq: 42,
+            kind: "gains".into(),
+            theta_d: [f64::NAN; 2],
+            gains: [16.0, 5.6, 16.0],
+            zeta: 0.8,
+            omega0: 4.0,
+            accepted: false,
+            reason: "a reason".into(),
+            source: "foxglove client 1".into(),
+        };
+        // kind's length, after from_seq.
+        corrupt_lengths_are_refused(&steering, cdr::STEERING_FIELDS, &[12]);
+    }
+}

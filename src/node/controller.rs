@@ -11,8 +11,8 @@ use crate::model::{Joint, JointState};
 use crate::mpc::Solve;
 use crate::protocol::{
     ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CAN_RETUNE,
-    CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE, FLAG_LAST,
-    MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION, ROLE_CONTROLLER, SOLVE_ACTIVE_SET,
+    CONTROL_BUFFER, CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE,
+    FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION, ROLE_CONTROLLER, SOLVE_ACTIVE_SET,
     SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
     TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
@@ -178,7 +178,7 @@ impl<T: Transport> ControllerPorts<T> {
         Ok(Self {
             state: transport.subscriber(TOPIC_STATE, PEER_BUFFER)?,
             torque: transport.publisher(TOPIC_TORQUE)?,
-            control: transport.subscriber(TOPIC_CONTROL, PEER_BUFFER)?,
+            control: transport.subscriber(TOPIC_CONTROL, CONTROL_BUFFER)?,
             hello: transport.publisher(TOPIC_HELLO)?,
             info: transport.publisher(TOPIC_INFO)?,
             stats: transport.publisher(TOPIC_CONTROLLER_STATS)?,
@@ -405,10 +405,11 @@ impl<S: ControllerStep> Responder<S> {
     /// Queues a setpoint or gain change in seq order (no allocation: the capacity is reserved up front).
     pub fn on_command(&mut self, cmd: &ControlCommand) {
         match cmd.kind {
-            CONTROL_SETPOINT if cmd.theta_d.iter().all(|t| t.is_finite()) => {
-                let queued = self
-                    .setpoints
-                    .push(cmd.apply_at_seq, Joint::from(cmd.theta_d));
+            CONTROL_SETPOINT => {
+                let queued = cmd.theta_d.iter().all(|t| t.is_finite())
+                    && self
+                        .setpoints
+                        .push(cmd.apply_at_seq, Joint::from(cmd.theta_d));
                 self.refused_setpoints += u64::from(!queued);
             }
             CONTROL_GAINS => {
@@ -572,7 +573,7 @@ pub fn run<S: ControllerStep>(
     }
     if responder.refused_setpoints > 0 {
         eprintln!(
-            "{process}: refused {} setpoint changes beyond the {MAX_SETPOINTS} that can be queued",
+            "{process}: refused {} setpoint changes (not finite, or beyond the {MAX_SETPOINTS} that can be queued)",
             responder.refused_setpoints
         );
     }

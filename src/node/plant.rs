@@ -9,9 +9,9 @@ use crate::cli::{self, Failure, RunArgs};
 use crate::model::{Joint, JointState};
 use crate::protocol::{
     ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
-    TorqueSample, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE, LOCKSTEP_LOGGER_LEAD,
-    MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL,
-    TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    TorqueSample, CONTROL_BUFFER, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE,
+    LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT,
+    TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use crate::timing::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
@@ -165,7 +165,7 @@ impl<T: Transport> PlantPorts<T> {
             state: transport.publisher(TOPIC_STATE)?,
             tick: transport.publisher(TOPIC_TICK)?,
             torque: transport.subscriber(TOPIC_TORQUE, PEER_BUFFER)?,
-            control: transport.subscriber(TOPIC_CONTROL, PEER_BUFFER)?,
+            control: transport.subscriber(TOPIC_CONTROL, CONTROL_BUFFER)?,
             logged: transport.subscriber(TOPIC_LOGGED, 1)?,
             hello: transport.publisher(TOPIC_HELLO)?,
             info: transport.publisher(TOPIC_INFO)?,

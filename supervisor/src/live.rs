@@ -4,11 +4,12 @@
 //! too slow to keep up loses its own oldest messages: logging to it never waits. Clients may publish
 //! changes on [`STEER_TOPIC`] (JSON); the session decides on each and answers the client.
 
-use armrt::log::format::{Channel, CHANNELS};
-use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener, Status};
+use armrt::log::format::{Channel, CHANNELS, ROBOT_DESCRIPTION};
+use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener, Status};
 use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use std::sync::mpsc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 /// Where clients publish changes: `{"theta_d": [θ1, θ2]}`, `{"zeta": ζ, "omega0": ω0}` or
 /// `{"k1": k1, "k2": k2}` (k3 = k1 unless given), as JSON.
@@ -42,11 +43,39 @@ impl Request {
     }
 }
 
+/// How long the end of a run waits for the server to close its connections: a client that reads nothing
+/// cannot take its close frame, and must not hold the supervisor's exit.
+const STOP_WAIT: Duration = Duration::from_secs(1);
+
+/// The encoded URDF and its log time, shared with the server's listener.
+type SharedUrdf = Arc<Mutex<Option<(Vec<u8>, u64)>>>;
+
 struct Listener {
     requests: mpsc::Sender<Request>,
+    /// The encoded URDF (`/robot_description`) and its log time, once the plant described its arm: a
+    /// client that subscribes gets it at once, whenever it connected.
+    arm: SharedUrdf,
+    robot_description: Arc<RawChannel>,
 }
 
 impl ServerListener for Listener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if channel.topic() != ROBOT_DESCRIPTION.topic {
+            return;
+        }
+        if let Ok(arm) = self.arm.lock() {
+            if let Some((data, log_time)) = arm.as_ref() {
+                self.robot_description.log_with_meta_to_sink(
+                    data,
+                    PartialMetadata {
+                        log_time: Some(*log_time),
+                    },
+                    client.sink_id(),
+                );
+            }
+        }
+    }
+
     fn on_message_data(&self, client: Client, channel: &ClientChannel, payload: &[u8]) {
         let request = Request {
             client,
@@ -65,6 +94,7 @@ pub struct Live {
     /// By [`Channel::index`].
     channels: Vec<Arc<RawChannel>>,
     requests: mpsc::Receiver<Request>,
+    arm: SharedUrdf,
 }
 
 impl Live {
@@ -83,6 +113,12 @@ impl Live {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let (tx, requests) = mpsc::channel();
+        let arm = Arc::new(Mutex::new(None));
+        let listener = Listener {
+            requests: tx,
+            arm: Arc::clone(&arm),
+            robot_description: Arc::clone(&channels[ROBOT_DESCRIPTION.index]),
+        };
         let server = WebSocketServer::new()
             .name("armrt")
             .bind(host, port)
@@ -90,7 +126,7 @@ impl Live {
             .capabilities([Capability::ClientPublish])
             .supported_encodings(["json"])
             .message_backlog_size(BACKLOG)
-            .listener(Arc::new(Listener { requests: tx }))
+            .listener(Arc::new(listener))
             .start_blocking()
             .map_err(|e| format!("cannot start the live view on {host}:{port}: {e}"))?;
         Ok(Self {
@@ -98,7 +134,15 @@ impl Live {
             server: Some(server),
             channels,
             requests,
+            arm,
         })
+    }
+
+    /// The encoded URDF at `log_time_ns`: sent to every client as it subscribes to `/robot_description`.
+    pub fn set_arm(&self, data: &[u8], log_time_ns: u64) {
+        if let Ok(mut arm) = self.arm.lock() {
+            *arm = Some((data.to_vec(), log_time_ns));
+        }
     }
 
     pub fn port(&self) -> u16 {
@@ -124,9 +168,16 @@ impl Live {
 }
 
 impl Drop for Live {
+    /// Stops the server and waits up to [`STOP_WAIT`] for its connections to close.
     fn drop(&mut self) {
         if let Some(server) = self.server.take() {
-            server.stop().wait_blocking();
+            let shutdown = server.stop();
+            let (done, closed) = mpsc::channel();
+            std::thread::spawn(move || {
+                shutdown.wait_blocking();
+                let _ = done.send(());
+            });
+            let _ = closed.recv_timeout(STOP_WAIT);
         }
     }
 }

@@ -177,6 +177,11 @@ fn run(args: Args) -> Result<(), Failure> {
     let live = match &args.live {
         Some((host, port)) => {
             let live = live::Live::start(host, *port).map_err(Failure::bad_input)?;
+            let host = if host.contains(':') {
+                format!("[{host}]")
+            } else {
+                host.clone()
+            };
             eprintln!(
                 "armrt-supervisor: live view on ws://{host}:{} (open it in Foxglove)",
                 live.port()
@@ -191,7 +196,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let Some(peers) = peers else {
         return Ok(());
     };
-    let (report, log_failure) = session.record(&args, &peers, live, &stop)?;
+    let (report, log_failure, live) = session.record(&args, &peers, live, &stop)?;
 
     let json_path = args.out.join(format!("{}.report.json", args.run.run));
     // The text report first: it must reach the user even when the output folder cannot take the JSON.
@@ -217,5 +222,7 @@ fn run(args: Args) -> Result<(), Failure> {
         },
         Err(e) => failures.push(Failure::io(format!("cannot encode the report: {e}"))),
     }
+    // After the report: closing the viewers' connections waits a moment for each.
+    drop(live);
     outcome::first_of(failures)
 }

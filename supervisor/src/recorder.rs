@@ -168,18 +168,19 @@ impl Recorder {
             self.fail(message);
             return;
         }
+        // The earliest tick any stream of the new file can start with (the streams of one drain end a few
+        // ticks apart): the reference in effect and the arm's URDF are logged there, so that a reader of this
+        // file alone knows both throughout.
+        let next_tick = self.last_log_ns_of[..3]
+            .iter()
+            .map(|t| t.map_or(0, |t| t + self.period_ns))
+            .min()
+            .unwrap_or(0);
         if let Some((setpoint, stamp_ns)) = self.setpoint_now {
-            // Logged at the earliest tick any stream of the new file can start with (the streams of one drain
-            // end a few ticks apart), so that a reader of this file alone knows the reference throughout.
-            let next_tick = self.last_log_ns_of[..3]
-                .iter()
-                .map(|t| t.map_or(0, |t| t + self.period_ns))
-                .min()
-                .unwrap_or(0);
             self.write_at(&setpoint, next_tick, stamp_ns);
         }
         if let Some((arm, description)) = self.arm.take() {
-            self.write_at(&description, self.last_log_ns, 0);
+            self.write_at(&description, next_tick, 0);
             self.arm = Some((arm, description));
         }
     }
@@ -230,15 +231,16 @@ impl Recorder {
             data: urdf::urdf(&arm),
         };
         self.write_at(&description, 0, 0);
+        if let Some(live) = &self.live {
+            // `write_at` left the encoded URDF in the buffer.
+            live.set_arm(&self.buf, 0);
+        }
         self.arm = Some((arm, description));
     }
 
-    /// The URDF again, to the live view only: a client that connects later finds the arm.
-    pub fn repeat_arm_live(&mut self) {
-        if let (Some(live), Some((_, description))) = (&self.live, &self.arm) {
-            description.encode(&mut self.buf);
-            live.log(&RobotDescription::CHANNEL, &self.buf, self.last_log_ns);
-        }
+    /// The live view, taken out before the log is closed (the caller ends it after the report).
+    pub fn take_live(&mut self) -> Option<Live> {
+        self.live.take()
     }
 
     /// Stops recording after a write failure and says so at once; the control loop is not affected.
@@ -322,8 +324,9 @@ impl Recorder {
         self.write(summary, summary.seq, publish_ns)
     }
 
-    /// A change asked for during the run, at the log time of the tick it applies from (a refusal at the
-    /// newest tick seen).
+    /// A change asked for during the run, at the log time of the newest tick seen when it was decided (the
+    /// tick it applies from is in the message; logging it there, ahead of the run, would move the log's
+    /// span and a split file's start).
     pub fn steering(
         &mut self,
         steering: &Steering,

@@ -44,9 +44,6 @@ const STEER_LEAD: Duration = Duration::from_millis(20);
 /// topic is answered with a refusal and counted, not logged, so it cannot grow the log without bound.
 const STEER_PER_SECOND: u32 = 20;
 
-/// How often the live view gets the URDF again, for clients that connected after the start.
-const ARM_REPEAT_EVERY: Duration = Duration::from_secs(2);
-
 pub struct Session {
     run: String,
     _node: Node<ipc::Service>,
@@ -273,15 +270,16 @@ impl Session {
             .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
     }
 
-    /// Starts the run, records it until it ends, stops the peers and returns the report, and the write
-    /// failure that stopped recording, if there was one (the run itself went on).
+    /// Starts the run, records it until it ends, stops the peers and returns the report, the write
+    /// failure that stopped recording, if there was one (the run itself went on), and the live view, which
+    /// the caller ends once the report is out.
     pub fn record(
         &mut self,
         args: &Args,
         peers: &Peers,
         live: Option<Live>,
         stop: &AtomicBool,
-    ) -> Result<(Report, Option<String>), Failure> {
+    ) -> Result<(Report, Option<String>, Option<Live>), Failure> {
         let plan = self.plan(args, peers)?;
         let mut recorder = self.open_log(args, peers, &plan)?;
         if let Some(live) = live {
@@ -293,6 +291,16 @@ impl Session {
         let replayed = self.replayed_changes(args, peers, &plan)?;
         let start_at_ns = self.start(args, peers, &plan, &replayed)?;
         let mut run = Recording::new(args, peers, start_at_ns);
+        // The controller's queues already hold these: live changes count against the same bound.
+        for &(at, theta_d) in &args.setpoints {
+            run.queued(
+                &Change::Setpoint(theta_d),
+                (at * plan.rate_hz).round() as u64,
+            );
+        }
+        for (from_seq, change) in &replayed {
+            run.queued(change, *from_seq);
+        }
         if let Some(path) = &args.steer_from {
             let source = format!("--steer-from {}", path.display());
             for (from_seq, change) in &replayed {
@@ -300,7 +308,7 @@ impl Session {
                     run.pairing.expect_change(*from_seq);
                 }
                 recorder
-                    .steering(&change.record(Ok(*from_seq), &source), *from_seq, 0)
+                    .steering(&change.record(Ok(*from_seq), &source), 0, 0)
                     .map_err(Failure::io)?;
             }
         }
@@ -491,7 +499,6 @@ impl Session {
         let peer_timeout = Duration::from_secs_f64(args.peer_timeout);
         let mut status = StatusLine::new(!args.quiet);
         let mut last_liveness = Instant::now();
-        let mut last_arm_repeat = Instant::now();
         let last_tick = plan.ticks - 1;
         let ended_by = loop {
             self.steer(args, peers, plan, recorder, run)?;
@@ -499,10 +506,6 @@ impl Session {
                 recorder
                     .timing(&summary, armrt::timing::monotonic_ns())
                     .map_err(Failure::io)?;
-            }
-            if last_arm_repeat.elapsed() >= ARM_REPEAT_EVERY {
-                last_arm_repeat = Instant::now();
-                recorder.repeat_arm_live();
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
@@ -588,13 +591,14 @@ impl Session {
         peers: &Peers,
         plan: &Plan,
         ended: Ended,
-    ) -> (Report, Option<String>) {
+    ) -> (Report, Option<String>, Option<Live>) {
         let Ended {
             by,
-            recorder,
+            mut recorder,
             run,
             memory,
         } = ended;
+        let live = recorder.take_live();
         let head = ReportHead {
             run: self.run.clone(),
             mode: plan.mode.to_owned(),
@@ -637,7 +641,7 @@ impl Session {
             .map(|p| p.display().to_string())
             .collect();
         let log_failure = recorder.finish(summary).err();
-        (report, log_failure)
+        (report, log_failure, live)
     }
 
     /// Decides on every change the live view's clients sent since the last look: an accepted one goes to
@@ -692,7 +696,6 @@ impl Session {
             };
             let outcome = self.schedule(&change, peers, plan, run);
             let record = change.record(outcome.as_ref().copied().map_err(String::as_str), &source);
-            let at_seq = *outcome.as_ref().unwrap_or(&newest);
             match &outcome {
                 Ok(from_seq) => {
                     self.send_control(change.command(*from_seq))?;
@@ -713,7 +716,7 @@ impl Session {
                 }
             }
             recorder
-                .steering(&record, at_seq, armrt::timing::monotonic_ns())
+                .steering(&record, newest, armrt::timing::monotonic_ns())
                 .map_err(Failure::io)?;
         }
         Ok(())
@@ -763,7 +766,7 @@ impl Session {
                 "{MAX_SETPOINTS} changes of this kind are still to apply: the controller queues no more"
             ));
         }
-        pending.push(from_seq);
+        run.queued(change, from_seq);
         Ok(from_seq)
     }
 
@@ -889,6 +892,14 @@ struct Recording {
 }
 
 impl Recording {
+    /// A change the controller holds from now until state `at`.
+    fn queued(&mut self, change: &Change, at: u64) {
+        self.pending
+            .entry(std::mem::discriminant(change))
+            .or_default()
+            .push(at);
+    }
+
     fn new(args: &Args, peers: &Peers, start_at_ns: u64) -> Self {
         let rate_hz = 1e9 / peers.plant.period_ns as f64;
         let changes: Vec<u64> = args
@@ -1022,6 +1033,11 @@ struct Pairing {
     changes: Vec<u64>,
     /// Whether the run's first reference has been recorded.
     recorded: bool,
+    /// A change is due: the reference before it, recorded as changed once a torque's θd differs from it (a
+    /// change that reached the controller late applies from a later state than stated).
+    awaiting: Option<[f64; 2]>,
+    /// θd of the newest torque.
+    last_theta_d: Option<[f64; 2]>,
 }
 
 impl Pairing {
@@ -1032,6 +1048,8 @@ impl Pairing {
             waiting_ref: vec![None; RECENT].into_boxed_slice(),
             changes,
             recorded: false,
+            awaiting: None,
+            last_theta_d: None,
         }
     }
 
@@ -1053,12 +1071,22 @@ impl Pairing {
     /// the supervisor's setpoint changes from the tick it applies; a moving reference's θd of every tick
     /// is in the torque itself), and its error, if its state came first.
     fn torque(&mut self, torque: &TorqueSample) -> (Option<Setpoint>, Option<JointError>) {
-        let mut change = !self.recorded;
         while self.changes.last().is_some_and(|&at| at <= torque.seq) {
             self.changes.pop();
-            change = true;
+            if self.awaiting.is_none() {
+                self.awaiting = Some(self.last_theta_d.unwrap_or(torque.theta_d));
+            }
+        }
+        let bits = |t: [f64; 2]| t.map(f64::to_bits);
+        let moved = self
+            .awaiting
+            .is_some_and(|before| bits(before) != bits(torque.theta_d));
+        let change = !self.recorded || moved;
+        if moved {
+            self.awaiting = None;
         }
         self.recorded = true;
+        self.last_theta_d = Some(torque.theta_d);
         let setpoint = change.then_some(Setpoint {
             from_seq: torque.seq,
             theta_d: torque.theta_d,

@@ -169,7 +169,16 @@ pub fn from_log(path: &Path) -> Result<Vec<(u64, Change)>, String> {
         .filter(|s| s.accepted)
         .map(|s| {
             let change = match s.kind.as_str() {
-                "setpoint" => Change::Setpoint(s.theta_d),
+                "setpoint" if s.theta_d.iter().all(|t| t.is_finite()) => {
+                    Change::Setpoint(s.theta_d)
+                }
+                "setpoint" => {
+                    return Err(format!(
+                        "--steer-from {}: a setpoint of {:?} is not finite",
+                        path.display(),
+                        s.theta_d
+                    ))
+                }
                 "gains" => Change::Gains {
                     gains: Gains::direct(s.gains[0], s.gains[1], s.gains[2])
                         .map_err(|e| format!("--steer-from {}: {e}", path.display()))?,

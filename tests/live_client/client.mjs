@@ -2,7 +2,7 @@
 // protocol client (@foxglove/ws-protocol) over `ws`, decoding with Foxglove's ROS 2 CDR reader.
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topic /joint_state ...] [--count N]
-//                   [--send '{"theta_d": [0.5, -0.3]}' ...] [--timeout S]
+//                   [--send '{"theta_d": [0.5, -0.3]}' ...] [--connect-after S] [--timeout S]
 //
 // Prints one JSON line per event on stdout: {"event": "message", "topic", "log_time", "msg"} for the
 // first N messages of each --topic, {"event": "status", "level", "message"} for each status, and
@@ -19,7 +19,7 @@ const { FoxgloveClient } = wsProtocol;
 const { parse } = rosmsg;
 const { MessageReader } = rosmsg2;
 
-const args = { topics: [], sends: [], count: 20, timeout: 30, url: "" };
+const args = { topics: [], sends: [], count: 20, timeout: 30, url: "", connectAfter: 0 };
 const argv = process.argv.slice(2);
 for (let i = 0; i < argv.length; i++) {
   const key = argv[i];
@@ -29,6 +29,7 @@ for (let i = 0; i < argv.length; i++) {
   else if (key === "--count") args.count = Number(value());
   else if (key === "--send") args.sends.push(value());
   else if (key === "--timeout") args.timeout = Number(value());
+  else if (key === "--connect-after") args.connectAfter = Number(value());
   else {
     console.error(`client.mjs: unknown option ${key}`);
     process.exit(2);
@@ -40,6 +41,7 @@ const print = (event) =>
     JSON.stringify(event, (_k, v) => (typeof v === "bigint" ? v.toString() : v)) + "\n",
   );
 
+if (args.connectAfter > 0) await new Promise((resolve) => setTimeout(resolve, args.connectAfter * 1000));
 // The server accepts only the SDK's subprotocol.
 const ws = new WebSocket(args.url, ["foxglove.sdk.v1"]);
 const client = new FoxgloveClient({ ws });

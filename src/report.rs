@@ -183,7 +183,7 @@ impl std::fmt::Display for EndedBy {
 }
 
 /// A process of the run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Peer {
     Plant,

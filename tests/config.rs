@@ -71,6 +71,8 @@ fn example_value(option: &str) -> &'static str {
         "spin-margin-us" => "200",
         "wait" => "\"spin\"",
         "peer-timeout" => "4.5",
+        "remote" => "[\"controller\"]",
+        "remote-timeout" => "0.75",
         "zeta" => "0.9",
         "omega0" => "5.0",
         "gains" => "[20.0, 6.0]",

@@ -65,6 +65,13 @@ pub struct Args {
     /// lockstep replay of a steered run gives the same bits.
     #[arg(long, value_name = "MCAP")]
     steer_from: Option<PathBuf>,
+    /// A peer that runs on another host, over a link (docs/distributed.md): it has no iceoryx2 node here,
+    /// so it lives while its samples come (repeatable: plant, controller).
+    #[arg(long, value_enum)]
+    remote: Vec<armrt::report::Peer>,
+    /// How long a remote peer may be silent during the run before it is reported gone, s.
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
+    remote_timeout: f64,
 }
 
 /// "HOST:PORT" (an IPv6 host in brackets: "[::1]:8765").
@@ -165,6 +172,7 @@ fn run(args: Args) -> Result<(), Failure> {
         )));
     }
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
+    cli::timeout("--remote-timeout", args.remote_timeout)?;
     args.split()?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
         Failure::bad_input(format!(

@@ -5,13 +5,18 @@ pub use armrt::report::{MemoryReport, ProcessMemory};
 use std::collections::BTreeMap;
 
 /// The run's processes' memory now (plant, controller and this supervisor).
-pub fn measure(plant_pid: u32, controller_pid: u32) -> MemoryReport {
+/// The peers' pids are `None` for a peer on another host (a pid here would be some other process).
+pub fn measure(plant_pid: Option<u32>, controller_pid: Option<u32>) -> MemoryReport {
     let own = std::process::id();
+    let pids: Vec<u32> = [plant_pid, controller_pid, Some(own)]
+        .into_iter()
+        .flatten()
+        .collect();
     MemoryReport {
-        plant: process(plant_pid),
-        controller: process(controller_pid),
+        plant: plant_pid.and_then(process),
+        controller: controller_pid.and_then(process),
         supervisor: process(own),
-        shm_kb: shared_memory_kb(&[plant_pid, controller_pid, own]),
+        shm_kb: shared_memory_kb(&pids),
     }
 }
 

@@ -316,7 +316,11 @@ impl Session {
         // Whatever arrived before Stop is part of the run.
         self.drain(&mut recorder, &mut run)?;
         // While the peers are still alive (they exit on Stop).
-        let memory = crate::memory::measure(peers.plant.pid, peers.controller.pid);
+        let local = |peer: Peer, pid: u32| (!args.remote.contains(&peer)).then_some(pid);
+        let memory = crate::memory::measure(
+            local(Peer::Plant, peers.plant.pid),
+            local(Peer::Controller, peers.controller.pid),
+        );
         self.send_control(ControlCommand {
             kind: CONTROL_STOP,
             ..Default::default()
@@ -509,7 +513,7 @@ impl Session {
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
-                if self.watch_peers(run, args.on_peer_death) {
+                if self.watch_peers(args, run, args.on_peer_death) {
                     break EndedBy::PeerDied;
                 }
             }
@@ -560,8 +564,26 @@ impl Session {
 
     /// Notes peers that died since the last look (and says so at once); true if the run must end: the
     /// plant died, or any peer under `--on-peer-death end`.
-    fn watch_peers(&self, run: &mut Recording, on_death: OnPeerDeath) -> bool {
-        for (peer, how) in self.dead_peers() {
+    fn watch_peers(&self, args: &Args, run: &mut Recording, on_death: OnPeerDeath) -> bool {
+        let mut gone = self.dead_peers();
+        // A peer on another host has no node here: it lives while its samples come.
+        gone.retain(|(peer, _)| !args.remote.contains(peer));
+        let silent = Duration::from_secs_f64(args.remote_timeout);
+        let last_heard = |at: Option<Instant>| at.unwrap_or(run.started).elapsed() > silent;
+        let ended = run.drain.last_state_seen;
+        if !ended && args.remote.contains(&Peer::Controller) && last_heard(run.drain.torque_at) {
+            gone.push((
+                Peer::Controller,
+                "on another host, stopped answering (no torque over the link for --remote-timeout)",
+            ));
+        }
+        if !ended && args.remote.contains(&Peer::Plant) && last_heard(run.drain.state_at) {
+            gone.push((
+                Peer::Plant,
+                "on another host, stopped publishing (no state over the link for --remote-timeout)",
+            ));
+        }
+        for (peer, how) in gone {
             if run.deaths.iter().any(|d| d.peer == peer) {
                 continue;
             }
@@ -835,6 +857,7 @@ impl Session {
                 recorder.error(&error, stamp_ns).map_err(Failure::io)?;
             }
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
+            drain.state_at = Some(Instant::now());
             drain.last_state_seq = Some(state.seq);
             progressed = true;
         }
@@ -856,6 +879,7 @@ impl Session {
                     .map_err(Failure::io)?;
             }
             drain.last_torque_seq = Some(torque.seq);
+            drain.torque_at = Some(Instant::now());
             progressed = true;
         }
         Ok(progressed)
@@ -1013,6 +1037,9 @@ const RECENT: usize = LOGGER_BUFFER;
 /// What the drain loop has seen so far that decides when the run is over.
 #[derive(Default)]
 struct Drain {
+    /// When the newest state and torque arrived (a remote peer's liveness).
+    state_at: Option<Instant>,
+    torque_at: Option<Instant>,
     last_state_seen: bool,
     last_tick_seen: bool,
     last_torque_seq: Option<u64>,

@@ -158,6 +158,9 @@ fn lockstep_across(hosts: &Hosts, run: &str, order: &[&str]) -> PathBuf {
                     "--quiet",
                     "--remote",
                     "controller",
+                    // The bits are the point here, not how soon a silent peer is noticed.
+                    "--remote-timeout",
+                    "5",
                     "--peer-timeout",
                     "30",
                 ],

@@ -70,7 +70,7 @@ pub struct Args {
     #[arg(long, value_enum)]
     remote: Vec<armrt::report::Peer>,
     /// How long a remote peer may be silent during the run before it is reported gone, s.
-    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     remote_timeout: f64,
 }
 

@@ -68,10 +68,10 @@ impl Hosts {
         let dir = self.dir.join(format!("link-{host}"));
         std::fs::create_dir_all(dir.join("config")).expect("link folder");
         std::fs::copy(
-            repo_root().join("configs/link/iceoryx2.toml"),
+            repo_root().join("scripts/link/iceoryx2.toml"),
             dir.join("config/iceoryx2.toml"),
         )
-        .expect("configs/link/iceoryx2.toml");
+        .expect("scripts/link/iceoryx2.toml");
         let endpoint = format!("tcp/{}:7447", self.a_addr);
         let zenoh = match host {
             "a" => format!(

@@ -26,6 +26,10 @@ use std::time::{Duration, Instant};
 /// How often the supervisor looks for dead peers in iceoryx2's node list.
 const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
+/// With a remote peer, Stop is sent again this many times, this far apart.
+const REMOTE_STOP_REPEATS: u32 = 10;
+const REMOTE_STOP_EVERY: Duration = Duration::from_millis(50);
+
 /// How often the logger drains its queues; the queues hold [`LOGGER_BUFFER`] samples each.
 const POLL: Duration = Duration::from_millis(1);
 
@@ -321,10 +325,19 @@ impl Session {
             local(Peer::Plant, peers.plant.pid),
             local(Peer::Controller, peers.controller.pid),
         );
-        self.send_control(ControlCommand {
+        let stop_command = ControlCommand {
             kind: CONTROL_STOP,
             ..Default::default()
-        })?;
+        };
+        self.send_control(stop_command)?;
+        if !args.remote.is_empty() {
+            // A link may not have carried Stop before this process and its publisher are gone (seen with
+            // iceoryx2's tunnel under load): repeat it for a while; a peer takes the first and ignores the rest.
+            for _ in 0..REMOTE_STOP_REPEATS {
+                std::thread::sleep(REMOTE_STOP_EVERY);
+                self.send_control(stop_command)?;
+            }
+        }
         let ended = Ended {
             by: ended_by,
             recorder,

@@ -4,7 +4,7 @@
 use crate::report::RunStats;
 use armrt::cdr::{TickTiming, TimingSummary};
 use armrt::protocol::TorqueSample;
-use armrt::timing::{LatencyHistogram, Percentiles};
+use armrt::timing::LatencyHistogram;
 use std::time::{Duration, Instant};
 
 /// How often a summary is written.
@@ -60,24 +60,23 @@ impl LiveTiming {
         }
         let (wake, s2a, [late, missing, plant_late], samples_lost) = stats.so_far();
         let (last_wake, last_s2a) = (self.wake.percentiles(), self.s2a.percentiles());
-        let p = |x: &Percentiles| (us(x.p50), us(x.p99), us(x.max));
         let summary = TimingSummary {
             seq,
             elapsed_s: started.elapsed().as_secs_f64(),
             ticks: stats.tick.received,
             ticks_per_s: self.ticks as f64 / window.as_secs_f64(),
-            wake_p50_us: p(&wake).0,
-            wake_p99_us: p(&wake).1,
-            wake_max_us: p(&wake).2,
-            s2a_p50_us: p(&s2a).0,
-            s2a_p99_us: p(&s2a).1,
-            s2a_max_us: p(&s2a).2,
-            last_wake_p50_us: p(&last_wake).0,
-            last_wake_p99_us: p(&last_wake).1,
-            last_wake_max_us: p(&last_wake).2,
-            last_s2a_p50_us: p(&last_s2a).0,
-            last_s2a_p99_us: p(&last_s2a).1,
-            last_s2a_max_us: p(&last_s2a).2,
+            wake_p50_us: us(wake.p50),
+            wake_p99_us: us(wake.p99),
+            wake_max_us: us(wake.max),
+            s2a_p50_us: us(s2a.p50),
+            s2a_p99_us: us(s2a.p99),
+            s2a_max_us: us(s2a.max),
+            last_wake_p50_us: us(last_wake.p50),
+            last_wake_p99_us: us(last_wake.p99),
+            last_wake_max_us: us(last_wake.max),
+            last_s2a_p50_us: us(last_s2a.p50),
+            last_s2a_p99_us: us(last_s2a.p99),
+            last_s2a_max_us: us(last_s2a.max),
             misses: late + missing + plant_late,
             torque_late: late,
             torque_missing: missing,

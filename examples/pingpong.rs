@@ -102,7 +102,7 @@ fn run(args: Args) -> Result<(), Failure> {
             let notifier = protocol::notifier(&node, &run, "bench-ping-ready").map_err(t)?;
             // Wait for the pong side to be there.
             let service =
-                protocol::open_topic::<StateSample>(&node, &run, "bench-ping").map_err(t)?;
+                protocol::open_topic::<_, StateSample>(&node, &run, "bench-ping").map_err(t)?;
             use iceoryx2::prelude::PortFactory;
             while service.dynamic_config().number_of_subscribers() == 0 {
                 if Instant::now() > deadline {

@@ -75,6 +75,10 @@ pub const MAX_SETPOINTS: usize = 64;
 pub const FLAG_LAST: u32 = 1;
 /// The plant is in safe mode: it ignores torques and brakes the arm to rest, gravity compensated.
 pub const FLAG_SAFE_MODE: u32 = 2;
+/// Tick reports only: the plant waited for the torque and judged its deadline by when it arrived, on the
+/// plant's clock (`--torque-clock arrival`, for a controller on another host): `torque_receive_ns` is
+/// that arrival, and `torque_receive_ns − prev_state_stamp_ns` is sense-to-actuate on one clock.
+pub const FLAG_TORQUE_ARRIVAL: u32 = 4;
 
 /// Joint state x_k published by the plant at tick k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -160,7 +164,7 @@ impl TorqueOutcome {
 
 /// The plant's timing report for tick k, published right after state k.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("armrt.TickReport.v1")]
+#[type_name("armrt.TickReport.v2")]
 #[repr(C)]
 pub struct TickReport {
     pub seq: u64,
@@ -179,6 +183,9 @@ pub struct TickReport {
     /// A [`TorqueOutcome`] as u32.
     pub outcome: u32,
     pub flags: u32,
+    /// The plant's clock when it took that torque from its queue (0 if missing or not said): its arrival
+    /// with [`FLAG_TORQUE_ARRIVAL`], otherwise the wake-up of tick k. Version 2 added it.
+    pub torque_receive_ns: u64,
 }
 
 /// Supervisor → peers.
@@ -188,13 +195,16 @@ pub struct TickReport {
 pub struct ControlCommand {
     /// One of the `CONTROL_*` constants.
     pub kind: u32,
-    pub reserved: u32,
+    /// Start with `start_at_ns` 0: tick 0 is this many µs after the plant takes Start, on its own clock
+    /// (a plant on another host, whose CLOCK_MONOTONIC is not the supervisor's).
+    pub start_delay_us: u32,
     /// Start: number of ticks to run (states 0 … ticks−1).
     pub ticks: u64,
     /// Setpoint: new reference, applied from state `apply_at_seq` on.
     pub theta_d: [f64; 2],
     pub apply_at_seq: u64,
-    /// Start: CLOCK_MONOTONIC time of tick 0 (ns), far enough ahead that every peer is in its loop.
+    /// Start: CLOCK_MONOTONIC time of tick 0 (ns), far enough ahead that every peer is in its loop; 0:
+    /// `start_delay_us` after Start arrives.
     pub start_at_ns: u64,
     /// Gains: the new (k1, k2, k3) of v = k3 θd − k1 θ − k2 θ̇, applied from state `apply_at_seq` on.
     pub gains: [f64; 3],
@@ -391,11 +401,11 @@ fn iceoryx2_service_name(run: &str, topic: &str) -> Result<(String, ServiceName)
 /// Opens (or creates) one run's publish-subscribe service with the QoS every armrt process uses.
 ///
 /// Every peer must ask for the same settings or lower: iceoryx2 treats them as minimum requirements.
-pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
+pub fn open_topic<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'static>(
+    node: &Node<S>,
     run: &str,
     topic: &str,
-) -> Result<PubSubFactory<ipc::Service, T, ()>, Error> {
+) -> Result<PubSubFactory<S, T, ()>, Error> {
     let (name, service_name) = iceoryx2_service_name(run, topic)?;
     let qos = topic_qos(topic);
     node.service_builder(&service_name)
@@ -503,12 +513,12 @@ fn type_mismatch<T: ZeroCopySend>(name: &str, service_name: &ServiceName) -> Str
     )
 }
 
-pub fn publisher<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
+pub fn publisher<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'static>(
+    node: &Node<S>,
     run: &str,
     topic: &str,
-) -> Result<Publisher<ipc::Service, T, ()>, Error> {
-    let service = open_topic::<T>(node, run, topic)?;
+) -> Result<Publisher<S, T, ()>, Error> {
+    let service = open_topic::<_, T>(node, run, topic)?;
     service
         .publisher_builder()
         .max_loaned_samples(2)
@@ -522,7 +532,7 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     topic: &str,
     buffer: usize,
 ) -> Result<Subscriber<ipc::Service, T, ()>, Error> {
-    let service = open_topic::<T>(node, run, topic)?;
+    let service = open_topic::<_, T>(node, run, topic)?;
     service
         .subscriber_builder()
         .buffer_size(buffer)
@@ -530,11 +540,11 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
         .map_err(|e| format!("cannot create subscriber on {topic}: {e:?}").into())
 }
 
-fn open_event(
-    node: &Node<ipc::Service>,
+fn open_event<S: iceoryx2::service::Service>(
+    node: &Node<S>,
     run: &str,
     topic: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, Error> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, Error> {
     let (name, service_name) = iceoryx2_service_name(run, topic)?;
     node.service_builder(&service_name)
         .event()
@@ -545,11 +555,11 @@ fn open_event(
         .map_err(|e| format!("cannot open event service {name:?}: {e:?}").into())
 }
 
-pub fn notifier(
-    node: &Node<ipc::Service>,
+pub fn notifier<S: iceoryx2::service::Service>(
+    node: &Node<S>,
     run: &str,
     topic: &str,
-) -> Result<Notifier<ipc::Service>, Error> {
+) -> Result<Notifier<S>, Error> {
     open_event(node, run, topic)?
         .notifier_builder()
         .create()
@@ -570,6 +580,11 @@ pub fn listener(
 /// A node for one armrt process. Signal handling stays with the process (signal-hook), and iceoryx2 only
 /// logs errors, so its start-up warning about a missing config file does not look like a fault.
 pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
+    node_of::<ipc::Service>(role, run)
+}
+
+/// [`node`] for another iceoryx2 service variant (the link's thread-safe ports: the same shared memory).
+pub fn node_of<S: iceoryx2::service::Service>(role: &str, run: &str) -> Result<Node<S>, Error> {
     check_shared_memory_space(SHM_DIR, MIN_SHM_FREE_BYTES)?;
     set_log_level(LogLevel::Error);
     let name = format!("armrt-{role}-{run}");
@@ -580,7 +595,7 @@ pub fn node(role: &str, run: &str) -> Result<Node<ipc::Service>, Error> {
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<S>()
         .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
 }
 

@@ -182,6 +182,17 @@ impl std::fmt::Display for EndedBy {
     }
 }
 
+/// Whose clocks the report's latencies are on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clocks {
+    /// Every process on this host: one CLOCK_MONOTONIC.
+    #[default]
+    OneHost,
+    /// A peer on another host: each figure comes from one process's clock, none subtracts two.
+    CrossHost,
+}
+
 /// A process of the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -287,12 +298,19 @@ pub struct Report {
     pub wake_latency_ns: Percentiles,
     /// |actual period − T| between consecutive wake-ups.
     pub period_deviation_ns: Percentiles,
-    /// State publish → controller took it.
+    /// Which clocks the figures below are on (docs/timing.md, "Across hosts").
+    #[serde(default)]
+    pub clocks: Clocks,
+    /// State publish → controller took it. One host only: across hosts it would subtract two clocks.
     pub transport_ns: Percentiles,
-    /// Controller took the state → torque published.
+    /// Controller took the state → torque published, on the controller's clock.
     pub compute_ns: Percentiles,
-    /// State publish → torque publish.
+    /// One host: state publish → torque publish. Cross-host: state publish → torque arrival at the plant,
+    /// both on the plant's clock (the plant judges deadlines by arrival there).
     pub sense_to_actuate_ns: Percentiles,
+    /// Cross-host only: sense-to-actuate − compute of the same tick, the link's share of the round trip.
+    #[serde(default)]
+    pub link_ns: Percentiles,
     pub logger: LoggerCounts,
     /// Each process's locked and resident memory and the run's shared memory, at the end of the run.
     pub memory: MemoryReport,
@@ -411,9 +429,22 @@ impl Report {
         );
         row(&mut out, "wake-up (vs t_k)", &self.wake_latency_ns);
         row(&mut out, "period deviation", &self.period_deviation_ns);
-        row(&mut out, "state transport", &self.transport_ns);
-        row(&mut out, "controller compute", &self.compute_ns);
-        row(&mut out, "sense-to-actuate", &self.sense_to_actuate_ns);
+        match self.clocks {
+            Clocks::OneHost => {
+                row(&mut out, "state transport", &self.transport_ns);
+                row(&mut out, "controller compute", &self.compute_ns);
+                row(&mut out, "sense-to-actuate", &self.sense_to_actuate_ns);
+            }
+            Clocks::CrossHost => {
+                let _ = writeln!(
+                    out,
+                    "  cross-host: each figure on one clock (state transport needs two: not measured)"
+                );
+                row(&mut out, "s2a (plant clock)", &self.sense_to_actuate_ns);
+                row(&mut out, "compute (ctrl clock)", &self.compute_ns);
+                row(&mut out, "link (s2a − compute)", &self.link_ns);
+            }
+        }
         let _ = writeln!(
             out,
             "  logger: {} states, {} torques, {} tick reports, {} samples lost",

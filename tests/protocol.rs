@@ -60,8 +60,8 @@ fn torque_sample_layout_matches_the_contract() {
 
 #[test]
 fn tick_report_layout_matches_the_contract() {
-    assert_eq!(type_name::<TickReport>(), "armrt.TickReport.v1");
-    assert_eq!((size_of::<TickReport>(), align_of::<TickReport>()), (72, 8));
+    assert_eq!(type_name::<TickReport>(), "armrt.TickReport.v2");
+    assert_eq!((size_of::<TickReport>(), align_of::<TickReport>()), (80, 8));
     let offsets = [
         offset_of!(TickReport, seq),
         offset_of!(TickReport, nominal_ns),
@@ -72,8 +72,9 @@ fn tick_report_layout_matches_the_contract() {
         offset_of!(TickReport, tau_applied),
         offset_of!(TickReport, outcome),
         offset_of!(TickReport, flags),
+        offset_of!(TickReport, torque_receive_ns),
     ];
-    assert_eq!(offsets, [0, 8, 16, 24, 32, 40, 48, 64, 68]);
+    assert_eq!(offsets, [0, 8, 16, 24, 32, 40, 48, 64, 68, 72]);
 }
 
 #[test]
@@ -86,7 +87,7 @@ fn control_and_hello_layouts_match_the_contract() {
     assert_eq!(
         [
             offset_of!(ControlCommand, kind),
-            offset_of!(ControlCommand, reserved),
+            offset_of!(ControlCommand, start_delay_us),
             offset_of!(ControlCommand, ticks),
             offset_of!(ControlCommand, theta_d),
             offset_of!(ControlCommand, apply_at_seq),
@@ -173,7 +174,7 @@ fn rust_layouts() -> Vec<Layout> {
     vec![
         layout::<StateSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 84]),
         layout::<TorqueSample>(vec![0, 8, 16, 24, 32, 48, 64, 80, 88]),
-        layout::<TickReport>(vec![0, 8, 16, 24, 32, 40, 48, 64, 68]),
+        layout::<TickReport>(vec![0, 8, 16, 24, 32, 40, 48, 64, 68, 72]),
         layout::<ControlCommand>(vec![0, 4, 8, 16, 32, 40, 48]),
         layout::<Hello>(vec![0, 4, 8, 12, 16, 24]),
         layout::<PeerInfo>(vec![0, 4, 8, 12, 16, 48]),

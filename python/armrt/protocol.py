@@ -29,6 +29,8 @@ CONTROL_SETPOINT = 3
 CONTROL_GAINS = 4
 FLAG_LAST = 1
 FLAG_SAFE_MODE = 2
+# Tick report only: torque_receive_ns is when the torque arrived, and the deadline was judged by it.
+FLAG_TORQUE_ARRIVAL = 4
 OUTCOME_INITIAL = 0
 OUTCOME_ON_TIME = 1
 OUTCOME_LATE = 2
@@ -103,7 +105,7 @@ class TorqueSample(ctypes.Structure):
 
 
 class TickReport(ctypes.Structure):
-    """The plant's timing report of tick k (72 bytes)."""
+    """The plant's timing report of tick k (80 bytes)."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -115,11 +117,12 @@ class TickReport(ctypes.Structure):
         ("tau_applied", F64x2),
         ("outcome", ctypes.c_uint32),
         ("flags", ctypes.c_uint32),
+        ("torque_receive_ns", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name():
-        return "armrt.TickReport.v1"
+        return "armrt.TickReport.v2"
 
 
 class ControlCommand(ctypes.Structure):
@@ -127,7 +130,7 @@ class ControlCommand(ctypes.Structure):
 
     _fields_ = [
         ("kind", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("start_delay_us", ctypes.c_uint32),
         ("ticks", ctypes.c_uint64),
         ("theta_d", F64x2),
         ("apply_at_seq", ctypes.c_uint64),

@@ -173,12 +173,14 @@ pub struct TickTiming {
     pub publish_ns: u64,
     /// wake − nominal (realtime), 0 in lockstep.
     pub wake_latency_ns: i64,
-    /// Torque stamp − state stamp of the torque that answered state seq−1; −1 if there was none.
+    /// Torque stamp − state stamp of the torque that answered state seq−1; −1 if there was none. With
+    /// flag bit 2 (the plant judged it on arrival, a controller on another host): its arrival at the plant
+    /// − the state stamp, both on the plant's clock.
     pub sense_to_actuate_ns: i64,
     pub outcome: u8,
     pub tau_applied: [f64; 2],
     /// The tick report's flags: bit 0 last tick, bit 1 safe mode (so the log says when safe mode began
-    /// and ended).
+    /// and ended), bit 2 the torque judged on its arrival at the plant (cross-host clocks).
     pub flags: u32,
 }
 
@@ -195,10 +197,16 @@ impl TickTiming {
         } else {
             signed_difference(r.wake_ns, r.nominal_ns)
         };
-        let sense_to_actuate_ns = if r.torque_stamp_ns == 0 || r.prev_state_stamp_ns == 0 {
+        let on_arrival = r.flags & crate::protocol::FLAG_TORQUE_ARRIVAL != 0;
+        let answered_at = if on_arrival {
+            r.torque_receive_ns
+        } else {
+            r.torque_stamp_ns
+        };
+        let sense_to_actuate_ns = if answered_at == 0 || r.prev_state_stamp_ns == 0 {
             -1
         } else {
-            signed_difference(r.torque_stamp_ns, r.prev_state_stamp_ns)
+            signed_difference(answered_at, r.prev_state_stamp_ns)
         };
         Self {
             seq: r.seq,

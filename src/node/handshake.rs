@@ -104,8 +104,13 @@ pub fn await_start(
         {
             match sample.kind {
                 CONTROL_START => {
-                    let (ticks, start_at_ns) = (sample.ticks, sample.start_at_ns);
-                    check_start(ticks, start_at_ns, crate::timing::monotonic_ns())?;
+                    let (ticks, mut start_at_ns) = (sample.ticks, sample.start_at_ns);
+                    let now = crate::timing::monotonic_ns();
+                    if start_at_ns == 0 {
+                        // A supervisor on another host: its clock means nothing here.
+                        start_at_ns = now + u64::from(sample.start_delay_us) * 1000;
+                    }
+                    check_start(ticks, start_at_ns, now)?;
                     return Ok(StartOutcome::Start { ticks, start_at_ns });
                 }
                 CONTROL_STOP => return Ok(StartOutcome::Stopped),

@@ -10,8 +10,9 @@ use crate::model::{Joint, JointState};
 use crate::protocol::{
     ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
     TorqueSample, CONTROL_BUFFER, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE,
-    LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT,
-    TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER,
+    PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED,
+    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use crate::timing::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
@@ -109,6 +110,17 @@ pub struct Watchdog {
     pub damping: f64,
 }
 
+/// Whose clock a torque's deadline is judged on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TorqueClock {
+    /// The controller's publish stamp: one host, one CLOCK_MONOTONIC. The plant looks at the torque
+    /// only when it wakes for the next tick.
+    Controller,
+    /// When the torque arrived here, on the plant's clock: the plant waits for each torque until its
+    /// deadline. For a controller on another host, whose clock means nothing here.
+    Arrival,
+}
+
 /// The clock master's timing: period, deadline, what to do about a miss, how to wait.
 #[derive(Debug, Clone, Copy)]
 pub struct Timing {
@@ -120,6 +132,7 @@ pub struct Timing {
     pub spin_margin_ns: u64,
     pub wait: Wait,
     pub watchdog: Watchdog,
+    pub torque_clock: TorqueClock,
 }
 
 impl Timing {
@@ -138,6 +151,7 @@ impl Timing {
                 recover_after: Some(100),
                 damping: 5.0,
             },
+            torque_clock: TorqueClock::Controller,
         }
     }
 }
@@ -153,14 +167,15 @@ pub struct PlantPorts<T: Transport> {
     pub hello: T::Out<Hello>,
     pub info: T::Out<PeerInfo>,
     pub state_ready: T::Ring,
-    /// Only in lockstep with `--wait block`, the one loop that sleeps on it: a listener nobody waits on
-    /// would make every controller's notify a system call that wakes nobody.
+    /// Only in the loops that sleep on it (lockstep, or realtime judged on arrival, with `--wait block`):
+    /// a listener nobody waits on would make every controller's notify a system call that wakes nobody.
     pub torque_ready: Option<T::Wait>,
 }
 
 impl<T: Transport> PlantPorts<T> {
     pub fn open(transport: &T, timing: &Timing) -> Result<Self, crate::protocol::Error> {
-        let sleeps_on_torque = timing.mode == Mode::Lockstep && timing.wait == Wait::Block;
+        let sleeps_on_torque = timing.wait == Wait::Block
+            && (timing.mode == Mode::Lockstep || timing.torque_clock == TorqueClock::Arrival);
         Ok(Self {
             state: transport.publisher(TOPIC_STATE)?,
             tick: transport.publisher(TOPIC_TICK)?,
@@ -193,6 +208,8 @@ impl<T: Transport> PlantPorts<T> {
 pub struct Answer {
     pub outcome: TorqueOutcome,
     pub sample: Option<TorqueSample>,
+    /// The plant's clock when it took the sample from its queue (0 without one).
+    pub receive_ns: u64,
 }
 
 impl Answer {
@@ -200,6 +217,7 @@ impl Answer {
     pub const INITIAL: Self = Self {
         outcome: TorqueOutcome::Initial,
         sample: None,
+        receive_ns: 0,
     };
 }
 
@@ -218,6 +236,8 @@ pub struct ClockMaster<S> {
     /// Stamp of the last published state (for the round-trip figure of the next tick).
     last_state_stamp_ns: u64,
     last_nominal_ns: u64,
+    /// Judged on arrival: the torque that answered the last state by its deadline, and when it came.
+    arrived: Option<(TorqueSample, u64)>,
     /// Samples published by the tick loop (for the allocation report: iceoryx2 0.10 allocates per loan).
     pub published: u64,
 }
@@ -236,12 +256,13 @@ impl<S: PlantStep> ClockMaster<S> {
             safe: false,
             last_state_stamp_ns: 0,
             last_nominal_ns: 0,
+            arrived: None,
             published: 0,
         }
     }
 
     /// Realtime: tick k wakes at t_k = t_0 + k·T; the torque for state k−1 counts if it was published by
-    /// t_{k−1} + D.
+    /// t_{k−1} + D (on the controller's stamp), or arrived by then (on arrival: the plant waits for it).
     pub fn run_realtime<T: Transport>(
         &mut self,
         ports: &PlantPorts<T>,
@@ -264,8 +285,42 @@ impl<S: PlantStep> ClockMaster<S> {
             if let Some(ended) = stop_requested(&ports.control, stop, |_| {}) {
                 return Ok(ended);
             }
+            if self.timing.torque_clock == TorqueClock::Arrival && k + 1 < ticks {
+                let deadline = nominal + self.timing.deadline_ns;
+                self.arrived = self.await_torque(ports, k, deadline)?;
+            }
         }
         Ok(Ended::Completed)
+    }
+
+    /// Judged on arrival: waits (bounded by `deadline_ns`) for the torque that answers state `want`.
+    fn await_torque<T: Transport>(
+        &self,
+        ports: &PlantPorts<T>,
+        want: u64,
+        deadline_ns: u64,
+    ) -> Result<Option<(TorqueSample, u64)>, Failure> {
+        loop {
+            while let Some(torque) = ports
+                .torque
+                .receive()
+                .map_err(|e| Failure::transport(format!("receiving torque: {e}")))?
+            {
+                if torque.seq == want && torque.tau.iter().all(|t| t.is_finite()) {
+                    return Ok(Some((torque, monotonic_ns())));
+                }
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                return Ok(None);
+            }
+            match &ports.torque_ready {
+                Some(listener) => listener
+                    .wait(Duration::from_nanos(deadline_ns - now))
+                    .map_err(|e| Failure::transport(format!("waiting for torque: {e}")))?,
+                None => core::hint::spin_loop(),
+            }
+        }
     }
 
     /// Lockstep: publish state k, then wait for its torque. No clock, no misses, bit-exact.
@@ -373,7 +428,7 @@ impl<S: PlantStep> ClockMaster<S> {
 
     /// Drains the torque queue and keeps the answer to state `want`; older or newer answers are dropped.
     pub fn collect_answer<T: Transport>(
-        &self,
+        &mut self,
         ports: &PlantPorts<T>,
         want: u64,
         deadline_ns: Option<u64>,
@@ -389,10 +444,23 @@ impl<S: PlantStep> ClockMaster<S> {
                 found = Some(torque);
             }
         }
-        let mut outcome = match (found, deadline_ns) {
-            (None, _) => TorqueOutcome::Missing,
-            (Some(t), Some(deadline)) if t.stamp_ns > deadline => TorqueOutcome::Late,
-            (Some(_), _) => TorqueOutcome::OnTime,
+        let mut receive_ns = if found.is_some() { monotonic_ns() } else { 0 };
+        let arrived = self.arrived.take().filter(|(t, _)| t.seq == want);
+        let mut outcome = match (self.timing.torque_clock, deadline_ns) {
+            // Realtime on arrival: on time if it came while the plant waited for it, late if only now.
+            (TorqueClock::Arrival, Some(_)) => match (arrived, found) {
+                (Some((t, at)), _) => {
+                    (found, receive_ns) = (Some(t), at);
+                    TorqueOutcome::OnTime
+                }
+                (None, Some(_)) => TorqueOutcome::Late,
+                (None, None) => TorqueOutcome::Missing,
+            },
+            _ => match (found, deadline_ns) {
+                (None, _) => TorqueOutcome::Missing,
+                (Some(t), Some(deadline)) if t.stamp_ns > deadline => TorqueOutcome::Late,
+                (Some(_), _) => TorqueOutcome::OnTime,
+            },
         };
         // Blame the OS, not the pipeline, when the plant itself was late by more than half the budget:
         // it published state k−1 that late (the controller had less than half its budget), or it woke
@@ -410,6 +478,7 @@ impl<S: PlantStep> ClockMaster<S> {
         Ok(Answer {
             outcome,
             sample: found,
+            receive_ns,
         })
     }
 
@@ -480,6 +549,7 @@ impl<S: PlantStep> ClockMaster<S> {
     ) -> Result<(), Failure> {
         self.advance(k, answer);
         let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
+        let on_arrival = self.timing.torque_clock == TorqueClock::Arrival;
         let measured = self.step.measure(&self.state);
         let stamp = monotonic_ns();
         let state = StateSample {
@@ -510,7 +580,8 @@ impl<S: PlantStep> ClockMaster<S> {
             prev_state_stamp_ns: if k == 0 { 0 } else { self.last_state_stamp_ns },
             tau_applied: self.tau_applied.into(),
             outcome: answer.outcome as u32,
-            flags,
+            flags: flags | if on_arrival { FLAG_TORQUE_ARRIVAL } else { 0 },
+            torque_receive_ns: answer.receive_ns,
         };
         ports
             .tick
@@ -562,6 +633,10 @@ pub struct PlantOptions {
     /// Print the heap allocations made inside the tick loop at exit (expected: 0).
     #[arg(long)]
     pub report_allocations: bool,
+    /// Judge each torque's deadline by the controller's stamp (one host), or by its arrival on the plant's
+    /// clock, waiting for it (a controller on another host: docs/distributed.md).
+    #[arg(long, value_enum, default_value_t = TorqueClock::Controller)]
+    pub torque_clock: TorqueClock,
     /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub peer_timeout: f64,
@@ -593,6 +668,7 @@ impl PlantOptions {
                 recover_after: (self.recover_after > 0).then_some(self.recover_after),
                 damping: self.safe_damping,
             },
+            torque_clock: self.torque_clock,
         })
     }
 }

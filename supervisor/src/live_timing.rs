@@ -18,6 +18,9 @@ pub struct LiveTiming {
     ticks: u64,
     newest_seq: Option<u64>,
     window_start: Instant,
+    /// A peer on another host: sense-to-actuate comes from the plant's tick reports (one clock), not
+    /// from the torques' stamps.
+    cross_host: bool,
 }
 
 fn us(ns: u64) -> f64 {
@@ -25,8 +28,9 @@ fn us(ns: u64) -> f64 {
 }
 
 impl LiveTiming {
-    pub fn new() -> Self {
+    pub fn new(cross_host: bool) -> Self {
         Self {
+            cross_host,
             wake: LatencyHistogram::new(),
             s2a: LatencyHistogram::new(),
             misses: 0,
@@ -37,6 +41,10 @@ impl LiveTiming {
     }
 
     pub fn on_tick(&mut self, t: &TickTiming) {
+        let on_arrival = t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0;
+        if self.cross_host && on_arrival && t.sense_to_actuate_ns >= 0 {
+            self.s2a.record(t.sense_to_actuate_ns as u64);
+        }
         if t.nominal_ns != 0 {
             self.wake.record(t.wake_latency_ns.max(0) as u64);
         }
@@ -47,6 +55,9 @@ impl LiveTiming {
 
     /// Sense-to-actuate of one torque, as the report counts it (torque stamp − state stamp).
     pub fn on_torque(&mut self, t: &TorqueSample) {
+        if self.cross_host {
+            return;
+        }
         self.s2a.record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
     }
 

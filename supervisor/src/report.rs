@@ -34,6 +34,15 @@ pub struct RunStats {
     transport: LatencyHistogram,
     compute: LatencyHistogram,
     sense_to_actuate: LatencyHistogram,
+    /// Cross-host: sense-to-actuate minus the controller's compute, tick by tick.
+    link: LatencyHistogram,
+    /// Which peers are on another host, with a clock of their own.
+    remote: Remote,
+    /// Cross-host: each answered state's compute time (controller clock) and sense-to-actuate (plant
+    /// clock), by seq modulo their length, until the other of the pair comes (torque and tick report
+    /// arrive in either order).
+    compute_by_seq: Vec<(u64, u64)>,
+    s2a_by_seq: Vec<(u64, u64)>,
     missed_ticks: Vec<u64>,
     /// Ticks the plant woke for more than D/2 late (the first TICKS_LISTED), and how many in all.
     late_wakes: Vec<u64>,
@@ -60,11 +69,30 @@ pub struct RunStats {
     torques_published: u64,
 }
 
+/// Which peers run on another host. Their stamps are on their own CLOCK_MONOTONIC, unrelated to this
+/// host's: no figure may subtract them from another process's stamps, nor compare them to the supervisor's
+/// clock.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Remote {
+    pub plant: bool,
+    pub controller: bool,
+}
+
+impl Remote {
+    pub fn any(self) -> bool {
+        self.plant || self.controller
+    }
+}
+
+/// Compute times kept for pairing with the tick report one period later (4 s at 1 kHz).
+const COMPUTE_PAIRING: usize = 4096;
+
 impl RunStats {
     /// `now_ns`: the supervisor's clock after it took the sample (no stamp can be later).
     pub fn on_state(&mut self, state: &StateSample, now_ns: u64) {
         let order = self.state.see(state.seq);
-        if state.stamp_ns == 0 || state.stamp_ns > now_ns {
+        let after_now = !self.remote.plant && state.stamp_ns > now_ns;
+        if state.stamp_ns == 0 || after_now {
             self.contract.stamp(
                 state.seq,
                 "state stamp is zero or later than the supervisor's clock",
@@ -134,10 +162,21 @@ impl RunStats {
         sums.last = *error;
     }
 
-    pub fn new(period_ns: u64, deadline_ns: u64) -> Self {
+    pub fn new(period_ns: u64, deadline_ns: u64, remote: Remote) -> Self {
         Self {
             period_ns,
             deadline_ns,
+            remote,
+            compute_by_seq: if remote.any() {
+                vec![(u64::MAX, 0); COMPUTE_PAIRING]
+            } else {
+                Vec::new()
+            },
+            s2a_by_seq: if remote.any() {
+                vec![(u64::MAX, 0); COMPUTE_PAIRING]
+            } else {
+                Vec::new()
+            },
             ..Self::default()
         }
     }
@@ -148,7 +187,8 @@ impl RunStats {
         self.torque.see(t.count);
         // The controller's own stamps: taken ≤ published ≤ now. (It echoes the state's stamp, which is the
         // plant's to get right and checked on the state.)
-        if !(0 < t.receive_ns && t.receive_ns <= t.stamp_ns && t.stamp_ns <= now_ns) {
+        let after_now = !self.remote.controller && t.stamp_ns > now_ns;
+        if !(0 < t.receive_ns && t.receive_ns <= t.stamp_ns) || after_now {
             self.controller_contract.stamp(
                 t.seq,
                 "torque stamps not in the order receive ≤ publish ≤ the supervisor's clock",
@@ -161,11 +201,51 @@ impl RunStats {
         }
         self.torques_published = self.torques_published.max(t.count.saturating_add(1));
         self.states_skipped = self.states_skipped.max(t.states_skipped);
+        let compute = t.stamp_ns.saturating_sub(t.receive_ns);
+        self.compute.record(compute);
+        if self.remote.any() {
+            // The torque echoes the plant's stamp beside the controller's own: two clocks.
+            self.pair(t.seq, None, Some(compute));
+            return;
+        }
         self.transport
             .record(t.receive_ns.saturating_sub(t.state_stamp_ns));
-        self.compute.record(t.stamp_ns.saturating_sub(t.receive_ns));
         self.sense_to_actuate
             .record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
+    }
+
+    /// Cross-host: the plant's own sense-to-actuate (state k−1 published → its torque arrived, one clock)
+    /// and what the link took of it.
+    fn on_arrival(&mut self, r: &TickReport) {
+        let arrival = r.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0;
+        if !arrival || r.torque_receive_ns == 0 || r.prev_state_stamp_ns == 0 {
+            return;
+        }
+        let s2a = r.torque_receive_ns.saturating_sub(r.prev_state_stamp_ns);
+        self.sense_to_actuate.record(s2a);
+        self.pair(r.seq.saturating_sub(1), Some(s2a), None);
+    }
+
+    /// Cross-host: the link's share of state `seq`'s round trip, once both halves are in.
+    fn pair(&mut self, seq: u64, s2a: Option<u64>, compute: Option<u64>) {
+        let slot = (seq % COMPUTE_PAIRING as u64) as usize;
+        let (Some(s2a_slot), Some(compute_slot)) =
+            (self.s2a_by_seq.get(slot), self.compute_by_seq.get(slot))
+        else {
+            return;
+        };
+        let s2a = s2a.or((s2a_slot.0 == seq).then_some(s2a_slot.1));
+        let compute = compute.or((compute_slot.0 == seq).then_some(compute_slot.1));
+        match (s2a, compute) {
+            (Some(s2a), Some(compute)) => {
+                self.link.record(s2a.saturating_sub(compute));
+                self.s2a_by_seq[slot].0 = u64::MAX;
+                self.compute_by_seq[slot].0 = u64::MAX;
+            }
+            (Some(s2a), None) => self.s2a_by_seq[slot] = (seq, s2a),
+            (None, Some(compute)) => self.compute_by_seq[slot] = (seq, compute),
+            (None, None) => {}
+        }
     }
 
     /// `raw`: the plant's report as sent, checked against the contract before its figures are used.
@@ -173,6 +253,9 @@ impl RunStats {
         let order = self.tick.see(raw.seq);
         if !self.plausible_tick(raw, order, now_ns) {
             return;
+        }
+        if self.remote.any() {
+            self.on_arrival(raw);
         }
         let t = &TickTiming::from_report(raw);
         let flags = raw.flags;
@@ -235,21 +318,27 @@ impl RunStats {
         }
         let why = if r.wake_ns == 0 || r.publish_ns == 0 {
             Some("tick report with a zero wake or publish stamp")
-        } else if [
-            r.wake_ns,
-            r.publish_ns,
-            r.torque_stamp_ns,
-            r.prev_state_stamp_ns,
-        ]
-        .iter()
-        .any(|&stamp| stamp > now_ns)
+        } else if !self.remote.plant
+            && [
+                r.wake_ns,
+                r.publish_ns,
+                r.torque_stamp_ns,
+                r.prev_state_stamp_ns,
+            ]
+            .iter()
+            .any(|&stamp| stamp > now_ns)
         {
             Some("tick report stamp later than the supervisor's clock")
         } else if r.publish_ns < r.wake_ns {
             Some("tick report published before the plant woke")
         } else if r.nominal_ns != 0 && r.wake_ns < r.nominal_ns {
             Some("tick report woke before its nominal time t_k")
-        } else if r.torque_stamp_ns != 0 && r.torque_stamp_ns < r.prev_state_stamp_ns {
+        } else if r.torque_receive_ns != 0 && r.torque_receive_ns < r.prev_state_stamp_ns {
+            Some("torque received before the state it answers was published")
+        } else if !self.remote.any()
+            && r.torque_stamp_ns != 0
+            && r.torque_stamp_ns < r.prev_state_stamp_ns
+        {
             Some("torque stamped before the state it answers")
         } else if order == Seq::Ahead
             && (r.nominal_ns < self.last_tick_nominal_ns
@@ -354,6 +443,12 @@ impl RunStats {
             transport_ns: self.transport.percentiles(),
             compute_ns: self.compute.percentiles(),
             sense_to_actuate_ns: self.sense_to_actuate.percentiles(),
+            link_ns: self.link.percentiles(),
+            clocks: if self.remote.any() {
+                Clocks::CrossHost
+            } else {
+                Clocks::OneHost
+            },
             logger: LoggerCounts {
                 state,
                 torque: self.torque,

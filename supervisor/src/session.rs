@@ -487,10 +487,13 @@ impl Session {
             self.send_control(change.command(*from_seq))?;
         }
         let start_at_ns = armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64;
+        // A plant on another host has a clock of its own: it starts the lead after Start arrives.
+        let remote_plant = args.remote.contains(&Peer::Plant);
         self.send_control(ControlCommand {
             kind: CONTROL_START,
             ticks: plan.ticks,
-            start_at_ns,
+            start_at_ns: if remote_plant { 0 } else { start_at_ns },
+            start_delay_us: START_LEAD.as_micros() as u32,
             ..Default::default()
         })?;
         if !args.quiet {
@@ -938,6 +941,10 @@ impl Recording {
     }
 
     fn new(args: &Args, peers: &Peers, start_at_ns: u64) -> Self {
+        let remote = crate::report::Remote {
+            plant: args.remote.contains(&Peer::Plant),
+            controller: args.remote.contains(&Peer::Controller),
+        };
         let rate_hz = 1e9 / peers.plant.period_ns as f64;
         let changes: Vec<u64> = args
             .setpoints
@@ -945,13 +952,13 @@ impl Recording {
             .map(|&(at, _)| (at * rate_hz).round() as u64)
             .collect();
         Self {
-            stats: RunStats::new(peers.plant.period_ns, peers.plant.deadline_ns),
+            stats: RunStats::new(peers.plant.period_ns, peers.plant.deadline_ns, remote),
             drain: Drain::default(),
             pairing: Pairing::new(changes),
             deaths: Vec::new(),
             started: Instant::now(),
             last_state_at: None,
-            live_timing: LiveTiming::new(),
+            live_timing: LiveTiming::new(remote.any()),
             start_at_ns,
             progress_sent: 0,
             pending: Default::default(),

@@ -374,7 +374,7 @@ mod tests {
         assert_eq!(size_of::<ControlCommand>(), 2 * 4 + 8 + 16 + 2 * 8 + 24);
         assert_eq!(size_of::<LoggerProgress>(), 8);
         assert_eq!(size_of::<Hello>(), 4 * 4 + 2 * 8);
-        assert_eq!(size_of::<ControllerStats>(), 3 * 8 + 2 * 4 + 8 + 2 * 4 + 8);
+        assert_eq!(size_of::<ControllerStats>(), 2 * 8 + 2 * 4 + 8 + 2 * 4 + 8);
         assert_eq!(
             size_of::<PeerInfo>(),
             4 * 4 + 4 * 8 + armrt::protocol::PEER_INFO_TEXT

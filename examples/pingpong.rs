@@ -53,8 +53,8 @@ fn run(args: Args) -> Result<(), Failure> {
         .to_owned();
     let node = protocol::node("pingpong", &run).map_err(Failure::transport)?;
     let t = |e: protocol::Error| Failure::transport(e);
-    let ping_pub = protocol::publisher::<StateSample>(&node, &run, "bench-ping");
-    let pong_pub = protocol::publisher::<TorqueSample>(&node, &run, "bench-pong");
+    let ping_pub = protocol::publisher::<_, StateSample>(&node, &run, "bench-ping");
+    let pong_pub = protocol::publisher::<_, TorqueSample>(&node, &run, "bench-pong");
     let deadline = Instant::now() + Duration::from_secs(30);
     match args.role {
         RoleArg::Pong => {

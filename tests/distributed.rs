@@ -1,20 +1,23 @@
-//! Across hosts, on one machine: two network namespaces with their own /dev/shm and iceoryx2 folder
-//! (scripts/two-hosts.sh), joined by a veth pair, each running iceoryx2's link tunnel over Zenoh
-//! (scripts/setup-link.sh installs it). The plant and the supervisor are on host a, the controller on b;
-//! nothing passes between them but the link. Needs root (CI runs as root).
+//! Across hosts, on one machine: network namespaces with their own /dev/shm and iceoryx2 folder
+//! (scripts/two-hosts.sh), joined by veth pairs, each running armrt-link over Zenoh. Nothing passes
+//! between hosts but the link. Needs root (CI runs as root).
 
 mod common;
 
-use common::{bin, repo_root, wait_with_timeout};
+use armrt::report::{Clocks, Peer, Report};
+use common::{bin, expected_safe_mode, logged_safe_mode, read_log, repo_root, wait_with_timeout};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
-/// Two hosts for one test; removed (with whatever still runs on them) when dropped.
+/// Hosts a, b (and c) for one test; removed (with whatever still runs on them) when dropped. One set at a
+/// time: the tests judge deadlines, and two runs of this file at once would share the 2 CPUs with each other
+/// besides the rest of the suite.
 struct Hosts {
+    _one_at_a_time: std::sync::MutexGuard<'static, ()>,
     name: String,
-    /// Host a's address on the veth pair.
-    a_addr: String,
+    /// Host a's address on the veth pair to each other host, in order (b, c).
+    a_addr: Vec<String>,
     dir: PathBuf,
 }
 
@@ -22,12 +25,18 @@ fn two_hosts() -> PathBuf {
     repo_root().join("scripts/two-hosts.sh")
 }
 
+const PORT: u16 = 7447;
+
 impl Hosts {
-    fn up(tag: &str) -> Self {
+    fn up(tag: &str, hosts: &str) -> Self {
+        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let guard = ONE_AT_A_TIME
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         // Short: it names network namespaces and interfaces.
         let name = format!("{tag}{}", std::process::id() % 100_000);
         let out = Command::new(two_hosts())
-            .args(["up", &name])
+            .args(["up", &name, hosts])
             .output()
             .expect("scripts/two-hosts.sh");
         assert!(
@@ -35,23 +44,31 @@ impl Hosts {
             "two-hosts.sh up (needs root): {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        // "b 10.N.1.2 (a: 10.N.1.1)"
-        let line = String::from_utf8_lossy(&out.stdout).into_owned();
-        let a_addr = line
-            .split("(a: ")
-            .nth(1)
-            .and_then(|rest| rest.split(')').next())
-            .unwrap_or_else(|| panic!("two-hosts.sh printed {line:?}"))
-            .to_owned();
+        // One line per other host: "b 10.N.1.2 (a: 10.N.1.1)"
+        let a_addr = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|line| {
+                line.split("(a: ")
+                    .nth(1)
+                    .and_then(|rest| rest.split(')').next())
+                    .unwrap_or_else(|| panic!("two-hosts.sh printed {line:?}"))
+                    .to_owned()
+            })
+            .collect();
         let dir = common::out_dir(&name);
-        Self { name, a_addr, dir }
+        Self {
+            _one_at_a_time: guard,
+            name,
+            a_addr,
+            dir,
+        }
     }
 
-    /// `program args` on `host`, in `cwd`.
-    fn command(&self, host: &str, cwd: &Path, program: &Path, args: &[&str]) -> Command {
+    /// `program args` on `host`.
+    fn command(&self, host: &str, program: &Path, args: &[&str]) -> Command {
         let mut command = Command::new(two_hosts());
         command
-            .current_dir(cwd)
+            .current_dir(repo_root())
             .args(["exec", &self.name, host])
             .arg(program)
             .args(args)
@@ -61,56 +78,60 @@ impl Hosts {
         command
     }
 
-    /// The link tunnel on `host`, carrying only this run's services. Its folder holds the iceoryx2 config
-    /// it mirrors remote services with (large enough for every armrt topic, so any start order works) and
-    /// its Zenoh config (a listens, b connects).
-    fn tunnel(&self, host: &str, run: &str) -> Child {
-        let dir = self.dir.join(format!("link-{host}"));
-        std::fs::create_dir_all(dir.join("config")).expect("link folder");
-        std::fs::copy(
-            repo_root().join("scripts/link/iceoryx2.toml"),
-            dir.join("config/iceoryx2.toml"),
-        )
-        .expect("scripts/link/iceoryx2.toml");
-        let endpoint = format!("tcp/{}:7447", self.a_addr);
-        let zenoh = match host {
-            "a" => format!(
-                r#"{{ mode: "peer", listen: {{ endpoints: ["{endpoint}"] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"#
-            ),
-            _ => format!(
-                r#"{{ mode: "peer", connect: {{ endpoints: ["{endpoint}"] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"#
-            ),
+    fn spawn(&self, host: &str, program: &str, args: &[&str]) -> Child {
+        self.command(host, &bin(program), args)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {program} on {host}: {e}"))
+    }
+
+    /// The Zenoh endpoint of host a's link as `host` reaches it.
+    fn a_endpoint(&self, host: &str) -> String {
+        let index = match host {
+            "b" => 0,
+            _ => 1,
         };
-        std::fs::write(dir.join("zenoh.json5"), zenoh).expect("zenoh config");
-        let link = repo_root().join("target/iox2-link/bin/iox2-link-tunnel-zenoh");
-        assert!(
-            link.exists(),
-            "{} is missing: run scripts/setup-link.sh (scripts/test.sh does)",
-            link.display()
-        );
-        let services = format!("armrt/{run}/*");
-        let state_ready = format!("armrt/{run}/state-ready");
-        let torque_ready = format!("armrt/{run}/torque-ready");
-        self.command(
-            host,
-            &dir,
-            &link,
-            &[
-                "-z",
-                "zenoh.json5",
-                "--allow",
-                &services,
-                "--poll",
-                "1",
-                "--reactive",
-                "--listener",
-                &state_ready,
-                "--listener",
-                &torque_ready,
-            ],
-        )
-        .spawn()
-        .expect("start the link tunnel")
+        format!("tcp/{}:{PORT}", self.a_addr[index])
+    }
+
+    /// armrt-link on `host` for `run`, with the roles `here`: host a listens, the others connect to it
+    /// (or to `via`, a proxy on their own host).
+    fn link(&self, host: &str, run: &str, here: &str, via: Option<&str>) -> Child {
+        let endpoint = match (host, via) {
+            ("a", _) => format!("tcp/0.0.0.0:{PORT}"),
+            (_, Some(proxy)) => proxy.to_owned(),
+            _ => self.a_endpoint(host),
+        };
+        let side = if host == "a" { "--listen" } else { "--connect" };
+        let mut args = vec!["--run", run, "--here", here, side, &endpoint];
+        // Three hosts: a routes between the others, which are its clients.
+        if self.a_addr.len() > 1 {
+            args.extend(["--mode", if host == "a" { "router" } else { "client" }]);
+        }
+        self.spawn(host, "armrt-link", &args)
+    }
+
+    /// A TCP proxy on `host` that holds every byte `delay_ms` in each direction, towards host a's link;
+    /// returns its Zenoh endpoint. (This kernel has no netem.)
+    fn delaying_proxy(&self, host: &str, delay_ms: f64) -> (Child, String) {
+        let script = repo_root().join("tests/support/delay_proxy.py");
+        let target = self.a_addr[0].clone();
+        let mut child = self
+            .command(
+                host,
+                Path::new("python3"),
+                &[
+                    script.to_str().expect("utf-8"),
+                    "7448",
+                    &target,
+                    &PORT.to_string(),
+                    &delay_ms.to_string(),
+                ],
+            )
+            .spawn()
+            .expect("start the proxy");
+        let mut lines = common::Lines::of(child.stdout.take().expect("stdout"));
+        lines.wait_for("proxy ready", |l| l == "ready");
+        (child, "tcp/127.0.0.1:7448".to_owned())
     }
 }
 
@@ -122,73 +143,144 @@ impl Drop for Hosts {
     }
 }
 
-/// A lockstep run of scenario (i), the controller on host b, started in `order`; returns its log.
-fn lockstep_across(hosts: &Hosts, run: &str, order: &[&str]) -> PathBuf {
-    let out = hosts.dir.join("runs");
-    std::fs::create_dir_all(&out).expect("runs folder");
-    let out_arg = out.to_str().expect("utf-8");
-    let here = repo_root();
-    let mut tunnels = [hosts.tunnel("a", run), hosts.tunnel("b", run)];
-    let mut children = Vec::new();
-    for role in order {
-        let child = match *role {
-            "plant" => hosts.command(
-                "a",
-                &here,
-                &bin("armrt-plant"),
-                &["--run", run, "--scenario", "i", "--mode", "lockstep"],
-            ),
-            "controller" => hosts.command(
-                "b",
-                &here,
-                &bin("armrt-controller"),
-                &["--run", run, "--scenario", "i"],
-            ),
-            _ => hosts.command(
-                "a",
-                &here,
-                &bin("armrt-supervisor"),
-                &[
-                    "--run",
-                    run,
-                    "--duration",
-                    "0.2",
-                    "--out",
-                    out_arg,
-                    "--quiet",
-                    "--remote",
-                    "controller",
-                    // The bits are the point here, not how soon a silent peer is noticed.
-                    "--remote-timeout",
-                    "5",
-                    "--peer-timeout",
-                    "30",
-                ],
-            ),
+fn stop(mut child: Child) -> Output {
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let _ = child.try_wait();
+    wait_with_timeout(child, Duration::from_secs(10))
+}
+
+fn signal(child: &Child, signal: i32) {
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, signal) };
+}
+
+/// One run with the plant and supervisor on host a and the controller on host b.
+struct Across<'h> {
+    hosts: &'h Hosts,
+    run: String,
+    out: PathBuf,
+    plant: Vec<String>,
+    controller: Vec<String>,
+    supervisor: Vec<String>,
+}
+
+impl<'h> Across<'h> {
+    fn new(
+        hosts: &'h Hosts,
+        tag: &str,
+        scenario: &str,
+        mode: &str,
+        rate: u32,
+        duration: f64,
+    ) -> Self {
+        let run = common::unique_run(tag);
+        let out = hosts.dir.join(&run);
+        std::fs::create_dir_all(&out).expect("out folder");
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        let mut plant = s(&[
+            "--run",
+            &run,
+            "--scenario",
+            scenario,
+            "--mode",
+            mode,
+            "--rate",
+            &rate.to_string(),
+        ]);
+        if mode == "realtime" {
+            plant.extend(s(&["--torque-clock", "arrival"]));
         }
-        .spawn()
-        .expect("spawn");
-        children.push((*role, child));
-        std::thread::sleep(Duration::from_millis(300));
+        Self {
+            hosts,
+            plant,
+            controller: s(&["--run", &run, "--scenario", scenario]),
+            supervisor: s(&[
+                "--run",
+                &run,
+                "--duration",
+                &duration.to_string(),
+                "--out",
+                out.to_str().expect("utf-8"),
+                "--remote",
+                "controller",
+            ]),
+            run,
+            out,
+        }
     }
-    for (role, child) in children {
-        let output = wait_with_timeout(child, Duration::from_secs(90));
-        assert!(
-            output.status.success(),
-            "{role} on its host failed: {}",
-            String::from_utf8_lossy(&output.stderr)
-        );
+
+    fn with(mut self, role: &str, args: &[&str]) -> Self {
+        let list = match role {
+            "plant" => &mut self.plant,
+            "controller" => &mut self.controller,
+            _ => &mut self.supervisor,
+        };
+        list.extend(args.iter().map(|a| a.to_string()));
+        self
     }
-    for tunnel in &mut tunnels {
-        let _ = tunnel.kill();
-        let _ = tunnel.wait();
+
+    fn spawn(&self, role: &str) -> Child {
+        fn args(v: &[String]) -> Vec<&str> {
+            v.iter().map(String::as_str).collect()
+        }
+        match role {
+            "plant" => self.hosts.spawn("a", "armrt-plant", &args(&self.plant)),
+            "controller" => self
+                .hosts
+                .spawn("b", "armrt-controller", &args(&self.controller)),
+            _ => self
+                .hosts
+                .spawn("a", "armrt-supervisor", &args(&self.supervisor)),
+        }
     }
-    out.join(format!("{run}.mcap"))
+
+    fn links(&self, via: Option<&str>) -> [Child; 2] {
+        [
+            self.hosts.link("a", &self.run, "plant,supervisor", None),
+            self.hosts.link("b", &self.run, "controller", via),
+        ]
+    }
+
+    fn mcap(&self) -> PathBuf {
+        self.out.join(format!("{}.mcap", self.run))
+    }
+
+    fn report(&self) -> Report {
+        common::read_report(&self.out, &self.run)
+    }
+
+    /// Links first, then the three in the given order; every process must succeed.
+    fn run_in_order(&self, order: &[&str], via: Option<&str>) -> Report {
+        let links = self.links(via);
+        let mut children = Vec::new();
+        for role in order {
+            children.push((*role, self.spawn(role)));
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        self.expect_success(children);
+        for link in links {
+            stop(link);
+        }
+        self.report()
+    }
+
+    fn expect_success(&self, children: Vec<(&str, Child)>) {
+        for (role, child) in children {
+            let output = wait_with_timeout(child, Duration::from_secs(90));
+            assert!(
+                output.status.success(),
+                "{role} on its host failed ({:?}): {}",
+                output.status,
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+    }
 }
 
 /// The same run on one host, for the bits.
-fn local_lockstep(tag: &str) -> PathBuf {
-    let spec = common::RunSpec::new(tag, "i", "lockstep", 0.2);
+fn local_lockstep(tag: &str, scenario: &str) -> PathBuf {
+    let spec = common::RunSpec::new(tag, scenario, "lockstep", 0.5);
     spec.run_all().assert_success();
     spec.mcap()
 }
@@ -206,15 +298,386 @@ fn assert_same_bits(a: &Path, b: &Path) {
     );
 }
 
+/// Deadline misses in the log's tick reports (late 2, missing 3, plant late 4).
+fn logged_misses(log: &common::Log) -> u64 {
+    log.ticks
+        .iter()
+        .filter(|(_, t)| matches!(t.outcome, 2..=4))
+        .count() as u64
+}
+
 #[test]
 fn lockstep_with_the_controller_on_another_host_gives_the_one_host_bits_in_any_start_order() {
-    let hosts = Hosts::up("ls");
-    let local = local_lockstep("dist-local");
-    let first = lockstep_across(&hosts, "dist-1", &["controller", "plant", "supervisor"]);
-    assert_same_bits(&first, &local);
-    let second = lockstep_across(&hosts, "dist-2", &["supervisor", "plant", "controller"]);
-    assert_same_bits(&second, &local);
-    let log = common::read_log(&second);
-    assert_eq!(log.states.len(), 200);
-    assert_eq!(log.torques.len(), 200);
+    let hosts = Hosts::up("ls", "a b");
+    for (scenario, order) in [
+        ("i", ["controller", "plant", "supervisor"]),
+        ("ii", ["supervisor", "plant", "controller"]),
+    ] {
+        let local = local_lockstep(&format!("dist-local-{scenario}"), scenario);
+        let across = Across::new(
+            &hosts,
+            &format!("dist-{scenario}"),
+            scenario,
+            "lockstep",
+            1000,
+            0.5,
+        )
+        .with("supervisor", &["--quiet"]);
+        across.run_in_order(&order, None);
+        assert_same_bits(&across.mcap(), &local);
+        let log = read_log(&across.mcap());
+        assert_eq!((log.states.len(), log.torques.len()), (500, 500));
+    }
+}
+
+#[test]
+fn lockstep_across_hosts_works_with_the_links_started_after_the_processes() {
+    let hosts = Hosts::up("ll", "a b");
+    let local = local_lockstep("dist-late-local", "i");
+    let across = Across::new(&hosts, "dist-late", "i", "lockstep", 1000, 0.5)
+        .with("supervisor", &["--quiet"]);
+    let children: Vec<(&str, Child)> = ["plant", "controller", "supervisor"]
+        .into_iter()
+        .map(|role| (role, across.spawn(role)))
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    let links = across.links(None);
+    across.expect_success(children);
+    for link in links {
+        stop(link);
+    }
+    assert_same_bits(&across.mcap(), &local);
+}
+
+/// The cross-host report: each figure on one clock, none from two.
+fn assert_cross_host_figures(report: &Report, ticks: u64) {
+    assert_eq!(report.clocks, Clocks::CrossHost);
+    assert_eq!(report.ticks_recorded, ticks);
+    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
+    assert_eq!(
+        report.transport_ns.count, 0,
+        "state transport would subtract two hosts' clocks"
+    );
+    // Every tick but the first has a sense-to-actuate on the plant's clock, unless its torque was missing.
+    let answered = ticks - 1 - report.misses_by_cause.torque_missing;
+    assert!(
+        report.sense_to_actuate_ns.count
+            >= answered.saturating_sub(report.misses_by_cause.plant_woke_late),
+        "{:?}",
+        report.sense_to_actuate_ns
+    );
+    assert!(
+        report.compute_ns.count + report.controller_states_skipped + 5 >= answered,
+        "{:?}",
+        report.compute_ns
+    );
+    assert!(report.link_ns.count > 0);
+    // What the link took is what is left of the round trip after the controller's compute.
+    assert!(report.link_ns.p50 <= report.sense_to_actuate_ns.p50);
+    assert!(report.link_ns.p50 + report.compute_ns.p50 >= report.sense_to_actuate_ns.p50 / 2);
+}
+
+#[test]
+fn realtime_at_100_hz_across_hosts_meets_every_deadline_with_each_figure_on_one_clock() {
+    let hosts = Hosts::up("r1", "a b");
+    let across = Across::new(&hosts, "dist-100", "i", "realtime", 100, 3.0);
+    let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
+    assert_cross_host_figures(&report, 300);
+    // A 10 ms deadline over a veth pair: a miss takes a stall of the loaded machine, and is counted.
+    let causes = &report.misses_by_cause;
+    assert!(
+        causes.torque_late + causes.torque_missing <= 15,
+        "{report:?}"
+    );
+    let log = read_log(&across.mcap());
+    assert_eq!(logged_misses(&log), report.deadline_misses);
+}
+
+#[test]
+fn realtime_at_1_khz_across_hosts_counts_every_miss_in_the_report_and_the_log() {
+    let hosts = Hosts::up("r2", "a b");
+    let across = Across::new(&hosts, "dist-1k", "ii", "realtime", 1000, 3.0);
+    let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
+    assert_cross_host_figures(&report, 3000);
+    let log = read_log(&across.mcap());
+    assert_eq!(logged_misses(&log), report.deadline_misses);
+    // The log's sense-to-actuate is the plant's own, flagged so (bit 2).
+    let on_arrival = log
+        .ticks
+        .iter()
+        .filter(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0)
+        .count();
+    assert_eq!(on_arrival, 3000);
+}
+
+/// 50 Hz with an 8 ms deadline, the link to host b through a proxy that holds each byte `delay_ms` each
+/// way; the plant enters safe mode after `safe_after` consecutive misses and stays.
+fn delayed_run(tag: &str, delay_ms: f64, safe_after: u32) -> (Report, common::Log) {
+    let hosts = Hosts::up(tag, "a b");
+    let (proxy, endpoint) = hosts.delaying_proxy("b", delay_ms);
+    let safe_after = safe_after.to_string();
+    let across = Across::new(&hosts, tag, "i", "realtime", 50, 4.0).with(
+        "plant",
+        &[
+            "--deadline-us",
+            "8000",
+            "--safe-after",
+            &safe_after,
+            "--recover-after",
+            "0",
+        ],
+    );
+    let report = across.run_in_order(&["supervisor", "controller", "plant"], Some(&endpoint));
+    stop(proxy);
+    let log = read_log(&across.mcap());
+    (report, log)
+}
+
+#[test]
+fn a_link_delay_beyond_the_deadline_makes_every_torque_late_and_safe_mode_follows_after_safe_after()
+{
+    // 2 × 6 ms on top of the round trip: past the 8 ms deadline, before the next tick at 20 ms.
+    let safe_after = 20;
+    let (report, log) = delayed_run("dl", 6.0, safe_after);
+    let causes = &report.misses_by_cause;
+    assert_eq!(
+        report.deadline_misses, 199,
+        "every answered tick: {report:?}"
+    );
+    // Late, not missing: the torques came, after their deadline. On a loaded machine a few come after
+    // the next tick too (missing), or the plant itself was woken late (its miss, not the link's).
+    assert!(causes.torque_late >= 150, "{report:?}");
+    assert_eq!(logged_misses(&log), 199);
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
+    assert_eq!(
+        expected_safe_mode(&log, safe_after, 0),
+        vec![(safe_from, None)]
+    );
+    assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
+}
+
+#[test]
+fn a_link_delay_below_the_deadline_makes_no_miss() {
+    // 2 × 1 ms on top of the round trip: well inside the 8 ms deadline.
+    let (report, log) = delayed_run("ds", 1.0, 20);
+    let causes = &report.misses_by_cause;
+    assert_eq!(causes.torque_late + causes.torque_missing, 0, "{report:?}");
+    assert_eq!(report.safe_mode, []);
+    // The delay shows, on the plant's clock: at least the 2 ms the proxy held each round trip.
+    assert!(report.sense_to_actuate_ns.p50 >= 2_000_000, "{report:?}");
+    assert_eq!(log.ticks.len(), 200);
+}
+
+#[test]
+fn a_stalled_link_makes_misses_that_are_counted_never_hidden() {
+    let hosts = Hosts::up("st", "a b");
+    let across = Across::new(&hosts, "dist-stall", "ii", "realtime", 100, 3.0)
+        .with("plant", &["--safe-after", "0"]);
+    let links = across.links(None);
+    let (supervisor, mut lines) = {
+        let mut child = across.spawn("supervisor");
+        let lines = common::Lines::of(child.stderr.take().expect("stderr"));
+        (child, lines)
+    };
+    let controller = across.spawn("controller");
+    let plant = across.spawn("plant");
+    lines.wait_for_progress();
+    signal(&links[1], libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(300));
+    signal(&links[1], libc::SIGCONT);
+    across.expect_success(vec![("controller", controller), ("plant", plant)]);
+    let out = wait_with_timeout(supervisor, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", lines.all());
+    for link in links {
+        stop(link);
+    }
+    let report = across.report();
+    let log = read_log(&across.mcap());
+    assert!(
+        report.deadline_misses >= 20,
+        "300 ms without the link at 100 Hz: {report:?}"
+    );
+    assert_eq!(logged_misses(&log), report.deadline_misses);
+    assert_eq!(log.ticks.len(), 300, "every tick is logged");
+}
+
+/// SIGKILLs `victim` on its host about a second into a 4 s run at 100 Hz; the supervisor reports the
+/// controller gone, the plant brakes in safe mode, and the next run on the same hosts is clean.
+fn kill_mid_run(tag: &str, victim: &str) {
+    let hosts = Hosts::up(tag, "a b");
+    let safe_after = 20;
+    let across = Across::new(&hosts, tag, "ii", "realtime", 100, 4.0).with(
+        "plant",
+        &[
+            "--safe-after",
+            &safe_after.to_string(),
+            "--recover-after",
+            "0",
+        ],
+    );
+    let mut links = across.links(None).into_iter();
+    let (link_a, link_b) = (links.next().expect("a"), links.next().expect("b"));
+    let mut supervisor = across.spawn("supervisor");
+    let mut lines = common::Lines::of(supervisor.stderr.take().expect("stderr"));
+    let controller = across.spawn("controller");
+    let plant = across.spawn("plant");
+    lines.wait_for_progress();
+    let killed_at = Instant::now();
+    signal(
+        if victim == "link" {
+            &link_b
+        } else {
+            &controller
+        },
+        libc::SIGKILL,
+    );
+    let plant_out = wait_with_timeout(plant, Duration::from_secs(30));
+    let out = wait_with_timeout(supervisor, Duration::from_secs(30));
+    let stderr = lines.all();
+    assert!(
+        plant_out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant_out.stderr)
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "a dead peer is a peer failure: {stderr}"
+    );
+    assert!(
+        stderr.contains("on another host, stopped answering"),
+        "{stderr}"
+    );
+    let report = across.report();
+    let death = &report.head.dead_peers[0];
+    assert_eq!(death.peer, Peer::Controller);
+    let log = read_log(&across.mcap());
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
+    assert_eq!(
+        expected_safe_mode(&log, safe_after, 0),
+        vec![(safe_from, None)]
+    );
+    // Reported within --remote-timeout (1 s = 100 ticks) and the supervisor's own pace after the
+    // last answer: the first miss of the streak that ended in safe mode.
+    let first_miss = safe_from - u64::from(safe_after);
+    let seen = death.last_tick_seen.expect("tick at detection");
+    assert!(
+        seen >= first_miss && seen <= first_miss + 100 + 30,
+        "detected at tick {seen}, first miss {first_miss}"
+    );
+    assert!(killed_at.elapsed() < Duration::from_secs(10));
+    assert_eq!(log.ticks.len(), 400, "every tick is logged");
+    for child in [link_a, link_b, controller] {
+        let _ = stop(child);
+    }
+
+    // The next run on the same hosts, with the same name: nothing to clean up by hand.
+    let again = Across {
+        hosts: &hosts,
+        run: across.run.clone(),
+        out: across.out.join("again"),
+        plant: across.plant.clone(),
+        controller: across.controller.clone(),
+        supervisor: across
+            .supervisor
+            .iter()
+            .map(|a| {
+                if Path::new(a) == across.out {
+                    across.out.join("again").to_string_lossy().into_owned()
+                } else {
+                    a.clone()
+                }
+            })
+            .chain(["--duration".into(), "1".into(), "--quiet".into()])
+            .collect(),
+    };
+    std::fs::create_dir_all(&again.out).expect("out folder");
+    let report = again.run_in_order(&["supervisor", "controller", "plant"], None);
+    assert_eq!(report.ticks_recorded, 100);
+    assert!(report.head.dead_peers.is_empty(), "{report:?}");
+}
+
+#[test]
+fn a_remote_controller_killed_mid_run_is_reported_within_the_remote_timeout_and_the_plant_brakes() {
+    kill_mid_run("kc", "controller");
+}
+
+#[test]
+fn a_link_killed_mid_run_is_reported_like_a_dead_controller_and_the_plant_brakes() {
+    kill_mid_run("kl", "link");
+}
+
+#[test]
+fn a_supervisor_on_a_third_host_records_every_sample_of_a_100_hz_run() {
+    let hosts = Hosts::up("th", "a b c");
+    let run = common::unique_run("dist-third");
+    let out = hosts.dir.join(&run);
+    std::fs::create_dir_all(&out).expect("out folder");
+    let out_arg = out.to_str().expect("utf-8");
+    let links = [
+        hosts.link("a", &run, "plant", None),
+        hosts.link("b", &run, "controller", None),
+        hosts.link("c", &run, "supervisor", None),
+    ];
+    let children = vec![
+        (
+            "supervisor",
+            hosts.spawn(
+                "c",
+                "armrt-supervisor",
+                &[
+                    "--run",
+                    &run,
+                    "--duration",
+                    "3",
+                    "--out",
+                    out_arg,
+                    "--quiet",
+                    "--remote",
+                    "plant",
+                    "--remote",
+                    "controller",
+                ],
+            ),
+        ),
+        (
+            "controller",
+            hosts.spawn("b", "armrt-controller", &["--run", &run, "--scenario", "i"]),
+        ),
+        (
+            "plant",
+            hosts.spawn(
+                "a",
+                "armrt-plant",
+                &[
+                    "--run",
+                    &run,
+                    "--scenario",
+                    "i",
+                    "--rate",
+                    "100",
+                    "--torque-clock",
+                    "arrival",
+                ],
+            ),
+        ),
+    ];
+    for (role, child) in children {
+        let output = wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            output.status.success(),
+            "{role}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    for link in links {
+        stop(link);
+    }
+    let report = common::read_report(&out, &run);
+    assert_eq!(report.ticks_recorded, 300);
+    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
+    let log = read_log(&out.join(format!("{run}.mcap")));
+    assert_eq!((log.states.len(), log.ticks.len()), (300, 300));
+    assert!(log.torques.len() >= 299, "{}", log.torques.len());
+    assert_eq!(report.clocks, Clocks::CrossHost);
 }

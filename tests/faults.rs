@@ -4,7 +4,7 @@ mod common;
 
 use armrt::report::Peer;
 
-use common::{read_log, set_arg, Role, RunSpec};
+use common::{expected_safe_mode, logged_safe_mode, read_log, set_arg, Role, RunSpec};
 use std::time::Duration;
 
 fn kill9(child: &std::process::Child) {
@@ -422,53 +422,6 @@ fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed(
         stderr.contains("exceed the budget --max-misses 0"),
         "the budget failure is printed too:\n{stderr}"
     );
-}
-
-const FLAG_SAFE_MODE: u32 = armrt::protocol::FLAG_SAFE_MODE;
-
-/// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
-/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral; a
-/// `recover_after` of 0 never ends safe mode.
-fn expected_safe_mode(
-    log: &common::Log,
-    safe_after: u32,
-    recover_after: u32,
-) -> Vec<(u64, Option<u64>)> {
-    let (mut misses, mut on_time, mut safe) = (0, 0, false);
-    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
-    for (_, t) in &log.ticks {
-        match t.outcome {
-            2 | 3 => (misses, on_time) = (misses + 1, 0),
-            1 => (misses, on_time) = (0, on_time + 1),
-            _ => {}
-        }
-        if safe && recover_after > 0 && on_time >= recover_after {
-            safe = false;
-            misses = 0;
-            episodes.last_mut().expect("an episode").1 = Some(t.seq);
-        } else if !safe && misses >= safe_after {
-            safe = true;
-            on_time = 0;
-            episodes.push((t.seq, None));
-        }
-    }
-    episodes
-}
-
-/// Safe-mode stretches as the log's tick flags show them.
-fn logged_safe_mode(log: &common::Log) -> Vec<(u64, Option<u64>)> {
-    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
-    let mut safe = false;
-    for (_, t) in &log.ticks {
-        let now = t.flags & FLAG_SAFE_MODE != 0;
-        if now && !safe {
-            episodes.push((t.seq, None));
-        } else if !now && safe {
-            episodes.last_mut().expect("an episode").1 = Some(t.seq);
-        }
-        safe = now;
-    }
-    episodes
 }
 
 #[test]

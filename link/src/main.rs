@@ -40,6 +40,10 @@ struct Args {
     /// Zenoh endpoint of another host's link, e.g. tcp/10.0.0.1:7447 (repeatable).
     #[arg(long)]
     connect: Vec<String>,
+    /// Zenoh's role for this link. Two hosts: peers. Three or more: the host the others connect to is the
+    /// router (it carries samples between the others too), the others are its clients.
+    #[arg(long, value_enum, default_value_t = Mode::Peer)]
+    mode: Mode,
     /// A Zenoh config file (JSON5) for everything else: TLS, authentication, router mode
     /// (docs/distributed.md). --listen/--connect add to it.
     #[arg(long, value_name = "FILE")]
@@ -54,6 +58,23 @@ struct Args {
     /// Pin the link to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Mode {
+    Peer,
+    Router,
+    Client,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Router => "router",
+            Mode::Client => "client",
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -82,11 +103,26 @@ fn zenoh_config(args: &Args) -> Result<zenoh::Config, Failure> {
         let quoted: Vec<String> = endpoints.iter().map(|e| format!("{e:?}")).collect();
         format!("[{}]", quoted.join(","))
     };
-    if !args.listen.is_empty() {
+    // Nothing listens unless asked: Zenoh's default would be a port on every interface.
+    if !args.listen.is_empty() || args.zenoh_config.is_none() {
         set(&mut config, "listen/endpoints", &list(&args.listen))?;
+    }
+    if args.zenoh_config.is_none() || args.mode != Mode::Peer {
+        set(&mut config, "mode", &format!("{:?}", args.mode.name()))?;
+    }
+    if args.mode == Mode::Client {
+        // A client has no session without its router: wait for it, however late it starts.
+        set(&mut config, "connect/timeout_ms", "-1")?;
     }
     if !args.connect.is_empty() {
         set(&mut config, "connect/endpoints", &list(&args.connect))?;
+        // Any start order: a link started before the one it connects to keeps trying, once a second.
+        set(&mut config, "connect/exit_on_failure", "false")?;
+        set(
+            &mut config,
+            "connect/retry",
+            "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }",
+        )?;
     }
     Ok(config)
 }
@@ -122,14 +158,16 @@ fn run(args: &Args) -> Result<(), Failure> {
     if let Some(cpu) = args.cpu {
         armrt::rt::pin_to_cpu(cpu)?;
     }
+    let session = zenoh::open(config)
+        .wait()
+        .map_err(|e| Failure::transport(format!("cannot open the Zenoh session: {e}")))?;
+    // After the session is open: until then (a client waiting for its router) a signal ends the process.
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| Failure::transport(format!("cannot install the signal handler: {e}")))?;
     }
-    let session = zenoh::open(config)
-        .wait()
-        .map_err(|e| Failure::transport(format!("cannot open the Zenoh session: {e}")))?;
+
     let names = |routes: &[&Route]| {
         routes
             .iter()

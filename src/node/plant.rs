@@ -316,7 +316,7 @@ impl<S: PlantStep> ClockMaster<S> {
             }
             match &ports.torque_ready {
                 Some(listener) => listener
-                    .wait(Duration::from_nanos(deadline_ns - now))
+                    .wait_precisely(Duration::from_nanos(deadline_ns - now))
                     .map_err(|e| Failure::transport(format!("waiting for torque: {e}")))?,
                 None => core::hint::spin_loop(),
             }
@@ -448,10 +448,14 @@ impl<S: PlantStep> ClockMaster<S> {
         let arrived = self.arrived.take().filter(|(t, _)| t.seq == want);
         let mut outcome = match (self.timing.torque_clock, deadline_ns) {
             // Realtime on arrival: on time if it came while the plant waited for it, late if only now.
-            (TorqueClock::Arrival, Some(_)) => match (arrived, found) {
+            (TorqueClock::Arrival, Some(deadline)) => match (arrived, found) {
                 (Some((t, at)), _) => {
                     (found, receive_ns) = (Some(t), at);
-                    TorqueOutcome::OnTime
+                    if at > deadline {
+                        TorqueOutcome::Late
+                    } else {
+                        TorqueOutcome::OnTime
+                    }
                 }
                 (None, Some(_)) => TorqueOutcome::Late,
                 (None, None) => TorqueOutcome::Missing,

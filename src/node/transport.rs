@@ -33,6 +33,10 @@ pub trait Doorbell {
 /// Sleeps (bounded) until a peer rings.
 pub trait Bell {
     fn wait(&self, timeout: Duration) -> Result<(), Error>;
+    /// [`Bell::wait`] whose timeout ends on time, to the microsecond: for a wait that ends at a deadline.
+    fn wait_precisely(&self, timeout: Duration) -> Result<(), Error> {
+        self.wait(timeout)
+    }
 }
 
 /// Opens a run's ports. Each port knows how to connect itself before the loop (iceoryx2 connects
@@ -118,6 +122,35 @@ impl Bell for Listener<ipc::Service> {
     #[inline]
     fn wait(&self, timeout: Duration) -> Result<(), Error> {
         protocol::wait_event(self, timeout).map_err(|e| format!("{e:?}").into())
+    }
+
+    /// iceoryx2's timed wait is a socket receive timeout (SO_RCVTIMEO), which the kernel rounds up to
+    /// its tick (4 ms at 250 Hz, seen as a 5 ms wait ending 4.4 ms late): ppoll(2) on the listener's
+    /// descriptor ends on a high-resolution timer instead, then the notifications are drained.
+    fn wait_precisely(&self, timeout: Duration) -> Result<(), Error> {
+        use iceoryx2::prelude::FileDescriptorBased;
+        // SAFETY: the descriptor stays the listener's, open, for the call; ppoll only reads it.
+        let fd = unsafe { self.file_descriptor().native_handle() };
+        let mut poll = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let time = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let ready = unsafe { libc::ppoll(&mut poll, 1, &time, core::ptr::null()) };
+        if ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
+            return Err(
+                format!("ppoll on the listener: {}", std::io::Error::last_os_error()).into(),
+            );
+        }
+        if ready > 0 {
+            self.try_wait(|_| {}).map_err(|e| format!("{e:?}"))?;
+        }
+        Ok(())
     }
 }
 

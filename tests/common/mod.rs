@@ -45,6 +45,8 @@ pub fn bin_dir() -> &'static Path {
                 "-p",
                 "armrt-supervisor",
                 "-p",
+                "armrt-link",
+                "-p",
                 "armrt",
                 "--bins",
                 "--examples",
@@ -688,4 +690,51 @@ impl Lines {
         }
         self.seen.join("\n")
     }
+}
+
+const FLAG_SAFE_MODE: u32 = armrt::protocol::FLAG_SAFE_MODE;
+
+/// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
+/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral; a
+/// `recover_after` of 0 never ends safe mode.
+pub fn expected_safe_mode(
+    log: &Log,
+    safe_after: u32,
+    recover_after: u32,
+) -> Vec<(u64, Option<u64>)> {
+    let (mut misses, mut on_time, mut safe) = (0, 0, false);
+    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
+    for (_, t) in &log.ticks {
+        match t.outcome {
+            2 | 3 => (misses, on_time) = (misses + 1, 0),
+            1 => (misses, on_time) = (0, on_time + 1),
+            _ => {}
+        }
+        if safe && recover_after > 0 && on_time >= recover_after {
+            safe = false;
+            misses = 0;
+            episodes.last_mut().expect("an episode").1 = Some(t.seq);
+        } else if !safe && misses >= safe_after {
+            safe = true;
+            on_time = 0;
+            episodes.push((t.seq, None));
+        }
+    }
+    episodes
+}
+
+/// Safe-mode stretches as the log's tick flags show them.
+pub fn logged_safe_mode(log: &Log) -> Vec<(u64, Option<u64>)> {
+    let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
+    let mut safe = false;
+    for (_, t) in &log.ticks {
+        let now = t.flags & FLAG_SAFE_MODE != 0;
+        if now && !safe {
+            episodes.push((t.seq, None));
+        } else if !now && safe {
+            episodes.last_mut().expect("an episode").1 = Some(t.seq);
+        }
+        safe = now;
+    }
+    episodes
 }

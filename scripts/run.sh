@@ -6,6 +6,8 @@
 #   scripts/run.sh --plant "python3 my_plant.py"    another plant process (gets --run/--rate/--mode/... appended)
 #   scripts/run.sh --controller target/release/examples/pd_controller   another controller process
 #   scripts/run.sh --live --duration 120             watch and steer it in Foxglove at ws://127.0.0.1:8765
+#   scripts/run.sh --run R --here plant,supervisor --link-listen tcp/10.0.0.1:7447   host a of two (docs/distributed.md)
+#   scripts/run.sh --run R --here controller --link-connect tcp/10.0.0.1:7447         host b
 #
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
@@ -42,17 +44,25 @@ usage: scripts/run.sh [options]
                          and that CPU kept out of idle states beyond polling, supervisor on CPU 0. The default when the user may use
                          SCHED_FIFO and mlock (root, or CAP_SYS_NICE + CAP_IPC_LOCK) and there are 2+ CPUs
   --no-rt                a plain run: normal priority, no pinning, no mlock
+  --here ROLES           the roles that run on this host (comma-separated: plant,controller,supervisor; default all
+                         three); the others run on other hosts, reached through armrt-link (docs/distributed.md).
+                         Needs --run (the same on every host) and one of:
+  --link-listen EP       this host's link listens on the Zenoh endpoint EP (e.g. tcp/10.0.0.1:7447)
+  --link-connect EP      this host's link connects to another host's link at EP
+  --link-mode MODE       peer (default; two hosts), router (the host the others connect to, three or more hosts)
+                         or client (the others)
   --no-build             do not run cargo build first
   --no-plot              do not render the figures (armrt-plot) after the run
   -h, --help             this text
 EOF
 }
 
-here=$(cd "$(dirname "$0")/.." && pwd)
+root=$(cd "$(dirname "$0")/.." && pwd)
 # Empty means "not given": the binaries' defaults (or the config file) apply.
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
 out=runs run="" plant_cmd="" controller_cmd="" build=1 rt=auto max_misses="" plot=1 live="" steer_from=""
-extra_plant=() extra_controller=()
+extra_plant=() extra_controller=() here=plant,controller,supervisor link_listen="" link_connect="" link_mode=peer
+given_run=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -70,7 +80,11 @@ while [ $# -gt 0 ]; do
       # An optional HOST:PORT: the next word unless it is another option.
       if [ $# -gt 1 ] && [[ $2 != --* ]]; then live=$2; shift 2; else live=127.0.0.1:8765; shift; fi ;;
     --steer-from) steer_from=$2; shift 2 ;;
-    --run) run=$2; shift 2 ;;
+    --run) run=$2; given_run=1; shift 2 ;;
+    --here) here=$2; shift 2 ;;
+    --link-listen) link_listen=$2; shift 2 ;;
+    --link-connect) link_connect=$2; shift 2 ;;
+    --link-mode) link_mode=$2; shift 2 ;;
     --plant) plant_cmd=$2; shift 2 ;;
     --controller) controller_cmd=$2; shift 2 ;;
     --plant-args) read -r -a extra_plant <<<"$2"; shift 2 ;;
@@ -84,6 +98,16 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -n "$run" ] || run="run-$(date +%Y%m%d-%H%M%S)-$$"
+is_here() { [[ ",$here," == *",$1,"* ]]; }
+for role in ${here//,/ }; do
+  case "$role" in plant|controller|supervisor) ;; *) echo "run.sh: --here: unknown role $role (plant, controller, supervisor)" >&2; exit 2 ;; esac
+done
+across=0
+if ! { is_here plant && is_here controller && is_here supervisor; }; then
+  across=1
+  [ "$given_run" = 1 ] || { echo "run.sh: --here needs --run NAME, the same on every host" >&2; exit 2; }
+  [ -n "$link_listen$link_connect" ] || { echo "run.sh: --here needs --link-listen or --link-connect (docs/distributed.md)" >&2; exit 2; }
+fi
 
 # May this user run the recommended configuration? SCHED_FIFO at the controller's priority, enough lockable
 # memory for mlockall (a process locks about 14 MB), and a CPU for the supervisor besides the real-time one.
@@ -113,10 +137,10 @@ fi
 
 if [ "$build" = 1 ]; then
   echo "run.sh: building the release binaries (cargo build --release; a first build takes a few minutes)" >&2
-  (cd "$here" && cargo build --release -p armrt-plant -p armrt-controller -p armrt-supervisor) || {
+  (cd "$root" && cargo build --release -p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-link) || {
     echo "run.sh: build failed (cargo's messages above); nothing was started" >&2; exit 1; }
 fi
-bin="${CARGO_TARGET_DIR:-$here/target}/release"
+bin="${CARGO_TARGET_DIR:-$root/target}/release"
 
 common=(--run "$run")
 [ -n "$config" ] && common+=(--config "$config")
@@ -155,6 +179,12 @@ supervisor_args=(--run "$run" --out "$out")
 [ -n "$max_misses" ] && supervisor_args+=(--max-misses "$max_misses")
 [ -n "$live" ] && supervisor_args+=(--live "$live")
 [ -n "$steer_from" ] && supervisor_args+=(--steer-from "$steer_from")
+if [ "$across" = 1 ]; then
+  # A peer elsewhere lives while its samples come; a controller elsewhere has a clock of its own, so the plant
+  # judges each torque by when it arrives (docs/timing.md, "Across hosts").
+  is_here plant || supervisor_args+=(--remote plant)
+  is_here controller || { supervisor_args+=(--remote controller); plant_args+=(--torque-clock arrival); }
+fi
 
 pids=() names=()
 launch() {
@@ -195,7 +225,22 @@ trap 'interrupted=1' INT TERM
 # A closed stdout or stderr (`run.sh | head`) must not kill the script before it has stopped its children.
 trap '' PIPE
 
-launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
+link_pid=""
+if [ "$across" = 1 ]; then
+  link_args=(--run "$run" --here "$here" --mode "$link_mode")
+  [ -n "$link_listen" ] && link_args+=(--listen "$link_listen")
+  [ -n "$link_connect" ] && link_args+=(--connect "$link_connect")
+  "$bin/armrt-link" "${link_args[@]}" &
+  link_pid=$!
+  stop_link() {
+    { [ -n "$link_pid" ] && kill -INT "$link_pid" && wait "$link_pid"; } 2>/dev/null
+    link_pid=""
+    return 0
+  }
+  trap 'stop_link; restore_resume 2>/dev/null; true' EXIT
+fi
+
+is_here supervisor && launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 # Another plant or controller gets every choice spelled out, defaults included, so it needs no armrt defaults of
 # its own: the defaults, then the config's section (checked against the built-in process's options), then the
 # command line's choices; where an option repeats, the last one counts. Real-time options are not added: give
@@ -220,19 +265,25 @@ spelled_out() {  # role: fills `custom` for armrt-<role>
   fi
   return 0
 }
-if [ -n "$controller_cmd" ]; then
+if ! is_here controller; then
+  :
+elif [ -n "$controller_cmd" ]; then
   spelled_out controller
   launch controller bash -c "exec $controller_cmd \"\$@\"" controller "${custom[@]}" "${extra_controller[@]}"
 else
   launch controller "$bin/armrt-controller" "${common[@]}" "${controller_rt[@]}" "${extra_controller[@]}"
 fi
-if [ -n "$plant_cmd" ]; then
+if ! is_here plant; then
+  :
+elif [ -n "$plant_cmd" ]; then
   spelled_out plant
   launch plant bash -c "exec $plant_cmd \"\$@\"" plant "${custom[@]}" "${extra_plant[@]}"
 else
   launch plant "$bin/armrt-plant" "${plant_args[@]}" "${plant_rt[@]}" "${extra_plant[@]}"
 fi
-echo "run.sh: run $run: supervisor pid ${pids[0]}, controller pid ${pids[1]}, plant pid ${pids[2]}" >&2
+started=""
+for i in "${!pids[@]}"; do started+="${started:+, }${names[$i]} pid ${pids[$i]}"; done
+echo "run.sh: run $run: $started${link_pid:+, link pid $link_pid}" >&2
 
 # The processes keep the safety design themselves (docs/protocol.md, "When a process dies"): a dead controller
 # leaves the plant braking in safe mode and the supervisor recording, a dead plant ends the run through the
@@ -298,8 +349,9 @@ done
 # killed by a signal is a dead peer (3); after a supervisor that succeeded, the first failure of the others
 # (a signal death again counts as 3).
 status=0 failed=""
-for i in 0 1 2; do [[ " 2 126 127 " == *" ${rc_of[${pids[$i]}]} "* ]] && status=2; done
-for i in 0 1 2; do
+[ -n "$link_pid" ] && stop_link
+for i in "${!pids[@]}"; do [[ " 2 126 127 " == *" ${rc_of[${pids[$i]}]} "* ]] && status=2; done
+for i in "${!pids[@]}"; do
   rc=${rc_of[${pids[$i]}]}
   [ "$rc" -eq 0 ] && continue
   failed+="${failed:+, }${names[$i]} ($(describe "$rc"))"

@@ -681,3 +681,49 @@ fn a_supervisor_on_a_third_host_records_every_sample_of_a_100_hz_run() {
     assert!(log.torques.len() >= 299, "{}", log.torques.len());
     assert_eq!(report.clocks, Clocks::CrossHost);
 }
+
+#[test]
+fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
+    let hosts = Hosts::up("rs", "a b");
+    let run = common::unique_run("dist-run-sh");
+    let out = hosts.dir.join(&run);
+    let script = repo_root().join("scripts/run.sh");
+    let endpoint = hosts.a_endpoint("b");
+    let common_args = ["--no-build", "--no-plot", "--no-rt", "--run", &run];
+    let mut b_args = common_args.to_vec();
+    b_args.extend(["--here", "controller", "--link-connect", &endpoint]);
+    let host_b = hosts
+        .command("b", &script, &b_args)
+        .spawn()
+        .expect("run.sh on b");
+    let out_arg = out.to_str().expect("utf-8");
+    let mut a_args = common_args.to_vec();
+    a_args.extend([
+        "--here",
+        "plant,supervisor",
+        "--link-listen",
+        &endpoint,
+        "--rate",
+        "100",
+        "--duration",
+        "1",
+        "--out",
+        out_arg,
+    ]);
+    let host_a = hosts
+        .command("a", &script, &a_args)
+        .spawn()
+        .expect("run.sh on a");
+    for (host, child) in [("a", host_a), ("b", host_b)] {
+        let output = wait_with_timeout(child, Duration::from_secs(60));
+        assert!(
+            output.status.success(),
+            "run.sh on host {host}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    let report = common::read_report(&out, &run);
+    assert_eq!(report.ticks_recorded, 100);
+    assert_eq!(report.clocks, Clocks::CrossHost);
+    assert!(report.head.dead_peers.is_empty(), "{report:?}");
+}

@@ -19,6 +19,7 @@ import os
 import platform
 import re
 import shlex
+import signal
 import socket
 import subprocess
 import sys
@@ -418,6 +419,52 @@ def run_sections(args, data, row, scale, rt_seconds, long_seconds):
 
 
 
+def across_hosts(seconds, samples):
+    """Two hosts (network namespaces, scripts/two-hosts.sh) joined by a veth pair: raw Zenoh's round trip
+    (armrt-zenoh-pingpong, Zenoh's own z_ping/z_pong) and a 1 kHz armrt run with the controller on host b
+    over armrt-link, one after the other in the same run. No RT priorities: both as they come."""
+    hosts, name = ROOT / "scripts/two-hosts.sh", f"bench{os.getpid() % 10000}"
+    subprocess.run([str(hosts), "down", name], capture_output=True)
+    up = subprocess.run([str(hosts), "up", name], capture_output=True, text=True, check=True)
+    a_addr = up.stdout.split("(a: ")[1].split(")")[0]
+    endpoint = f"tcp/{a_addr}:7447"
+
+    def on(host, *cmd, **kw):
+        return subprocess.Popen([str(hosts), "exec", name, host, *map(str, cmd)], cwd=ROOT, **kw)
+
+    out = {}
+    try:
+        pong = on("b", BIN / "armrt-zenoh-pingpong", "pong", "--connect", endpoint)
+        ping = on("a", BIN / "armrt-zenoh-pingpong", "ping", "--listen", endpoint, "--samples", samples,
+                  stdout=subprocess.PIPE, text=True)
+        line = ping.communicate(timeout=120)[0]
+        pong.send_signal(signal.SIGINT)
+        pong.wait(timeout=10)
+        # "zenoh round trip (88 B, N samples): p50 X us, p90 X us, p99 X us, max X us"
+        figures = dict(re.findall(r"(p50|p90|p99|max) ([0-9.]+) us", line))
+        out["zenoh_rtt_ns"] = {k: float(v) * 1000 for k, v in figures.items()}
+        run = f"bench-across-{os.getpid()}"
+        bench_out = OUT / "across"
+        bench_out.mkdir(parents=True, exist_ok=True)
+        links = [on("a", BIN / "armrt-link", "--run", run, "--here", "plant,supervisor", "--listen", endpoint),
+                 on("b", BIN / "armrt-link", "--run", run, "--here", "controller", "--connect", endpoint)]
+        time.sleep(0.5)
+        controller = on("b", BIN / "armrt-controller", "--run", run)
+        plant = on("a", BIN / "armrt-plant", "--run", run, "--rate", 1000, "--torque-clock", "arrival")
+        supervisor = on("a", BIN / "armrt-supervisor", "--run", run, "--duration", seconds, "--out", bench_out,
+                        "--remote", "controller", stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        out["report_text"] = supervisor.communicate(timeout=120)[0]
+        for p in (plant, controller):
+            p.wait(timeout=30)
+        for link in links:
+            link.send_signal(signal.SIGINT)
+            link.wait(timeout=10)
+        out["armrt"] = json.loads((bench_out / f"{run}.report.json").read_text())
+    finally:
+        subprocess.run([str(hosts), "down", name], capture_output=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
@@ -426,6 +473,8 @@ def main():
     ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
     ap.add_argument("--live-only", action="store_true",
                     help="only the live-view rows (off / no client / a stalled client), in one run")
+    ap.add_argument("--across-only", action="store_true",
+                    help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
     ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
     ap.add_argument("--controller", metavar="CMD",
                     help="this controller command in place of armrt-controller in armrt's rows")
@@ -444,14 +493,26 @@ def main():
         rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
                      fmt(s2a, "max"), misses, cpu, rate, note])
 
-    if not args.live_only:
+    if not (args.live_only or args.across_only):
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
+
+    if not args.live_only:
+        # Across hosts: raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
+        across = across_hosts(rt_seconds, int(3000 * scale) or 200)
+        data["across"] = across
+        rtt, r = across["zenoh_rtt_ns"], across["armrt"]
+        row("raw Zenoh ping/pong round trip, 2 hosts (veth), 88 B every 1 ms", s2a=rtt)
+        row("armrt 1 kHz across 2 hosts over armrt-link: sense-to-actuate (plant clock)",
+            wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r))
+        row("  of which the link (s2a − controller compute)", s2a=r["link_ns"],
+            note=f"lost {r['logger']['samples_lost']}")
+        print(across["report_text"])
 
     # The live view (Foxglove WebSocket) on the supervisor's side: off, on with no client, and on with a
     # client subscribed to every channel that reads nothing (it stalls for the whole run). A stalled client
     # must cost the run nothing: the same figures as without one.
     data["live"] = {}
-    for live in (None, "idle", "stalled"):
+    for live in ((None, "idle", "stalled") if not args.across_only else ()):
         tag = f"live-{live or 'off'}"
         r = armrt(tag, "realtime", 1000, "block", rt_seconds, live=live)
         data["live"][tag] = r
@@ -548,6 +609,12 @@ def targets(d):
         out.append({"target": "1 kHz recommended config: no miss caused by the pipeline",
                     "measured": f"{pipeline} (plant woke late: {long['plant_woke_late']})", "limit": "0",
                     "met": pipeline == 0})
+    if d.get("across"):
+        rtt, link = d["across"]["zenoh_rtt_ns"], d["across"]["armrt"]["link_ns"]
+        for q in ("p50", "p99"):
+            limit = 1.2 * rtt[q]
+            out.append({"target": f"across hosts: armrt's link share {q} ≤ 1.2 × raw Zenoh's round trip {q} (same run)",
+                        "measured": f"{us(link[q])} µs", "limit": f"{us(limit)} µs", "met": link[q] <= limit})
     if d.get("live"):
         off, stalled = d["live"]["live-off"], d["live"]["live-stalled"]
         out.append({"target": "live view with a stalled client: the run loses no sample", "measured":

@@ -5,6 +5,7 @@
 #   scripts/bench.sh --quick    shorter runs, for a smoke test
 #   scripts/bench.sh --plant CMD / --controller CMD   your plant or controller in armrt's rows, same baselines
 #   scripts/bench.sh --live-only  only the live-view rows: off, on without a client, on with a stalled client
+#   scripts/bench.sh --across-only  only the across-hosts rows: raw Zenoh round trip vs armrt over armrt-link
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then

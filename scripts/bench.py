@@ -496,8 +496,8 @@ def main():
     if not (args.live_only or args.across_only):
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
 
-    if not args.live_only:
-        # Across hosts: raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
+    if args.across_only or (not args.live_only and os.geteuid() == 0):
+        # Across hosts (network namespaces: root): raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
         across = across_hosts(rt_seconds, int(3000 * scale) or 200)
         data["across"] = across
         rtt, r = across["zenoh_rtt_ns"], across["armrt"]

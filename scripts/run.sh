@@ -99,6 +99,7 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$run" ] || run="run-$(date +%Y%m%d-%H%M%S)-$$"
 is_here() { [[ ",$here," == *",$1,"* ]]; }
+[[ $here =~ ^[a-z,]+$ ]] || { echo "run.sh: --here takes roles separated by commas, no spaces: plant,controller,supervisor" >&2; exit 2; }
 for role in ${here//,/ }; do
   case "$role" in plant|controller|supervisor) ;; *) echo "run.sh: --here: unknown role $role (plant, controller, supervisor)" >&2; exit 2 ;; esac
 done
@@ -232,8 +233,13 @@ if [ "$across" = 1 ]; then
   [ -n "$link_connect" ] && link_args+=(--connect "$link_connect")
   "$bin/armrt-link" "${link_args[@]}" &
   link_pid=$!
-  stop_link() {
-    { [ -n "$link_pid" ] && kill -INT "$link_pid" && wait "$link_pid"; } 2>/dev/null
+  stop_link() {  # SIGINT, then SIGKILL after 2 s, as stop_all does
+    [ -n "$link_pid" ] || return 0
+    kill -INT "$link_pid" 2>/dev/null
+    local waited=0
+    while kill -0 "$link_pid" 2>/dev/null && [ $waited -lt 20 ]; do sleep 0.1; waited=$((waited + 1)); done
+    kill -KILL "$link_pid" 2>/dev/null
+    wait "$link_pid" 2>/dev/null
     link_pid=""
     return 0
   }

@@ -102,6 +102,7 @@ fn example_value(option: &str) -> &'static str {
         "sine-period" => "3.0",
         "live" => "\"127.0.0.1:9876\"",
         "steer-from" => "\"/tmp/armrt-cfg/steered.mcap\"",
+        "torque-clock" => "\"arrival\"",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

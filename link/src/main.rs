@@ -195,19 +195,23 @@ fn run(args: &Args) -> Result<(), Failure> {
         let outbound = {
             let (session, stop, run) = (&session, &stop, &run);
             let exports = exports.clone();
-            scope.spawn(move || -> Result<u64, Failure> {
-                realtime(fifo)?;
-                let transport = Iceoryx2::open("link-out", run).map_err(Failure::open_ports)?;
-                let exporter = Exporter::open(&transport, session, run, &exports)?;
-                exporter.run(poll, stop)
+            scope.spawn(move || {
+                ending_both(stop, || {
+                    realtime(fifo)?;
+                    let transport = Iceoryx2::open("link-out", run).map_err(Failure::open_ports)?;
+                    let exporter = Exporter::open(&transport, session, run, &exports)?;
+                    exporter.run(poll, stop)
+                })
             })
         };
         let inbound = {
             let (session, stop, run) = (&session, &stop, &run);
             let imports = imports.clone();
-            scope.spawn(move || -> Result<u64, Failure> {
-                let importer = Importer::open(session, run, &imports, Arc::clone(stop))?;
-                importer.run(stop)
+            scope.spawn(move || {
+                ending_both(stop, || {
+                    let importer = Importer::open(session, run, &imports, Arc::clone(stop))?;
+                    importer.run(stop)
+                })
             })
         };
         let sent = join(outbound, &stop)?;
@@ -221,6 +225,18 @@ fn run(args: &Args) -> Result<(), Failure> {
         .wait()
         .map_err(|e| Failure::transport(format!("closing the Zenoh session: {e}")))?;
     Ok(())
+}
+
+/// One direction's work: if it fails, the other direction stops too (the link is no use half open).
+fn ending_both(
+    stop: &AtomicBool,
+    work: impl FnOnce() -> Result<u64, Failure>,
+) -> Result<u64, Failure> {
+    let result = work();
+    if result.is_err() {
+        stop.store(true, Ordering::Relaxed);
+    }
+    result
 }
 
 /// One side's result; the other side is told to stop when one fails.

@@ -129,14 +129,25 @@ fn run(args: &Args) -> Result<(), String> {
                 .express(true)
                 .wait()
                 .map_err(fail("declaring the ping publisher"))?;
-            let payload = vec![0u8; size];
+            // Each ping carries its number in its first 8 bytes, and only its own echo ends its round trip:
+            // an echo left over from the start-up pings must not end the next one early.
+            let size = size.max(8);
+            let ping = |n: u64| {
+                let mut payload = vec![0u8; size];
+                payload[..8].copy_from_slice(&n.to_le_bytes());
+                payload
+            };
+            let number = |sample: &zenoh::sample::Sample| {
+                let bytes = sample.payload().to_bytes();
+                bytes
+                    .get(..8)
+                    .and_then(|b| b.try_into().ok())
+                    .map(u64::from_le_bytes)
+            };
             // Until pong answers: a ping sent before its subscriber matches is lost.
             let waited = Instant::now();
             loop {
-                publisher
-                    .put(payload.clone())
-                    .wait()
-                    .map_err(fail("ping"))?;
+                publisher.put(ping(u64::MAX)).wait().map_err(fail("ping"))?;
                 if subscriber
                     .recv_timeout(Duration::from_millis(100))
                     .map_err(fail("pong"))?
@@ -150,17 +161,18 @@ fn run(args: &Args) -> Result<(), String> {
             }
             let mut rtt = hdrhistogram::Histogram::<u64>::new(3).map_err(|e| e.to_string())?;
             for i in 0..warmup + samples {
+                let payload = ping(i);
                 let sent = Instant::now();
-                publisher
-                    .put(payload.clone())
-                    .wait()
-                    .map_err(fail("ping"))?;
-                match subscriber
-                    .recv_timeout(Duration::from_secs(1))
-                    .map_err(fail("pong"))?
-                {
-                    Some(_) => {}
-                    None => return Err(format!("round trip {i}: no pong within 1 s")),
+                publisher.put(payload).wait().map_err(fail("ping"))?;
+                loop {
+                    match subscriber
+                        .recv_timeout(Duration::from_secs(1))
+                        .map_err(fail("pong"))?
+                    {
+                        Some(echo) if number(&echo) == Some(i) => break,
+                        Some(_) => {}
+                        None => return Err(format!("round trip {i}: no pong within 1 s")),
+                    }
                 }
                 let ns = sent.elapsed().as_nanos() as u64;
                 if i >= warmup {

@@ -355,6 +355,9 @@ def await_start(ports, hello, info, stop, timeout_s):
             last_hello = time.monotonic()
         for cmd in receive_all(ports.control, ControlCommand):
             if cmd.kind == CONTROL_START:
+                if cmd.start_at_ns == 0:
+                    # A supervisor on another host: its clock means nothing here.
+                    return cmd.ticks, monotonic_ns() + cmd.start_delay_us * 1000
                 return cmd.ticks, cmd.start_at_ns
             if cmd.kind == CONTROL_STOP:
                 return None

@@ -487,12 +487,13 @@ impl Session {
             self.send_control(change.command(*from_seq))?;
         }
         let start_at_ns = armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64;
-        // A plant on another host has a clock of its own: it starts the lead after Start arrives.
-        let remote_plant = args.remote.contains(&Peer::Plant);
+        // A peer on another host has a clock of its own: it starts the lead after Start arrives (a tick-0
+        // time on this host's clock could be hours away on its).
+        let remote = !args.remote.is_empty();
         self.send_control(ControlCommand {
             kind: CONTROL_START,
             ticks: plan.ticks,
-            start_at_ns: if remote_plant { 0 } else { start_at_ns },
+            start_at_ns: if remote { 0 } else { start_at_ns },
             start_delay_us: START_LEAD.as_micros() as u32,
             ..Default::default()
         })?;

@@ -101,6 +101,12 @@ fn realtime_loops_make_no_heap_allocation() {
     check_loops_make_no_heap_allocation("realtime", &[], &[]);
 }
 
+#[test]
+fn the_plant_judging_torques_on_arrival_makes_no_heap_allocation_in_its_loop() {
+    // Its wait for each torque (ppoll on the event, then draining it) is inside the tick loop.
+    check_loops_make_no_heap_allocation("realtime", &["--torque-clock", "arrival"], &[]);
+}
+
 /// A realtime run at 20 Hz with a 25 ms deadline: slow enough that neither this VM's jitter nor the other
 /// tests running in parallel cause a miss, so every miss is an injected one. A 35 ms delay makes the
 /// torque late but still there before t_{k+1} = t_k + 50 ms.

@@ -214,8 +214,8 @@ fn run(args: &Args) -> Result<(), Failure> {
                 })
             })
         };
-        let sent = join(outbound, &stop)?;
-        let received = join(inbound, &stop)?;
+        let sent = join(outbound)?;
+        let received = join(inbound)?;
         eprintln!("armrt-link: run {run:?}: {sent} samples sent, {received} received");
         Ok(())
     })?;
@@ -227,33 +227,34 @@ fn run(args: &Args) -> Result<(), Failure> {
     Ok(())
 }
 
-/// One direction's work: if it fails, the other direction stops too (the link is no use half open).
+/// One direction's work: if it fails or panics, the other direction stops too (the link is no use half
+/// open, and the other thread would otherwise run on while its sibling is joined).
 fn ending_both(
     stop: &AtomicBool,
     work: impl FnOnce() -> Result<u64, Failure>,
 ) -> Result<u64, Failure> {
-    let result = work();
-    if result.is_err() {
-        stop.store(true, Ordering::Relaxed);
+    struct StopOnExit<'a>(&'a AtomicBool, bool);
+    impl Drop for StopOnExit<'_> {
+        fn drop(&mut self) {
+            if !self.1 {
+                self.0.store(true, Ordering::Relaxed);
+            }
+        }
     }
+    let mut guard = StopOnExit(stop, false);
+    let result = work();
+    guard.1 = result.is_ok();
     result
 }
 
-/// One side's result; the other side is told to stop when one fails.
-fn join(
-    handle: std::thread::ScopedJoinHandle<'_, Result<u64, Failure>>,
-    stop: &AtomicBool,
-) -> Result<u64, Failure> {
-    let result = handle.join().unwrap_or_else(|_| {
+/// One direction's result (a panic is a transport failure).
+fn join(handle: std::thread::ScopedJoinHandle<'_, Result<u64, Failure>>) -> Result<u64, Failure> {
+    handle.join().unwrap_or_else(|_| {
         Err(Failure {
             code: exit::TRANSPORT,
             message: "a forwarding thread panicked".into(),
         })
-    });
-    if result.is_err() {
-        stop.store(true, Ordering::Relaxed);
-    }
-    result
+    })
 }
 
 fn realtime(fifo: Option<i32>) -> Result<(), Failure> {

@@ -19,6 +19,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
+use zenoh::sample::Locality;
 use zenoh::Wait;
 
 /// A protocol payload, carried as its bytes. Only the protocol's own types are: each is `#[repr(C)]`
@@ -136,6 +137,8 @@ fn declare_publisher<'s, P: Wire>(
         .congestion_control(CongestionControl::Block)
         // No batching: each sample leaves at once.
         .express(true)
+        // Never to this link's own subscriber (it matches the run's every key): only other hosts'.
+        .allowed_destination(Locality::Remote)
         .wait()
 }
 
@@ -315,6 +318,8 @@ impl Importer {
         let key = armrt::protocol::service_name(run, "*");
         let subscriber = session
             .declare_subscriber(key.clone())
+            // What this host's own link sends is not for this host.
+            .allowed_origin(Locality::Remote)
             .callback(move |sample| {
                 let key = sample.key_expr().as_str();
                 let Some((_, sink)) = sinks.iter().find(|(k, _)| k == key) else {

@@ -2,7 +2,10 @@
 # Two (or three) "hosts" on one machine, for trying and testing armrt across hosts: each host is a network
 # namespace with its own mount namespace, whose /dev/shm and /tmp/iceoryx2 are fresh tmpfs mounts, so nothing
 # passes between hosts through shared memory; the hosts are joined by veth pairs to host a (10.<N>.<K>.1 on a,
-# 10.<N>.<K>.2 on the other). Needs root.
+# 10.<N>.<K>.2 on the other). Each host after a also has its own time namespace whose CLOCK_MONOTONIC (and
+# CLOCK_BOOTTIME) runs K·1000 s ahead of a's, as two machines' clocks are unrelated: a figure that subtracts
+# one host's stamp from another's shows it. ARMRT_SAME_CLOCK=1 leaves every host on one clock (the benchmark
+# uses it to split the round trip into its two legs). Needs root.
 #
 #   scripts/two-hosts.sh up NAME [HOSTS]      create hosts a b (HOSTS: "a b c") for NAME, print their addresses
 #   scripts/two-hosts.sh exec NAME HOST CMD…  run CMD on HOST (its network, its /dev/shm)
@@ -41,6 +44,10 @@ case "$cmd" in
         sh -c 'mount -t tmpfs -o size=512m tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs tmpfs /tmp/iceoryx2'
       if [ "$host" != a ]; then
         k=$((k + 1))
+        if [ "${ARMRT_SAME_CLOCK:-0}" != 1 ]; then
+          touch "$state/$name-$host.time"
+          unshare --time="$state/$name-$host.time" --monotonic $((k * 1000)) --boottime $((k * 1000)) true
+        fi
         ip link add "va$k-$name" type veth peer name "vb$k-$name"
         ip link set "va$k-$name" netns "$(ns a)"
         ip link set "vb$k-$name" netns "$(ns "$host")"
@@ -55,7 +62,9 @@ case "$cmd" in
   exec)
     host=${3:?host}
     shift 3
-    exec nsenter --net="/run/netns/$(ns "$host")" --mount="$state/$name-$host.mnt" --wd="$PWD" -- "$@"
+    clock=()
+    [ -e "$state/$name-$host.time" ] && clock=(--time="$state/$name-$host.time")
+    exec nsenter --net="/run/netns/$(ns "$host")" --mount="$state/$name-$host.mnt" "${clock[@]}" --wd="$PWD" -- "$@"
     ;;
   down)
     for netns in $(ip netns list | awk '{print $1}' | grep "^armrt-$name-" || true); do
@@ -64,6 +73,8 @@ case "$cmd" in
       for pid in $(ip netns pids "$netns" 2>/dev/null); do kill -9 "$pid" 2>/dev/null || true; done
       umount "$state/$name-$host.mnt" 2>/dev/null || true
       rm -f "$state/$name-$host.mnt"
+      umount "$state/$name-$host.time" 2>/dev/null || true
+      rm -f "$state/$name-$host.time"
       ip netns del "$netns"
     done
     ;;

@@ -350,8 +350,21 @@ fn lockstep_across_hosts_works_with_the_links_started_after_the_processes() {
 }
 
 /// The cross-host report: each figure on one clock, none from two.
+/// Host b's clock runs 1000 s ahead of a's (scripts/two-hosts.sh), so a figure that subtracts one host's
+/// stamp from the other's is off by 1000 s, or 0 where it saturates: every figure must be above 0 and
+/// far below a second.
 fn assert_cross_host_figures(report: &Report, ticks: u64) {
     assert_eq!(report.clocks, Clocks::CrossHost);
+    for (name, figure) in [
+        ("sense-to-actuate", &report.sense_to_actuate_ns),
+        ("compute", &report.compute_ns),
+        ("link", &report.link_ns),
+    ] {
+        assert!(
+            0 < figure.p50 && figure.max < 1_000_000_000,
+            "{name} is not one clock's figure: {figure:?}"
+        );
+    }
     assert_eq!(report.ticks_recorded, ticks);
     assert_eq!(report.logger.samples_lost, 0, "{report:?}");
     assert_eq!(

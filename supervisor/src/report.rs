@@ -318,15 +318,12 @@ impl RunStats {
         }
         let why = if r.wake_ns == 0 || r.publish_ns == 0 {
             Some("tick report with a zero wake or publish stamp")
-        } else if !self.remote.plant
-            && [
-                r.wake_ns,
-                r.publish_ns,
-                r.torque_stamp_ns,
-                r.prev_state_stamp_ns,
-            ]
-            .iter()
-            .any(|&stamp| stamp > now_ns)
+        } else if (!self.remote.plant
+            && [r.wake_ns, r.publish_ns, r.prev_state_stamp_ns]
+                .iter()
+                .any(|&stamp| stamp > now_ns))
+            // The torque's stamp is on the controller's clock: the supervisor's only if it is here.
+            || (!self.remote.controller && r.torque_stamp_ns > now_ns)
         {
             Some("tick report stamp later than the supervisor's clock")
         } else if r.publish_ns < r.wake_ns {

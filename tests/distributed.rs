@@ -421,6 +421,22 @@ fn realtime_at_1_khz_across_hosts_counts_every_miss_in_the_report_and_the_log() 
         .filter(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0)
         .count();
     assert_eq!(on_arrival, 3000);
+    // armrt-plot's sense-to-actuate figure is the plant's too: host b's clock is 1000 s ahead.
+    let figures = across.out.join("figures");
+    let plot = Command::new(common::bin("armrt-plot"))
+        .arg(across.mcap())
+        .arg("--out")
+        .arg(&figures)
+        .output()
+        .expect("armrt-plot");
+    assert!(plot.status.success(), "{plot:?}");
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(figures.join("figures.json")).expect("figures.json"))
+            .expect("JSON");
+    let s2a = &index[5]["series"][0];
+    assert_eq!(index[5]["file"], "sense_to_actuate.png");
+    let top_us = s2a["x_max"].as_f64().expect("x_max");
+    assert!(0.0 < top_us && top_us < 1e6, "{s2a}");
 }
 
 /// 50 Hz with an 8 ms deadline, the link to host b through a proxy that holds each byte `delay_ms` each

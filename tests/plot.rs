@@ -68,6 +68,20 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
     assert_eq!(tau2["y_max"].as_f64(), Some(tau2_max));
     let wake = &figures[4]["series"][0];
     assert_eq!(wake["points"].as_u64(), Some(log.ticks.len() as u64));
+    // Sense-to-actuate is the tick channel's own figure (on one clock across hosts, tests/distributed.rs):
+    // tick 0 answers no state and has none, nor has a tick whose torque never came.
+    let s2a: Vec<i64> = log
+        .ticks
+        .iter()
+        .map(|(_, t)| t.sense_to_actuate_ns)
+        .filter(|&ns| ns >= 0)
+        .collect();
+    assert!(s2a.len() < log.ticks.len());
+    let plotted = &figures[5]["series"][0];
+    assert_eq!(figures[5]["file"], "sense_to_actuate.png");
+    assert_eq!(plotted["points"].as_u64(), Some(s2a.len() as u64));
+    let s2a_max = s2a.iter().copied().max().map(|ns| ns as f64 / 1e3);
+    assert_eq!(plotted["x_max"].as_f64(), s2a_max);
 }
 
 #[test]

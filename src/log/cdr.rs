@@ -175,7 +175,7 @@ pub struct TickTiming {
     pub wake_latency_ns: i64,
     /// Torque stamp − state stamp of the torque that answered state seq−1; −1 if there was none. With
     /// flag bit 2 (the plant judged it on arrival, a controller on another host): its arrival at the plant
-    /// − the state stamp, both on the plant's clock.
+    /// − the state stamp, both on the plant's clock. Across hosts without bit 2: −1, never two clocks.
     pub sense_to_actuate_ns: i64,
     pub outcome: u8,
     pub tau_applied: [f64; 2],
@@ -191,7 +191,8 @@ fn signed_difference(a: u64, b: u64) -> i64 {
 }
 
 impl TickTiming {
-    pub fn from_report(r: &TickReport) -> Self {
+    /// `cross_host`: the plant's and the controller's stamps may be on two hosts' clocks.
+    pub fn from_report(r: &TickReport, cross_host: bool) -> Self {
         let wake_latency_ns = if r.nominal_ns == 0 {
             0
         } else {
@@ -203,11 +204,12 @@ impl TickTiming {
         } else {
             r.torque_stamp_ns
         };
-        let sense_to_actuate_ns = if answered_at == 0 || r.prev_state_stamp_ns == 0 {
-            -1
-        } else {
-            signed_difference(answered_at, r.prev_state_stamp_ns)
-        };
+        let sense_to_actuate_ns =
+            if answered_at == 0 || r.prev_state_stamp_ns == 0 || (cross_host && !on_arrival) {
+                -1
+            } else {
+                signed_difference(answered_at, r.prev_state_stamp_ns)
+            };
         Self {
             seq: r.seq,
             nominal_ns: r.nominal_ns,

@@ -155,10 +155,13 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         &wake,
         None,
     )?);
+    // The tick channel's figure: on one clock even across hosts (the plant's, flag bit 2), absent (−1)
+    // where it would take two.
     let s2a: Vec<f64> = log
-        .torques
+        .ticks
         .iter()
-        .map(|(_, q)| q.stamp_ns.saturating_sub(q.state_stamp_ns) as f64 / 1e3)
+        .filter(|t| t.sense_to_actuate_ns >= 0)
+        .map(|t| t.sense_to_actuate_ns as f64 / 1e3)
         .collect();
     figures.push(histogram(
         out,

@@ -37,7 +37,7 @@ pub struct RunStats {
     /// Cross-host: sense-to-actuate minus the controller's compute, tick by tick.
     link: LatencyHistogram,
     /// Which peers are on another host, with a clock of their own.
-    remote: Remote,
+    pub remote: Remote,
     /// Cross-host: each answered state's compute time (controller clock) and sense-to-actuate (plant
     /// clock), by seq modulo their length, until the other of the pair comes (torque and tick report
     /// arrive in either order).
@@ -257,7 +257,7 @@ impl RunStats {
         if self.remote.any() {
             self.on_arrival(raw);
         }
-        let t = &TickTiming::from_report(raw);
+        let t = &TickTiming::from_report(raw, self.remote.any());
         let flags = raw.flags;
         for (peak, tau) in self.peak_tau_applied.iter_mut().zip(t.tau_applied) {
             if tau.is_finite() {

@@ -860,7 +860,7 @@ impl Session {
             stats.on_tick(report, now());
             drain.last_tick_seen |= report.flags & FLAG_LAST != 0;
             drain.last_tick_seq = Some(report.seq);
-            let timing = TickTiming::from_report(report);
+            let timing = TickTiming::from_report(report, stats.remote.any());
             live_timing.on_tick(&timing);
             recorder.tick(&timing).map_err(Failure::io)?;
             progressed = true;

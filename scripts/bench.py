@@ -422,10 +422,12 @@ def run_sections(args, data, row, scale, rt_seconds, long_seconds):
 def across_hosts(seconds, samples):
     """Two hosts (network namespaces, scripts/two-hosts.sh) joined by a veth pair: raw Zenoh's round trip
     (armrt-zenoh-pingpong, Zenoh's own z_ping/z_pong) and a 1 kHz armrt run with the controller on host b
-    over armrt-link, one after the other in the same run. No RT priorities: both as they come."""
+    over armrt-link, one after the other in the same run. No RT priorities: both as they come. The two hosts
+    share one CLOCK_MONOTONIC here (ARMRT_SAME_CLOCK=1), so the log also splits the round trip into its legs."""
     hosts, name = ROOT / "scripts/two-hosts.sh", f"bench{os.getpid() % 10000}"
     subprocess.run([str(hosts), "down", name], capture_output=True)
-    up = subprocess.run([str(hosts), "up", name], capture_output=True, text=True, check=True)
+    up = subprocess.run([str(hosts), "up", name], capture_output=True, text=True, check=True,
+                        env={**os.environ, "ARMRT_SAME_CLOCK": "1"})
     a_addr = up.stdout.split("(a: ")[1].split(")")[0]
     endpoint = f"tcp/{a_addr}:7447"
 
@@ -460,6 +462,13 @@ def across_hosts(seconds, samples):
             link.send_signal(signal.SIGINT)
             link.wait(timeout=10)
         out["armrt"] = json.loads((bench_out / f"{run}.report.json").read_text())
+        python = ROOT / ".venv/bin/python"
+        if python.exists():
+            legs = subprocess.run([str(python), str(ROOT / "scripts/across_legs.py"), str(bench_out / f"{run}.mcap")],
+                                  capture_output=True, text=True)
+            out["legs_ns"] = json.loads(legs.stdout) if legs.returncode == 0 else None
+            if legs.returncode != 0:
+                print(f"bench: across_legs.py: {legs.stderr.strip()}", file=sys.stderr)
     finally:
         subprocess.run([str(hosts), "down", name], capture_output=True)
     return out
@@ -506,6 +515,13 @@ def main():
             wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r))
         row("  of which the link (s2a − controller compute)", s2a=r["link_ns"],
             note=f"lost {r['logger']['samples_lost']}")
+        legs = across.get("legs_ns")
+        if legs:
+            # One clock on this machine only: each leg against half of raw Zenoh's round trip.
+            half = {q: rtt[q] / 2 for q in ("p50", "p99")}
+            row("  out leg: state published → controller took it (one clock: same machine)", s2a=legs["out"],
+                note=f"raw Zenoh one way ≈ RTT/2: {us(half['p50'])} / {us(half['p99'])} µs")
+            row("  back leg: torque published → plant took it (one clock: same machine)", s2a=legs["back"])
         print(across["report_text"])
 
     # The live view (Foxglove WebSocket) on the supervisor's side: off, on with no client, and on with a

@@ -12,4 +12,6 @@ if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then
   apt-get update -qq && apt-get install -y -qq rt-tests stress-ng >/dev/null
 fi
 cargo build --release --quiet --workspace --bins --examples
+# The MCAP reader, for the across-hosts rows' legs (scripts/across_legs.py).
+scripts/setup-python.sh >/dev/null
 exec python3 scripts/bench.py "$@"

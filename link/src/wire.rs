@@ -188,33 +188,38 @@ impl<'s> Exporter<'s> {
                 std::thread::sleep(poll);
             } else {
                 waitset
-                    .wait_and_process_once_with_timeout(
-                        |_| {
-                            for listener in &self.listeners {
-                                let _ = listener.try_wait(|_| {});
-                            }
-                            CallbackProgression::Stop
-                        },
-                        poll,
-                    )
+                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, poll)
                     .map_err(|e| Failure::transport(format!("waiting for local samples: {e:?}")))?;
             }
-            // Read in the reverse of the protocol's causal order, send in that order: whatever a role
-            // published before a sample read here is already queued when the earlier topics are read,
-            // so it leaves first (a command before the progress and the state it applies to).
-            for (i, (_, source, _)) in self.routes.iter().enumerate().rev() {
-                while let Some(bytes) = source.take()? {
-                    batch.push((i, bytes));
-                }
+            // The samples leave first; the rings, only wake-ups, are taken after (their system calls off
+            // the sample's path). One published between the two rang a bell just taken: look once more.
+            sent += self.forward(&mut batch)?;
+            for listener in &self.listeners {
+                let _ = listener.try_wait(|_| {});
             }
-            batch.sort_by_key(|(i, _)| *i);
-            for (i, bytes) in batch.drain(..) {
-                let (route, _, publisher) = &self.routes[i];
-                publisher.put(bytes).wait().map_err(|e| {
-                    Failure::transport(format!("sending {} over Zenoh: {e}", route.topic))
-                })?;
-                sent += 1;
+            sent += self.forward(&mut batch)?;
+        }
+        Ok(sent)
+    }
+
+    /// Sends what is queued here; returns how many.
+    fn forward(&self, batch: &mut Vec<(usize, Vec<u8>)>) -> Result<u64, Failure> {
+        // Read in the reverse of the protocol's causal order, send in that order: whatever a role
+        // published before a sample read here is already queued when the earlier topics are read,
+        // so it leaves first (a command before the progress and the state it applies to).
+        for (i, (_, source, _)) in self.routes.iter().enumerate().rev() {
+            while let Some(bytes) = source.take()? {
+                batch.push((i, bytes));
             }
+        }
+        batch.sort_by_key(|(i, _)| *i);
+        let mut sent = 0;
+        for (i, bytes) in batch.drain(..) {
+            let (route, _, publisher) = &self.routes[i];
+            publisher.put(bytes).wait().map_err(|e| {
+                Failure::transport(format!("sending {} over Zenoh: {e}", route.topic))
+            })?;
+            sent += 1;
         }
         Ok(sent)
     }

@@ -268,6 +268,8 @@ spelled_out() {  # role: fills `custom` for armrt-<role>
     [ -n "$mode" ] && custom+=(--mode "$mode")
     [ -n "$fallback" ] && custom+=(--fallback "$fallback")
     [ -n "$deadline" ] && custom+=(--deadline-us "$deadline")
+    # The controller's clock is another host's: the plant judges by arrival (the Python kit does).
+    [ "$across" = 1 ] && ! is_here controller && custom+=(--torque-clock arrival)
   fi
   return 0
 }

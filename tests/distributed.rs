@@ -711,10 +711,11 @@ fn a_supervisor_on_a_third_host_records_every_sample_of_a_100_hz_run() {
     assert_eq!(report.clocks, Clocks::CrossHost);
 }
 
-#[test]
-fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
-    let hosts = Hosts::up("rs", "a b");
-    let run = common::unique_run("dist-run-sh");
+/// One `scripts/run.sh` per host: the plant and the supervisor on a (with `a_extra`), the controller on b.
+/// Returns the report and the log.
+fn run_sh_across(tag: &str, rate: &str, duration: &str, a_extra: &[&str]) -> (Report, common::Log) {
+    let hosts = Hosts::up(tag, "a b");
+    let run = common::unique_run(tag);
     let out = hosts.dir.join(&run);
     let script = repo_root().join("scripts/run.sh");
     let endpoint = hosts.a_endpoint("b");
@@ -733,12 +734,13 @@ fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
         "--link-listen",
         &endpoint,
         "--rate",
-        "100",
+        rate,
         "--duration",
-        "1",
+        duration,
         "--out",
         out_arg,
     ]);
+    a_args.extend(a_extra);
     let host_a = hosts
         .command("a", &script, &a_args)
         .spawn()
@@ -752,7 +754,36 @@ fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
         );
     }
     let report = common::read_report(&out, &run);
+    let log = read_log(&out.join(format!("{run}.mcap")));
+    (report, log)
+}
+
+#[test]
+fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
+    let (report, _) = run_sh_across("rs", "100", "1", &[]);
     assert_eq!(report.ticks_recorded, 100);
     assert_eq!(report.clocks, Clocks::CrossHost);
     assert!(report.head.dead_peers.is_empty(), "{report:?}");
+}
+
+#[test]
+fn a_python_plant_under_run_sh_judges_a_remote_controllers_torques_on_arrival() {
+    let plant = format!(
+        "{} {}",
+        common::venv_python().display(),
+        repo_root().join("examples/python/arm_plant.py").display()
+    );
+    let (report, log) = run_sh_across("rp", "100", "2", &["--plant", &plant]);
+    assert!(report.head.plant.starts_with("arm_plant"), "{report:?}");
+    assert_cross_host_figures(&report, 200);
+    // Judged on host b's clock, 1000 s ahead, every torque would be late: on arrival, next to none are.
+    let causes = &report.misses_by_cause;
+    assert!(
+        causes.torque_late + causes.torque_missing <= 10,
+        "{report:?}"
+    );
+    assert!(log
+        .ticks
+        .iter()
+        .all(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0));
 }

@@ -169,6 +169,10 @@ class Plant:
         self.safe = False
         self.last_state_stamp_ns = 0
         self.last_nominal_ns = 0
+        self.on_arrival = args.torque_clock == "arrival"
+        # Judged on arrival: the torque that answered the last state and when it came (plant's clock), if it
+        # came while the plant waited for it.
+        self.arrived = None
         self.setup()
         theta, omega = self.initial_state()
         self.theta = (float(theta[0]), float(theta[1]))
@@ -218,12 +222,26 @@ class Plant:
         return None
 
     def collect_answer(self, want, deadline_ns, wake_lateness_ns):
-        """Drains the torque queue and keeps the finite answer to state `want` (docs: "The tick" 2)."""
+        """Drains the torque queue and keeps the finite answer to state `want` (docs: "The tick" 2). Returns
+        (outcome, torque, when the plant took it)."""
         found = None
         for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
             if t.seq == want and ap.is_finite_pair(t.tau):
                 found = t
-        if found is None:
+        received_ns = ap.monotonic_ns() if found is not None else 0
+        arrived, self.arrived = self.arrived, None
+        if arrived is not None and arrived[0].seq != want:
+            arrived = None
+        if self.on_arrival and deadline_ns is not None:
+            # On its arrival, on this clock: on time if it came while the plant waited, late if only now.
+            if arrived is not None:
+                found, received_ns = arrived
+                outcome = ap.OUTCOME_LATE if received_ns > deadline_ns else ap.OUTCOME_ON_TIME
+            elif found is not None:
+                outcome = ap.OUTCOME_LATE
+            else:
+                outcome = ap.OUTCOME_MISSING
+        elif found is None:
             outcome = ap.OUTCOME_MISSING
         elif deadline_ns is not None and found.stamp_ns > deadline_ns:
             outcome = ap.OUTCOME_LATE
@@ -235,7 +253,20 @@ class Plant:
             state_lateness = self.last_state_stamp_ns - self.last_nominal_ns
             if max(state_lateness, wake_lateness_ns) > self.deadline_ns // 2:
                 outcome = ap.OUTCOME_PLANT_LATE
-        return outcome, found
+        return outcome, found, received_ns
+
+    def await_torque(self, want, deadline_ns):
+        """Judged on arrival: polls for the answer to state `want` until `deadline_ns` (this plant's clock) and
+        returns (torque, when it was taken), or None. Polled every 50 µs: iceoryx2's timed wait from Python
+        rounds to the kernel's tick, which would stamp an arrival milliseconds late."""
+        while True:
+            for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
+                if t.seq == want and ap.is_finite_pair(t.tau):
+                    return t, ap.monotonic_ns()
+            now = ap.monotonic_ns()
+            if now >= deadline_ns:
+                return None
+            time.sleep(min(50_000, deadline_ns - now) / 1e9)
 
     def watch(self, outcome):
         """The watchdog over the controller (docs/protocol.md, "Safe mode"): its misses while the plant was on
@@ -273,7 +304,7 @@ class Plant:
         self.theta = (float(theta[0]), float(theta[1]))
         self.omega = (float(omega[0]), float(omega[1]))
 
-    def publish(self, k, nominal, wake, outcome, torque, last):
+    def publish(self, k, nominal, wake, outcome, torque, last, received_ns=0):
         """State k, its state-ready event and tick report k (with the test faults, if any)."""
         flags = (ap.FLAG_LAST if last else 0) | (ap.FLAG_SAFE_MODE if self.safe else 0)
         theta = self.theta
@@ -315,7 +346,8 @@ class Plant:
             prev_state_stamp_ns=self.last_state_stamp_ns if k > 0 else 0,
             tau_applied=self.tau_applied,
             outcome=300 if fault == "bad-outcome" else outcome,
-            flags=flags,
+            flags=flags | (ap.FLAG_TORQUE_ARRIVAL if self.on_arrival else 0),
+            torque_receive_ns=received_ns,
         )
         self.ports.tick.send_copy(report)
         self.last_state_stamp_ns = stamp
@@ -328,15 +360,17 @@ class Plant:
             nominal = t0 + k * self.period_ns
             ap.sleep_until_ns(nominal)
             wake = ap.monotonic_ns()
-            outcome, torque = ap.OUTCOME_INITIAL, None
+            outcome, torque, received_ns = ap.OUTCOME_INITIAL, None, 0
             if k > 0:
                 deadline = self.last_nominal_ns + self.deadline_ns
-                outcome, torque = self.collect_answer(k - 1, deadline, max(0, wake - nominal))
+                outcome, torque, received_ns = self.collect_answer(k - 1, deadline, max(0, wake - nominal))
                 self.advance(outcome, torque)
-            self.publish(k, nominal, wake, outcome, torque, k + 1 == ticks)
+            self.publish(k, nominal, wake, outcome, torque, k + 1 == ticks, received_ns)
             ended = self.stop_requested(stop)
             if ended:
                 return ended
+            if self.on_arrival and k + 1 < ticks:
+                self.arrived = self.await_torque(k, nominal + self.deadline_ns)
         return "completed"
 
     def await_logger(self, k, logged, stop):
@@ -375,7 +409,7 @@ class Plant:
                 break
             waited = time.monotonic()
             while True:
-                outcome, torque = self.collect_answer(k, None, 0)
+                outcome, torque, _ = self.collect_answer(k, None, 0)
                 if torque is not None:
                     break
                 ended = self.stop_requested(stop)
@@ -418,6 +452,13 @@ def parse_args(plant_class, argv):
     p.add_argument("--deadline-us", type=float, help="torque deadline after its state, µs (default: one period)")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--fallback", choices=("hold", "zero"), default="hold", help="torque after a deadline miss")
+    p.add_argument(
+        "--torque-clock",
+        choices=("controller", "arrival"),
+        default="controller",
+        help="realtime: judge each torque by the controller's stamp (one host), or by its arrival here, waiting "
+        "for it until the deadline (a controller on another host, another clock: docs/timing.md)",
+    )
     p.add_argument(
         "--safe-after", type=int, default=20, help="consecutive controller misses before safe mode (0: never)"
     )

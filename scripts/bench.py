@@ -445,6 +445,15 @@ def across_hosts(seconds, samples):
         # "zenoh round trip (88 B, N samples): p50 X us, p90 X us, p99 X us, max X us"
         figures = dict(re.findall(r"(p50|p90|p99|max) ([0-9.]+) us", line))
         out["zenoh_rtt_ns"] = {k: float(v) * 1000 for k, v in figures.items()}
+        # The other transport armrt's round trip crosses: raw iceoryx2 between two processes on one host,
+        # placed and prioritised as the across run's (not at all), at the same 1 ms pace.
+        pp, pp_run = str(BIN / "examples" / "pingpong"), f"bench-across-pp-{os.getpid()}"
+        pong2 = on("a", pp, "--role", "pong", "--run", pp_run, "--samples", samples)
+        ping2 = on("a", pp, "--role", "ping", "--run", pp_run, "--samples", samples, "--period-us", 1000,
+                   stdout=subprocess.PIPE, text=True)
+        line = ping2.communicate(timeout=120)[0]
+        pong2.wait(timeout=30)
+        out["iceoryx2_rtt_ns"] = json.loads(line.strip().splitlines()[-1])["round_trip_ns"]
         run = f"bench-across-{os.getpid()}"
         bench_out = OUT / "across"
         bench_out.mkdir(parents=True, exist_ok=True)
@@ -511,6 +520,12 @@ def main():
         data["across"] = across
         rtt, r = across["zenoh_rtt_ns"], across["armrt"]
         row("raw Zenoh ping/pong round trip, 2 hosts (veth), 88 B every 1 ms", s2a=rtt)
+        iox = across["iceoryx2_rtt_ns"]
+        row("raw iceoryx2 ping-pong round trip, one host, block, every 1 ms", s2a=iox)
+        # Each leg of armrt's round trip crosses iceoryx2 twice (into the link, out of it) and Zenoh once.
+        both = {q: rtt[q] + 2 * iox[q] for q in ("p50", "p99")}
+        row("  both transports: Zenoh round trip + 2 × iceoryx2 round trip (sum of the rows' percentiles)",
+            s2a=both)
         row("armrt 1 kHz across 2 hosts over armrt-link: sense-to-actuate (plant clock)",
             wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r))
         row("  of which the link (s2a − controller compute)", s2a=r["link_ns"],
@@ -631,6 +646,13 @@ def targets(d):
             limit = 1.2 * rtt[q]
             out.append({"target": f"across hosts: armrt's link share {q} ≤ 1.2 × raw Zenoh's round trip {q} (same run)",
                         "measured": f"{us(link[q])} µs", "limit": f"{us(limit)} µs", "met": link[q] <= limit})
+        iox = d["across"].get("iceoryx2_rtt_ns")
+        if iox:
+            for q in ("p50", "p99"):
+                limit = 1.2 * (rtt[q] + 2 * iox[q])
+                out.append({"target": f"across hosts: armrt's link share {q} ≤ 1.2 × (Zenoh + 2 × iceoryx2 round "
+                                      f"trip) {q}, the transports it crosses (same run; not the issue's target)",
+                            "measured": f"{us(link[q])} µs", "limit": f"{us(limit)} µs", "met": link[q] <= limit})
     if d.get("live"):
         off, stalled = d["live"]["live-off"], d["live"]["live-stalled"]
         out.append({"target": "live view with a stalled client: the run loses no sample", "measured":

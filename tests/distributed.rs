@@ -110,6 +110,27 @@ impl Hosts {
         self.spawn(host, "armrt-link", &args)
     }
 
+    /// armrt-link on `host` as [`Hosts::link`] starts it, with a Zenoh config file.
+    fn link_with_config(&self, host: &str, run: &str, here: &str, config: &Path) -> Child {
+        let endpoint = match host {
+            "a" => format!("tcp/0.0.0.0:{PORT}"),
+            _ => self.a_endpoint(host),
+        };
+        let side = if host == "a" { "--listen" } else { "--connect" };
+        let config = config.to_str().expect("utf-8");
+        let args = [
+            "--run",
+            run,
+            "--here",
+            here,
+            side,
+            &endpoint,
+            "--zenoh-config",
+            config,
+        ];
+        self.spawn(host, "armrt-link", &args)
+    }
+
     /// A TCP proxy on `host` that holds every byte `delay_ms` in each direction, towards host a's link;
     /// returns its Zenoh endpoint. (This kernel has no netem.)
     fn delaying_proxy(&self, host: &str, delay_ms: f64) -> (Child, String) {
@@ -786,4 +807,65 @@ fn a_python_plant_under_run_sh_judges_a_remote_controllers_torques_on_arrival() 
         .ticks
         .iter()
         .all(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0));
+}
+
+/// Zenoh's user/password authentication in a `--zenoh-config` file (docs/distributed.md, "Security"): a
+/// host whose link knows the run's password joins it; one with another password joins nothing.
+#[test]
+fn a_host_without_the_runs_password_cannot_join_it() {
+    let hosts = Hosts::up("au", "a b");
+    let dictionary = hosts.dir.join("users.txt");
+    std::fs::write(&dictionary, "arm:s3cret\n").expect("dictionary");
+    let config = |name: &str, password: &str| {
+        let path = hosts.dir.join(name);
+        let text = format!(
+            "{{ scouting: {{ multicast: {{ enabled: false }} }}, transport: {{ auth: {{ usrpwd: {{ \
+             user: \"arm\", password: \"{password}\", dictionary_file: {:?} }} }} }} }}",
+            dictionary.to_str().expect("utf-8")
+        );
+        std::fs::write(&path, text).expect("config");
+        path
+    };
+    let (good, bad) = (config("good.json5", "s3cret"), config("bad.json5", "guess"));
+
+    // With the password: the run works as without authentication.
+    let across =
+        Across::new(&hosts, "auth-ok", "i", "lockstep", 1000, 0.2).with("supervisor", &["--quiet"]);
+    let links = [
+        hosts.link_with_config("a", &across.run, "plant,supervisor", &good),
+        hosts.link_with_config("b", &across.run, "controller", &good),
+    ];
+    let children: Vec<(&str, Child)> = ["controller", "plant", "supervisor"]
+        .into_iter()
+        .map(|role| (role, across.spawn(role)))
+        .collect();
+    across.expect_success(children);
+    for link in links {
+        stop(link);
+    }
+    assert_eq!(across.report().ticks_recorded, 200);
+
+    // Without it: host b's link is refused, its controller is never seen, nothing crosses.
+    let across = Across::new(&hosts, "auth-bad", "i", "lockstep", 1000, 0.2)
+        .with("supervisor", &["--quiet", "--peer-timeout", "3"])
+        .with("plant", &["--peer-timeout", "4"]);
+    let links = [
+        hosts.link_with_config("a", &across.run, "plant,supervisor", &good),
+        hosts.link_with_config("b", &across.run, "controller", &bad),
+    ];
+    let controller = across.spawn("controller");
+    let plant = across.spawn("plant");
+    let supervisor = wait_with_timeout(across.spawn("supervisor"), Duration::from_secs(30));
+    let said = String::from_utf8_lossy(&supervisor.stderr);
+    assert_eq!(supervisor.status.code(), Some(3), "{said}");
+    assert!(said.contains("controller"), "{said}");
+    let _ = wait_with_timeout(plant, Duration::from_secs(30));
+    signal(&controller, libc::SIGINT);
+    let _ = wait_with_timeout(controller, Duration::from_secs(30));
+    let [link_a, link_b] = links;
+    let (a, b) = (stop(link_a), stop(link_b));
+    let a_said = String::from_utf8_lossy(&a.stderr);
+    assert!(a_said.contains(", 0 received"), "host a's link: {a_said}");
+    let b_said = String::from_utf8_lossy(&b.stderr);
+    assert!(b_said.contains(", 0 received"), "host b's link: {b_said}");
 }

@@ -110,10 +110,8 @@ impl Session {
         let (mut plant, mut controller) = (None, None);
         let (mut plant_info, mut controller_info) = (None, None);
         let (mut plant_arm, mut controller_retunes) = (None, false);
-        loop {
-            // Descriptions first: a peer sends its description before each hello.
-            while let Some(sample) = self
-                .info
+        let mut descriptions = |info_port: &Subscriber<ipc::Service, PeerInfo, ()>| {
+            while let Some(sample) = info_port
                 .receive()
                 .map_err(|e| Failure::transport(format!("receiving peer descriptions: {e:?}")))?
             {
@@ -130,6 +128,11 @@ impl Session {
                     _ => {}
                 }
             }
+            Ok::<(), Failure>(())
+        };
+        loop {
+            // Descriptions first: a peer sends its description before each hello.
+            descriptions(&self.info)?;
             while let Some(sample) = self
                 .hello
                 .receive()
@@ -154,6 +157,9 @@ impl Session {
                 }
             }
             if let (Some(plant), Some(controller)) = (plant, controller) {
+                // A hello read above may have come after the descriptions were read: its own description,
+                // sent before it, is queued now.
+                descriptions(&self.info)?;
                 // What armrt-plant would refuse as bad input: a rate outside 0.1 Hz … 1 MHz, a deadline of 0
                 // or longer than the period, a mode that is neither realtime nor lockstep.
                 let announced = if !(1_000..=10_000_000_000).contains(&plant.period_ns) {

@@ -13,5 +13,5 @@ if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then
 fi
 cargo build --release --quiet --workspace --bins --examples
 # The MCAP reader, for the across-hosts rows' legs (scripts/across_legs.py).
-scripts/setup-python.sh >/dev/null
+scripts/setup-python.sh >/dev/null || echo "bench.sh: no .venv: the across rows' legs are left out" >&2
 exec python3 scripts/bench.py "$@"

@@ -64,7 +64,7 @@ case "$cmd" in
     shift 3
     clock=()
     [ -e "$state/$name-$host.time" ] && clock=(--time="$state/$name-$host.time")
-    exec nsenter --net="/run/netns/$(ns "$host")" --mount="$state/$name-$host.mnt" "${clock[@]}" --wd="$PWD" -- "$@"
+    exec nsenter --net="/run/netns/$(ns "$host")" --mount="$state/$name-$host.mnt" ${clock[@]+"${clock[@]}"} --wd="$PWD" -- "$@"
     ;;
   down)
     for netns in $(ip netns list | awk '{print $1}' | grep "^armrt-$name-" || true); do

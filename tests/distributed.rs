@@ -37,6 +37,8 @@ impl Hosts {
         let name = format!("{tag}{}", std::process::id() % 100_000);
         let out = Command::new(two_hosts())
             .args(["up", &name, hosts])
+            // Each host its own clock, whatever the caller's environment says.
+            .env_remove("ARMRT_SAME_CLOCK")
             .output()
             .expect("scripts/two-hosts.sh");
         assert!(
@@ -372,8 +374,8 @@ fn lockstep_across_hosts_works_with_the_links_started_after_the_processes() {
 
 /// The cross-host report: each figure on one clock, none from two.
 /// Host b's clock runs 1000 s ahead of a's (scripts/two-hosts.sh), so a figure that subtracts one host's
-/// stamp from the other's is off by 1000 s, or 0 where it saturates: every figure must be above 0 and
-/// far below a second.
+/// stamp from the other's is off by 1000 s, or saturates to 0 (which the histogram keeps as 1 ns): every
+/// sample of every figure must be above 1 ns and far below a second.
 fn assert_cross_host_figures(report: &Report, ticks: u64) {
     assert_eq!(report.clocks, Clocks::CrossHost);
     for (name, figure) in [
@@ -382,7 +384,7 @@ fn assert_cross_host_figures(report: &Report, ticks: u64) {
         ("link", &report.link_ns),
     ] {
         assert!(
-            0 < figure.p50 && figure.max < 1_000_000_000,
+            figure.min > 1 && figure.max < 1_000_000_000,
             "{name} is not one clock's figure: {figure:?}"
         );
     }

@@ -69,7 +69,7 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
     let wake = &figures[4]["series"][0];
     assert_eq!(wake["points"].as_u64(), Some(log.ticks.len() as u64));
     // Sense-to-actuate is the tick channel's own figure (on one clock across hosts, tests/distributed.rs):
-    // tick 0 answers no state and has none, nor has a tick whose torque never came.
+    // tick 0 answers no state and has none.
     let s2a: Vec<i64> = log
         .ticks
         .iter()

@@ -46,13 +46,13 @@ pub const ROUTES: &[Route] = &[
         event: None,
     },
     Route {
-        topic: TOPIC_HELLO,
+        topic: TOPIC_INFO,
         publishers: &[Plant, Controller],
         subscribers: &[Supervisor],
         event: None,
     },
     Route {
-        topic: TOPIC_INFO,
+        topic: TOPIC_HELLO,
         publishers: &[Plant, Controller],
         subscribers: &[Supervisor],
         event: None,
@@ -121,6 +121,14 @@ mod tests {
     }
 
     #[test]
+    fn a_peers_description_crosses_before_its_hello() {
+        // A peer sends PeerInfo, then Hello; the supervisor takes both hellos as the end of the
+        // handshake, so a description behind its hello could arrive too late to be read.
+        let at = |topic| ROUTES.iter().position(|r| r.topic == topic);
+        assert!(at(TOPIC_INFO) < at(TOPIC_HELLO));
+    }
+
+    #[test]
     fn a_host_never_both_exports_and_imports_a_topic() {
         let all = [Plant, Controller, Supervisor];
         for mask in 1..8u8 {
@@ -144,8 +152,8 @@ mod tests {
         assert_eq!(
             topics(&here, Route::exported),
             [
-                TOPIC_HELLO,
                 TOPIC_INFO,
+                TOPIC_HELLO,
                 TOPIC_TORQUE,
                 TOPIC_CONTROLLER_STATS
             ]
@@ -160,8 +168,8 @@ mod tests {
         assert_eq!(
             topics(&here, Route::imported),
             [
-                TOPIC_HELLO,
                 TOPIC_INFO,
+                TOPIC_HELLO,
                 TOPIC_TORQUE,
                 TOPIC_CONTROLLER_STATS
             ]
@@ -178,8 +186,8 @@ mod tests {
         assert_eq!(
             topics(&here, Route::imported),
             [
-                TOPIC_HELLO,
                 TOPIC_INFO,
+                TOPIC_HELLO,
                 TOPIC_STATE,
                 TOPIC_TICK,
                 TOPIC_TORQUE,

@@ -18,6 +18,7 @@ and the exit statuses (2 bad input, 3 peer or contract failure, 5 transport).
 """
 
 import argparse
+import ctypes
 import math
 import os
 import sys
@@ -206,6 +207,8 @@ class Plant:
         if lockstep:
             ended = self.run_lockstep(ticks, stop)
         else:
+            if self.on_arrival:
+                _fine_timer_slack()
             ended = self.run_realtime(ticks, start_at_ns, stop)
         if ended != "stopped":
             # Linger for Stop so the logger can read the last samples: long after a completed run, short after
@@ -394,7 +397,7 @@ class Plant:
 
     def run_lockstep(self, ticks, stop):
         """Publish state k, then wait for its torque: no clock, no misses, the same bits every run."""
-        outcome, torque = ap.OUTCOME_INITIAL, None
+        outcome, torque, received_ns = ap.OUTCOME_INITIAL, None, 0
         logged = 0
         for k in range(ticks):
             if k >= logged + ap.LOCKSTEP_LOGGER_LEAD:
@@ -404,12 +407,12 @@ class Plant:
             wake = ap.monotonic_ns()
             if k > 0:
                 self.advance(outcome, torque)
-            self.publish(k, 0, wake, outcome, torque, k + 1 == ticks)
+            self.publish(k, 0, wake, outcome, torque, k + 1 == ticks, received_ns)
             if k + 1 == ticks:
                 break
             waited = time.monotonic()
             while True:
-                outcome, torque, _ = self.collect_answer(k, None, 0)
+                outcome, torque, received_ns = self.collect_answer(k, None, 0)
                 if torque is not None:
                     break
                 ended = self.stop_requested(stop)
@@ -424,6 +427,15 @@ class Plant:
                 except ap.iox2.ListenerWaitError:
                     pass  # interrupted by a signal: the loop looks at the stop flag
         return "completed"
+
+
+def _fine_timer_slack():
+    """Polls end within a µs or so of their time, not up to the kernel's default 50 µs later (prctl(2)
+    PR_SET_TIMERSLACK): the arrival stamps are then as fine as the 50 µs poll."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _script_name():

@@ -295,7 +295,7 @@ fn histogram(
     let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(&path, e))?;
     let caption = if values_us.is_empty() {
-        format!("{title} (no samples: lockstep run)")
+        format!("{title} (no samples: lockstep, or across hosts without --torque-clock arrival)")
     } else {
         format!("{title}, {} samples", values_us.len())
     };

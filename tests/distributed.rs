@@ -113,10 +113,20 @@ impl Hosts {
     }
 
     /// armrt-link on `host` as [`Hosts::link`] starts it, with a Zenoh config file.
-    fn link_with_config(&self, host: &str, run: &str, here: &str, config: &Path) -> Child {
+    /// `scheme`: Zenoh's link protocol, "tcp" or "tls".
+    fn link_with_config(
+        &self,
+        host: &str,
+        run: &str,
+        here: &str,
+        scheme: &str,
+        config: &Path,
+    ) -> Child {
         let endpoint = match host {
-            "a" => format!("tcp/0.0.0.0:{PORT}"),
-            _ => self.a_endpoint(host),
+            "a" => format!("{scheme}/0.0.0.0:{PORT}"),
+            _ => self
+                .a_endpoint(host)
+                .replacen("tcp/", &format!("{scheme}/"), 1),
         };
         let side = if host == "a" { "--listen" } else { "--connect" };
         let config = config.to_str().expect("utf-8");
@@ -811,31 +821,20 @@ fn a_python_plant_under_run_sh_judges_a_remote_controllers_torques_on_arrival() 
         .all(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0));
 }
 
-/// Zenoh's user/password authentication in a `--zenoh-config` file (docs/distributed.md, "Security"): a
-/// host whose link knows the run's password joins it; one with another password joins nothing.
-#[test]
-fn a_host_without_the_runs_password_cannot_join_it() {
-    let hosts = Hosts::up("au", "a b");
-    let dictionary = hosts.dir.join("users.txt");
-    std::fs::write(&dictionary, "arm:s3cret\n").expect("dictionary");
-    let config = |name: &str, password: &str| {
-        let path = hosts.dir.join(name);
-        let text = format!(
-            "{{ scouting: {{ multicast: {{ enabled: false }} }}, transport: {{ auth: {{ usrpwd: {{ \
-             user: \"arm\", password: \"{password}\", dictionary_file: {:?} }} }} }} }}",
-            dictionary.to_str().expect("utf-8")
-        );
-        std::fs::write(&path, text).expect("config");
-        path
-    };
-    let (good, bad) = (config("good.json5", "s3cret"), config("bad.json5", "guess"));
-
-    // With the password: the run works as without authentication.
-    let across =
-        Across::new(&hosts, "auth-ok", "i", "lockstep", 1000, 0.2).with("supervisor", &["--quiet"]);
+/// With `good` configs on both hosts a lockstep run works; with `bad` on host b, its link is refused: the
+/// supervisor never sees the controller (status 3) and no sample crosses either way.
+fn assert_only_a_host_with_the_credentials_joins(
+    hosts: &Hosts,
+    tag: &str,
+    scheme: &str,
+    good: [&Path; 2],
+    bad: &Path,
+) {
+    let across = Across::new(hosts, &format!("{tag}-ok"), "i", "lockstep", 1000, 0.2)
+        .with("supervisor", &["--quiet"]);
     let links = [
-        hosts.link_with_config("a", &across.run, "plant,supervisor", &good),
-        hosts.link_with_config("b", &across.run, "controller", &good),
+        hosts.link_with_config("a", &across.run, "plant,supervisor", scheme, good[0]),
+        hosts.link_with_config("b", &across.run, "controller", scheme, good[1]),
     ];
     let children: Vec<(&str, Child)> = ["controller", "plant", "supervisor"]
         .into_iter()
@@ -847,13 +846,12 @@ fn a_host_without_the_runs_password_cannot_join_it() {
     }
     assert_eq!(across.report().ticks_recorded, 200);
 
-    // Without it: host b's link is refused, its controller is never seen, nothing crosses.
-    let across = Across::new(&hosts, "auth-bad", "i", "lockstep", 1000, 0.2)
+    let across = Across::new(hosts, &format!("{tag}-bad"), "i", "lockstep", 1000, 0.2)
         .with("supervisor", &["--quiet", "--peer-timeout", "3"])
         .with("plant", &["--peer-timeout", "4"]);
     let links = [
-        hosts.link_with_config("a", &across.run, "plant,supervisor", &good),
-        hosts.link_with_config("b", &across.run, "controller", &bad),
+        hosts.link_with_config("a", &across.run, "plant,supervisor", scheme, good[0]),
+        hosts.link_with_config("b", &across.run, "controller", scheme, bad),
     ];
     let controller = across.spawn("controller");
     let plant = across.spawn("plant");
@@ -870,4 +868,121 @@ fn a_host_without_the_runs_password_cannot_join_it() {
     assert!(a_said.contains(", 0 received"), "host a's link: {a_said}");
     let b_said = String::from_utf8_lossy(&b.stderr);
     assert!(b_said.contains(", 0 received"), "host b's link: {b_said}");
+}
+
+/// Zenoh's user/password authentication in a `--zenoh-config` file (docs/distributed.md, "Security").
+#[test]
+fn a_host_without_the_runs_password_cannot_join_it() {
+    let hosts = Hosts::up("au", "a b");
+    let dictionary = hosts.dir.join("users.txt");
+    std::fs::write(&dictionary, "arm:s3cret\n").expect("dictionary");
+    let config = |name: &str, password: &str| {
+        let path = hosts.dir.join(name);
+        let text = format!(
+            "{{ scouting: {{ multicast: {{ enabled: false }} }}, transport: {{ auth: {{ usrpwd: {{ \
+             user: \"arm\", password: \"{password}\", dictionary_file: {:?} }} }} }} }}",
+            dictionary.to_str().expect("utf-8")
+        );
+        std::fs::write(&path, text).expect("config");
+        path
+    };
+    let (good, bad) = (config("good.json5", "s3cret"), config("bad.json5", "guess"));
+    assert_only_a_host_with_the_credentials_joins(&hosts, "auth", "tcp", [&good, &good], &bad);
+}
+
+/// Mutual TLS in a `--zenoh-config` file: certificates signed by the run's CA join, one signed by another
+/// CA does not (the certificates are made here with openssl).
+#[test]
+fn a_host_whose_certificate_the_runs_ca_did_not_sign_cannot_join_it() {
+    let hosts = Hosts::up("at", "a b");
+    let dir = hosts.dir.join("tls");
+    std::fs::create_dir_all(&dir).expect("tls folder");
+    let openssl = |args: &[&str]| {
+        let out = Command::new("openssl")
+            .current_dir(&dir)
+            .args(args)
+            .output()
+            .expect("openssl (apt-get install openssl)");
+        assert!(
+            out.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:P-256",
+        "-nodes",
+    ];
+    for ca in ["ca", "rogue"] {
+        let (key, crt, subject) = (
+            format!("{ca}.key"),
+            format!("{ca}.crt"),
+            format!("/CN={ca}"),
+        );
+        let mut args = vec!["req", "-x509"];
+        args.extend(ec);
+        args.extend([
+            "-keyout", &key, "-out", &crt, "-days", "2", "-subj", &subject,
+        ]);
+        args.extend(["-addext", "basicConstraints=critical,CA:TRUE"]);
+        args.extend(["-addext", "keyUsage=critical,keyCertSign,cRLSign"]);
+        openssl(&args);
+    }
+    std::fs::write(
+        dir.join("leaf.cnf"),
+        "[leaf]\nbasicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature,keyEncipherment\n\
+         extendedKeyUsage=serverAuth,clientAuth\nsubjectAltName=DNS:armrt-link\n",
+    )
+    .expect("leaf.cnf");
+    let config = |name: &str, ca: &str| {
+        let (key, csr, crt) = (
+            format!("{name}.key"),
+            format!("{name}.csr"),
+            format!("{name}.crt"),
+        );
+        let mut args = vec!["req"];
+        args.extend(ec);
+        args.extend(["-keyout", &key, "-out", &csr, "-subj", "/CN=armrt-link"]);
+        openssl(&args);
+        let (ca_crt, ca_key) = (format!("{ca}.crt"), format!("{ca}.key"));
+        openssl(&[
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            &ca_crt,
+            "-CAkey",
+            &ca_key,
+            "-CAcreateserial",
+            "-out",
+            &crt,
+            "-days",
+            "2",
+            "-extfile",
+            "leaf.cnf",
+            "-extensions",
+            "leaf",
+        ]);
+        let file = |f: &str| dir.join(f).to_str().expect("utf-8").to_owned();
+        let (key, crt, root) = (file(&key), file(&crt), file("ca.crt"));
+        let text = format!(
+            "{{ scouting: {{ multicast: {{ enabled: false }} }}, transport: {{ link: {{ tls: {{ \
+             root_ca_certificate: {root:?}, enable_mtls: true, verify_name_on_connect: false, \
+             listen_private_key: {key:?}, listen_certificate: {crt:?}, \
+             connect_private_key: {key:?}, connect_certificate: {crt:?} }} }} }} }}"
+        );
+        let path = dir.join(format!("{name}.json5"));
+        std::fs::write(&path, text).expect("config");
+        path
+    };
+    let (a, b, evil) = (
+        config("a", "ca"),
+        config("b", "ca"),
+        config("evil", "rogue"),
+    );
+    assert_only_a_host_with_the_credentials_joins(&hosts, "tls", "tls", [&a, &b], &evil);
 }

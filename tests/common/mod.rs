@@ -668,7 +668,8 @@ impl Lines {
     }
 
     /// Waits for the supervisor's first progress line (the run has been going for about a second) and
-    /// returns the ticks it had recorded then.
+    /// returns the lowest tick it can have seen last by then: the line rounds its seconds to 0.01 s, so
+    /// at 1 kHz it had taken at least (s − 0.005)·1000 states, the last of them one less.
     pub fn wait_for_progress(&mut self) -> u64 {
         let line = self.wait_for("supervisor progress line", |l| {
             l.starts_with("armrt-supervisor:") && l.contains("ticks/s")
@@ -680,7 +681,7 @@ impl Lines {
             .next()
             .and_then(|s| s.parse().ok())
             .unwrap_or_else(|| panic!("progress line {line:?}"));
-        (seconds * 1000.0) as u64
+        (((seconds - 0.005) * 1000.0).floor().max(1.0) as u64) - 1
     }
 
     /// Everything written so far and until the writer closes (2 s at most after its last line).

@@ -103,6 +103,8 @@ fn example_value(option: &str) -> &'static str {
         "live" => "\"127.0.0.1:9876\"",
         "steer-from" => "\"/tmp/armrt-cfg/steered.mcap\"",
         "torque-clock" => "\"arrival\"",
+        "torque-timeout" => "0.05",
+        "late-by-us" => "100",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

@@ -423,66 +423,19 @@ fn assert_cross_host_figures(report: &Report, ticks: u64) {
     assert!(report.link_ns.p50 + report.compute_ns.p50 >= report.sense_to_actuate_ns.p50 / 2);
 }
 
-#[test]
-fn realtime_at_100_hz_across_hosts_meets_every_deadline_with_each_figure_on_one_clock() {
-    let hosts = Hosts::up("r1", "a b");
-    let across = Across::new(&hosts, "dist-100", "i", "realtime", 100, 3.0);
-    let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
-    assert_cross_host_figures(&report, 300);
-    // A 10 ms deadline over a veth pair: a miss takes a stall of the loaded machine, and is counted.
-    let causes = &report.misses_by_cause;
-    assert!(
-        causes.torque_late + causes.torque_missing <= 15,
-        "{report:?}"
-    );
-    let log = read_log(&across.mcap());
-    assert_eq!(logged_misses(&log), report.deadline_misses);
-}
-
-#[test]
-fn realtime_at_1_khz_across_hosts_counts_every_miss_in_the_report_and_the_log() {
-    let hosts = Hosts::up("r2", "a b");
-    let across = Across::new(&hosts, "dist-1k", "ii", "realtime", 1000, 3.0);
-    let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
-    assert_cross_host_figures(&report, 3000);
-    let log = read_log(&across.mcap());
-    assert_eq!(logged_misses(&log), report.deadline_misses);
-    // The log's sense-to-actuate is the plant's own, flagged so (bit 2).
-    let on_arrival = log
-        .ticks
-        .iter()
-        .filter(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0)
-        .count();
-    assert_eq!(on_arrival, 3000);
-    // armrt-plot's sense-to-actuate figure is the plant's too: host b's clock is 1000 s ahead.
-    let figures = across.out.join("figures");
-    let plot = Command::new(common::bin("armrt-plot"))
-        .arg(across.mcap())
-        .arg("--out")
-        .arg(&figures)
-        .output()
-        .expect("armrt-plot");
-    assert!(plot.status.success(), "{plot:?}");
-    let index: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(figures.join("figures.json")).expect("figures.json"))
-            .expect("JSON");
-    let s2a = &index[5]["series"][0];
-    assert_eq!(index[5]["file"], "sense_to_actuate.png");
-    let top_us = s2a["x_max"].as_f64().expect("x_max");
-    assert!(0.0 < top_us && top_us < 1e6, "{s2a}");
-}
-
-/// 50 Hz with an 8 ms deadline, the link to host b through a proxy that holds each byte `delay_ms` each
-/// way; the plant enters safe mode after `safe_after` consecutive misses and stays.
+/// 10 Hz with a 40 ms deadline for 6 s, the link to host b through a proxy that holds each byte
+/// `delay_ms` each way; the plant enters safe mode after `safe_after` consecutive misses and stays. The
+/// margins are wide: the link's own round trip is 0.2 to 2 ms at the median and up to 7 ms at p99 on the
+/// 2-vCPU hosts seen so far, and it must not decide which side of the deadline a torque lands on.
 fn delayed_run(tag: &str, delay_ms: f64, safe_after: u32) -> (Report, common::Log) {
     let hosts = Hosts::up(tag, "a b");
     let (proxy, endpoint) = hosts.delaying_proxy("b", delay_ms);
     let safe_after = safe_after.to_string();
-    let across = Across::new(&hosts, tag, "i", "realtime", 50, 4.0).with(
+    let across = Across::new(&hosts, tag, "i", "realtime", 10, 6.0).with(
         "plant",
         &[
             "--deadline-us",
-            "8000",
+            "40000",
             "--safe-after",
             &safe_after,
             "--recover-after",
@@ -493,41 +446,6 @@ fn delayed_run(tag: &str, delay_ms: f64, safe_after: u32) -> (Report, common::Lo
     stop(proxy);
     let log = read_log(&across.mcap());
     (report, log)
-}
-
-#[test]
-fn a_link_delay_beyond_the_deadline_makes_every_torque_late_and_safe_mode_follows_after_safe_after()
-{
-    // 2 × 6 ms on top of the round trip: past the 8 ms deadline, before the next tick at 20 ms.
-    let safe_after = 20;
-    let (report, log) = delayed_run("dl", 6.0, safe_after);
-    let causes = &report.misses_by_cause;
-    assert_eq!(
-        report.deadline_misses, 199,
-        "every answered tick: {report:?}"
-    );
-    // Late, not missing: the torques came, after their deadline. On a loaded machine a few come after
-    // the next tick too (missing), or the plant itself was woken late (its miss, not the link's).
-    assert!(causes.torque_late >= 150, "{report:?}");
-    assert_eq!(logged_misses(&log), 199);
-    let safe_from = report.safe_mode_from_tick.expect("safe mode");
-    assert_eq!(
-        expected_safe_mode(&log, safe_after, 0),
-        vec![(safe_from, None)]
-    );
-    assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
-}
-
-#[test]
-fn a_link_delay_below_the_deadline_makes_no_miss() {
-    // 2 × 1 ms on top of the round trip: well inside the 8 ms deadline.
-    let (report, log) = delayed_run("ds", 1.0, 20);
-    let causes = &report.misses_by_cause;
-    assert_eq!(causes.torque_late + causes.torque_missing, 0, "{report:?}");
-    assert_eq!(report.safe_mode, []);
-    // The delay shows, on the plant's clock: at least the 2 ms the proxy held each round trip.
-    assert!(report.sense_to_actuate_ns.p50 >= 2_000_000, "{report:?}");
-    assert_eq!(log.ticks.len(), 200);
 }
 
 #[test]
@@ -669,81 +587,6 @@ fn a_link_killed_mid_run_is_reported_like_a_dead_controller_and_the_plant_brakes
     kill_mid_run("kl", "link");
 }
 
-#[test]
-fn a_supervisor_on_a_third_host_records_every_sample_of_a_100_hz_run() {
-    let hosts = Hosts::up("th", "a b c");
-    let run = common::unique_run("dist-third");
-    let out = hosts.dir.join(&run);
-    std::fs::create_dir_all(&out).expect("out folder");
-    let out_arg = out.to_str().expect("utf-8");
-    let links = [
-        hosts.link("a", &run, "plant", None),
-        hosts.link("b", &run, "controller", None),
-        hosts.link("c", &run, "supervisor", None),
-    ];
-    let children = vec![
-        (
-            "supervisor",
-            hosts.spawn(
-                "c",
-                "armrt-supervisor",
-                &[
-                    "--run",
-                    &run,
-                    "--duration",
-                    "3",
-                    "--out",
-                    out_arg,
-                    "--quiet",
-                    "--remote",
-                    "plant",
-                    "--remote",
-                    "controller",
-                ],
-            ),
-        ),
-        (
-            "controller",
-            hosts.spawn("b", "armrt-controller", &["--run", &run, "--scenario", "i"]),
-        ),
-        (
-            "plant",
-            hosts.spawn(
-                "a",
-                "armrt-plant",
-                &[
-                    "--run",
-                    &run,
-                    "--scenario",
-                    "i",
-                    "--rate",
-                    "100",
-                    "--torque-clock",
-                    "arrival",
-                ],
-            ),
-        ),
-    ];
-    for (role, child) in children {
-        let output = wait_with_timeout(child, Duration::from_secs(60));
-        assert!(
-            output.status.success(),
-            "{role}: {}",
-            String::from_utf8_lossy(&output.stderr)
-        );
-    }
-    for link in links {
-        stop(link);
-    }
-    let report = common::read_report(&out, &run);
-    assert_eq!(report.ticks_recorded, 300);
-    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
-    let log = read_log(&out.join(format!("{run}.mcap")));
-    assert_eq!((log.states.len(), log.ticks.len()), (300, 300));
-    assert!(log.torques.len() >= 299, "{}", log.torques.len());
-    assert_eq!(report.clocks, Clocks::CrossHost);
-}
-
 /// One `scripts/run.sh` per host: the plant and the supervisor on a (with `a_extra`), the controller on b.
 /// Returns the report and the log.
 fn run_sh_across(tag: &str, rate: &str, duration: &str, a_extra: &[&str]) -> (Report, common::Log) {
@@ -797,28 +640,6 @@ fn run_sh_runs_a_run_across_two_hosts_with_one_command_per_host() {
     assert_eq!(report.ticks_recorded, 100);
     assert_eq!(report.clocks, Clocks::CrossHost);
     assert!(report.head.dead_peers.is_empty(), "{report:?}");
-}
-
-#[test]
-fn a_python_plant_under_run_sh_judges_a_remote_controllers_torques_on_arrival() {
-    let plant = format!(
-        "{} {}",
-        common::venv_python().display(),
-        repo_root().join("examples/python/arm_plant.py").display()
-    );
-    let (report, log) = run_sh_across("rp", "100", "2", &["--plant", &plant]);
-    assert!(report.head.plant.starts_with("arm_plant"), "{report:?}");
-    assert_cross_host_figures(&report, 200);
-    // Judged on host b's clock, 1000 s ahead, every torque would be late: on arrival, next to none are.
-    let causes = &report.misses_by_cause;
-    assert!(
-        causes.torque_late + causes.torque_missing <= 10,
-        "{report:?}"
-    );
-    assert!(log
-        .ticks
-        .iter()
-        .all(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0));
 }
 
 /// With `good` configs on both hosts a lockstep run works; with `bad` on host b, its link is refused: the
@@ -985,4 +806,192 @@ fn a_host_whose_certificate_the_runs_ca_did_not_sign_cannot_join_it() {
         config("evil", "rogue"),
     );
     assert_only_a_host_with_the_credentials_joins(&hosts, "tls", "tls", [&a, &b], &evil);
+}
+
+/// Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound): scripts/test.sh
+/// runs them alone, one at a time, after every other test.
+mod timing_sensitive {
+    use super::*;
+
+    #[test]
+    fn realtime_at_100_hz_across_hosts_meets_every_deadline_with_each_figure_on_one_clock() {
+        let hosts = Hosts::up("r1", "a b");
+        let across = Across::new(&hosts, "dist-100", "i", "realtime", 100, 3.0);
+        let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
+        assert_cross_host_figures(&report, 300);
+        // A 10 ms deadline over a veth pair: a miss takes a stall of the loaded machine, and is counted.
+        let causes = &report.misses_by_cause;
+        assert!(
+            causes.torque_late + causes.torque_missing <= 15,
+            "{report:?}"
+        );
+        let log = read_log(&across.mcap());
+        assert_eq!(logged_misses(&log), report.deadline_misses);
+    }
+
+    #[test]
+    fn realtime_at_1_khz_across_hosts_counts_every_miss_in_the_report_and_the_log() {
+        let hosts = Hosts::up("r2", "a b");
+        let across = Across::new(&hosts, "dist-1k", "ii", "realtime", 1000, 3.0);
+        let report = across.run_in_order(&["supervisor", "controller", "plant"], None);
+        assert_cross_host_figures(&report, 3000);
+        let log = read_log(&across.mcap());
+        assert_eq!(logged_misses(&log), report.deadline_misses);
+        // The log's sense-to-actuate is the plant's own, flagged so (bit 2).
+        let on_arrival = log
+            .ticks
+            .iter()
+            .filter(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0)
+            .count();
+        assert_eq!(on_arrival, 3000);
+        // armrt-plot's sense-to-actuate figure is the plant's too: host b's clock is 1000 s ahead.
+        let figures = across.out.join("figures");
+        let plot = Command::new(common::bin("armrt-plot"))
+            .arg(across.mcap())
+            .arg("--out")
+            .arg(&figures)
+            .output()
+            .expect("armrt-plot");
+        assert!(plot.status.success(), "{plot:?}");
+        let index: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(figures.join("figures.json")).expect("figures.json"),
+        )
+        .expect("JSON");
+        let s2a = &index[5]["series"][0];
+        assert_eq!(index[5]["file"], "sense_to_actuate.png");
+        let top_us = s2a["x_max"].as_f64().expect("x_max");
+        assert!(0.0 < top_us && top_us < 1e6, "{s2a}");
+    }
+
+    #[test]
+    fn a_link_delay_beyond_the_deadline_makes_every_torque_late_and_safe_mode_follows_after_safe_after(
+    ) {
+        // 2 × 25 ms on top of the round trip: past the 40 ms deadline, before the next tick at 100 ms.
+        let safe_after = 20;
+        let (report, log) = delayed_run("dl", 25.0, safe_after);
+        let causes = &report.misses_by_cause;
+        assert_eq!(
+            report.deadline_misses, 59,
+            "every answered tick: {report:?}"
+        );
+        // Late, not missing: the torques came, after their deadline (the plant's own lateness would be neutral).
+        assert!(causes.torque_late >= 50, "{report:?}");
+        assert_eq!(logged_misses(&log), 59);
+        let safe_from = report.safe_mode_from_tick.expect("safe mode");
+        assert_eq!(
+            expected_safe_mode(&log, safe_after, 0),
+            vec![(safe_from, None)]
+        );
+        assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
+    }
+
+    #[test]
+    fn a_link_delay_below_the_deadline_makes_no_miss() {
+        // 2 × 2 ms on top of the round trip: well inside the 40 ms deadline.
+        let (report, log) = delayed_run("ds", 2.0, 20);
+        let causes = &report.misses_by_cause;
+        assert_eq!(causes.torque_late + causes.torque_missing, 0, "{report:?}");
+        assert_eq!(report.safe_mode, []);
+        // The delay shows, on the plant's clock: at least the 4 ms the proxy held each round trip.
+        assert!(report.sense_to_actuate_ns.p50 >= 4_000_000, "{report:?}");
+        assert_eq!(log.ticks.len(), 60);
+    }
+
+    #[test]
+    fn a_supervisor_on_a_third_host_records_every_sample_of_a_100_hz_run() {
+        let hosts = Hosts::up("th", "a b c");
+        let run = common::unique_run("dist-third");
+        let out = hosts.dir.join(&run);
+        std::fs::create_dir_all(&out).expect("out folder");
+        let out_arg = out.to_str().expect("utf-8");
+        let links = [
+            hosts.link("a", &run, "plant", None),
+            hosts.link("b", &run, "controller", None),
+            hosts.link("c", &run, "supervisor", None),
+        ];
+        let children = vec![
+            (
+                "supervisor",
+                hosts.spawn(
+                    "c",
+                    "armrt-supervisor",
+                    &[
+                        "--run",
+                        &run,
+                        "--duration",
+                        "3",
+                        "--out",
+                        out_arg,
+                        "--quiet",
+                        "--remote",
+                        "plant",
+                        "--remote",
+                        "controller",
+                    ],
+                ),
+            ),
+            (
+                "controller",
+                hosts.spawn("b", "armrt-controller", &["--run", &run, "--scenario", "i"]),
+            ),
+            (
+                "plant",
+                hosts.spawn(
+                    "a",
+                    "armrt-plant",
+                    &[
+                        "--run",
+                        &run,
+                        "--scenario",
+                        "i",
+                        "--rate",
+                        "100",
+                        "--torque-clock",
+                        "arrival",
+                    ],
+                ),
+            ),
+        ];
+        for (role, child) in children {
+            let output = wait_with_timeout(child, Duration::from_secs(60));
+            assert!(
+                output.status.success(),
+                "{role}: {}",
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+        for link in links {
+            stop(link);
+        }
+        let report = common::read_report(&out, &run);
+        assert_eq!(report.ticks_recorded, 300);
+        assert_eq!(report.logger.samples_lost, 0, "{report:?}");
+        let log = read_log(&out.join(format!("{run}.mcap")));
+        assert_eq!((log.states.len(), log.ticks.len()), (300, 300));
+        assert!(log.torques.len() >= 299, "{}", log.torques.len());
+        assert_eq!(report.clocks, Clocks::CrossHost);
+    }
+
+    #[test]
+    fn a_python_plant_under_run_sh_judges_a_remote_controllers_torques_on_arrival() {
+        let plant = format!(
+            "{} {}",
+            common::venv_python().display(),
+            repo_root().join("examples/python/arm_plant.py").display()
+        );
+        // 50 Hz: a 20 ms deadline leaves the link's p99 (up to 7 ms on the hosts seen so far) a wide margin.
+        let (report, log) = run_sh_across("rp", "50", "4", &["--plant", &plant]);
+        assert!(report.head.plant.starts_with("arm_plant"), "{report:?}");
+        assert_cross_host_figures(&report, 200);
+        // Judged on host b's clock, 1000 s ahead, every torque would be late: on arrival, next to none are.
+        let causes = &report.misses_by_cause;
+        assert!(
+            causes.torque_late + causes.torque_missing <= 10,
+            "{report:?}"
+        );
+        assert!(log
+            .ticks
+            .iter()
+            .all(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0));
+    }
 }

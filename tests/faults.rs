@@ -5,6 +5,7 @@ mod common;
 use armrt::report::Peer;
 
 use common::{expected_safe_mode, logged_safe_mode, read_log, set_arg, Role, RunSpec};
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 fn kill9(child: &std::process::Child) {
@@ -81,6 +82,63 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     let last = &log.states.last().expect("states").1;
     let speed = last.velocity[0].abs().max(last.velocity[1].abs());
     assert!(speed < 1e-3, "the arm is at rest at the end: |θ̇| = {speed}");
+}
+
+#[test]
+fn a_plant_late_on_every_tick_brakes_within_its_torque_timeout_when_the_controller_dies() {
+    // Every state leaves 6 ms into its 10 ms period: more than half the budget, so each miss is the
+    // plant's own (outcome 4) and the consecutive-miss rule never counts one. Only the torque timeout
+    // (20 ticks' time, the default for --safe-after 20) can see that nobody answers any more.
+    let mut spec = RunSpec::new("late-plant-kill", "ii", "realtime", 3.0);
+    set_arg(&mut spec.plant, "--rate", "100");
+    spec.plant.extend(["--late-by-us".into(), "6000".into()]);
+    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    supervisor_lines.wait_for_progress();
+    kill9(&controller);
+    let _ = common::wait_with_timeout(controller, Duration::from_secs(5));
+    let plant_out = common::wait_with_timeout(plant, Duration::from_secs(30));
+    let supervisor_out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
+    assert!(
+        plant_out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant_out.stderr)
+    );
+    let supervisor_err = supervisor_lines.all();
+    assert_eq!(supervisor_out.status.code(), Some(3), "{supervisor_err}");
+
+    let report = spec.report();
+    assert_eq!(
+        report.head.dead_peers[0].peer,
+        Peer::Controller,
+        "{report:?}"
+    );
+    let log = read_log(&spec.mcap());
+    let logged = logged_safe_mode(&log);
+    assert_eq!(logged, expected_safe_mode(&log, 20, 100), "{report:?}");
+    let (safe_from, until) = *logged.first().expect("safe mode after the kill");
+    assert_eq!(until, None, "nobody answers again");
+    assert!(
+        common::expected_safe_mode_with(&log, 20, 100, None).is_empty(),
+        "the consecutive-miss rule alone never brakes this plant"
+    );
+    // Within the timeout: the tick that entered safe mode woke just past 200 ms after the last answer.
+    let answered = |t: &armrt::cdr::TickTiming| t.sense_to_actuate_ns >= 0;
+    let wake_of = |seq: u64| log.ticks[seq as usize].1.wake_ns;
+    let last_answer = log.ticks[..safe_from as usize]
+        .iter()
+        .rev()
+        .find(|(_, t)| answered(t))
+        .expect("answers before the kill")
+        .1
+        .seq;
+    let silence = wake_of(safe_from) - wake_of(last_answer);
+    assert!(silence > 200_000_000, "{silence} ns");
+    assert!(
+        wake_of(safe_from - 1) - wake_of(last_answer) <= 200_000_000,
+        "safe mode began at the first tick past the timeout"
+    );
 }
 
 /// A lockstep run of 0.3 s under `run` must succeed and equal the reference bit for bit.
@@ -322,9 +380,10 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
     }
 }
 
-#[test]
-fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flush_interval() {
-    let spec = RunSpec::new("kill-sup-log", "i", "realtime", 10.0);
+/// A realtime run of 10 s whose supervisor is SIGKILLed once it reports progress, its peers then stopped
+/// with SIGTERM; returns the run and the monotonic time of the kill.
+fn supervisor_killed_mid_run(tag: &str) -> (RunSpec, u64) {
+    let spec = RunSpec::new(tag, "i", "realtime", 10.0);
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
@@ -338,7 +397,11 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
     }
     let _ = common::wait_with_timeout(controller, Duration::from_secs(10));
     let _ = common::wait_with_timeout(plant, Duration::from_secs(10));
+    (spec, kill_ns)
+}
 
+/// `armrt-recover` of the run's log into recovered.mcap beside it, which must succeed.
+fn recover(spec: &RunSpec) -> std::path::PathBuf {
     let recovered = spec.out.join("recovered.mcap");
     let out = std::process::Command::new(common::bin("armrt-recover"))
         .arg(spec.mcap())
@@ -351,6 +414,27 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    recovered
+}
+
+/// The metadata records of an MCAP file, (name, entries) in file order, read record by record up to the
+/// end or the cut.
+fn metadata_records(path: &std::path::Path) -> Vec<(String, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).expect("read the log");
+    mcap::read::LinearReader::new(&bytes)
+        .expect("MCAP")
+        .map_while(Result::ok)
+        .filter_map(|record| match record {
+            mcap::records::Record::Metadata(m) => Some((m.name, m.metadata)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flush_interval() {
+    let (spec, kill_ns) = supervisor_killed_mid_run("kill-sup-log");
+    let recovered = recover(&spec);
     let log = read_log(&recovered);
     assert!(log.has_summary, "the recovered file is complete");
     let n = log.states.len();
@@ -370,6 +454,50 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
         lost_ms <= 100.0 + 20.0,
         "the last recovered state was published {lost_ms:.1} ms before the kill (flush interval 100 ms)"
     );
+}
+
+#[test]
+fn a_log_recovered_after_sigkill_of_the_supervisor_keeps_the_run_metadata_for_armrt_diff_and_armrt_plot()
+{
+    let (spec, _) = supervisor_killed_mid_run("kill-sup-meta");
+    let recovered = recover(&spec);
+    let written = metadata_records(&spec.mcap());
+    let (_, run) = written
+        .iter()
+        .find(|(name, _)| name == "armrt.run")
+        .expect("the supervisor wrote the run's metadata before the kill");
+    assert_eq!(run["period_ns"], "1000000", "{run:?}");
+    assert!(
+        run.contains_key("deadline_ns") && run.contains_key("arm"),
+        "{run:?}"
+    );
+    assert_eq!(metadata_records(&recovered), written, "the same metadata");
+
+    let diff = std::process::Command::new(common::bin("armrt-diff"))
+        .arg(&recovered)
+        .arg(&recovered)
+        .output()
+        .expect("run armrt-diff");
+    assert_eq!(
+        diff.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&diff.stdout),
+        String::from_utf8_lossy(&diff.stderr)
+    );
+    let figures = spec.out.join("figures");
+    let plot = std::process::Command::new(common::bin("armrt-plot"))
+        .arg(&recovered)
+        .arg("--out")
+        .arg(&figures)
+        .output()
+        .expect("run armrt-plot");
+    assert!(
+        plot.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plot.stderr)
+    );
+    assert!(figures.join("sense_to_actuate.png").exists());
 }
 
 #[test]

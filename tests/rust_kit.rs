@@ -75,44 +75,6 @@ fn the_example_controller_runs_under_run_sh_in_lockstep_and_the_arm_settles() {
     assert!(final_error(&report) < 1e-3, "{:?}", report.tracking);
 }
 
-/// Realtime at 20 Hz with a 25 ms deadline (wide margins: every miss is an injected one); the built-in
-/// controller holds the answers to states 10, 11 and 12 back by 35 ms.
-#[test]
-fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtime() {
-    let plant = example("euler_plant");
-    let swap = ["--plant", plant.to_str().expect("utf-8 path")];
-    let options = [
-        "--rate",
-        "20",
-        "--deadline-us",
-        "25000",
-        "--duration",
-        "2",
-        "--plant-args",
-        "--safe-after 3",
-        "--controller-args",
-        "--inject-delay 10:35000 --inject-delay 11:35000 --inject-delay 12:35000",
-    ];
-    let (report, log) = run_with("kit-safe", &swap, &options);
-    assert_eq!(report.misses_by_cause.torque_late, 3, "{report:?}");
-    assert_eq!(
-        report.missed_ticks,
-        [10, 11, 12],
-        "the states whose answers were late"
-    );
-    assert_eq!(report.safe_mode[0].from_tick, 13, "{:?}", report.safe_mode);
-    assert_eq!(
-        report.wake_latency_ns.count, 40,
-        "timing figures for every tick"
-    );
-    assert_eq!(log.states.len(), 40);
-    // The fallback (hold): ticks 11 and 12 apply tick 10's torque again; tick 13 brakes in safe mode.
-    let applied = |k: usize| log.ticks[k].1.tau_applied;
-    assert_eq!(applied(11), applied(10), "held at tick 11");
-    assert_eq!(applied(12), applied(10), "held at tick 12");
-    assert_ne!(applied(13), applied(10), "safe mode's brake at tick 13");
-}
-
 #[test]
 fn the_example_plant_and_controller_make_no_heap_allocation_in_their_loops() {
     let (plant, controller) = (example("euler_plant"), example("pd_controller"));
@@ -144,5 +106,49 @@ fn the_example_plant_and_controller_make_no_heap_allocation_in_their_loops() {
         "pd_controller: 0 heap allocations in the answer loop",
     ] {
         assert!(stderr.contains(line), "{line:?} not in:\n{stderr}");
+    }
+}
+
+/// Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound): scripts/test.sh
+/// runs them alone, one at a time, after every other test.
+mod timing_sensitive {
+    use super::*;
+
+    /// Realtime at 20 Hz with a 25 ms deadline (wide margins: every miss is an injected one); the built-in
+    /// controller holds the answers to states 10, 11 and 12 back by 35 ms.
+    #[test]
+    fn the_example_plant_gets_deadline_misses_fallback_and_safe_mode_from_the_runtime() {
+        let plant = example("euler_plant");
+        let swap = ["--plant", plant.to_str().expect("utf-8 path")];
+        let options = [
+            "--rate",
+            "20",
+            "--deadline-us",
+            "25000",
+            "--duration",
+            "2",
+            "--plant-args",
+            "--safe-after 3",
+            "--controller-args",
+            "--inject-delay 10:35000 --inject-delay 11:35000 --inject-delay 12:35000",
+        ];
+        let (report, log) = run_with("kit-safe", &swap, &options);
+        assert_eq!(report.misses_by_cause.torque_late, 3, "{report:?}");
+        assert_eq!(
+            report.missed_ticks,
+            [10, 11, 12],
+            "the states whose answers were late"
+        );
+        assert_eq!(report.safe_mode[0].from_tick, 13, "{:?}", report.safe_mode);
+        assert_eq!(
+            report.wake_latency_ns.count, 40,
+            "timing figures for every tick"
+        );
+        assert_eq!(log.states.len(), 40);
+        // The fallback (hold): ticks 11 and 12 apply tick 10's torque again; tick 13 brakes in safe mode.
+        let applied = |k: usize| log.ticks[k].1.tau_applied;
+        assert_eq!(applied(11), applied(10), "held at tick 11");
+        assert_eq!(applied(12), applied(10), "held at tick 12");
+        assert_ne!(applied(13), applied(10), "safe mode's brake at tick 13");
     }
 }

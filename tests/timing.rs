@@ -10,13 +10,6 @@ use armrt::{Scenario, SimConfig};
 use common::{read_log, refused, set_arg, Role, RunSpec};
 
 /// "N heap allocations in the … loop (P pool blocks, M samples published)" → (N, P, M).
-/// Busy-spinning runs and runs that assert exact misses never overlap: on two CPUs a spinning process
-/// would make the exact-miss runs miss ticks of their own. Each such test holds this for its whole run.
-fn exclusive_cpu() -> std::sync::MutexGuard<'static, ()> {
-    static CPU: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    CPU.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
 fn allocation_report(stderr: &str, process: &str) -> (u64, u64, u64) {
     let line = stderr
         .lines()
@@ -128,62 +121,7 @@ fn missed_ticks(report: &Report) -> Vec<u64> {
 }
 
 #[test]
-fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
-    let _cpu = exclusive_cpu();
-    let spec = faulty_run("inject", &[12, 30], 2.0, "hold");
-    let report = spec.report();
-    assert_eq!(missed_ticks(&report), vec![12, 30]);
-    assert_eq!(report.misses_by_cause.torque_late, 2);
-    assert_eq!(report.misses_by_cause.torque_missing, 0);
-    assert_eq!(report.misses_by_cause.plant_woke_late, 0);
-
-    // Up to the first miss the realtime run is the lockstep (reference) run, bit for bit.
-    let log = read_log(&spec.mcap());
-    let scenario = Scenario::preset("ii").expect("preset");
-    let reference = reference_run(&SimConfig::seed(&scenario, 0.05, 40));
-    for (k, r) in reference.iter().enumerate().take(13) {
-        let state = &log.states[k].1;
-        for j in 0..2 {
-            assert_eq!(
-                state.position[j].to_bits(),
-                r.theta[j].to_bits(),
-                "tick {k}"
-            );
-            assert_eq!(
-                state.velocity[j].to_bits(),
-                r.omega[j].to_bits(),
-                "tick {k}"
-            );
-        }
-    }
-    let after = &log.states[31].1;
-    assert_ne!(
-        after.position[0].to_bits(),
-        reference[31].theta[0].to_bits(),
-        "state 31 used the fallback"
-    );
-}
-
-#[test]
-fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
-    let _cpu = exclusive_cpu();
-    let delays: Vec<u64> = (4..=40).step_by(4).collect();
-    let spec = faulty_run("hold", &delays, 5.0, "hold");
-    let report = spec.report();
-    assert_eq!(report.ticks_recorded, 100);
-    assert_eq!(missed_ticks(&report), delays);
-    let log = read_log(&spec.mcap());
-    let scenario = Scenario::preset("ii").expect("preset");
-    let last = &log.states.last().expect("states").1;
-    for j in 0..2 {
-        let error = (scenario.theta_d[j] - last.position[j]).abs();
-        assert!(error < 1e-2, "joint {j} error {error} rad after 5 s");
-    }
-}
-
-#[test]
 fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
-    let _cpu = exclusive_cpu();
     let mut spec = RunSpec::new("spin", "ii", "lockstep", 1.0);
     set_arg(&mut spec.plant, "--wait", "spin");
     set_arg(&mut spec.controller, "--wait", "spin");
@@ -204,18 +142,6 @@ fn spin_wait_strategies_stay_bit_exact_in_lockstep() {
             "tick {k}"
         );
     }
-}
-
-#[test]
-fn hybrid_clock_run_completes_with_wake_figures() {
-    let _cpu = exclusive_cpu();
-    let mut spec = RunSpec::new("hybrid", "i", "realtime", 0.5);
-    set_arg(&mut spec.plant, "--clock", "hybrid");
-    set_arg(&mut spec.plant, "--spin-margin-us", "200");
-    spec.run_all().assert_success();
-    let report = spec.report();
-    assert_eq!(report.wake_latency_ns.count, report.ticks_recorded);
-    assert_eq!(report.logger.samples_lost, 0);
 }
 
 #[test]
@@ -270,31 +196,6 @@ fn fifo_priority_without_permission_is_an_error_not_a_downgrade() {
 }
 
 #[test]
-fn more_misses_than_max_misses_fail_the_run_with_status_6() {
-    let mut spec = RunSpec::new("budget", "ii", "realtime", 1.5);
-    set_arg(&mut spec.plant, "--rate", "20");
-    set_arg(&mut spec.plant, "--deadline-us", "25000");
-    for tick in [5, 10] {
-        spec.controller
-            .extend(["--inject-delay".into(), format!("{tick}:35000")]);
-    }
-    set_arg(&mut spec.supervisor, "--max-misses", "1");
-    let outcome = spec.run_all();
-    let supervisor = outcome.of(Role::Supervisor);
-    let stderr = String::from_utf8_lossy(&supervisor.stderr);
-    assert_eq!(supervisor.status.code(), Some(6), "{stderr}");
-    assert!(
-        stderr.contains("2 deadline misses exceed the budget --max-misses 1"),
-        "{stderr}"
-    );
-    assert_eq!(
-        spec.report().deadline_misses,
-        2,
-        "the report is written all the same"
-    );
-}
-
-#[test]
 fn with_mlock_each_real_time_process_locks_at_most_16_mb_and_a_run_maps_at_most_32_mb_of_shared_memory(
 ) {
     // The queues are sized per topic (docs/protocol.md, "Services"); before that each process locked
@@ -315,4 +216,98 @@ fn with_mlock_each_real_time_process_locks_at_most_16_mb_and_a_run_maps_at_most_
     assert_eq!(supervisor.vm_lck_kb, 0, "{memory:?}");
     let shm = memory.shm_kb.expect("shm_kb");
     assert!((64..=32 * 1024).contains(&shm), "{shm} kB of /dev/shm");
+}
+
+/// Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound): scripts/test.sh
+/// runs them alone, one at a time, after every other test.
+mod timing_sensitive {
+    use super::*;
+
+    #[test]
+    fn injected_delays_are_reported_as_torque_late_at_exactly_those_ticks() {
+        let spec = faulty_run("inject", &[12, 30], 2.0, "hold");
+        let report = spec.report();
+        assert_eq!(missed_ticks(&report), vec![12, 30]);
+        assert_eq!(report.misses_by_cause.torque_late, 2);
+        assert_eq!(report.misses_by_cause.torque_missing, 0);
+        assert_eq!(report.misses_by_cause.plant_woke_late, 0);
+
+        // Up to the first miss the realtime run is the lockstep (reference) run, bit for bit.
+        let log = read_log(&spec.mcap());
+        let scenario = Scenario::preset("ii").expect("preset");
+        let reference = reference_run(&SimConfig::seed(&scenario, 0.05, 40));
+        for (k, r) in reference.iter().enumerate().take(13) {
+            let state = &log.states[k].1;
+            for j in 0..2 {
+                assert_eq!(
+                    state.position[j].to_bits(),
+                    r.theta[j].to_bits(),
+                    "tick {k}"
+                );
+                assert_eq!(
+                    state.velocity[j].to_bits(),
+                    r.omega[j].to_bits(),
+                    "tick {k}"
+                );
+            }
+        }
+        let after = &log.states[31].1;
+        assert_ne!(
+            after.position[0].to_bits(),
+            reference[31].theta[0].to_bits(),
+            "state 31 used the fallback"
+        );
+    }
+
+    #[test]
+    fn with_fallback_hold_a_run_with_many_misses_goes_on_and_converges() {
+        let delays: Vec<u64> = (4..=40).step_by(4).collect();
+        let spec = faulty_run("hold", &delays, 5.0, "hold");
+        let report = spec.report();
+        assert_eq!(report.ticks_recorded, 100);
+        assert_eq!(missed_ticks(&report), delays);
+        let log = read_log(&spec.mcap());
+        let scenario = Scenario::preset("ii").expect("preset");
+        let last = &log.states.last().expect("states").1;
+        for j in 0..2 {
+            let error = (scenario.theta_d[j] - last.position[j]).abs();
+            assert!(error < 1e-2, "joint {j} error {error} rad after 5 s");
+        }
+    }
+
+    #[test]
+    fn hybrid_clock_run_completes_with_wake_figures() {
+        let mut spec = RunSpec::new("hybrid", "i", "realtime", 0.5);
+        set_arg(&mut spec.plant, "--clock", "hybrid");
+        set_arg(&mut spec.plant, "--spin-margin-us", "200");
+        spec.run_all().assert_success();
+        let report = spec.report();
+        assert_eq!(report.wake_latency_ns.count, report.ticks_recorded);
+        assert_eq!(report.logger.samples_lost, 0);
+    }
+
+    #[test]
+    fn more_misses_than_max_misses_fail_the_run_with_status_6() {
+        let mut spec = RunSpec::new("budget", "ii", "realtime", 1.5);
+        set_arg(&mut spec.plant, "--rate", "20");
+        set_arg(&mut spec.plant, "--deadline-us", "25000");
+        for tick in [5, 10] {
+            spec.controller
+                .extend(["--inject-delay".into(), format!("{tick}:35000")]);
+        }
+        set_arg(&mut spec.supervisor, "--max-misses", "1");
+        let outcome = spec.run_all();
+        let supervisor = outcome.of(Role::Supervisor);
+        let stderr = String::from_utf8_lossy(&supervisor.stderr);
+        assert_eq!(supervisor.status.code(), Some(6), "{stderr}");
+        assert!(
+            stderr.contains("2 deadline misses exceed the budget --max-misses 1"),
+            "{stderr}"
+        );
+        assert_eq!(
+            spec.report().deadline_misses,
+            2,
+            "the report is written all the same"
+        );
+    }
 }

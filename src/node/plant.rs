@@ -100,10 +100,16 @@ pub enum Clock {
 /// missing torques while the plant itself was on time) it brakes the arm to rest; after `recover_after`
 /// consecutive on-time answers in safe mode it hands the arm back to the controller. A miss of the
 /// plant's own making (`PlantLate`) neither counts nor resets: it says nothing about the controller.
+/// That blame rule alone would never catch a dead controller behind a plant that is late on most ticks,
+/// so in realtime a second rule does not look at the labels: no answer taken for `torque_timeout_ns` of
+/// the plant's clock is safe mode too.
 #[derive(Debug, Clone, Copy)]
 pub struct Watchdog {
     /// Consecutive controller misses that trigger safe mode; None: never.
     pub safe_after: Option<u32>,
+    /// Realtime: wake of tick k − wake of the last tick that took an answer, beyond which tick k enters
+    /// safe mode whatever its outcome; None: no such rule.
+    pub torque_timeout_ns: Option<u64>,
     /// Consecutive on-time answers that end safe mode; None: safe mode lasts until the end of the run.
     pub recover_after: Option<u32>,
     /// Braking gain Kd of the safe-mode torque τ = G(θ) − Kd θ̇, N·m·s/rad.
@@ -133,6 +139,8 @@ pub struct Timing {
     pub wait: Wait,
     pub watchdog: Watchdog,
     pub torque_clock: TorqueClock,
+    /// Test fault: each realtime state is published this long after the plant woke (0: none).
+    pub late_by_ns: u64,
 }
 
 impl Timing {
@@ -148,10 +156,12 @@ impl Timing {
             wait: Wait::Block,
             watchdog: Watchdog {
                 safe_after: Some(20),
+                torque_timeout_ns: Some(20 * period_ns),
                 recover_after: Some(100),
                 damping: 5.0,
             },
             torque_clock: TorqueClock::Controller,
+            late_by_ns: 0,
         }
     }
 }
@@ -238,6 +248,8 @@ pub struct ClockMaster<S> {
     last_nominal_ns: u64,
     /// Judged on arrival: the torque that answered the last state by its deadline, and when it came.
     arrived: Option<(TorqueSample, u64)>,
+    /// Wake time of the last tick that took an answer (or of tick 0): the torque timeout's origin.
+    last_answer_wake_ns: u64,
     /// Samples published by the tick loop (for the allocation report: iceoryx2 0.10 allocates per loan).
     pub published: u64,
 }
@@ -257,6 +269,7 @@ impl<S: PlantStep> ClockMaster<S> {
             last_state_stamp_ns: 0,
             last_nominal_ns: 0,
             arrived: None,
+            last_answer_wake_ns: 0,
             published: 0,
         }
     }
@@ -275,6 +288,12 @@ impl<S: PlantStep> ClockMaster<S> {
         for k in 0..ticks {
             let nominal = t0 + k * self.timing.period_ns;
             let wake = self.wait_until(nominal);
+            if self.timing.late_by_ns > 0 {
+                sleep_until_ns(wake + self.timing.late_by_ns);
+            }
+            if k == 0 {
+                self.last_answer_wake_ns = wake;
+            }
             let answer = if k == 0 {
                 Answer::INITIAL
             } else {
@@ -332,9 +351,9 @@ impl<S: PlantStep> ClockMaster<S> {
         peer_timeout: Duration,
     ) -> Result<Ended, Failure> {
         let mut answer = Answer::INITIAL;
-        let mut ticks_logged = 0;
+        let mut ticks_logged: u64 = 0;
         for k in 0..ticks {
-            if k >= ticks_logged + LOCKSTEP_LOGGER_LEAD {
+            if k >= ticks_logged.saturating_add(LOCKSTEP_LOGGER_LEAD) {
                 match self.await_logger(ports, k, ticks_logged, stop, peer_timeout)? {
                     Ok(logged) => ticks_logged = logged,
                     Err(ended) => return Ok(ended),
@@ -393,9 +412,10 @@ impl<S: PlantStep> ClockMaster<S> {
                 .receive()
                 .map_err(|e| Failure::transport(format!("receiving the logger's progress: {e}")))?
             {
-                logged = logged.max(progress.ticks_logged);
+                // States 0..k−1 are all there is to log: a larger count is no progress to trust.
+                logged = logged.max(progress.ticks_logged.min(k));
             }
-            if k < logged + LOCKSTEP_LOGGER_LEAD {
+            if k < logged.saturating_add(LOCKSTEP_LOGGER_LEAD) {
                 return Ok(Ok(logged));
             }
             if let Some(ended) = stop_requested(&ports.control, stop, |_| {}) {
@@ -486,11 +506,11 @@ impl<S: PlantStep> ClockMaster<S> {
         })
     }
 
-    fn advance(&mut self, k: u64, answer: &Answer) {
+    fn advance(&mut self, k: u64, wake: u64, answer: &Answer) {
         if k == 0 {
             return;
         }
-        self.watch(answer.outcome);
+        self.watch(answer, wake);
         let commanded = if self.safe {
             self.step.gravity(&self.state.theta) - self.state.omega * self.timing.watchdog.damping
         } else {
@@ -510,8 +530,8 @@ impl<S: PlantStep> ClockMaster<S> {
     }
 
     /// Counts the controller's answer to the last state and enters or leaves safe mode.
-    fn watch(&mut self, outcome: TorqueOutcome) {
-        match outcome {
+    fn watch(&mut self, answer: &Answer, wake: u64) {
+        match answer.outcome {
             TorqueOutcome::Late | TorqueOutcome::Missing => {
                 self.consecutive_misses = self.consecutive_misses.saturating_add(1);
                 self.consecutive_on_time = 0;
@@ -523,6 +543,13 @@ impl<S: PlantStep> ClockMaster<S> {
             TorqueOutcome::PlantLate | TorqueOutcome::Initial => {}
         }
         let watchdog = self.timing.watchdog;
+        if answer.sample.is_some() {
+            self.last_answer_wake_ns = wake;
+        }
+        let silent = self.timing.mode == Mode::Realtime
+            && watchdog
+                .torque_timeout_ns
+                .is_some_and(|timeout| wake.saturating_sub(self.last_answer_wake_ns) > timeout);
         if self.safe {
             if watchdog
                 .recover_after
@@ -532,9 +559,10 @@ impl<S: PlantStep> ClockMaster<S> {
                 self.safe = false;
                 self.consecutive_misses = 0;
             }
-        } else if watchdog
-            .safe_after
-            .is_some_and(|n| self.consecutive_misses >= n)
+        } else if silent
+            || watchdog
+                .safe_after
+                .is_some_and(|n| self.consecutive_misses >= n)
         {
             self.safe = true;
             self.consecutive_on_time = 0;
@@ -551,7 +579,7 @@ impl<S: PlantStep> ClockMaster<S> {
         answer: &Answer,
         last: bool,
     ) -> Result<(), Failure> {
-        self.advance(k, answer);
+        self.advance(k, wake, answer);
         let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
         let on_arrival = self.timing.torque_clock == TorqueClock::Arrival;
         let measured = self.step.measure(&self.state);
@@ -628,6 +656,13 @@ pub struct PlantOptions {
     /// Enter safe mode after this many consecutive late or missing torques while the plant was on time (0: never).
     #[arg(long, default_value_t = 20)]
     pub safe_after: u32,
+    /// Realtime: enter safe mode when no torque has come for this long, s, however the plant's own
+    /// lateness labelled the ticks (default: as long as --safe-after ticks take; 0: never).
+    #[arg(long, allow_negative_numbers = true)]
+    pub torque_timeout: Option<f64>,
+    /// Test fault: publish every realtime state this many µs after waking (a plant late on every tick).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub late_by_us: f64,
     /// Leave safe mode after this many consecutive on-time torques (0: stay in safe mode to the end of the run).
     #[arg(long, default_value_t = 100)]
     pub recover_after: u32,
@@ -669,10 +704,16 @@ impl PlantOptions {
             wait: self.wait,
             watchdog: Watchdog {
                 safe_after: (self.safe_after > 0).then_some(self.safe_after),
+                torque_timeout_ns: torque_timeout_ns(
+                    self.torque_timeout,
+                    self.safe_after,
+                    period_ns,
+                )?,
                 recover_after: (self.recover_after > 0).then_some(self.recover_after),
                 damping: self.safe_damping,
             },
             torque_clock: self.torque_clock,
+            late_by_ns: late_by_ns(self.late_by_us, period_ns)?,
         })
     }
 }
@@ -744,6 +785,35 @@ pub fn run<S: PlantStep>(
         handshake::await_stop(&ports.control, handshake::linger(&stop));
     }
     Ok(())
+}
+
+/// `--torque-timeout`, or as long as `--safe-after` ticks take; None when either is 0.
+fn torque_timeout_ns(
+    seconds: Option<f64>,
+    safe_after: u32,
+    period_ns: u64,
+) -> Result<Option<u64>, Failure> {
+    let Some(s) = seconds else {
+        return Ok((safe_after > 0).then(|| u64::from(safe_after).saturating_mul(period_ns)));
+    };
+    let ns = s * 1e9;
+    if !s.is_finite() || !(0.0..=86_400.0).contains(&s) {
+        return Err(Failure::bad_input(format!(
+            "--torque-timeout {s} s must be between 0 (never) and 86400 s"
+        )));
+    }
+    Ok((ns.round() >= 1.0).then_some(ns.round() as u64))
+}
+
+fn late_by_ns(us: f64, period_ns: u64) -> Result<u64, Failure> {
+    let ns = us * 1e3;
+    if !ns.is_finite() || ns < 0.0 || ns.round() as u64 >= period_ns {
+        return Err(Failure::bad_input(format!(
+            "--late-by-us {us} must be at least 0 and shorter than the period ({} µs)",
+            period_ns as f64 / 1e3
+        )));
+    }
+    Ok(ns.round() as u64)
 }
 
 fn spin_margin_ns(us: f64, period_ns: u64) -> Result<u64, Failure> {

@@ -695,27 +695,54 @@ impl Lines {
 
 const FLAG_SAFE_MODE: u32 = armrt::protocol::FLAG_SAFE_MODE;
 
-/// The watchdog's rule, applied to the logged outcomes: the ticks at which safe mode must begin and end.
-/// Late (2) and missing (3) count, on time (1) resets, the plant's own lateness (4) is neutral; a
-/// `recover_after` of 0 never ends safe mode.
+/// The watchdog's rules, applied to the logged outcomes: the ticks at which safe mode must begin and end,
+/// with the default torque timeout (as long as `safe_after` ticks take).
 pub fn expected_safe_mode(
     log: &Log,
     safe_after: u32,
     recover_after: u32,
 ) -> Vec<(u64, Option<u64>)> {
+    let period_ns = match log.ticks.as_slice() {
+        [(_, a), (_, b), ..] => b.nominal_ns.saturating_sub(a.nominal_ns),
+        _ => 0,
+    };
+    let timeout = (safe_after > 0).then(|| u64::from(safe_after) * period_ns);
+    expected_safe_mode_with(log, safe_after, recover_after, timeout)
+}
+
+/// The watchdog's rules on the logged ticks. Late (2) and missing (3) count, on time (1) resets, the
+/// plant's own lateness (4) is neutral; a `recover_after` of 0 never ends safe mode. In realtime (nominal
+/// times logged), a tick that woke more than `torque_timeout_ns` after the last tick that took an answer
+/// (a sense-to-actuate figure logged) enters safe mode whatever its outcome.
+pub fn expected_safe_mode_with(
+    log: &Log,
+    safe_after: u32,
+    recover_after: u32,
+    torque_timeout_ns: Option<u64>,
+) -> Vec<(u64, Option<u64>)> {
     let (mut misses, mut on_time, mut safe) = (0, 0, false);
+    let mut last_answer_wake = 0;
     let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
     for (_, t) in &log.ticks {
+        if t.seq == 0 {
+            last_answer_wake = t.wake_ns;
+            continue;
+        }
         match t.outcome {
             2 | 3 => (misses, on_time) = (misses + 1, 0),
             1 => (misses, on_time) = (0, on_time + 1),
             _ => {}
         }
+        if t.sense_to_actuate_ns >= 0 {
+            last_answer_wake = t.wake_ns;
+        }
+        let silent = t.nominal_ns != 0
+            && torque_timeout_ns.is_some_and(|timeout| t.wake_ns - last_answer_wake > timeout);
         if safe && recover_after > 0 && on_time >= recover_after {
             safe = false;
             misses = 0;
             episodes.last_mut().expect("an episode").1 = Some(t.seq);
-        } else if !safe && misses >= safe_after {
+        } else if !safe && (silent || (safe_after > 0 && misses >= safe_after)) {
             safe = true;
             on_time = 0;
             episodes.push((t.seq, None));

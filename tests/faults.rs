@@ -457,8 +457,8 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
 }
 
 #[test]
-fn a_log_recovered_after_sigkill_of_the_supervisor_keeps_the_run_metadata_for_armrt_diff_and_armrt_plot()
-{
+fn a_log_recovered_after_sigkill_of_the_supervisor_keeps_the_run_metadata_for_armrt_diff_and_armrt_plot(
+) {
     let (spec, _) = supervisor_killed_mid_run("kill-sup-meta");
     let recovered = recover(&spec);
     let written = metadata_records(&spec.mcap());
@@ -601,4 +601,38 @@ fn a_controller_stopped_for_300_ms_trips_safe_mode_after_exactly_safe_after_miss
     assert!(until < 2500, "back under the controller before the end");
     assert_eq!(report.safe_mode_from_tick, Some(logged[0].0));
     assert_eq!(log.ticks.len(), 2500);
+}
+
+#[test]
+fn a_logger_progress_of_u64_max_does_not_stall_a_lockstep_plant() {
+    // 3000 ticks: past the plant's 2048-tick lead, where it first waits for the logger, and within the
+    // logger's 4096-sample queues, so the real logger loses nothing whatever pace the plant keeps.
+    let spec = RunSpec::new("logged-max", "i", "lockstep", 3.0);
+    let node = armrt::protocol::node("monitor", &spec.run).expect("node");
+    let logged: iceoryx2::port::publisher::Publisher<_, armrt::protocol::LoggerProgress, ()> =
+        armrt::protocol::publisher(&node, &spec.run, armrt::protocol::TOPIC_LOGGED)
+            .expect("logged publisher");
+    let supervisor = spec.spawn(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let mut plant = spec.spawn(Role::Plant);
+    // A progress count no logger can have: the plant must neither wrap it nor wait for it.
+    let began = std::time::Instant::now();
+    while plant.try_wait().expect("plant status").is_none() && began.elapsed().as_secs() < 60 {
+        let progress = armrt::protocol::LoggerProgress {
+            ticks_logged: u64::MAX,
+        };
+        armrt::protocol::send(&logged, progress).expect("publish progress");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    for child in [plant, controller, supervisor] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(30));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let report = spec.report();
+    assert_eq!(report.ticks_recorded, 3000);
+    assert_eq!(report.logger.samples_lost, 0);
 }

@@ -571,3 +571,62 @@ fn a_setpoint_from_a_live_client_in_lockstep_lands_exactly_on_its_stated_tick() 
     assert_eq!(torque_of(&log, k).theta_d, [0.2, 0.1]);
     assert_ne!(torque_of(&log, k - 1).theta_d, [0.2, 0.1]);
 }
+
+#[test]
+fn a_client_flooding_the_steering_topic_before_the_run_queues_64_requests_and_20_a_second_are_decided(
+) {
+    let spec = live_spec("live-flood", 1.0);
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .expect("ws:// URL")
+        .to_owned();
+    let burst = 200;
+    let mut client = Command::new("node")
+        .arg(common::repo_root().join("tests/live_client/client.mjs"))
+        .args(["--url", &url, "--burst", &burst.to_string()])
+        .args(["--send", r#"{"theta_d": [0.5]}"#])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the client (scripts/setup-node.sh installs the Node.js client's packages)");
+    let mut answers = common::Lines::of(client.stdout.take().expect("stdout"));
+    // While the supervisor still waits for its peers it takes no request: beyond its queue of 64 each
+    // is refused at once, so the flood cannot grow its memory.
+    let queue_full = |l: &str| l.contains("requests already wait for the supervisor");
+    for _ in 0..burst - 64 {
+        answers.wait_for("a refusal of a full queue", queue_full);
+    }
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    let client = common::wait_with_timeout(client, Duration::from_secs(60));
+    assert!(
+        client.status.success(),
+        "client: {}",
+        String::from_utf8_lossy(&client.stderr)
+    );
+    for child in [controller, plant, supervisor] {
+        let out = common::wait_with_timeout(child, Duration::from_secs(60));
+        assert!(out.status.success(), "{}", lines.all());
+    }
+    let statuses: Vec<String> = answers
+        .all()
+        .lines()
+        .filter(|l| l.contains(r#""event":"status""#))
+        .map(str::to_owned)
+        .collect();
+    assert_eq!(statuses.len(), burst, "every request is answered");
+    let count = |needle: &str| statuses.iter().filter(|s| s.contains(needle)).count();
+    assert_eq!(
+        count("requests already wait for the supervisor"),
+        burst - 64
+    );
+    // Of the 64 queued, the first 20 are decided (and logged) in their second, the rest refused unlogged.
+    assert_eq!(count("more than 20 changes a second"), 64 - 20);
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.steering.len(), 20);
+    assert!(log.steering.iter().all(|(_, s)| !s.accepted));
+}

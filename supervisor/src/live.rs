@@ -7,6 +7,7 @@
 use armrt::log::format::{Channel, CHANNELS, ROBOT_DESCRIPTION};
 use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener, Status};
 use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -18,6 +19,14 @@ pub const STEER_TOPIC: &str = "/armrt/steer";
 /// Messages per client the server holds before it drops that client's oldest: 2 s of a 1 kHz run's
 /// per-tick channels.
 const BACKLOG: usize = 16_384;
+
+/// Requests from all clients waiting for the session, at most: three seconds' worth of its 20 a second.
+/// The session takes none while it waits for its peers or after the run, so a client flooding then is
+/// refused at once instead of growing the supervisor's memory.
+pub const REQUEST_QUEUE: usize = 64;
+
+/// The largest request taken, bytes: a change is a line of JSON.
+pub const MAX_REQUEST_BYTES: usize = 4096;
 
 /// One message a client published, for the session to decide on.
 pub struct Request {
@@ -51,7 +60,9 @@ const STOP_WAIT: Duration = Duration::from_secs(1);
 type SharedUrdf = Arc<Mutex<Option<(Vec<u8>, u64)>>>;
 
 struct Listener {
-    requests: mpsc::Sender<Request>,
+    requests: mpsc::SyncSender<Request>,
+    /// Requests refused before the session saw them (queue full or too large).
+    turned_away: Arc<AtomicU64>,
     /// The encoded URDF (`/robot_description`) and its log time, once the plant described its arm: a
     /// client that subscribes gets it at once, whenever it connected.
     arm: SharedUrdf,
@@ -77,13 +88,33 @@ impl ServerListener for Listener {
     }
 
     fn on_message_data(&self, client: Client, channel: &ClientChannel, payload: &[u8]) {
+        if payload.len() > MAX_REQUEST_BYTES {
+            self.turned_away.fetch_add(1, Ordering::Relaxed);
+            client.send_status(Status::error(format!(
+                "refused: {} bytes, more than {MAX_REQUEST_BYTES} for a change (not logged)",
+                payload.len()
+            )));
+            return;
+        }
         let request = Request {
             client,
             topic: channel.topic.clone(),
             payload: payload.to_vec(),
         };
-        // The session has ended when nobody receives: the request has no run to change.
-        let _ = self.requests.send(request);
+        match self.requests.try_send(request) {
+            Ok(()) => {}
+            Err(mpsc::TrySendError::Full(request)) => {
+                self.turned_away.fetch_add(1, Ordering::Relaxed);
+                request.answer(
+                    false,
+                    &format!(
+                        "refused: {REQUEST_QUEUE} requests already wait for the supervisor (not logged)"
+                    ),
+                );
+            }
+            // The session has ended when nobody receives: the request has no run to change.
+            Err(mpsc::TrySendError::Disconnected(_)) => {}
+        }
     }
 }
 
@@ -94,6 +125,7 @@ pub struct Live {
     /// By [`Channel::index`].
     channels: Vec<Arc<RawChannel>>,
     requests: mpsc::Receiver<Request>,
+    turned_away: Arc<AtomicU64>,
     arm: SharedUrdf,
 }
 
@@ -112,10 +144,12 @@ impl Live {
                     .map_err(|e| format!("live channel {}: {e}", c.topic))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let (tx, requests) = mpsc::channel();
+        let (tx, requests) = mpsc::sync_channel(REQUEST_QUEUE);
         let arm = Arc::new(Mutex::new(None));
+        let turned_away = Arc::new(AtomicU64::new(0));
         let listener = Listener {
             requests: tx,
+            turned_away: Arc::clone(&turned_away),
             arm: Arc::clone(&arm),
             robot_description: Arc::clone(&channels[ROBOT_DESCRIPTION.index]),
         };
@@ -134,6 +168,7 @@ impl Live {
             server: Some(server),
             channels,
             requests,
+            turned_away,
             arm,
         })
     }
@@ -170,6 +205,12 @@ impl Live {
 impl Drop for Live {
     /// Stops the server and waits up to [`STOP_WAIT`] for its connections to close.
     fn drop(&mut self) {
+        let turned_away = self.turned_away.load(Ordering::Relaxed);
+        if turned_away > 0 {
+            eprintln!(
+                "armrt-supervisor: {turned_away} live requests refused unqueued (not logged): {REQUEST_QUEUE} were waiting, or one was over {MAX_REQUEST_BYTES} bytes"
+            );
+        }
         if let Some(server) = self.server.take() {
             let shutdown = server.stop();
             let (done, closed) = mpsc::channel();

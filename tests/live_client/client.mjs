@@ -3,11 +3,14 @@
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topic /joint_state ...] [--count N]
 //                   [--send '{"theta_d": [0.5, -0.3]}' ...] [--connect-after S] [--timeout S]
+//                   [--burst N]
 //
 // Prints one JSON line per event on stdout: {"event": "message", "topic", "log_time", "msg"} for the
 // first N messages of each --topic, {"event": "status", "level", "message"} for each status, and
 // {"event": "sent", "payload"} for each --send. The --send payloads go out on /armrt/steer (JSON) once
-// N messages of the first topic have arrived, each after the answer to the one before. (A stalled viewer
+// N messages of the first topic have arrived, each after the answer to the one before. With --burst N the
+// first --send goes out N times at once, as soon as the server is there, and the client exits after N
+// answers: a client that floods. (A stalled viewer
 // is stalled_client.py: it needs a small socket buffer, which `ws` cannot set.)
 // The packages are CommonJS: their exports come through the default import.
 import wsProtocol from "@foxglove/ws-protocol";
@@ -19,7 +22,7 @@ const { FoxgloveClient } = wsProtocol;
 const { parse } = rosmsg;
 const { MessageReader } = rosmsg2;
 
-const args = { topics: [], sends: [], count: 20, timeout: 30, url: "", connectAfter: 0 };
+const args = { topics: [], sends: [], count: 20, timeout: 30, url: "", connectAfter: 0, burst: 0 };
 const argv = process.argv.slice(2);
 for (let i = 0; i < argv.length; i++) {
   const key = argv[i];
@@ -30,6 +33,7 @@ for (let i = 0; i < argv.length; i++) {
   else if (key === "--send") args.sends.push(value());
   else if (key === "--timeout") args.timeout = Number(value());
   else if (key === "--connect-after") args.connectAfter = Number(value());
+  else if (key === "--burst") args.burst = Number(value());
   else {
     console.error(`client.mjs: unknown option ${key}`);
     process.exit(2);
@@ -82,10 +86,26 @@ client.on("close", (e) => {
   console.error(`client.mjs: connection closed (${e?.code ?? ""} ${e?.reason ?? ""})`);
   process.exit(5);
 });
+let burstAnswers = 0;
 client.on("status", (s) => {
   print({ event: "status", level: s.level, message: s.message });
+  if (args.burst > 0) {
+    burstAnswers += 1;
+    if (burstAnswers === args.burst) {
+      client.close();
+      process.exit(0);
+    }
+    return;
+  }
   awaitingAnswer = false;
   sendNext();
+});
+client.on("serverInfo", () => {
+  if (args.burst === 0) return;
+  steerChannel = client.advertise({ topic: "/armrt/steer", encoding: "json", schemaName: "armrt/Steer" });
+  const payload = new TextEncoder().encode(args.sends[0]);
+  for (let i = 0; i < args.burst; i++) client.sendMessage(steerChannel, payload);
+  print({ event: "sent", payload: args.sends[0], count: args.burst });
 });
 client.on("advertise", (channels) => {
   for (const channel of channels) {

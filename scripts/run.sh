@@ -137,8 +137,11 @@ elif [ -z "$why" ]; then
 fi
 
 if [ "$build" = 1 ]; then
-  echo "run.sh: building the release binaries (cargo build --release; a first build takes a few minutes)" >&2
-  (cd "$root" && cargo build --release -p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-link) || {
+  # The link (Zenoh) only for a run across hosts: it is most of a first build.
+  packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor)
+  [ "$across" = 1 ] && packages+=(-p armrt-link)
+  echo "run.sh: building the release binaries (cargo build --release ${packages[*]}; a first build takes a few minutes)" >&2
+  (cd "$root" && cargo build --release "${packages[@]}") || {
     echo "run.sh: build failed (cargo's messages above); nothing was started" >&2; exit 1; }
 fi
 bin="${CARGO_TARGET_DIR:-$root/target}/release"

@@ -2,6 +2,16 @@
 # The project's test command: formatting, lints, then every unit, property and integration test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# What the tests need beyond a Rust toolchain, checked before anything is built (.ci/run installs it all).
+missing=()
+python3 -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)
+{ command -v node && command -v npm; } >/dev/null || missing+=(nodejs npm)
+{ command -v ip && command -v nsenter && command -v unshare; } >/dev/null || missing+=(iproute2 util-linux)
+command -v openssl >/dev/null || missing+=(openssl)
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "test.sh: missing ${missing[*]}; on Debian/Ubuntu: apt-get install ${missing[*]}" >&2
+  exit 1
+fi
 scripts/setup-python.sh
 scripts/setup-node.sh
 cargo fmt --all -- --check

@@ -4,11 +4,14 @@ mod common;
 
 use armrt::protocol::{
     service_name, topic_qos, validate_run_name, ControlCommand, ControllerStats, Hello,
-    LoggerProgress, PeerInfo, StateSample, TickReport, TorqueSample, LOCKSTEP_LOGGER_LEAD,
-    TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE,
-    TOPIC_TICK, TOPIC_TORQUE,
+    LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome, TorqueSample, CONTROL_BUFFER,
+    CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST, FLAG_SAFE_MODE,
+    FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, ROLE_CONTROLLER,
+    ROLE_PLANT, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED,
+    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use iceoryx2::prelude::ZeroCopySend;
+use std::collections::BTreeMap;
 use std::mem::{align_of, offset_of, size_of};
 
 fn type_name<T: ZeroCopySend>() -> &'static str {
@@ -228,6 +231,44 @@ print(json.dumps([list(ap.TOPIC_QOS.get(t, ap.OTHER_TOPIC_QOS)) + [ap.LOCKSTEP_L
             ]
         })
         .collect();
+    assert_eq!(python, rust);
+}
+
+#[test]
+fn the_python_contract_module_has_every_flag_command_kind_and_outcome_of_the_rust_one_by_name() {
+    // Every constant of the Python module with these prefixes, by its name there.
+    let python: BTreeMap<String, u64> = common::python_json(
+        "import json\nfrom armrt import protocol as ap\nprint(json.dumps(ap.named_constants()))",
+    );
+    let mut rust: BTreeMap<String, u64> = [
+        ("ROLE_PLANT", ROLE_PLANT),
+        ("ROLE_CONTROLLER", ROLE_CONTROLLER),
+        ("MODE_REALTIME", MODE_REALTIME),
+        ("MODE_LOCKSTEP", MODE_LOCKSTEP),
+        ("CONTROL_START", CONTROL_START),
+        ("CONTROL_STOP", CONTROL_STOP),
+        ("CONTROL_SETPOINT", CONTROL_SETPOINT),
+        ("CONTROL_GAINS", CONTROL_GAINS),
+        ("CONTROL_BUFFER", CONTROL_BUFFER as u32),
+        ("FLAG_LAST", FLAG_LAST),
+        ("FLAG_SAFE_MODE", FLAG_SAFE_MODE),
+        ("FLAG_TORQUE_ARRIVAL", FLAG_TORQUE_ARRIVAL),
+    ]
+    .into_iter()
+    .map(|(name, value)| (name.to_owned(), u64::from(value)))
+    .collect();
+    // Every TorqueOutcome, named as the report spells it (on_time: OUTCOME_ON_TIME).
+    for value in 0..=u32::from(u8::MAX) {
+        if let Some(outcome) = TorqueOutcome::from_u32(value) {
+            assert_eq!(
+                outcome as u32, value,
+                "{outcome:?} is read back from its value"
+            );
+            let name = serde_json::to_value(outcome).expect("serializable");
+            let name = name.as_str().expect("a name").to_uppercase();
+            rust.insert(format!("OUTCOME_{name}"), u64::from(value));
+        }
+    }
     assert_eq!(python, rust);
 }
 

@@ -6,17 +6,127 @@
 
 mod common;
 
+use armrt::protocol::LOCKSTEP_LOGGER_LEAD;
 use armrt::report::Peer;
 
 use armrt::sim::settling_time;
-use common::{read_log, repo_root, set_arg, venv_python, wait_with_timeout, Log, Role, RunSpec};
-use std::process::{Command, Output};
+use common::{
+    logged_safe_mode, read_log, repo_root, set_arg, venv_python, wait_with_timeout, Lines, Log,
+    Role, RunSpec,
+};
+use serde_json::{json, Value};
+use std::io::Write as _;
+use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
 const EXAMPLE: &str = "examples/python/arm_plant.py";
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn signal(child: &Child, signal: i32) {
+    // SAFETY: kill(2) on our own child process.
+    unsafe { libc::kill(child.id() as i32, signal) };
+}
+
+/// A stand-in for the supervisor (and, with "answer", the controller) of one Python plant, on the
+/// armrt.protocol module: it waits for the plant's hello and sends it the Start of its spec (`ticks`, tick 0
+/// `start_in_s` seconds ahead or, without it, `start_delay_us` after the plant takes Start), however wrong;
+/// then it reads the states, answers each with a zero torque ("answer"), keeps publishing "logged" as the
+/// LoggerProgress and sends Stop after the last state ("stop_at_last"). One JSON line on stdout for each of
+/// "start", "first" (state), "last" (state), and at the end of its stdin "end", with the states it read.
+const STAND_IN: &str = r#"
+import json, os, select, sys, time
+from armrt import protocol as ap
+
+spec = json.loads(sys.argv[1])
+run = spec["run"]
+node = ap.node("supervisor", run)
+control = ap.publisher(node, run, "control", ap.ControlCommand)
+hello = ap.subscriber(node, run, "hello", ap.Hello, buffer=64)
+states = ap.subscriber(node, run, "state", ap.StateSample, buffer=ap.LOGGER_BUFFER)
+logged = ap.publisher(node, run, "logged", ap.LoggerProgress)
+torque = ap.publisher(node, run, "torque", ap.TorqueSample)
+torque_ready = ap.notifier(node, run, "torque-ready")
+
+
+def say(event, **fields):
+    print(json.dumps(dict(event=event, **fields)), flush=True)
+
+
+began = time.monotonic()
+while not any(h.role == ap.ROLE_PLANT for h in ap.receive_all(hello, ap.Hello)):
+    if time.monotonic() - began > 30:
+        sys.exit("stand-in: no plant said hello within 30 s")
+    time.sleep(0.002)
+now = ap.monotonic_ns()
+start_at_ns = now + round(spec["start_in_s"] * 1e9) if "start_in_s" in spec else 0
+start = ap.ControlCommand(
+    kind=ap.CONTROL_START, ticks=spec["ticks"], start_at_ns=start_at_ns, start_delay_us=spec.get("start_delay_us", 0)
+)
+for port in (control, logged, torque):
+    port.update_connections()
+control.send_copy(start)
+say("start")
+seqs = []
+ended = False
+while True:
+    for state in ap.receive_all(states, ap.StateSample):
+        seqs.append(state.seq)
+        if len(seqs) == 1:
+            say("first", seq=state.seq)
+        if spec.get("answer"):
+            t = ap.monotonic_ns()
+            answer = ap.TorqueSample(seq=state.seq, state_stamp_ns=state.stamp_ns, receive_ns=t, stamp_ns=t)
+            answer.count = len(seqs) - 1
+            torque.send_copy(answer)
+            torque_ready.notify()
+        if state.flags & ap.FLAG_LAST:
+            say("last", seq=state.seq)
+            if spec.get("stop_at_last"):
+                control.send_copy(ap.ControlCommand(kind=ap.CONTROL_STOP))
+    if "logged" in spec:
+        logged.send_copy(ap.LoggerProgress(ticks_logged=spec["logged"]))
+    if ended:
+        break
+    # One more drain after stdin closes: the states the plant sent before it exited.
+    ended = bool(select.select([sys.stdin], [], [], 0.0002)[0]) and not os.read(0, 64)
+say("end", states=len(seqs), in_order=seqs == list(range(len(seqs))))
+"#;
+
+/// The stand-in of [`STAND_IN`] for run `run` with `spec`, its stdout read line by line.
+fn stand_in(run: &str, mut spec: Value) -> (Child, Lines) {
+    spec["run"] = json!(run);
+    let mut child = Command::new(venv_python())
+        .args(["-c", STAND_IN, &spec.to_string()])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("run the stand-in supervisor");
+    let events = Lines::of(child.stdout.take().expect("stdout"));
+    (child, events)
+}
+
+/// Waits for the stand-in's event `name` and returns it.
+fn stand_in_event(events: &mut Lines, name: &str) -> Value {
+    let pattern = format!("{{\"event\": \"{name}\"");
+    let line = events.wait_for(&format!("stand-in event {name}"), |l| {
+        l.starts_with(&pattern)
+    });
+    serde_json::from_str(&line).expect("JSON event")
+}
+
+/// Ends the stand-in (it reads the last states first) and returns its "end" event.
+fn end_stand_in(mut child: Child, mut events: Lines) -> Value {
+    let mut stdin = child.stdin.take().expect("stdin");
+    let _ = stdin.flush();
+    drop(stdin);
+    let end = stand_in_event(&mut events, "end");
+    let out = wait_with_timeout(child, Duration::from_secs(10));
+    assert!(out.status.success(), "the stand-in supervisor failed");
+    end
 }
 
 fn max_theta_difference(a: &Log, b: &Log) -> f64 {
@@ -87,6 +197,9 @@ fn the_python_example_plant_brakes_in_safe_mode_when_the_controller_dies() {
     let mut spec = RunSpec::new("py-ex-safe", "ii", "realtime", 4.0).with_python_plant(EXAMPLE);
     set_arg(&mut spec.plant, "--rate", "100");
     set_arg(&mut spec.plant, "--safe-damping", "20");
+    // The consecutive-miss rule alone: the torque timeout, which could come first when the plant is late
+    // after the kill, has its own test below.
+    set_arg(&mut spec.plant, "--torque-timeout", "0");
     let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
@@ -156,6 +269,178 @@ fn the_python_example_plant_brakes_in_safe_mode_when_the_controller_dies() {
 }
 
 #[test]
+fn a_python_plant_late_on_every_tick_still_brakes_in_safe_mode_when_its_controller_dies() {
+    // 100 Hz, every state published 6 ms after its wake-up (--late-by-us): more than half the 10 ms
+    // deadline, so every miss is the plant's own (outcome 4), which the consecutive-miss rule does not
+    // count. The torque timeout must catch the dead controller: by default as long as --safe-after (20)
+    // ticks take, 200 ms.
+    const PERIOD_NS: u64 = 10_000_000;
+    const TIMEOUT_NS: u64 = 20 * PERIOD_NS;
+    let mut spec = RunSpec::new("py-late-safe", "ii", "realtime", 3.0).with_python_plant(EXAMPLE);
+    set_arg(&mut spec.plant, "--rate", "100");
+    set_arg(&mut spec.plant, "--late-by-us", "6000");
+    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    supervisor_lines.wait_for_progress();
+    signal(&controller, libc::SIGKILL);
+    let _ = wait_with_timeout(controller, Duration::from_secs(5));
+    let plant_out = wait_with_timeout(plant, Duration::from_secs(30));
+    let supervisor_out = wait_with_timeout(supervisor, Duration::from_secs(30));
+    assert!(plant_out.status.success(), "{}", stderr(&plant_out));
+    assert_eq!(
+        supervisor_out.status.code(),
+        Some(3),
+        "a dead peer: {}",
+        supervisor_lines.all()
+    );
+    let report = spec.report();
+    assert_eq!(report.head.dead_peers[0].peer, Peer::Controller);
+
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.ticks.len(), 300);
+    let misses: Vec<u64> = log
+        .ticks
+        .iter()
+        .filter(|(_, t)| t.outcome == 2 || t.outcome == 3)
+        .map(|(_, t)| t.seq)
+        .collect();
+    assert!(
+        misses.is_empty(),
+        "every miss is the plant's own, none counts for the consecutive-miss rule: {misses:?}"
+    );
+    let safe_from = report.safe_mode_from_tick.expect("safe mode");
+    assert_eq!(
+        logged_safe_mode(&log),
+        vec![(safe_from, None)],
+        "from the timeout to the end of the run"
+    );
+    // Within the timeout (and the tick or two that it takes the plant to wake up and see it) after the
+    // dead controller's last torque.
+    let last_torque_ns = log
+        .torques
+        .iter()
+        .map(|(_, t)| t.stamp_ns)
+        .max()
+        .expect("torques before the kill");
+    let tick = &log.ticks[safe_from as usize].1;
+    eprintln!(
+        "safe mode from tick {safe_from}, woken {:.1} ms after the last torque (timeout 200 ms)",
+        tick.wake_ns.saturating_sub(last_torque_ns) as f64 / 1e6
+    );
+    assert!(
+        tick.wake_ns > last_torque_ns + TIMEOUT_NS,
+        "safe mode at tick {safe_from}, {} ms after the last torque: not before the timeout",
+        tick.wake_ns.saturating_sub(last_torque_ns) as f64 / 1e6
+    );
+    assert!(
+        tick.nominal_ns <= last_torque_ns + TIMEOUT_NS + 2 * PERIOD_NS,
+        "safe mode at tick {safe_from}, {} ms after the last torque: at most two ticks after the timeout",
+        tick.nominal_ns.saturating_sub(last_torque_ns) as f64 / 1e6
+    );
+}
+
+#[test]
+fn the_python_plant_refuses_a_start_the_contract_forbids_with_one_line_and_status_3() {
+    for (start, needle) in [
+        (
+            json!({"ticks": 0, "start_in_s": 0.1}),
+            "arm_plant: error: the supervisor's Start asks for 0 ticks",
+        ),
+        (
+            json!({"ticks": 100, "start_in_s": 11.0}),
+            "s ahead (at most 10 s)",
+        ),
+        // A supervisor on another host: tick 0 after a delay on the plant's clock, 11 s.
+        (
+            json!({"ticks": 100, "start_delay_us": 11_000_000}),
+            "Start schedules tick 0 11.0 s ahead (at most 10 s)",
+        ),
+        (
+            json!({"ticks": u64::MAX, "start_in_s": 0.1}),
+            "asks for 18446744073709551615 ticks: their times overflow the clock",
+        ),
+    ] {
+        let spec = RunSpec::new("py-bad-start", "i", "realtime", 1.0).with_python_plant(EXAMPLE);
+        let (stand_in, mut events) = stand_in(&spec.run, start.clone());
+        let plant = spec.spawn(Role::Plant);
+        stand_in_event(&mut events, "start");
+        let out = wait_with_timeout(plant, Duration::from_secs(30));
+        let message = stderr(&out);
+        assert_eq!(out.status.code(), Some(3), "{start}: {message}");
+        assert!(
+            message.contains(needle),
+            "{start}: {message:?} should say {needle:?}"
+        );
+        assert_eq!(message.trim_end().lines().count(), 1, "one line: {message}");
+        let end = end_stand_in(stand_in, events);
+        assert_eq!(end["states"], 0, "{start}: no tick ran");
+    }
+}
+
+#[test]
+fn a_python_plant_sleeping_to_a_far_tick_ends_the_run_at_once_on_sigterm_or_sigint() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        // At 0.5 Hz tick 1 is 2 s after tick 0: the signal comes while the plant sleeps to it.
+        let mut spec =
+            RunSpec::new("py-far-tick", "i", "realtime", 20.0).with_python_plant(EXAMPLE);
+        set_arg(&mut spec.plant, "--rate", "0.5");
+        let (stand_in, mut events) = stand_in(&spec.run, json!({"ticks": 2, "start_in_s": 0.1}));
+        let plant = spec.spawn(Role::Plant);
+        stand_in_event(&mut events, "first");
+        signal(&plant, sig);
+        let out = wait_with_timeout(plant, Duration::from_secs(30));
+        assert!(out.status.success(), "signal {sig}: {}", stderr(&out));
+        let end = end_stand_in(stand_in, events);
+        assert_eq!(
+            end["states"], 1,
+            "signal {sig}: state 0 and no other; the plant did not sleep on to tick 1"
+        );
+    }
+}
+
+#[test]
+fn a_python_plant_lingering_for_stop_after_its_last_tick_ends_the_wait_on_sigterm_or_sigint() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        let spec = RunSpec::new("py-linger", "i", "realtime", 1.0).with_python_plant(EXAMPLE);
+        // One tick and no Stop: the plant would wait 5 s for one.
+        let (stand_in, mut events) = stand_in(&spec.run, json!({"ticks": 1, "start_in_s": 0.1}));
+        let plant = spec.spawn(Role::Plant);
+        stand_in_event(&mut events, "last");
+        signal(&plant, sig);
+        // After a signal a peer waits up to ~1 s for Stop (docs/protocol.md, "Start and stop" 5).
+        let out = wait_with_timeout(plant, Duration::from_secs(3));
+        assert!(
+            out.status.success(),
+            "signal {sig}: the plant exited by itself within 3 s of it, not at the end of its 5 s wait \
+             ({:?}): {}",
+            out.status,
+            stderr(&out)
+        );
+        end_stand_in(stand_in, events);
+    }
+}
+
+#[test]
+fn a_lockstep_python_plant_carries_on_when_the_supervisor_has_logged_u64_max_ticks() {
+    // Past the flow control's lead, so the plant waits for the logger's progress once: u64::MAX, which no
+    // sum may wrap.
+    let ticks = LOCKSTEP_LOGGER_LEAD + 500;
+    let mut spec = RunSpec::new("py-logged-max", "i", "lockstep", 1.0).with_python_plant(EXAMPLE);
+    set_arg(&mut spec.plant, "--peer-timeout", "5");
+    let (stand_in, events) = stand_in(
+        &spec.run,
+        json!({"ticks": ticks, "start_in_s": 0.1, "answer": true, "logged": u64::MAX, "stop_at_last": true}),
+    );
+    let plant = spec.spawn(Role::Plant);
+    let out = wait_with_timeout(plant, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let end = end_stand_in(stand_in, events);
+    assert_eq!(end["states"], ticks, "every state published");
+    assert_eq!(end["in_order"], true, "in order, without gaps");
+}
+
+#[test]
 fn run_script_runs_the_python_example_plant_with_the_configs_plant_section() {
     let plant = format!(
         "{} {}",
@@ -194,6 +479,22 @@ fn the_python_example_plant_refuses_bad_options_with_one_line_and_status_2() {
         (
             &["--run", "x", "--safe-after", "-3"][..],
             "--safe-after -3 must be ≥ 0",
+        ),
+        (
+            &["--run", "x", "--torque-timeout", "-0.5"][..],
+            "--torque-timeout -0.5 s must be a finite number ≥ 0",
+        ),
+        (
+            &["--run", "x", "--torque-timeout", "inf"][..],
+            "--torque-timeout inf s must be a finite number ≥ 0",
+        ),
+        (
+            &["--run", "x", "--rate", "100", "--late-by-us", "10000"][..],
+            "--late-by-us 10000 must be at least 0 and shorter than the period (10000 µs)",
+        ),
+        (
+            &["--run", "x", "--late-by-us", "-1"][..],
+            "--late-by-us -1 must be at least 0",
         ),
         (&["--run", "x", "--theta0", "1"][..], "--theta0"),
         // An option of the MuJoCo plant's, not of the base class.

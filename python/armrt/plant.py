@@ -171,6 +171,10 @@ class Plant:
         self.last_state_stamp_ns = 0
         self.last_nominal_ns = 0
         self.on_arrival = args.torque_clock == "arrival"
+        # The watchdog's second rule (realtime only): safe mode once no torque has come for this long (ns), or
+        # None. The plant's clock when it last took an answer (late or early too) to a state it published.
+        self.torque_timeout_ns = args.torque_timeout_ns if args.mode == "realtime" else None
+        self.last_torque_ns = 0
         # Judged on arrival: the torque that answered the last state and when it came (plant's clock), if it
         # came while the plant waited for it.
         self.arrived = None
@@ -204,6 +208,7 @@ class Plant:
         if started is None:
             return 0
         ticks, start_at_ns = started
+        ap.check_horizon(ticks, start_at_ns, self.period_ns)
         if lockstep:
             ended = self.run_lockstep(ticks, stop)
         else:
@@ -213,7 +218,7 @@ class Plant:
         if ended != "stopped":
             # Linger for Stop so the logger can read the last samples: long after a completed run, short after
             # a signal.
-            ap.await_stop(self.ports.control, 1.0 if stop.raised else 5.0)
+            ap.await_stop(self.ports.control, ap.SIGNAL_LINGER_S if stop.raised else 5.0, stop)
         return 0
 
     def stop_requested(self, stop):
@@ -228,10 +233,15 @@ class Plant:
         """Drains the torque queue and keeps the finite answer to state `want` (docs: "The tick" 2). Returns
         (outcome, torque, when the plant took it)."""
         found = None
+        answered = False
         for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
-            if t.seq == want and ap.is_finite_pair(t.tau):
-                found = t
+            if t.seq <= want and ap.is_finite_pair(t.tau):
+                answered = True
+                if t.seq == want:
+                    found = t
         received_ns = ap.monotonic_ns() if found is not None else 0
+        if answered:
+            self.last_torque_ns = received_ns or ap.monotonic_ns()
         arrived, self.arrived = self.arrived, None
         if arrived is not None and arrived[0].seq != want:
             arrived = None
@@ -264,16 +274,20 @@ class Plant:
         rounds to the kernel's tick, which would stamp an arrival milliseconds late."""
         while True:
             for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
-                if t.seq == want and ap.is_finite_pair(t.tau):
-                    return t, ap.monotonic_ns()
+                if t.seq <= want and ap.is_finite_pair(t.tau):
+                    self.last_torque_ns = ap.monotonic_ns()
+                    if t.seq == want:
+                        return t, self.last_torque_ns
             now = ap.monotonic_ns()
             if now >= deadline_ns:
                 return None
             time.sleep(min(50_000, deadline_ns - now) / 1e9)
 
-    def watch(self, outcome):
+    def watch(self, outcome, wake):
         """The watchdog over the controller (docs/protocol.md, "Safe mode"): its misses while the plant was on
-        time count, the plant's own (PLANT_LATE) neither count nor reset; on-time answers end safe mode."""
+        time count, the plant's own (PLANT_LATE) neither count nor reset; on-time answers end safe mode. And in
+        realtime, whatever the ticks were labelled: no answer for --torque-timeout by this tick's wake-up
+        `wake` (a dead controller, however late the plant itself is) is safe mode too."""
         if outcome in (ap.OUTCOME_LATE, ap.OUTCOME_MISSING):
             self.consecutive_misses += 1
             self.consecutive_on_time = 0
@@ -288,10 +302,13 @@ class Plant:
         elif self.args.safe_after and self.consecutive_misses >= self.args.safe_after:
             self.safe = True
             self.consecutive_on_time = 0
+        if not self.safe and self.torque_timeout_ns and wake - self.last_torque_ns > self.torque_timeout_ns:
+            self.safe = True
+            self.consecutive_on_time = 0
 
-    def advance(self, outcome, torque):
+    def advance(self, outcome, torque, wake):
         """x_{k−1} → x_k with the answered torque, the fallback, or the safe-mode brake."""
-        self.watch(outcome)
+        self.watch(outcome, wake)
         if self.safe:
             commanded = self.safe_torque(self.theta, self.omega, self.args.safe_damping)
         elif outcome == ap.OUTCOME_ON_TIME:
@@ -314,6 +331,9 @@ class Plant:
         fault = self.faults.at.get(k)
         if fault == "nan":
             theta = (math.nan, theta[1])
+        if self.args.late_by_ns:
+            # The --late-by-us fault: every state this long after the wake-up.
+            ap.sleep_until_ns(wake + self.args.late_by_ns)
         stamp = ap.monotonic_ns()
         state_stamp = {
             "zero-stamp": 0,
@@ -359,15 +379,17 @@ class Plant:
     def run_realtime(self, ticks, start_at_ns, stop):
         """Tick k wakes at t_k = t_0 + k·T; the torque for state k−1 counts if published by t_{k−1} + D."""
         t0 = max(start_at_ns, ap.monotonic_ns() + self.period_ns)
+        self.last_torque_ns = t0
         for k in range(ticks):
             nominal = t0 + k * self.period_ns
-            ap.sleep_until_ns(nominal)
+            if not ap.sleep_until_ns(nominal, stop):
+                return "signal"
             wake = ap.monotonic_ns()
             outcome, torque, received_ns = ap.OUTCOME_INITIAL, None, 0
             if k > 0:
                 deadline = self.last_nominal_ns + self.deadline_ns
                 outcome, torque, received_ns = self.collect_answer(k - 1, deadline, max(0, wake - nominal))
-                self.advance(outcome, torque)
+                self.advance(outcome, torque, wake)
             self.publish(k, nominal, wake, outcome, torque, k + 1 == ticks, received_ns)
             ended = self.stop_requested(stop)
             if ended:
@@ -406,7 +428,7 @@ class Plant:
                     return ended
             wake = ap.monotonic_ns()
             if k > 0:
-                self.advance(outcome, torque)
+                self.advance(outcome, torque, wake)
             self.publish(k, 0, wake, outcome, torque, k + 1 == ticks, received_ns)
             if k + 1 == ticks:
                 break
@@ -477,6 +499,12 @@ def parse_args(plant_class, argv):
     p.add_argument(
         "--recover-after", type=int, default=100, help="consecutive on-time torques that end safe mode (0: never)"
     )
+    p.add_argument(
+        "--torque-timeout",
+        type=float,
+        help="realtime: safe mode when no torque came for this long, however the ticks were labelled, s "
+        "(default: --safe-after periods; 0: never)",
+    )
     p.add_argument("--safe-damping", type=float, default=5.0, help="safe-mode braking gain, N·m·s/rad")
     p.add_argument("--peer-timeout", type=float, default=10.0, help="wait for Start, and in lockstep for a torque, s")
     for name, default, unit in (("m1", 1.0, "kg"), ("m2", 1.0, "kg"), ("l1", 1.0, "m"), ("l2", 1.0, "m")):
@@ -485,6 +513,9 @@ def parse_args(plant_class, argv):
     p.add_argument("--torque-limit", type=pair, help="actuator saturation |τ| ≤ L1,L2 in N·m (default: none)")
     plant_class.add_options(p)
     p.add_argument("--fault", action="append", default=[], help=f"test fault KIND:K, KIND one of {', '.join(Faults.KINDS)}")
+    p.add_argument(
+        "--late-by-us", type=float, default=0.0, help="test fault: publish every state this many µs after waking"
+    )
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
         value = getattr(args, name)
@@ -512,6 +543,19 @@ def parse_args(plant_class, argv):
     args.deadline_ns = args.period_ns if args.deadline_us is None else round(args.deadline_us * 1e3)
     if not 0 < args.deadline_ns <= args.period_ns:
         raise BadInput(f"--deadline-us {args.deadline_us} must be positive and at most one period")
+    if args.torque_timeout is None:
+        args.torque_timeout_ns = args.safe_after * args.period_ns
+    elif math.isfinite(args.torque_timeout) and args.torque_timeout >= 0:
+        args.torque_timeout_ns = round(args.torque_timeout * 1e9)
+    else:
+        raise BadInput(f"--torque-timeout {args.torque_timeout:g} s must be a finite number ≥ 0 (0: never)")
+    late_by_ns = args.late_by_us * 1e3
+    if not (math.isfinite(late_by_ns) and late_by_ns >= 0 and round(late_by_ns) < args.period_ns):
+        raise BadInput(
+            f"--late-by-us {args.late_by_us:g} must be at least 0 and shorter than the period "
+            f"({args.period_ns / 1e3:g} µs)"
+        )
+    args.late_by_ns = round(late_by_ns)
     return args
 
 

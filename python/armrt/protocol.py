@@ -321,13 +321,24 @@ _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 
 
-def sleep_until_ns(t_ns):
-    """Absolute sleep on CLOCK_MONOTONIC (clock_nanosleep with TIMER_ABSTIME): no drift."""
-    ts = _Timespec(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+# The longest single clock_nanosleep of sleep_until_ns with a stop flag: how late at worst a signal ends it.
+_SLEEP_SLICE_NS = 50_000_000
+
+
+def sleep_until_ns(t_ns, stop=None):
+    """Absolute sleep on CLOCK_MONOTONIC (clock_nanosleep with TIMER_ABSTIME): no drift. With a StopFlag,
+    SIGINT/SIGTERM end it early (a plant sleeping to a tick seconds ahead is not deaf to signals): the sleep
+    is cut into absolute slices of at most 50 ms, the last one ending at t_ns, and looks at the flag between
+    them (a signal may be delivered to another thread, or just before the call, and not interrupt it).
+    Returns True if it slept until t_ns, False if the flag was raised first."""
     while True:
+        if stop is not None and stop.raised:
+            return False
+        until = t_ns if stop is None else min(t_ns, monotonic_ns() + _SLEEP_SLICE_NS)
+        ts = _Timespec(until // 1_000_000_000, until % 1_000_000_000)
         rc = _libc.clock_nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None)
-        if rc != errno.EINTR:
-            return
+        if rc != errno.EINTR and (until == t_ns or rc != 0):
+            return True
 
 
 class StopFlag:
@@ -340,6 +351,33 @@ class StopFlag:
 
     def _set(self, *_):
         self.raised = True
+
+
+# How far ahead a Start may schedule tick 0: armrt's supervisor uses a few hundred ms.
+MAX_START_LEAD_NS = 10_000_000_000
+# The stamps' type, u64: the last tick's time must fit in it.
+U64_MAX = 2**64 - 1
+# How long a process waits for Stop after a SIGINT/SIGTERM ("Start and stop" 5).
+SIGNAL_LINGER_S = 1.0
+
+
+def check_start(ticks, start_at_ns, now_ns):
+    """Refuses (ContractError, exit status 3) a Start the contract forbids, whoever sent it (docs/protocol.md,
+    "Start and stop"): 0 ticks, or tick 0 more than 10 s ahead (a plant would sleep until then)."""
+    if ticks == 0:
+        raise ContractError("the supervisor's Start asks for 0 ticks")
+    if start_at_ns > now_ns + MAX_START_LEAD_NS:
+        raise ContractError(
+            f"the supervisor's Start schedules tick 0 {(start_at_ns - now_ns) / 1e9:.1f} s ahead "
+            f"(at most {MAX_START_LEAD_NS // 1_000_000_000} s)"
+        )
+
+
+def check_horizon(ticks, start_at_ns, period_ns):
+    """Refuses (ContractError, exit status 3) a Start whose last tick's time t_0 + k·T (t_0 a period from now
+    at the latest) would not fit in the u64 stamps of the payloads."""
+    if (ticks + 1) * period_ns + max(start_at_ns, monotonic_ns()) > U64_MAX:
+        raise ContractError(f"the supervisor's Start asks for {ticks} ticks: their times overflow the clock")
 
 
 def await_start(ports, hello, info, stop, timeout_s):
@@ -355,10 +393,13 @@ def await_start(ports, hello, info, stop, timeout_s):
             last_hello = time.monotonic()
         for cmd in receive_all(ports.control, ControlCommand):
             if cmd.kind == CONTROL_START:
-                if cmd.start_at_ns == 0:
+                now = monotonic_ns()
+                start_at_ns = cmd.start_at_ns
+                if start_at_ns == 0:
                     # A supervisor on another host: its clock means nothing here.
-                    return cmd.ticks, monotonic_ns() + cmd.start_delay_us * 1000
-                return cmd.ticks, cmd.start_at_ns
+                    start_at_ns = now + cmd.start_delay_us * 1000
+                check_start(cmd.ticks, start_at_ns, now)
+                return cmd.ticks, start_at_ns
             if cmd.kind == CONTROL_STOP:
                 return None
         if time.monotonic() - began > timeout_s:
@@ -369,12 +410,17 @@ def await_start(ports, hello, info, stop, timeout_s):
         time.sleep(0.002)
 
 
-def await_stop(control, timeout_s):
-    """Waits (bounded) for the supervisor's Stop so the logger can read the last samples."""
-    began = time.monotonic()
-    while time.monotonic() - began < timeout_s:
+def await_stop(control, timeout_s, stop=None):
+    """Waits (bounded) for the supervisor's Stop so the logger can read the last samples. With a StopFlag, a
+    SIGINT/SIGTERM during the wait shortens what is left of it to at most SIGNAL_LINGER_S."""
+    end = time.monotonic() + timeout_s
+    signalled = False
+    while time.monotonic() < end:
         if any(cmd.kind == CONTROL_STOP for cmd in receive_all(control, ControlCommand)):
             return True
+        if stop is not None and stop.raised and not signalled:
+            signalled = True
+            end = min(end, time.monotonic() + SIGNAL_LINGER_S)
         time.sleep(0.005)
     return False
 
@@ -384,6 +430,13 @@ def stop_requested(control, stop):
     if stop.raised:
         return True
     return any(cmd.kind == CONTROL_STOP for cmd in receive_all(control, ControlCommand))
+
+
+def named_constants():
+    """{name: value} of every role, mode, command kind (and CONTROL_BUFFER), flag and outcome above, for
+    tests/protocol.rs to compare by name with src/protocol.rs: a renamed or renumbered constant fails it."""
+    prefixes = ("ROLE_", "MODE_", "CONTROL_", "FLAG_", "OUTCOME_")
+    return {name: value for name, value in globals().items() if name.startswith(prefixes)}
 
 
 def fail(process, error):

@@ -3,6 +3,7 @@
 mod common;
 
 use common::refused;
+use std::path::Path;
 
 #[test]
 fn plant_refuses_a_negative_mass() {
@@ -411,4 +412,148 @@ fn armrt_recover_refuses_to_overwrite_its_input_under_another_spelling() {
         b"not a log",
         "input intact"
     );
+}
+
+/// One line on stderr from `tool args…`: its exit status must be 4 (a malformed log), with no panic.
+fn log_refused(tool: &str, args: &[&Path]) -> String {
+    let out = std::process::Command::new(common::bin(tool))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("run {tool}: {e}"));
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(4), "{tool}: {stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{tool}: {stderr}");
+    assert!(
+        stderr.starts_with(&format!("{tool}: error: ")) && !stderr.contains("panicked"),
+        "{tool}: {stderr}"
+    );
+    stderr
+}
+
+/// The messages, and of them `/armrt/tick` reports, the mcap crate reads from `bytes` before its first
+/// error.
+fn read_before_the_error(bytes: &[u8]) -> (u64, u64) {
+    let mut counts = (0, 0);
+    for message in mcap::MessageStream::new(bytes)
+        .expect("MCAP")
+        .map_while(Result::ok)
+    {
+        counts.0 += 1;
+        counts.1 += u64::from(message.channel.topic == "/armrt/tick");
+    }
+    counts
+}
+
+/// A realtime run's log (flushed every 100 ms, so in several chunks).
+fn realtime_log(tag: &str) -> (common::RunSpec, Vec<u8>) {
+    let spec = common::RunSpec::new(tag, "i", "realtime", 1.0);
+    spec.run_all().assert_success();
+    let bytes = std::fs::read(spec.mcap()).expect("read the log");
+    (spec, bytes)
+}
+
+#[test]
+fn a_log_cut_short_is_refused_with_how_many_messages_and_ticks_were_read_before_the_cut() {
+    let (spec, bytes) = realtime_log("cut-kept");
+    let cut = &bytes[..bytes.len() / 2];
+    let file = spec.out.join("cut.mcap");
+    std::fs::write(&file, cut).expect("write");
+    let (messages, ticks) = read_before_the_error(cut);
+    assert!(ticks > 0, "the cut is after the first ticks");
+    let kept = format!("{messages} messages ({ticks} ticks, to log time ");
+    let figures = spec.out.join("figures");
+    for (tool, args) in [
+        (
+            "armrt-plot",
+            vec![file.as_path(), Path::new("--out"), &figures],
+        ),
+        ("armrt-diff", vec![file.as_path(), &file]),
+    ] {
+        let stderr = log_refused(tool, &args);
+        assert!(stderr.contains(&kept), "{tool}: {stderr}");
+        assert!(
+            stderr.contains("armrt-recover --out FILE copies them into a complete log"),
+            "{tool}: {stderr}"
+        );
+    }
+}
+
+/// `bytes` with an attachment record inserted before its third top-level chunk, whose body is shorter
+/// than its fields say: mcap's record parser panics on it (it slices the data up to 4 bytes before the
+/// end of a body that holds none). Also returns the messages before it.
+fn with_a_short_attachment(bytes: &[u8]) -> (Vec<u8>, u64) {
+    // A top-level record: opcode (1 byte), body length (u64), body.
+    let (mut chunks, mut at) = (Vec::new(), mcap::MAGIC.len());
+    while at + 9 <= bytes.len() && bytes[at] != mcap::records::op::DATA_END {
+        if bytes[at] == mcap::records::op::CHUNK {
+            chunks.push(at);
+        }
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+        at += 9 + usize::try_from(len).expect("length");
+    }
+    let &before = chunks
+        .get(2)
+        .unwrap_or_else(|| panic!("{} chunks", chunks.len()));
+    // Log and create time, an empty name and media type, data length 0: 32 bytes, no room for the CRC.
+    let mut attachment = vec![mcap::records::op::ATTACHMENT];
+    attachment.extend(32u64.to_le_bytes());
+    attachment.extend([0u8; 32]);
+    let crafted = [&bytes[..before], &attachment, &bytes[before..]].concat();
+    (crafted, read_before_the_error(&bytes[..before]).0)
+}
+
+#[test]
+fn a_record_that_panics_the_mcap_parser_is_refused_in_one_line_by_armrt_plot_and_armrt_diff() {
+    let (spec, bytes) = realtime_log("short-attachment");
+    let (crafted, before) = with_a_short_attachment(&bytes);
+    let file = spec.out.join("crafted.mcap");
+    std::fs::write(&file, crafted).expect("write");
+    let figures = spec.out.join("figures");
+    for (tool, args) in [
+        (
+            "armrt-plot",
+            vec![file.as_path(), Path::new("--out"), &figures],
+        ),
+        ("armrt-diff", vec![file.as_path(), &file]),
+    ] {
+        let stderr = log_refused(tool, &args);
+        assert!(
+            stderr.contains("an attachment record shorter than its fields say")
+                && stderr.contains(&format!(", after {before} messages (")),
+            "{tool}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn armrt_recover_keeps_the_messages_before_a_record_that_panics_the_mcap_parser() {
+    let (spec, bytes) = realtime_log("recover-attachment");
+    let (crafted, before) = with_a_short_attachment(&bytes);
+    let (input, output) = (
+        spec.out.join("crafted.mcap"),
+        spec.out.join("recovered.mcap"),
+    );
+    std::fs::write(&input, crafted).expect("write");
+    let out = std::process::Command::new(common::bin("armrt-recover"))
+        .arg(&input)
+        .arg("--out")
+        .arg(&output)
+        .output()
+        .expect("run armrt-recover");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.starts_with(&format!(
+            "armrt-recover: {before} messages and metadata armrt.run recovered"
+        )) && stdout
+            .contains("unreadable record: an attachment record shorter than its fields say"),
+        "{stdout}"
+    );
+    let log = common::read_log(&output);
+    assert!(log.has_summary);
+    assert_eq!(log.summary_message_count, before);
 }

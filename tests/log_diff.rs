@@ -134,6 +134,65 @@ fn armrt_diff_refuses_a_file_that_is_not_an_armrt_log_in_one_line() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// `log` rewritten into `to` with `period_ns` as its run metadata's tick period, and without its last
+/// /joint_state message if `drop_last_state`.
+fn with_period(log: &Path, to: &Path, period_ns: &str, drop_last_state: bool) {
+    let bytes = std::fs::read(log).expect("read the log");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("MCAP")
+        .expect("a complete log");
+    let file = std::fs::File::create(to).expect("create");
+    let mut writer = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::BufWriter::new(file))
+        .expect("start the file");
+    for index in &summary.metadata_indexes {
+        let mut metadata = mcap::read::metadata(&bytes, index).expect("metadata");
+        if let Some(period) = metadata.metadata.get_mut("period_ns") {
+            *period = period_ns.to_owned();
+        }
+        writer.write_metadata(&metadata).expect("write metadata");
+    }
+    let messages: Vec<_> = mcap::MessageStream::new(&bytes)
+        .expect("MCAP")
+        .map(|m| m.expect("message"))
+        .collect();
+    let last_state = messages
+        .iter()
+        .rposition(|m| m.channel.topic == "/joint_state");
+    for (i, message) in messages.iter().enumerate() {
+        if !(drop_last_state && Some(i) == last_state) {
+            writer.write(message).expect("write");
+        }
+    }
+    writer.finish().expect("finish");
+}
+
+#[test]
+fn armrt_diff_refuses_a_log_whose_tick_period_is_0_in_one_line() {
+    let run = lockstep("diff-period0", 0.2);
+    // Two such logs that part at their last state (the first differing tick is a log time divided by the
+    // period).
+    let (a, b) = (
+        run.out.join("period0-a.mcap"),
+        run.out.join("period0-b.mcap"),
+    );
+    with_period(&run.mcap(), &a, "0", false);
+    with_period(&run.mcap(), &b, "0", true);
+    let out = diff(&a, &b, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "armrt-diff: error: {} is not a valid armrt MCAP log: its run metadata (armrt.run) gives \
+             period_ns \"0\": a tick period is a whole number of ns above 0",
+            a.display()
+        )),
+        "{stderr}"
+    );
+}
+
 fn determinism(args: &[&str]) -> Output {
     let target = bin_dir().parent().expect("target folder").to_path_buf();
     Command::new("bash")

@@ -1,10 +1,15 @@
 //! Reads an armrt MCAP log back, through the format table: as series (armrt-plot) or as the values two
-//! runs are compared by (armrt-diff). Any malformed input is an error, never a panic: the mcap
-//! crate can panic on crafted files, so parsing runs inside `catch_unwind`.
+//! runs are compared by (armrt-diff); [`scan`] is the one pass over a file they and armrt-recover share.
+//! Any malformed input is an error, never a panic: the scan drives mcap's sans-io reader itself and parses
+//! only the records it needs, each checked first where mcap's parser would panic (an attachment's
+//! lengths), so no crafted file reaches a panicking path and nothing process-wide is touched.
 
 use crate::cdr::{self, ArmFrames, JointError, Setpoint, Steering, TickTiming};
 use crate::log::format::{self, Logged, CHANNELS};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
+use mcap::records::{op, Metadata, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -76,23 +81,211 @@ pub fn read(path: &Path) -> Result<RunLog, String> {
     read_with(path, parse)
 }
 
-/// Reads `path` and parses it with `parse`, a panic inside the reader being a malformed file.
+/// The name of the metadata record with the run's configuration (period, deadline, arm, …), written at
+/// the start of every file the supervisor begins, so that a file cut short still has it.
+pub const RUN_METADATA: &str = "armrt.run";
+
+/// A record of a log that its readers act on, in file order (schemas and channels are linked into the
+/// messages; indexes and the summary are not needed by a reader that reads the file from its start).
+#[derive(Debug)]
+pub enum LogRecord {
+    Message(mcap::Message<'static>),
+    Metadata(Metadata),
+}
+
+/// How far a [`scan`] got.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Messages handed to the visitor and accepted by it.
+    pub messages: u64,
+    /// Of them, `/armrt/tick` reports.
+    pub ticks: u64,
+    /// The latest log time among them, ns.
+    pub last_log_ns: u64,
+}
+
+impl Progress {
+    /// What was read before a failure, for its message: "after N messages (…) were read" ("" when
+    /// nothing was).
+    pub fn kept(&self) -> String {
+        if self.messages == 0 {
+            return String::new();
+        }
+        format!(
+            "after {} messages ({} ticks, to log time {:.3} s) were read",
+            self.messages,
+            self.ticks,
+            self.last_log_ns as f64 / 1e9
+        )
+    }
+}
+
+/// Why a [`scan`] stopped before the end of the file.
+#[derive(Debug)]
+pub enum Stop<E> {
+    /// The file: a record that is not valid MCAP, or the file ends in the middle of one.
+    Unreadable(String),
+    /// The visitor refused a record.
+    Visitor(E),
+}
+
+/// A [`scan`] that stopped, and how far it had got.
+#[derive(Debug)]
+pub struct Cut<E> {
+    pub progress: Progress,
+    pub stop: Stop<E>,
+}
+
+/// Reads `bytes` as MCAP from its start and hands every message (linked to its channel and schema) and
+/// every metadata record to `visit`, in file order, until the end of the data section; the rest of the
+/// file is read for its structure only. Stops at the first unreadable record or refusal by `visit`.
+pub fn scan<E>(
+    bytes: &[u8],
+    mut visit: impl FnMut(LogRecord) -> Result<(), E>,
+) -> Result<Progress, Cut<E>> {
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_record_length_limit(bytes.len()),
+    );
+    let mut channels = mcap::read::ChannelAccumulator::default();
+    let mut progress = Progress::default();
+    let mut rest = bytes;
+    let mut past_data_end = false;
+    let unreadable = |progress, e: String| Cut {
+        progress,
+        stop: Stop::Unreadable(e),
+    };
+    while let Some(event) = reader.next_event() {
+        let record = match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let len = need.min(rest.len());
+                reader.insert(len).copy_from_slice(&rest[..len]);
+                reader.notify_read(len);
+                rest = &rest[len..];
+                continue;
+            }
+            Ok(LinearReadEvent::Record { .. }) if past_data_end => continue,
+            Ok(LinearReadEvent::Record { opcode, data }) => {
+                if opcode == op::DATA_END {
+                    // The summary after it repeats schemas and channels and indexes the rest.
+                    past_data_end = true;
+                    continue;
+                }
+                match linked(opcode, data, &mut channels) {
+                    Ok(Some(record)) => record,
+                    Ok(None) => continue,
+                    Err(e) => return Err(unreadable(progress, e)),
+                }
+            }
+            Err(e) => return Err(unreadable(progress, e.to_string())),
+        };
+        let message = match &record {
+            LogRecord::Message(m) => Some((m.log_time, m.channel.topic == format::TICK.topic)),
+            LogRecord::Metadata(_) => None,
+        };
+        visit(record).map_err(|e| Cut {
+            progress,
+            stop: Stop::Visitor(e),
+        })?;
+        if let Some((log_time, is_tick)) = message {
+            progress.messages += 1;
+            progress.ticks += u64::from(is_tick);
+            progress.last_log_ns = progress.last_log_ns.max(log_time);
+        }
+    }
+    Ok(progress)
+}
+
+/// One record of the data section as a reader needs it: a message linked to its channel, a metadata
+/// record, or nothing (a schema or channel, recorded in `channels`; any other record).
+fn linked(
+    opcode: u8,
+    data: &[u8],
+    channels: &mut mcap::read::ChannelAccumulator<'static>,
+) -> Result<Option<LogRecord>, String> {
+    match opcode {
+        op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA => {}
+        // Not needed, but a malformed one is a malformed file (and mcap's parser panics on some).
+        op::ATTACHMENT => return check_attachment(data).map(|()| None),
+        _ => return Ok(None),
+    }
+    let record =
+        mcap::parse_record(opcode, data).map_err(|e| format!("{e} (opcode {opcode:#04x})"))?;
+    let bad = |e: mcap::McapError| e.to_string();
+    Ok(match record {
+        Record::Schema { header, data } => {
+            channels.add_schema_from_slice(header, &data).map_err(bad)?;
+            None
+        }
+        Record::Channel(channel) => {
+            channels.add_channel(channel).map_err(bad)?;
+            None
+        }
+        Record::Message { header, data } => {
+            let channel = channels.get(header.channel_id).ok_or_else(|| {
+                bad(mcap::McapError::UnknownChannel(
+                    header.sequence,
+                    header.channel_id,
+                ))
+            })?;
+            Some(LogRecord::Message(mcap::Message {
+                channel,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data: Cow::Owned(data.into_owned()),
+            }))
+        }
+        Record::Metadata(metadata) => Some(LogRecord::Metadata(metadata)),
+        _ => None,
+    })
+}
+
+/// An attachment record's body holds what its lengths say: log time, create time, name, media type, data
+/// (each string and the data after its length), CRC.
+fn check_attachment(body: &[u8]) -> Result<(), String> {
+    let too_short = || "an attachment record shorter than its fields say".to_owned();
+    let length_at = |at: usize, width: usize| -> Option<u64> {
+        let field = body.get(at..at.checked_add(width)?)?;
+        let mut le = [0u8; 8];
+        le[..width].copy_from_slice(field);
+        Some(u64::from_le_bytes(le))
+    };
+    let mut at = 16usize;
+    for width in [4, 4, 8] {
+        let len = length_at(at, width).ok_or_else(too_short)?;
+        at = usize::try_from(len)
+            .ok()
+            .and_then(|len| at.checked_add(width)?.checked_add(len))
+            .ok_or_else(too_short)?;
+    }
+    if at.checked_add(4).is_some_and(|end| end <= body.len()) {
+        Ok(())
+    } else {
+        Err(too_short())
+    }
+}
+
+/// Reads `path` and parses it with `parse`; an error names the file (and what was read before it).
 fn read_with<T>(path: &Path, parse: fn(&[u8]) -> Result<T, String>) -> Result<T, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    // A panic inside the reader is a malformed file, reported as such: keep its backtrace off the
-    // user's terminal.
-    let previous_hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    let parsed = std::panic::catch_unwind(|| parse(&bytes));
-    std::panic::set_hook(previous_hook);
-    match parsed {
-        Ok(result) => {
-            result.map_err(|e| format!("{} is not a valid armrt MCAP log: {e}", path.display()))
-        }
-        Err(_) => Err(format!(
-            "{} is not a valid MCAP file (the reader rejected its structure)",
-            path.display()
-        )),
+    parse(&bytes).map_err(|e| format!("{} is not a valid armrt MCAP log: {e}", path.display()))
+}
+
+/// A failed [`scan`] as a reader's error: the cause and what was read before it.
+fn cut_short(cut: Cut<String>) -> String {
+    let kept = cut.progress.kept();
+    let (cause, advice) = match cut.stop {
+        // armrt-recover copies what was read into a complete file.
+        Stop::Unreadable(e) if !kept.is_empty() => (
+            e,
+            "; armrt-recover --out FILE copies them into a complete log",
+        ),
+        Stop::Unreadable(e) | Stop::Visitor(e) => (e, ""),
+    };
+    if kept.is_empty() {
+        cause
+    } else {
+        format!("{cause}, {kept}{advice}")
     }
 }
 
@@ -120,120 +313,150 @@ fn pair<'a>(
     name.into_iter().zip(v.iter().copied())
 }
 
+/// The tick period the run's metadata gives, if it gives one; a period that is not a whole number of ns
+/// above 0 is a malformed log (a tick number is a log time divided by it).
+fn period_of(metadata: &Metadata) -> Result<Option<u64>, String> {
+    let Some(period) = metadata.metadata.get("period_ns") else {
+        return Ok(None);
+    };
+    match period.trim().parse::<u64>() {
+        Ok(p) if p > 0 => Ok(Some(p)),
+        _ => Err(format!(
+            "its run metadata ({}) gives period_ns {period:?}: a tick period is a whole number of ns above 0",
+            metadata.name
+        )),
+    }
+}
+
 fn parse_fields(bytes: &[u8]) -> Result<LoggedFields, String> {
     let mut log = LoggedFields {
         channels: Default::default(),
         missed_ticks: Vec::new(),
         period_ns: None,
     };
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| e.to_string())?;
-    for message in stream {
-        let message = message.map_err(|e| e.to_string())?;
-        let Some(channel) = format::channel(&message.channel.topic) else {
-            continue;
-        };
-        let data = &message.data;
-        let bad = |e: cdr::CdrError| format!("message on {}: {e}", channel.topic);
-        let fields: Fields = match channel.index {
-            i if i == format::JOINT_STATE.index => {
-                let js = StateSample::decode(data).map_err(bad)?;
-                pair(["theta1", "theta2"], &js.position)
-                    .chain(pair(["omega1", "omega2"], &js.velocity))
-                    .chain(pair(["tau_applied1", "tau_applied2"], &js.effort))
-                    .collect()
-            }
-            i if i == format::TORQUE.index => {
-                let t = TorqueSample::decode(data).map_err(bad)?;
-                pair(["tau1", "tau2"], &t.tau)
-                    .chain(pair(["v1", "v2"], &t.v))
-                    .chain(pair(["theta_d1", "theta_d2"], &t.theta_d))
-                    .chain([("seq", t.seq as f64)])
-                    .collect()
-            }
-            i if i == format::TICK.index => {
-                let t = TickTiming::decode(data).map_err(bad)?;
-                if t.outcome().is_some_and(|o| o.is_miss()) {
-                    log.missed_ticks.push(t.seq);
+    scan(bytes, |record| {
+        match record {
+            LogRecord::Message(message) => {
+                if let Some(channel) = format::channel(&message.channel.topic) {
+                    if let Some(fields) = fields_of(channel, &message.data, &mut log.missed_ticks)?
+                    {
+                        log.channels[channel.index].push((message.log_time, fields));
+                    }
                 }
-                pair(["tau_applied1", "tau_applied2"], &t.tau_applied)
-                    .chain([
-                        ("outcome", f64::from(t.outcome)),
-                        ("flags", f64::from(t.flags)),
-                    ])
-                    .collect()
             }
-            i if i == format::SETPOINT.index => {
-                let s = Setpoint::decode(data).map_err(bad)?;
-                [("from_seq", s.from_seq as f64)]
-                    .into_iter()
-                    .chain(pair(["theta_d1", "theta_d2"], &s.theta_d))
-                    .collect()
-            }
-            i if i == format::ERROR.index => {
-                let e = JointError::decode(data).map_err(bad)?;
-                pair(["error1", "error2"], &e.error).collect()
-            }
-            i if i == format::TF.index => {
-                let tf = ArmFrames::decode(data).map_err(bad)?;
-                tf.transforms
-                    .iter()
-                    .flat_map(|t| {
-                        pair(["x", "y"], &t.translation[..2])
-                            .chain([("z", t.translation[2])])
-                            .chain(pair(["qx", "qy"], &t.rotation[..2]))
-                            .chain(pair(["qz", "qw"], &t.rotation[2..]))
-                    })
-                    .collect()
-            }
-            // The same URDF in both runs, or the figures of two runs' wall clocks: nothing to compare.
-            i if i == format::ROBOT_DESCRIPTION.index || i == format::TIMING.index => continue,
-            i if i == format::STEERING.index => {
-                let s = Steering::decode(data).map_err(bad)?;
-                // A refusal changed nothing; a replay (--steer-from) repeats only the accepted changes.
-                if !s.accepted {
-                    continue;
+            LogRecord::Metadata(metadata) => {
+                if let Some(period) = period_of(&metadata)? {
+                    log.period_ns = Some(period);
                 }
-                [("from_seq", s.from_seq as f64)]
-                    .into_iter()
-                    .chain(pair(["theta_d1", "theta_d2"], &s.theta_d))
-                    .chain(pair(["k1", "k2"], &s.gains[..2]))
-                    .chain([("k3", s.gains[2])])
-                    .collect()
-            }
-            _ => {
-                let m = ControllerStats::decode(data).map_err(bad)?;
-                vec![
-                    ("solve", f64::from(m.solve)),
-                    ("iterations", f64::from(m.iterations)),
-                    ("active_set", m.active_set as f64),
-                    ("clarabel", m.clarabel as f64),
-                    ("fallbacks", m.fallbacks as f64),
-                ]
-            }
-        };
-        log.channels[channel.index].push((message.log_time, fields));
-    }
-    if log.channels[format::JOINT_STATE.index].is_empty() {
-        return Err("it holds no /joint_state messages".into());
-    }
-    if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
-        for index in &summary.metadata_indexes {
-            if let Some(period) = summary_metadata(bytes, index)
-                .ok()
-                .and_then(|m| m.get("period_ns")?.parse().ok())
-            {
-                log.period_ns = Some(period);
             }
         }
+        Ok(())
+    })
+    .map_err(cut_short)?;
+    if log.channels[format::JOINT_STATE.index].is_empty() {
+        return Err("it holds no /joint_state messages".into());
     }
     Ok(log)
 }
 
+/// The values of one message on `channel` that two runs are compared by (None: nothing to compare);
+/// a tick that missed its deadline is added to `missed_ticks`.
+fn fields_of(
+    channel: &format::Channel,
+    data: &[u8],
+    missed_ticks: &mut Vec<u64>,
+) -> Result<Option<Fields>, String> {
+    let bad = |e: cdr::CdrError| format!("message on {}: {e}", channel.topic);
+    Ok(Some(match channel.index {
+        i if i == format::JOINT_STATE.index => {
+            let js = StateSample::decode(data).map_err(bad)?;
+            pair(["theta1", "theta2"], &js.position)
+                .chain(pair(["omega1", "omega2"], &js.velocity))
+                .chain(pair(["tau_applied1", "tau_applied2"], &js.effort))
+                .collect()
+        }
+        i if i == format::TORQUE.index => {
+            let t = TorqueSample::decode(data).map_err(bad)?;
+            pair(["tau1", "tau2"], &t.tau)
+                .chain(pair(["v1", "v2"], &t.v))
+                .chain(pair(["theta_d1", "theta_d2"], &t.theta_d))
+                .chain([("seq", t.seq as f64)])
+                .collect()
+        }
+        i if i == format::TICK.index => {
+            let t = TickTiming::decode(data).map_err(bad)?;
+            if t.outcome().is_some_and(|o| o.is_miss()) {
+                missed_ticks.push(t.seq);
+            }
+            pair(["tau_applied1", "tau_applied2"], &t.tau_applied)
+                .chain([
+                    ("outcome", f64::from(t.outcome)),
+                    ("flags", f64::from(t.flags)),
+                ])
+                .collect()
+        }
+        i if i == format::SETPOINT.index => {
+            let s = Setpoint::decode(data).map_err(bad)?;
+            [("from_seq", s.from_seq as f64)]
+                .into_iter()
+                .chain(pair(["theta_d1", "theta_d2"], &s.theta_d))
+                .collect()
+        }
+        i if i == format::ERROR.index => {
+            let e = JointError::decode(data).map_err(bad)?;
+            pair(["error1", "error2"], &e.error).collect()
+        }
+        i if i == format::TF.index => {
+            let tf = ArmFrames::decode(data).map_err(bad)?;
+            tf.transforms
+                .iter()
+                .flat_map(|t| {
+                    pair(["x", "y"], &t.translation[..2])
+                        .chain([("z", t.translation[2])])
+                        .chain(pair(["qx", "qy"], &t.rotation[..2]))
+                        .chain(pair(["qz", "qw"], &t.rotation[2..]))
+                })
+                .collect()
+        }
+        // The same URDF in both runs, or the figures of two runs' wall clocks: nothing to compare.
+        i if i == format::ROBOT_DESCRIPTION.index || i == format::TIMING.index => return Ok(None),
+        i if i == format::STEERING.index => {
+            let s = Steering::decode(data).map_err(bad)?;
+            // A refusal changed nothing; a replay (--steer-from) repeats only the accepted changes.
+            if !s.accepted {
+                return Ok(None);
+            }
+            [("from_seq", s.from_seq as f64)]
+                .into_iter()
+                .chain(pair(["theta_d1", "theta_d2"], &s.theta_d))
+                .chain(pair(["k1", "k2"], &s.gains[..2]))
+                .chain([("k3", s.gains[2])])
+                .collect()
+        }
+        _ => {
+            let m = ControllerStats::decode(data).map_err(bad)?;
+            vec![
+                ("solve", f64::from(m.solve)),
+                ("iterations", f64::from(m.iterations)),
+                ("active_set", m.active_set as f64),
+                ("clarabel", m.clarabel as f64),
+                ("fallbacks", m.fallbacks as f64),
+            ]
+        }
+    }))
+}
+
 fn parse(bytes: &[u8]) -> Result<RunLog, String> {
     let mut log = RunLog::default();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| e.to_string())?;
-    for message in stream {
-        let message = message.map_err(|e| e.to_string())?;
+    scan(bytes, |record| {
+        let message = match record {
+            LogRecord::Message(message) => message,
+            // The run's configuration, and the report's figures of a complete file.
+            LogRecord::Metadata(metadata) => {
+                log.metadata.extend(metadata.metadata);
+                return Ok(());
+            }
+        };
         let t = message.log_time as f64 / 1e9;
         let data = &message.data;
         let bad = |e: cdr::CdrError| format!("message on {}: {e}", message.channel.topic);
@@ -255,34 +478,11 @@ fn parse(bytes: &[u8]) -> Result<RunLog, String> {
         } else if topic == format::STEERING.topic {
             log.steering.push(Steering::decode(data).map_err(bad)?);
         }
-    }
-    // Metadata records (run configuration) if the file has a summary index.
-    if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
-        for index in &summary.metadata_indexes {
-            if let Ok(meta) = summary_metadata(bytes, index) {
-                log.metadata.extend(meta);
-            }
-        }
-    }
+        Ok(())
+    })
+    .map_err(cut_short)?;
     if log.states.is_empty() {
         return Err("it holds no /joint_state messages".into());
     }
     Ok(log)
-}
-
-fn summary_metadata(
-    bytes: &[u8],
-    index: &mcap::records::MetadataIndex,
-) -> Result<BTreeMap<String, String>, String> {
-    let start = usize::try_from(index.offset).map_err(|e| e.to_string())?;
-    let len = usize::try_from(index.length).map_err(|e| e.to_string())?;
-    let record = bytes
-        .get(start..start + len)
-        .ok_or("metadata index out of range")?;
-    // A record is: opcode (1 byte), length (8 bytes), body.
-    let body = record.get(9..).ok_or("metadata record too short")?;
-    match mcap::parse_record(mcap::records::op::METADATA, body).map_err(|e| e.to_string())? {
-        mcap::records::Record::Metadata(m) => Ok(m.metadata),
-        _ => Err("not a metadata record".into()),
-    }
 }

@@ -71,10 +71,12 @@ fn run(args: &Args) -> Result<bool, Failure> {
         (Some(p), _) | (_, Some(p)) => p,
         (None, None) => {
             return Err(Failure::io(format!(
-                "neither {} nor {} says its tick period (no run metadata: a log cut short? \
-                 armrt-recover rewrites it complete)",
+                "neither {} nor {} says its tick period (no {} metadata record: a file armrt-supervisor \
+                 did not write, or one an older armrt-recover made, which dropped it: recover the \
+                 supervisor's file again)",
                 args.a.display(),
-                args.b.display()
+                args.b.display(),
+                logread::RUN_METADATA
             )))
         }
     };

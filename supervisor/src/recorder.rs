@@ -130,7 +130,7 @@ impl Recorder {
         }
         writer
             .write_metadata(&mcap::records::Metadata {
-                name: "armrt.run".into(),
+                name: armrt::log::read::RUN_METADATA.into(),
                 metadata,
             })
             .map_err(|e| io_err(&path, "cannot write metadata to", e))?;

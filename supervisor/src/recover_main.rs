@@ -1,13 +1,16 @@
 //! armrt-recover: rewrites a log cut short (a SIGKILLed supervisor, a crash) into a complete MCAP file.
 //!
-//! Every message of every complete chunk before the cut is copied, with its channel and schema, and the
-//! new file gets its summary. What was lost is counted by sequence numbers, not guessed.
+//! Every message read before the cut is copied, with its channel and schema, and so is every metadata
+//! record (the run's configuration, which the supervisor writes at the start of each file: armrt-diff
+//! and armrt-plot need its tick period, deadline and arm); the new file gets its summary. What was lost
+//! is counted by sequence numbers, not guessed.
 
 use armrt::cli::{self, Failure};
+use armrt::log::read::{self as logread, Cut, LogRecord, Stop};
 use clap::Parser;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Recovers the readable part of a truncated armrt MCAP log.
 #[derive(Debug, Parser)]
@@ -58,33 +61,42 @@ fn recover(args: Args) -> Result<(), Failure> {
         .library("armrt-recover")
         .create(BufWriter::new(file))
         .map_err(|e| Failure::io(format!("cannot start {}: {e}", args.out.display())))?;
-
-    // The reader can panic on crafted input: a panic ends the readable part like an error does.
-    let previous_hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    let copied =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| copy(&bytes, &mut writer)));
-    std::panic::set_hook(previous_hook);
-    let (per_topic, stopped_by) = match copied {
-        Ok(result) => result?,
-        Err(_) => {
+    let copied = copy(&bytes, &mut writer).and_then(|copied| {
+        writer
+            .finish()
+            .map_err(|e| Failure::io(format!("cannot finish {}: {e}", args.out.display())))?;
+        Ok(copied)
+    });
+    let copied = match copied {
+        Ok(copied) if copied.messages() > 0 => copied,
+        Ok(copied) => {
+            remove_partial(&args.out);
             return Err(Failure::io(format!(
-                "{} is not an MCAP file",
-                args.log.display()
-            )))
+                "{} holds no message armrt-recover can read ({}): nothing to recover",
+                args.log.display(),
+                copied.stopped_by.as_deref().unwrap_or("it has no messages")
+            )));
+        }
+        Err(failure) => {
+            remove_partial(&args.out);
+            return Err(failure);
         }
     };
-    writer
-        .finish()
-        .map_err(|e| Failure::io(format!("cannot finish {}: {e}", args.out.display())))?;
 
-    let total: u64 = per_topic.values().map(|c| c.0).sum();
     println!(
-        "armrt-recover: {total} messages recovered into {} ({})",
+        "armrt-recover: {} messages and {} recovered into {} ({})",
+        copied.messages(),
+        match copied.metadata.as_slice() {
+            [] => "no metadata".to_owned(),
+            names => format!("metadata {}", names.join(", ")),
+        },
         args.out.display(),
-        stopped_by.unwrap_or_else(|| "the input was complete".into())
+        copied
+            .stopped_by
+            .map(|e| format!("the input ends in an unreadable record: {e}"))
+            .unwrap_or_else(|| "the input was complete".into())
     );
-    for (topic, (count, last_log_time)) in &per_topic {
+    for (topic, (count, last_log_time)) in &copied.per_topic {
         println!(
             "  {topic}: {count} messages, last log time {:.3} s",
             *last_log_time as f64 / 1e9
@@ -93,34 +105,74 @@ fn recover(args: Args) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Per topic: (messages recovered, last log time in ns).
-type TopicCounts = BTreeMap<String, (u64, u64)>;
+/// A recovered file that failed or holds nothing is not left behind (it would look like a log).
+fn remove_partial(path: &Path) {
+    if let Err(e) = std::fs::remove_file(path) {
+        eprintln!(
+            "armrt-recover: warning: cannot remove {}: {e}",
+            path.display()
+        );
+    }
+}
 
-/// Copies messages until the end or the first unreadable record; returns counts per topic and why it stopped.
+/// What [`copy`] copied.
+struct Copied {
+    /// Per topic: (messages recovered, last log time in ns).
+    per_topic: BTreeMap<String, (u64, u64)>,
+    /// The names of the metadata records copied, in file order.
+    metadata: Vec<String>,
+    /// Why the copy stopped before the end of the input, if it did.
+    stopped_by: Option<String>,
+}
+
+impl Copied {
+    fn messages(&self) -> u64 {
+        self.per_topic.values().map(|c| c.0).sum()
+    }
+}
+
+/// Copies messages and metadata until the end or the first unreadable record.
 fn copy<W: std::io::Write + std::io::Seek>(
     bytes: &[u8],
     writer: &mut mcap::Writer<W>,
-) -> Result<(TopicCounts, Option<String>), Failure> {
-    let mut per_topic: BTreeMap<String, (u64, u64)> = BTreeMap::new();
-    let stream = mcap::MessageStream::new(bytes)
-        .map_err(|e| Failure::io(format!("not an MCAP file: {e}")))?;
-    for message in stream {
-        match message {
-            Ok(message) => {
+) -> Result<Copied, Failure> {
+    let mut copied = Copied {
+        per_topic: BTreeMap::new(),
+        metadata: Vec::new(),
+        stopped_by: None,
+    };
+    let scanned = logread::scan(bytes, |record| {
+        match record {
+            LogRecord::Message(message) => {
                 writer
                     .write(&message)
                     .map_err(|e| Failure::io(format!("cannot write the recovered file: {e}")))?;
-                let entry = per_topic.entry(message.channel.topic.clone()).or_default();
+                let entry = copied
+                    .per_topic
+                    .entry(message.channel.topic.clone())
+                    .or_default();
                 entry.0 += 1;
                 entry.1 = entry.1.max(message.log_time);
             }
-            Err(e) => {
-                return Ok((
-                    per_topic,
-                    Some(format!("the input ends in an unreadable record: {e}")),
-                ))
+            LogRecord::Metadata(metadata) => {
+                writer
+                    .write_metadata(&metadata)
+                    .map_err(|e| Failure::io(format!("cannot write the recovered file: {e}")))?;
+                copied.metadata.push(metadata.name);
             }
         }
+        Ok(())
+    });
+    match scanned {
+        Ok(_) => {}
+        Err(Cut {
+            stop: Stop::Unreadable(e),
+            ..
+        }) => copied.stopped_by = Some(e),
+        Err(Cut {
+            stop: Stop::Visitor(failure),
+            ..
+        }) => return Err(failure),
     }
-    Ok((per_topic, None))
+    Ok(copied)
 }

@@ -7,7 +7,7 @@ Prints one Markdown table (plus the target checks) and writes the same figures a
 Every armrt and ping-pong row runs with mlockall and the real-time CPU kept out of idle states beyond polling
 (--cpu-resume-latency 0 on that CPU only); cyclictest runs with its defaults (-m, and /dev/cpu_dma_latency held at
 0, which makes every CPU poll).
-Placement on a 2-CPU machine (the recommended configuration, see README):
+Placement on a 2-CPU machine (the recommended configuration, see docs/timing.md, "The recommended configuration"):
   plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 81 (above the plant, so
                                         a state is answered the moment it is published)
   supervisor CPU 0, normal priority     controller (spin)  CPU 0, normal priority (a FIFO spinner would

@@ -23,7 +23,7 @@ fn a_20_percent_payload_mismatch_stays_stable_and_the_report_shows_the_steady_st
         report.head.plant
     );
     let final_error = &report.tracking.as_ref().expect("tracking").final_error;
-    // Uncompensated gravity of the payload: a constant offset, no integral action removes it. README gives
+    // Uncompensated gravity of the payload: a constant offset, no integral action removes it. docs/usage.md gives
     // (−0.059, 0.102) rad, rounded to 1e-3: the lockstep run is deterministic, so the bound is that rounding.
     for (j, documented) in [-0.059, 0.102].into_iter().enumerate() {
         let e = final_error[j];

@@ -11,7 +11,7 @@ cd "$(dirname "$0")/.."
 if ! command -v cyclictest >/dev/null || ! command -v stress-ng >/dev/null; then
   apt-get update -qq && apt-get install -y -qq rt-tests stress-ng >/dev/null
 fi
-cargo build --release --quiet --workspace --bins --examples
+cargo build --release --quiet --workspace --all-features --bins --examples
 # The MCAP reader, for the across-hosts rows' legs (scripts/across_legs.py).
 scripts/setup-python.sh >/dev/null || echo "bench.sh: no .venv: the across rows' legs are left out" >&2
 exec python3 scripts/bench.py "$@"

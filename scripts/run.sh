@@ -12,7 +12,7 @@
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
 # (docs/protocol.md, "When a process dies"). A supervisor that dies without ending the run (a signal, a crash)
-# stops the others at once. Exit status: see README.
+# stops the others at once. Exit status: see docs/usage.md, "Exit status".
 set -uo pipefail
 
 usage() {
@@ -28,7 +28,7 @@ usage: scripts/run.sh [options]
   --fallback hold|zero   torque when the answer is late or missing (default hold)
   --max-misses N         exit 6 if the run has more than N deadline misses
   --live [HOST:PORT]     serve the run live to Foxglove (WebSocket) and take setpoints and gains from it
-                         (default 127.0.0.1:8765, this host only; see README, "Watch it live")
+                         (default 127.0.0.1:8765, this host only; see docs/live.md, "Watch it live")
   --steer-from MCAP      apply the accepted changes of an earlier (steered) run's log at the same ticks
   --config FILE          TOML config with [plant], [controller], [supervisor] sections (see configs/);
                          options given here override it
@@ -140,6 +140,8 @@ if [ "$build" = 1 ]; then
   # The link (Zenoh) only for a run across hosts: it is most of a first build.
   packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor)
   [ "$across" = 1 ] && packages+=(-p armrt-link)
+  # The live view (Foxglove's server) only for a run that serves it.
+  [ -n "$live" ] && packages+=(--features armrt-supervisor/live)
   echo "run.sh: building the release binaries (cargo build --release ${packages[*]}; a first build takes a few minutes)" >&2
   (cd "$root" && cargo build --release "${packages[@]}") || {
     echo "run.sh: build failed (cargo's messages above); nothing was started" >&2; exit 1; }

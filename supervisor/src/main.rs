@@ -1,6 +1,10 @@
 //! armrt-supervisor: waits for the plant and the controller, starts the run, records every sample to
 //! MCAP, stops the run at the end (or on Ctrl-C) and reports timing, misses and logger loss.
 
+#[cfg(feature = "live")]
+mod live;
+#[cfg(not(feature = "live"))]
+#[path = "live_off.rs"]
 mod live;
 mod live_timing;
 mod memory;

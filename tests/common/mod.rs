@@ -27,7 +27,7 @@ pub fn repo_root() -> PathBuf {
 }
 
 /// Builds the three release binaries and the examples (the kit's plant and controller) once per test
-/// process and returns their folder.
+/// process and returns their folder. All features, as scripts/test.sh builds the tests: the live view too.
 pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -48,6 +48,7 @@ pub fn bin_dir() -> &'static Path {
                 "armrt-link",
                 "-p",
                 "armrt",
+                "--all-features",
                 "--bins",
                 "--examples",
             ])

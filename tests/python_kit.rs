@@ -11,8 +11,8 @@ use armrt::report::Peer;
 
 use armrt::sim::settling_time;
 use common::{
-    logged_safe_mode, read_log, repo_root, set_arg, venv_python, wait_with_timeout, Lines, Log,
-    Role, RunSpec,
+    expected_safe_mode_with, logged_safe_mode, read_log, repo_root, set_arg, venv_python,
+    wait_with_timeout, Lines, Log, Role, RunSpec,
 };
 use serde_json::{json, Value};
 use std::io::Write as _;
@@ -309,34 +309,29 @@ fn a_python_plant_late_on_every_tick_still_brakes_in_safe_mode_when_its_controll
         misses.is_empty(),
         "every miss is the plant's own, none counts for the consecutive-miss rule: {misses:?}"
     );
+    // Where the watchdog's rules put it on the logged ticks: the torque timeout, at the first tick that
+    // woke more than 200 ms after the last tick that took an answer, and to the end of the run.
     let safe_from = report.safe_mode_from_tick.expect("safe mode");
     assert_eq!(
-        logged_safe_mode(&log),
-        vec![(safe_from, None)],
-        "from the timeout to the end of the run"
+        expected_safe_mode_with(&log, 20, 100, Some(TIMEOUT_NS)),
+        vec![(safe_from, None)]
     );
-    // Within the timeout (and the tick or two that it takes the plant to wake up and see it) after the
-    // dead controller's last torque.
+    assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
+    // That is: the timeout after the dead controller's last torque, give or take the tick or two between
+    // its stamp and the wake-up of the tick that took it, and the jitter of the wake-ups.
     let last_torque_ns = log
         .torques
         .iter()
         .map(|(_, t)| t.stamp_ns)
         .max()
         .expect("torques before the kill");
-    let tick = &log.ticks[safe_from as usize].1;
-    eprintln!(
-        "safe mode from tick {safe_from}, woken {:.1} ms after the last torque (timeout 200 ms)",
-        tick.wake_ns.saturating_sub(last_torque_ns) as f64 / 1e6
-    );
+    let woke = log.ticks[safe_from as usize].1.wake_ns;
+    let after_ms = woke.saturating_sub(last_torque_ns) as f64 / 1e6;
+    eprintln!("safe mode from tick {safe_from}, woken {after_ms:.1} ms after the last torque");
     assert!(
-        tick.wake_ns > last_torque_ns + TIMEOUT_NS,
-        "safe mode at tick {safe_from}, {} ms after the last torque: not before the timeout",
-        tick.wake_ns.saturating_sub(last_torque_ns) as f64 / 1e6
-    );
-    assert!(
-        tick.nominal_ns <= last_torque_ns + TIMEOUT_NS + 2 * PERIOD_NS,
-        "safe mode at tick {safe_from}, {} ms after the last torque: at most two ticks after the timeout",
-        tick.nominal_ns.saturating_sub(last_torque_ns) as f64 / 1e6
+        woke > last_torque_ns + TIMEOUT_NS - PERIOD_NS
+            && woke <= last_torque_ns + TIMEOUT_NS + 3 * PERIOD_NS,
+        "safe mode at tick {safe_from}, {after_ms:.1} ms after the last torque (timeout 200 ms)"
     );
 }
 
@@ -482,11 +477,11 @@ fn the_python_example_plant_refuses_bad_options_with_one_line_and_status_2() {
         ),
         (
             &["--run", "x", "--torque-timeout", "-0.5"][..],
-            "--torque-timeout -0.5 s must be a finite number ≥ 0",
+            "--torque-timeout -0.5 s must be between 0 (never) and 86400 s",
         ),
         (
             &["--run", "x", "--torque-timeout", "inf"][..],
-            "--torque-timeout inf s must be a finite number ≥ 0",
+            "--torque-timeout inf s must be between 0 (never) and 86400 s",
         ),
         (
             &["--run", "x", "--rate", "100", "--late-by-us", "10000"][..],

@@ -171,10 +171,10 @@ class Plant:
         self.last_state_stamp_ns = 0
         self.last_nominal_ns = 0
         self.on_arrival = args.torque_clock == "arrival"
-        # The watchdog's second rule (realtime only): safe mode once no torque has come for this long (ns), or
-        # None. The plant's clock when it last took an answer (late or early too) to a state it published.
+        # The watchdog's second rule (realtime only): safe mode at a tick that woke more than this (ns) after
+        # the wake of the last tick that took an answer, on time or late (or of tick 0); None: no such rule.
         self.torque_timeout_ns = args.torque_timeout_ns if args.mode == "realtime" else None
-        self.last_torque_ns = 0
+        self.last_answer_wake_ns = 0
         # Judged on arrival: the torque that answered the last state and when it came (plant's clock), if it
         # came while the plant waited for it.
         self.arrived = None
@@ -233,15 +233,10 @@ class Plant:
         """Drains the torque queue and keeps the finite answer to state `want` (docs: "The tick" 2). Returns
         (outcome, torque, when the plant took it)."""
         found = None
-        answered = False
         for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
-            if t.seq <= want and ap.is_finite_pair(t.tau):
-                answered = True
-                if t.seq == want:
-                    found = t
+            if t.seq == want and ap.is_finite_pair(t.tau):
+                found = t
         received_ns = ap.monotonic_ns() if found is not None else 0
-        if answered:
-            self.last_torque_ns = received_ns or ap.monotonic_ns()
         arrived, self.arrived = self.arrived, None
         if arrived is not None and arrived[0].seq != want:
             arrived = None
@@ -274,20 +269,22 @@ class Plant:
         rounds to the kernel's tick, which would stamp an arrival milliseconds late."""
         while True:
             for t in ap.receive_all(self.ports.torque, ap.TorqueSample):
-                if t.seq <= want and ap.is_finite_pair(t.tau):
-                    self.last_torque_ns = ap.monotonic_ns()
-                    if t.seq == want:
-                        return t, self.last_torque_ns
+                if t.seq == want and ap.is_finite_pair(t.tau):
+                    return t, ap.monotonic_ns()
             now = ap.monotonic_ns()
             if now >= deadline_ns:
                 return None
             time.sleep(min(50_000, deadline_ns - now) / 1e9)
 
-    def watch(self, outcome, wake):
+    def watch(self, outcome, answered, wake):
         """The watchdog over the controller (docs/protocol.md, "Safe mode"): its misses while the plant was on
         time count, the plant's own (PLANT_LATE) neither count nor reset; on-time answers end safe mode. And in
-        realtime, whatever the ticks were labelled: no answer for --torque-timeout by this tick's wake-up
-        `wake` (a dead controller, however late the plant itself is) is safe mode too."""
+        realtime, whatever the ticks were labelled: a tick that wakes (`wake`) more than --torque-timeout after
+        the last tick that took an answer (`answered`: this one did) is safe mode too, so a dead controller is
+        caught however late the plant itself is."""
+        if answered:
+            self.last_answer_wake_ns = wake
+        silent = self.torque_timeout_ns is not None and wake - self.last_answer_wake_ns > self.torque_timeout_ns
         if outcome in (ap.OUTCOME_LATE, ap.OUTCOME_MISSING):
             self.consecutive_misses += 1
             self.consecutive_on_time = 0
@@ -299,16 +296,13 @@ class Plant:
                 # Bumpless: this tick applies the controller's torque, computed from the current state.
                 self.safe = False
                 self.consecutive_misses = 0
-        elif self.args.safe_after and self.consecutive_misses >= self.args.safe_after:
-            self.safe = True
-            self.consecutive_on_time = 0
-        if not self.safe and self.torque_timeout_ns and wake - self.last_torque_ns > self.torque_timeout_ns:
+        elif silent or (self.args.safe_after and self.consecutive_misses >= self.args.safe_after):
             self.safe = True
             self.consecutive_on_time = 0
 
     def advance(self, outcome, torque, wake):
         """x_{k−1} → x_k with the answered torque, the fallback, or the safe-mode brake."""
-        self.watch(outcome, wake)
+        self.watch(outcome, torque is not None, wake)
         if self.safe:
             commanded = self.safe_torque(self.theta, self.omega, self.args.safe_damping)
         elif outcome == ap.OUTCOME_ON_TIME:
@@ -331,9 +325,6 @@ class Plant:
         fault = self.faults.at.get(k)
         if fault == "nan":
             theta = (math.nan, theta[1])
-        if self.args.late_by_ns:
-            # The --late-by-us fault: every state this long after the wake-up.
-            ap.sleep_until_ns(wake + self.args.late_by_ns)
         stamp = ap.monotonic_ns()
         state_stamp = {
             "zero-stamp": 0,
@@ -379,12 +370,16 @@ class Plant:
     def run_realtime(self, ticks, start_at_ns, stop):
         """Tick k wakes at t_k = t_0 + k·T; the torque for state k−1 counts if published by t_{k−1} + D."""
         t0 = max(start_at_ns, ap.monotonic_ns() + self.period_ns)
-        self.last_torque_ns = t0
         for k in range(ticks):
             nominal = t0 + k * self.period_ns
             if not ap.sleep_until_ns(nominal, stop):
                 return "signal"
             wake = ap.monotonic_ns()
+            if self.args.late_by_ns:
+                # The --late-by-us fault: the whole tick, and so its state, this long after the wake-up.
+                ap.sleep_until_ns(wake + self.args.late_by_ns)
+            if k == 0:
+                self.last_answer_wake_ns = wake
             outcome, torque, received_ns = ap.OUTCOME_INITIAL, None, 0
             if k > 0:
                 deadline = self.last_nominal_ns + self.deadline_ns
@@ -405,7 +400,8 @@ class Plant:
         waited = time.monotonic()
         while True:
             for p in ap.receive_all(self.ports.logged, ap.LoggerProgress):
-                logged = max(logged, p.ticks_logged)
+                # States 0 … k−1 are all there is to log: a larger count is no progress to trust.
+                logged = max(logged, min(p.ticks_logged, k))
             if k < logged + ap.LOCKSTEP_LOGGER_LEAD:
                 return logged, None
             ended = self.stop_requested(stop)
@@ -503,7 +499,7 @@ def parse_args(plant_class, argv):
         "--torque-timeout",
         type=float,
         help="realtime: safe mode when no torque came for this long, however the ticks were labelled, s "
-        "(default: --safe-after periods; 0: never)",
+        "(default: as long as --safe-after ticks take; 0: never)",
     )
     p.add_argument("--safe-damping", type=float, default=5.0, help="safe-mode braking gain, N·m·s/rad")
     p.add_argument("--peer-timeout", type=float, default=10.0, help="wait for Start, and in lockstep for a torque, s")
@@ -514,7 +510,10 @@ def parse_args(plant_class, argv):
     plant_class.add_options(p)
     p.add_argument("--fault", action="append", default=[], help=f"test fault KIND:K, KIND one of {', '.join(Faults.KINDS)}")
     p.add_argument(
-        "--late-by-us", type=float, default=0.0, help="test fault: publish every state this many µs after waking"
+        "--late-by-us",
+        type=float,
+        default=0.0,
+        help="test fault: publish every realtime state this many µs after waking",
     )
     args = p.parse_args(argv)
     for name in ("m1", "m2", "l1", "l2"):
@@ -544,11 +543,11 @@ def parse_args(plant_class, argv):
     if not 0 < args.deadline_ns <= args.period_ns:
         raise BadInput(f"--deadline-us {args.deadline_us} must be positive and at most one period")
     if args.torque_timeout is None:
-        args.torque_timeout_ns = args.safe_after * args.period_ns
-    elif math.isfinite(args.torque_timeout) and args.torque_timeout >= 0:
-        args.torque_timeout_ns = round(args.torque_timeout * 1e9)
+        args.torque_timeout_ns = args.safe_after * args.period_ns or None
+    elif math.isfinite(args.torque_timeout) and 0 <= args.torque_timeout <= 86400:
+        args.torque_timeout_ns = round(args.torque_timeout * 1e9) or None
     else:
-        raise BadInput(f"--torque-timeout {args.torque_timeout:g} s must be a finite number ≥ 0 (0: never)")
+        raise BadInput(f"--torque-timeout {args.torque_timeout:g} s must be between 0 (never) and 86400 s")
     late_by_ns = args.late_by_us * 1e3
     if not (math.isfinite(late_by_ns) and late_by_ns >= 0 and round(late_by_ns) < args.period_ns):
         raise BadInput(

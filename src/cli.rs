@@ -47,10 +47,13 @@ impl Failure {
             message: message.into(),
         }
     }
-    /// Opening ports failed: a type mismatch is the peer's fault (3), anything else the transport's (5).
+    /// Opening ports failed: a type mismatch is the peer's fault (3), a role another process has in the
+    /// run already is this process's bad input (2: nothing started), anything else the transport's (5).
     pub fn open_ports(e: crate::protocol::Error) -> Self {
         if e.downcast_ref::<crate::protocol::TypeMismatch>().is_some() {
             Self::peer(e.to_string())
+        } else if e.downcast_ref::<crate::protocol::RoleTaken>().is_some() {
+            Self::bad_input(e.to_string())
         } else {
             Self::transport(e)
         }

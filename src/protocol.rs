@@ -4,6 +4,7 @@
 //! that carries the protocol version: a peer built against another layout or version is refused by
 //! iceoryx2 when it opens the service (`IncompatibleTypes`), it cannot silently misread the bytes.
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -398,6 +399,10 @@ fn iceoryx2_service_name(run: &str, topic: &str) -> Result<(String, ServiceName)
     Ok((name, parsed))
 }
 
+/// Publishers per publish-subscribe service: the topic's own (plant, controller or supervisor) and one
+/// more (a link or a monitor).
+pub const MAX_PUBLISHERS: usize = 2;
+
 /// Opens (or creates) one run's publish-subscribe service with the QoS every armrt process uses.
 ///
 /// Every peer must ask for the same settings or lower: iceoryx2 treats them as minimum requirements.
@@ -414,7 +419,7 @@ pub fn open_topic<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'stat
         .history_size(0)
         .subscriber_max_buffer_size(qos.subscriber_max_buffer)
         .subscriber_max_borrowed_samples(4)
-        .max_publishers(2)
+        .max_publishers(MAX_PUBLISHERS)
         .max_subscribers(qos.max_subscribers)
         .max_nodes(8)
         .open_or_create()
@@ -523,7 +528,18 @@ pub fn publisher<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'stati
         .publisher_builder()
         .max_loaned_samples(2)
         .create()
-        .map_err(|e| format!("cannot create publisher on {topic}: {e:?}").into())
+        .map_err(|e| -> Error {
+            use iceoryx2::port::publisher::PublisherCreateError;
+            if matches!(e, PublisherCreateError::ExceedsMaxSupportedPublishers) {
+                // iceoryx2's limit is the protocol's: on hello, the run's plant and controller.
+                return Box::new(RoleTaken(format!(
+                    "cannot create a publisher on {}: it has the {MAX_PUBLISHERS} publishers a run allows \
+                     already (is another plant or controller in run {run}?)",
+                    service_name(run, topic)
+                )));
+            }
+            format!("cannot create publisher on {topic}: {e:?}").into()
+        })
 }
 
 pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
@@ -597,6 +613,48 @@ pub fn node_of<S: iceoryx2::service::Service>(role: &str, run: &str) -> Result<N
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<S>()
         .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
+}
+
+/// The roles a run has exactly one process of: a second plant or controller would publish a second
+/// stream of states or torques into the run, a second supervisor would start and stop it.
+pub const EXCLUSIVE_ROLES: [&str; 3] = ["plant", "controller", "supervisor"];
+
+/// Another live process has this role in the run already: the process that found it must not join.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{0}")]
+pub struct RoleTaken(pub String);
+
+/// Fails with [`RoleTaken`] if another live process has `node`'s name, `armrt-<role>-<run>`, in iceoryx2's
+/// node list (a run has one plant, one controller and one supervisor). A dead one (SIGKILL) does not count:
+/// a restarted process takes its place. A node list that cannot be read refuses nothing.
+pub fn claim_role<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    role: &str,
+    run: &str,
+) -> Result<(), Error> {
+    let own = node.id().value();
+    let mut holder: Option<Option<i32>> = None;
+    let _ = Node::<S>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            let same_name = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name() == node.name());
+            if same_name && view.id().value() != own {
+                holder = Some(view.id().pid::<S>().ok().map(|pid| pid.value()));
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    match holder {
+        None => Ok(()),
+        Some(pid) => Err(Box::new(RoleTaken(format!(
+            "another {role} is already in run {run} ({}): a run has one {role}; end that process first, or \
+             give this one another --run",
+            pid.map_or("pid unknown".to_owned(), |pid| format!("pid {pid}"))
+        )))),
+    }
 }
 
 /// Where iceoryx2 0.10 keeps its shared memory on Linux.

@@ -8,6 +8,9 @@ use std::fmt::Write as _;
 /// Tick lists in the report (missed ticks, solver fallbacks) keep the first this many; the counts are complete.
 pub const TICKS_LISTED: usize = 10_000;
 
+/// Refused hellos listed in the report (one per process and role): an intruder cannot grow it unbounded.
+pub const REFUSALS_LISTED: usize = 100;
+
 /// Sequence accounting of one stream: gaps are samples the logger lost.
 #[derive(Debug, Default, Clone, Copy, Serialize, Deserialize)]
 pub struct StreamCount {
@@ -96,6 +99,10 @@ pub struct PeerContract {
     pub implausible_stamps: u64,
     /// Tick reports whose outcome is none of the protocol's 0–4.
     pub invalid_outcomes: u64,
+    /// States, tick reports, torques or solver records numbered past the run's last tick (`seq` ≥ the
+    /// ticks Start asked for): no tick of the run, so left out of the log and of every figure.
+    #[serde(default)]
+    pub ticks_outside_the_run: u64,
     /// The first offending sample's seq and what was wrong with it.
     pub first_violation: Option<(u64, String)>,
 }
@@ -107,6 +114,7 @@ impl PeerContract {
             + self.non_finite_states
             + self.implausible_stamps
             + self.invalid_outcomes
+            + self.ticks_outside_the_run
     }
 
     /// One line: the counts that are not zero, and the first offence.
@@ -117,6 +125,7 @@ impl PeerContract {
             (self.non_finite_states, "non-finite states"),
             (self.implausible_stamps, "implausible stamps"),
             (self.invalid_outcomes, "invalid outcomes"),
+            (self.ticks_outside_the_run, "numbered outside the run"),
         ]
         .iter()
         .filter(|(n, _)| *n > 0)
@@ -128,6 +137,12 @@ impl PeerContract {
 
     pub fn stamp(&mut self, seq: u64, what: &str) {
         self.implausible_stamps += 1;
+        self.note(seq, what);
+    }
+
+    /// A sample numbered past the run's last tick.
+    pub fn outside(&mut self, seq: u64, what: &str) {
+        self.ticks_outside_the_run += 1;
         self.note(seq, what);
     }
 
@@ -169,6 +184,9 @@ pub enum EndedBy {
     PlantStopped,
     /// The plant died, or a peer died under `--on-peer-death end`.
     PeerDied,
+    /// The supervisor's own transport failed (a port it could not read or send on): the report holds
+    /// everything counted until then, and the exit status is the failure's.
+    Error,
 }
 
 impl std::fmt::Display for EndedBy {
@@ -178,6 +196,7 @@ impl std::fmt::Display for EndedBy {
             Self::Signal => "signal",
             Self::PlantStopped => "plant-stopped",
             Self::PeerDied => "peer-died",
+            Self::Error => "error",
         })
     }
 }
@@ -220,6 +239,17 @@ pub struct PeerDeath {
     pub last_tick_seen: Option<u64>,
 }
 
+/// A hello the supervisor refused because another process has that role in the run: the first hello of
+/// each role is the run's peer, a later one from another pid never replaces it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RefusedHello {
+    pub pid: u32,
+    /// The role it claimed, as sent (1 plant, 2 controller).
+    pub role: u32,
+    /// Why, naming the process that has the role.
+    pub reason: String,
+}
+
 /// What the supervisor knows about the run before any sample arrives.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ReportHead {
@@ -235,6 +265,9 @@ pub struct ReportHead {
     pub wall_s: f64,
     /// Peers whose process died during the run (detected through iceoryx2 node liveness).
     pub dead_peers: Vec<PeerDeath>,
+    /// Hellos from processes that claimed a role another process had (the first [`REFUSALS_LISTED`]).
+    #[serde(default)]
+    pub refused_hellos: Vec<RefusedHello>,
     /// The plant's and the controller's own description of themselves (their `PeerInfo`).
     pub plant: String,
     pub controller: String,
@@ -369,6 +402,13 @@ impl Report {
                 death
                     .last_tick_seen
                     .map_or("none".into(), |k| k.to_string())
+            );
+        }
+        for refused in &h.refused_hellos {
+            let _ = writeln!(
+                out,
+                "  REFUSED HELLO from pid {}: {}",
+                refused.pid, refused.reason
             );
         }
         for (who, c) in [

@@ -147,9 +147,10 @@ pub fn encode_joint_state(
     omega: &[f64; 2],
     effort: &[f64; 2],
 ) {
+    let (sec, nanosec) = ros_time(stamp_ns);
     let message = JointStateRef {
-        sec: (stamp_ns / 1_000_000_000) as i32,
-        nanosec: (stamp_ns % 1_000_000_000) as u32,
+        sec,
+        nanosec,
         frame_id: "arm",
         name: &JOINT_NAMES,
         position: theta,
@@ -271,9 +272,14 @@ impl MpcTick {
     }
 }
 
-/// ROS 2's builtin_interfaces/Time of a log time in ns.
+/// ROS 2's builtin_interfaces/Time (i32 seconds) of a time in ns. A time past its range (2038 on a wall
+/// clock, 68 years of CLOCK_MONOTONIC: only a stamp no clock gave) is its last representable time, not a
+/// wrapped one.
 fn ros_time(ns: u64) -> (i32, u32) {
-    ((ns / 1_000_000_000) as i32, (ns % 1_000_000_000) as u32)
+    match i32::try_from(ns / 1_000_000_000) {
+        Ok(sec) => (sec, (ns % 1_000_000_000) as u32),
+        Err(_) => (i32::MAX, 999_999_999),
+    }
 }
 
 /// One geometry_msgs/TransformStamped, borrowed (frame names are static).
@@ -438,6 +444,12 @@ pub struct Steering {
 mod tests {
     use super::*;
     use crate::protocol::TorqueSample;
+
+    #[test]
+    fn a_stamp_past_ros_time_is_its_last_second_not_a_wrapped_one() {
+        assert_eq!(ros_time(1_500_000_000), (1, 500_000_000));
+        assert_eq!(ros_time(u64::MAX), (i32::MAX, 999_999_999));
+    }
 
     #[test]
     fn a_truncated_message_is_an_error_not_a_panic() {

@@ -513,7 +513,7 @@ pub fn run<S: ControllerStep>(
     let _rt = options.rt.apply()?;
 
     let transport = super::transport::Iceoryx2::open("controller", &options.run.run)
-        .map_err(Failure::transport)?;
+        .map_err(Failure::open_ports)?;
     let ports = ControllerPorts::open(&transport, options.wait).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,

@@ -64,10 +64,16 @@ pub struct Iceoryx2 {
 }
 
 impl Iceoryx2 {
-    /// A node named for `role` in `run` (checks /dev/shm has room first).
+    /// A node named for `role` in `run` (checks /dev/shm has room first). A plant or controller refuses to
+    /// join a run whose role another live process has already ([`protocol::RoleTaken`]), before it opens a
+    /// port: it would not replace that one, only disturb its run.
     pub fn open(role: &str, run: &str) -> Result<Self, Error> {
+        let node = protocol::node(role, run)?;
+        if protocol::EXCLUSIVE_ROLES.contains(&role) {
+            protocol::claim_role(&node, role, run)?;
+        }
         Ok(Self {
-            node: protocol::node(role, run)?,
+            node,
             run: run.to_owned(),
         })
     }

@@ -76,6 +76,10 @@ pub struct Args {
     /// How long a remote peer may be silent during the run before it is reported gone, s.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     remote_timeout: f64,
+    /// Fault injection: once the state of tick SEQ is in, fail as a broken shared-memory port would (the
+    /// run ends by that error: report written, peers stopped, exit status 5).
+    #[arg(long = "inject-transport-failure", value_name = "SEQ")]
+    inject_transport_failure: Option<u64>,
 }
 
 /// "HOST:PORT" (an IPv6 host in brackets: "[::1]:8765").
@@ -208,7 +212,12 @@ fn run(args: Args) -> Result<(), Failure> {
     let Some(peers) = peers else {
         return Ok(());
     };
-    let (report, log_failure, live) = session.record(&args, &peers, live, &stop)?;
+    let session::Recorded {
+        report,
+        log_failure,
+        live,
+        failures: run_failures,
+    } = session.record(&args, &peers, live, &stop)?;
 
     let json_path = args.out.join(format!("{}.report.json", args.run.run));
     // The text report first: it must reach the user even when the output folder cannot take the JSON.
@@ -217,6 +226,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let mut stdout = std::io::stdout();
     let _ = write!(stdout, "{}", report.text());
     let mut failures = outcome::failures(&report, args.max_misses);
+    failures.extend(run_failures);
     if let Some(failure) = log_failure {
         failures.push(Failure::io(format!(
             "the log is incomplete: {failure} (the run itself completed; the report above is whole)"

@@ -2,8 +2,8 @@
 //! explains the most.
 //!
 //! Precedence (docs/protocol.md, "Exit status"): a peer failure (3) explains missing samples and extra
-//! misses, so it wins over an incomplete log (4), which wins over a blown deadline budget (6). (A transport
-//! failure ends the supervisor before there is a report to judge.)
+//! misses, so it wins over a failure of the supervisor's own transport (5), which cut the run short and
+//! explains an incomplete log (4), which wins over a blown deadline budget (6).
 
 use crate::report::{EndedBy, Report};
 use armrt::cli::{exit, Failure};
@@ -54,13 +54,14 @@ pub fn failures(report: &Report, max_misses: Option<u64>) -> Vec<Failure> {
     failures
 }
 
-/// Lower ranks win: peer, file I/O, deadline budget.
+/// Lower ranks win: peer, transport, file I/O, deadline budget.
 fn rank(code: u8) -> u8 {
     match code {
         exit::PEER => 0,
-        exit::IO => 1,
-        exit::DEADLINE_BUDGET => 2,
-        _ => 3,
+        exit::TRANSPORT => 1,
+        exit::IO => 2,
+        exit::DEADLINE_BUDGET => 3,
+        _ => 4,
     }
 }
 
@@ -105,6 +106,18 @@ mod tests {
             Failure::io("log"),
         ];
         assert_eq!(first_of(failures).expect_err("a failure").code, exit::IO);
+    }
+
+    #[test]
+    fn a_transport_failure_wins_over_an_incomplete_log_but_not_over_a_peer_failure() {
+        let transport = || Failure::transport("receiving tick reports");
+        let with_log = vec![Failure::io("log"), transport()];
+        assert_eq!(
+            first_of(with_log).expect_err("a failure").code,
+            exit::TRANSPORT
+        );
+        let with_peer = vec![transport(), Failure::peer("dead plant")];
+        assert_eq!(first_of(with_peer).expect_err("a failure").code, exit::PEER);
     }
 
     #[test]

@@ -173,7 +173,7 @@ impl Recorder {
         // file alone knows both throughout.
         let next_tick = self.last_log_ns_of[..3]
             .iter()
-            .map(|t| t.map_or(0, |t| t + self.period_ns))
+            .map(|t| t.map_or(0, |t| t.saturating_add(self.period_ns)))
             .min()
             .unwrap_or(0);
         if let Some((setpoint, stamp_ns)) = self.setpoint_now {

@@ -48,6 +48,8 @@ pub struct RunStats {
     late_wakes: Vec<u64>,
     late_wake_count: u64,
     deadline_ns: u64,
+    /// The ticks Start asked for: a sample numbered from here on is no tick of the run.
+    ticks: u64,
     late: u64,
     missing: u64,
     plant_late: u64,
@@ -84,12 +86,31 @@ impl Remote {
     }
 }
 
+/// The ticks the constrained law's solvers worked on, from a controller's totals (which may be anything a
+/// foreign peer sends: the sum saturates).
+fn solver_ticks(active_set: u64, solved: u64, fallbacks: u64) -> u64 {
+    active_set.saturating_add(solved).saturating_add(fallbacks)
+}
+
+/// Samples lost on the three streams (a foreign peer's numbering can make each near u64::MAX).
+fn samples_lost(state: &StreamCount, torque: &StreamCount, tick: &StreamCount) -> u64 {
+    state
+        .lost
+        .saturating_add(torque.lost)
+        .saturating_add(tick.lost)
+}
+
 /// Compute times kept for pairing with the tick report one period later (4 s at 1 kHz).
 const COMPUTE_PAIRING: usize = 4096;
 
 impl RunStats {
     /// `now_ns`: the supervisor's clock after it took the sample (no stamp can be later).
     pub fn on_state(&mut self, state: &StateSample, now_ns: u64) {
+        if state.seq >= self.ticks {
+            self.contract
+                .outside(state.seq, "state numbered past the run's last tick");
+            return;
+        }
         let order = self.state.see(state.seq);
         let after_now = !self.remote.plant && state.stamp_ns > now_ns;
         if state.stamp_ns == 0 || after_now {
@@ -136,6 +157,11 @@ impl RunStats {
     }
 
     pub fn on_controller_stats(&mut self, s: &ControllerStats) {
+        if s.seq >= self.ticks {
+            self.controller_contract
+                .outside(s.seq, "solver record of a state past the run's last tick");
+            return;
+        }
         let mut m = self.mpc.take().unwrap_or_default();
         if s.solve != SOLVE_UNCONSTRAINED {
             m.ticks_reported += 1;
@@ -144,7 +170,9 @@ impl RunStats {
             list_tick(&mut m.fallback_ticks, s.seq);
         }
         // Totals only grow: a late (reordered) message must not take them back.
-        if s.active_set + s.solved + s.fallbacks >= m.active_set + m.solved + m.fallbacks {
+        if solver_ticks(s.active_set, s.solved, s.fallbacks)
+            >= solver_ticks(m.active_set, m.solved, m.fallbacks)
+        {
             (m.active_set, m.solved, m.fallbacks) = (s.active_set, s.solved, s.fallbacks);
         }
         m.horizon = s.horizon;
@@ -162,10 +190,11 @@ impl RunStats {
         sums.last = *error;
     }
 
-    pub fn new(period_ns: u64, deadline_ns: u64, remote: Remote) -> Self {
+    pub fn new(period_ns: u64, deadline_ns: u64, ticks: u64, remote: Remote) -> Self {
         Self {
             period_ns,
             deadline_ns,
+            ticks,
             remote,
             compute_by_seq: if remote.any() {
                 vec![(u64::MAX, 0); COMPUTE_PAIRING]
@@ -184,6 +213,11 @@ impl RunStats {
     /// Torque loss is counted on the controller's publication counter, not on the answered seq: a
     /// controller that skips a stale state in realtime has not lost a sample.
     pub fn on_torque(&mut self, t: &TorqueSample, now_ns: u64) {
+        if t.seq >= self.ticks {
+            self.controller_contract
+                .outside(t.seq, "torque answering a state past the run's last tick");
+            return;
+        }
         self.torque.see(t.count);
         // The controller's own stamps: taken ≤ published ≤ now. (It echoes the state's stamp, which is the
         // plant's to get right and checked on the state.)
@@ -250,6 +284,11 @@ impl RunStats {
 
     /// `raw`: the plant's report as sent, checked against the contract before its figures are used.
     pub fn on_tick(&mut self, raw: &TickReport, now_ns: u64) {
+        if raw.seq >= self.ticks {
+            self.contract
+                .outside(raw.seq, "tick report numbered past the run's last tick");
+            return;
+        }
         let order = self.tick.see(raw.seq);
         if !self.plausible_tick(raw, order, now_ns) {
             return;
@@ -366,7 +405,7 @@ impl RunStats {
             self.wake_latency.percentiles(),
             self.sense_to_actuate.percentiles(),
             [self.late, self.missing, self.plant_late],
-            self.state.lost + self.torque.lost + self.tick.lost,
+            samples_lost(&self.state, &self.torque, &self.tick),
         )
     }
 
@@ -408,10 +447,12 @@ impl RunStats {
         Report {
             constrained_mpc: self.mpc.as_ref().map(|m| MpcCounts {
                 // Every torque published that the solver did not work on had no active limit.
-                unconstrained: self
-                    .torques_published
-                    .saturating_sub(m.active_set + m.solved + m.fallbacks),
-                messages_lost: (m.active_set + m.solved + m.fallbacks)
+                unconstrained: self.torques_published.saturating_sub(solver_ticks(
+                    m.active_set,
+                    m.solved,
+                    m.fallbacks,
+                )),
+                messages_lost: solver_ticks(m.active_set, m.solved, m.fallbacks)
                     .saturating_sub(m.ticks_reported),
                 ..m.clone()
             }),
@@ -450,7 +491,7 @@ impl RunStats {
                 state,
                 torque: self.torque,
                 tick,
-                samples_lost: state.lost + self.torque.lost + tick.lost,
+                samples_lost: samples_lost(&state, &self.torque, &tick),
             },
             memory,
             mcap_files: Vec::new(),

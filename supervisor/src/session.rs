@@ -3,7 +3,9 @@
 use crate::live::{Live, STEER_TOPIC};
 use crate::live_timing::LiveTiming;
 use crate::recorder::Recorder;
-use crate::report::{EndedBy, Peer, PeerDeath, Report, ReportHead, RunStats};
+use crate::report::{
+    EndedBy, Peer, PeerDeath, RefusedHello, Report, ReportHead, RunStats, REFUSALS_LISTED,
+};
 use crate::steering::{self, Change};
 use crate::Args;
 use armrt::cdr::{JointError, Setpoint, TickTiming};
@@ -25,6 +27,11 @@ use std::time::{Duration, Instant};
 
 /// How often the supervisor looks for dead peers in iceoryx2's node list.
 const LIVENESS_EVERY: Duration = Duration::from_millis(100);
+
+/// A peer is reported dead only after this many reads of the node list in a row did not find it alive
+/// (dead, missing, or its node unreadable): one read can miss a live node, whose details file iceoryx2
+/// reads without retrying. A death is therefore seen within this many [`LIVENESS_EVERY`] periods.
+const LIVENESS_MISSES: u32 = 2;
 
 /// With a remote peer, Stop is sent again this many times, this far apart.
 const REMOTE_STOP_REPEATS: u32 = 10;
@@ -74,6 +81,8 @@ pub struct Peers {
     pub plant_arm: Option<[f64; 4]>,
     /// The controller says it applies gain changes ([`CAN_RETUNE`]).
     pub controller_retunes: bool,
+    /// Hellos refused before Start: another process claimed a role these two have.
+    pub refused: Refusals,
 }
 
 const NOT_DESCRIBED: &str = "(not described: the process sent no armrt.PeerInfo)";
@@ -81,6 +90,7 @@ const NOT_DESCRIBED: &str = "(not described: the process sent no armrt.PeerInfo)
 impl Session {
     pub fn open(run: &str) -> Result<Self, protocol::Error> {
         let node = protocol::node("supervisor", run)?;
+        protocol::claim_role(&node, "supervisor", run)?;
         Ok(Self {
             run: run.to_owned(),
             hello: protocol::subscriber(&node, run, TOPIC_HELLO, 64)?,
@@ -100,14 +110,29 @@ impl Session {
         })
     }
 
-    /// Waits until both the plant and the controller have said hello; `None` on a signal.
+    /// Waits until both the plant and the controller have said hello; `None` on a signal. Whatever
+    /// refuses the run here (a hello of another protocol version, role or run, no peer in time, a port
+    /// that fails) releases the peers that came: Stop, instead of leaving them waiting for Start.
     pub fn await_peers(
         &mut self,
         timeout: Duration,
         stop: &AtomicBool,
     ) -> Result<Option<Peers>, Failure> {
+        let heard = self.hear_peers(timeout, stop);
+        if heard.is_err() {
+            self.release_peers();
+        }
+        heard
+    }
+
+    fn hear_peers(
+        &mut self,
+        timeout: Duration,
+        stop: &AtomicBool,
+    ) -> Result<Option<Peers>, Failure> {
         let began = Instant::now();
-        let (mut plant, mut controller) = (None, None);
+        let (mut plant, mut controller): (Option<Hello>, Option<Hello>) = (None, None);
+        let mut refused = Refusals::default();
         let (mut plant_info, mut controller_info) = (None, None);
         let (mut plant_arm, mut controller_retunes) = (None, false);
         let mut descriptions = |info_port: &Subscriber<ipc::Service, PeerInfo, ()>| {
@@ -145,15 +170,21 @@ impl Session {
                         hello.pid, hello.protocol_version
                     )));
                 }
-                match hello.role {
-                    ROLE_PLANT => plant = Some(hello),
-                    ROLE_CONTROLLER => controller = Some(hello),
+                // The first hello of a role is the run's peer; another process's never replaces it.
+                let slot = match hello.role {
+                    ROLE_PLANT => &mut plant,
+                    ROLE_CONTROLLER => &mut controller,
                     other => {
                         return Err(Failure::peer(format!(
                             "process {} introduced itself with unknown role {other}",
                             hello.pid
                         )))
                     }
+                };
+                match *slot {
+                    None => *slot = Some(hello),
+                    Some(first) if first.pid == hello.pid => *slot = Some(hello),
+                    Some(first) => refused.refuse(&self.run, &hello, first.pid),
                 }
             }
             if let (Some(plant), Some(controller)) = (plant, controller) {
@@ -175,7 +206,6 @@ impl Session {
                     None
                 };
                 if let Some(what) = announced {
-                    self.release_peers();
                     return Err(Failure::peer(format!(
                         "the plant (pid {}) announced {what}: not a run docs/protocol.md allows",
                         plant.pid
@@ -188,6 +218,7 @@ impl Session {
                     controller_info: controller_info.unwrap_or_else(|| NOT_DESCRIBED.to_owned()),
                     plant_arm,
                     controller_retunes,
+                    refused,
                 }));
             }
             if stop.load(Ordering::SeqCst) {
@@ -212,35 +243,33 @@ impl Session {
         }
     }
 
-    /// Peers of this run whose process died without cleaning up (SIGKILL): their nodes are `Dead` in
-    /// iceoryx2's node list. Their stale resources are removed, so a restarted peer finds a clean run.
-    fn dead_peers(&self) -> Vec<(Peer, &'static str)> {
-        let plant = format!("armrt-plant-{}", self.run);
-        let controller = format!("armrt-controller-{}", self.run);
-        let role_of = |name: &str| {
-            (name == plant)
-                .then_some("plant")
-                .or((name == controller).then_some("controller"))
+    /// What one read of iceoryx2's node list shows of the plant and the controller (in that order), or
+    /// `None` if the list could not be read (which says nothing about them). A dead peer's stale resources
+    /// are removed, so a restarted peer finds a clean run.
+    fn sight_peers(&self) -> Option<[Sighting; 2]> {
+        let names = [
+            format!("armrt-plant-{}", self.run),
+            format!("armrt-controller-{}", self.run),
+        ];
+        let index_of = |view: &dyn NodeView| {
+            view.details()
+                .as_ref()
+                .and_then(|d| names.iter().position(|name| d.name().as_str() == name))
         };
-        let (mut alive, mut dead) = (Vec::new(), Vec::new());
+        // A node whose details cannot be read now (or that is not there) is missing from this read.
+        let mut sighted = [Sighting::Missing; 2];
         let listed = Node::<ipc::Service>::list(Config::global_config(), |state| {
             match state {
                 NodeState::Alive(view) => {
-                    if let Some(role) = view
-                        .details()
-                        .as_ref()
-                        .and_then(|d| role_of(d.name().as_str()))
-                    {
-                        alive.push(role);
+                    if let Some(i) = index_of(&view) {
+                        sighted[i] = Sighting::Alive;
                     }
                 }
                 NodeState::Dead(view) => {
-                    if let Some(role) = view
-                        .details()
-                        .as_ref()
-                        .and_then(|d| role_of(d.name().as_str()))
-                    {
-                        dead.push(role);
+                    if let Some(i) = index_of(&view) {
+                        if sighted[i] != Sighting::Alive {
+                            sighted[i] = Sighting::Dead;
+                        }
                         let _ = view.try_remove_stale_resources();
                     }
                 }
@@ -248,23 +277,7 @@ impl Session {
             }
             CallbackProgression::Continue
         });
-        if listed.is_err() {
-            return Vec::new();
-        }
-        // A peer stays alive until the supervisor's Stop, so a node that is gone means its process ended:
-        // dead (SIGKILL), or dead and already cleaned up by another process's new node.
-        [(Peer::Plant, "plant"), (Peer::Controller, "controller")]
-            .into_iter()
-            .filter(|(_, role)| !alive.contains(role))
-            .map(|(peer, role)| {
-                let how = if dead.contains(&role) {
-                    "died (its iceoryx2 node is dead; its stale resources were removed)"
-                } else {
-                    "is gone (its iceoryx2 node disappeared: the process ended without the supervisor's Stop)"
-                };
-                (peer, how)
-            })
-            .collect()
+        listed.ok().map(|()| sighted)
     }
 
     /// Nothing has started: Stop releases the peers instead of leaving them waiting for Start.
@@ -280,16 +293,17 @@ impl Session {
             .map_err(|e| Failure::transport(format!("sending control command: {e:?}")))
     }
 
-    /// Starts the run, records it until it ends, stops the peers and returns the report, the write
-    /// failure that stopped recording, if there was one (the run itself went on), and the live view, which
-    /// the caller ends once the report is out.
+    /// Starts the run, records it until it ends, stops the peers and returns the report with what else
+    /// ended or spoiled the run. A failure before Start is an error (the peers released); once the run has
+    /// started, a failure of the supervisor's own ports ends it but not its report: the peers are stopped
+    /// and the report holds everything counted so far.
     pub fn record(
         &mut self,
         args: &Args,
         peers: &Peers,
         live: Option<Live>,
         stop: &AtomicBool,
-    ) -> Result<(Report, Option<String>, Option<Live>), Failure> {
+    ) -> Result<Recorded, Failure> {
         let plan = self.plan(args, peers)?;
         let mut recorder = self.open_log(args, peers, &plan)?;
         if let Some(live) = live {
@@ -300,7 +314,7 @@ impl Session {
         }
         let replayed = self.replayed_changes(args, peers, &plan)?;
         let start_at_ns = self.start(args, peers, &plan, &replayed)?;
-        let mut run = Recording::new(args, peers, start_at_ns);
+        let mut run = Recording::new(args, peers, plan.ticks, start_at_ns);
         // The controller's queues already hold these: live changes count against the same bound.
         for &(at, theta_d) in &args.setpoints {
             run.queued(
@@ -322,9 +336,22 @@ impl Session {
                     .map_err(Failure::io)?;
             }
         }
-        let ended_by = self.run_loop(args, peers, &plan, &mut recorder, &mut run, stop)?;
-        // Whatever arrived before Stop is part of the run.
-        self.drain(&mut recorder, &mut run)?;
+        let mut failures = Vec::new();
+        let ended_by = match self.run_loop(args, peers, &plan, &mut recorder, &mut run, stop) {
+            Ok(ended_by) => {
+                // Whatever arrived before Stop is part of the run.
+                if let Err(failure) = self.drain(&mut recorder, &mut run) {
+                    failures.push(failure);
+                }
+                ended_by
+            }
+            Err(failure) => {
+                // The other ports may still work: what they hold is counted too.
+                let _ = self.drain(&mut recorder, &mut run);
+                failures.push(failure);
+                EndedBy::Error
+            }
+        };
         // While the peers are still alive (they exit on Stop).
         let local = |peer: Peer, pid: u32| (!args.remote.contains(&peer)).then_some(pid);
         let memory = crate::memory::measure(
@@ -335,14 +362,20 @@ impl Session {
             kind: CONTROL_STOP,
             ..Default::default()
         };
-        self.send_control(stop_command)?;
+        let mut stopped = self.send_control(stop_command);
         if !args.remote.is_empty() {
             // A link may not have carried Stop before this process and its publisher are gone (seen with
             // iceoryx2's tunnel under load): repeat it for a while; a peer takes the first and ignores the rest.
             for _ in 0..REMOTE_STOP_REPEATS {
                 std::thread::sleep(REMOTE_STOP_EVERY);
-                self.send_control(stop_command)?;
+                stopped = stopped.and(self.send_control(stop_command));
             }
+        }
+        if let Err(failure) = stopped {
+            failures.push(Failure {
+                message: format!("{failure}: the peers may not have had Stop"),
+                ..failure
+            });
         }
         let ended = Ended {
             by: ended_by,
@@ -350,7 +383,13 @@ impl Session {
             run,
             memory,
         };
-        Ok(self.outcome(args, peers, &plan, ended))
+        let (report, log_failure, live) = self.outcome(args, peers, &plan, ended);
+        Ok(Recorded {
+            report,
+            log_failure,
+            live,
+            failures,
+        })
     }
 
     /// The run the options and the plant's hello ask for; a refusal releases the peers.
@@ -487,10 +526,12 @@ impl Session {
                 theta_d,
                 apply_at_seq: (at * plan.rate_hz).round() as u64,
                 ..Default::default()
-            })?;
+            })
+            .inspect_err(|_| self.release_peers())?;
         }
         for (from_seq, change) in replayed {
-            self.send_control(change.command(*from_seq))?;
+            self.send_control(change.command(*from_seq))
+                .inspect_err(|_| self.release_peers())?;
         }
         let start_at_ns = armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64;
         // A peer on another host has a clock of its own: it starts the lead after Start arrives (a tick-0
@@ -502,7 +543,8 @@ impl Session {
             start_at_ns: if remote { 0 } else { start_at_ns },
             start_delay_us: START_LEAD.as_micros() as u32,
             ..Default::default()
-        })?;
+        })
+        .inspect_err(|_| self.release_peers())?;
         if !args.quiet {
             eprintln!(
                 "armrt-supervisor: run {} started: {}, {} Hz, {} ticks (plant pid {}, controller pid {})",
@@ -536,11 +578,19 @@ impl Session {
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
+                self.refuse_late_hellos(peers, run);
                 if self.watch_peers(args, run, args.on_peer_death) {
                     break EndedBy::PeerDied;
                 }
             }
             let progressed = self.drain(recorder, run)?;
+            if let Some(at) = args.inject_transport_failure {
+                if run.drain.newest_state_seq.is_some_and(|k| k >= at) {
+                    return Err(Failure::transport(format!(
+                        "receiving states: a failure injected after tick {at} (--inject-transport-failure)"
+                    )));
+                }
+            }
             if peers.plant.mode == MODE_LOCKSTEP && progressed {
                 run.progress_sent = self.report_progress(&run.drain)?;
             }
@@ -588,7 +638,19 @@ impl Session {
     /// Notes peers that died since the last look (and says so at once); true if the run must end: the
     /// plant died, or any peer under `--on-peer-death end`.
     fn watch_peers(&self, args: &Args, run: &mut Recording, on_death: OnPeerDeath) -> bool {
-        let mut gone = self.dead_peers();
+        let mut gone: Vec<(Peer, &str)> = run
+            .liveness
+            .after(self.sight_peers())
+            .into_iter()
+            .map(|(peer, seen_dead)| {
+                let how = if seen_dead {
+                    "died (its iceoryx2 node is dead; its stale resources were removed)"
+                } else {
+                    "is gone (its iceoryx2 node disappeared: the process ended without the supervisor's Stop)"
+                };
+                (peer, how)
+            })
+            .collect();
         // A peer on another host has no node here: it lives while its samples come.
         gone.retain(|(peer, _)| !args.remote.contains(peer));
         let silent = Duration::from_secs_f64(args.remote_timeout);
@@ -613,7 +675,7 @@ impl Session {
             let death = PeerDeath {
                 peer,
                 detected_after_s: run.started.elapsed().as_secs_f64(),
-                last_tick_seen: run.stats.state.received.checked_sub(1),
+                last_tick_seen: run.drain.newest_state_seq,
             };
             eprintln!(
                 "armrt-supervisor: the {peer} of run {} {how}, {:.3} s into the run, after tick {}",
@@ -627,6 +689,26 @@ impl Session {
         }
         let plant_dead = run.deaths.iter().any(|d| d.peer == Peer::Plant);
         plant_dead || (!run.deaths.is_empty() && on_death == OnPeerDeath::End)
+    }
+
+    /// Hellos that came after Start: the run's own peers repeating theirs are nothing; another process
+    /// claiming a role is refused (said and reported), the run goes on with its peers. A hello port that
+    /// fails cannot harm the run, which needs no hello any more.
+    fn refuse_late_hellos(&self, peers: &Peers, run: &mut Recording) {
+        while let Ok(Some(sample)) = self.hello.receive() {
+            let hello = *sample.payload();
+            let kept = match hello.role {
+                ROLE_PLANT => peers.plant.pid,
+                ROLE_CONTROLLER => peers.controller.pid,
+                _ => {
+                    run.refused.refuse_role(&self.run, &hello);
+                    continue;
+                }
+            };
+            if hello.pid != kept {
+                run.refused.refuse(&self.run, &hello, kept);
+            }
+        }
     }
 
     /// The report, and the log closed with its summary (or the write failure that stopped it).
@@ -661,6 +743,7 @@ impl Session {
             },
             wall_s: wall_s(run.started, run.last_state_at),
             dead_peers: run.deaths,
+            refused_hellos: run.refused.list,
             plant: peers.plant_info.clone(),
             controller: peers.controller_info.clone(),
         };
@@ -786,7 +869,7 @@ impl Session {
             }
         }
         let from_seq = if peers.plant.mode == MODE_LOCKSTEP {
-            run.progress_sent + LOCKSTEP_LOGGER_LEAD
+            run.progress_sent.saturating_add(LOCKSTEP_LOGGER_LEAD)
         } else {
             let due =
                 armrt::timing::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
@@ -830,7 +913,7 @@ impl Session {
             drain.last_torque_seq,
         ]
         .into_iter()
-        .map(|seq| seq.map_or(0, |k| k + 1))
+        .map(|seq| seq.map_or(0, |k| k.saturating_add(1)))
         .min()
         .unwrap_or(0);
         protocol::send(
@@ -843,10 +926,13 @@ impl Session {
         Ok(logged)
     }
 
-    /// Moves everything queued into the log and the statistics; true if anything arrived.
+    /// Moves everything queued into the log and the statistics; true if anything arrived. A sample
+    /// numbered past the run's last tick is counted as a contract violation and nothing else: it is not
+    /// logged, paired, or taken as progress or as the end of the run.
     fn drain(&self, recorder: &mut Recorder, run: &mut Recording) -> Result<bool, Failure> {
         let (stats, drain, pairing) = (&mut run.stats, &mut run.drain, &mut run.pairing);
         let live_timing = &mut run.live_timing;
+        let in_run = |seq: u64| seq < run.ticks;
         let mut progressed = false;
         let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
             Failure::transport(format!("receiving {what}: {e:?}"))
@@ -858,22 +944,32 @@ impl Session {
             .map_err(|e| rx("controller stats", e))?
         {
             stats.on_controller_stats(sample.payload());
+            if !in_run(sample.payload().seq) {
+                continue;
+            }
             drain.last_stats_seq = Some(sample.payload().seq);
             recorder.mpc(sample.payload(), now()).map_err(Failure::io)?;
         }
         while let Some(sample) = self.tick.receive().map_err(|e| rx("tick reports", e))? {
             let report = sample.payload();
             stats.on_tick(report, now());
+            if !in_run(report.seq) {
+                continue;
+            }
+            progressed = true;
             drain.last_tick_seen |= report.flags & FLAG_LAST != 0;
             drain.last_tick_seq = Some(report.seq);
             let timing = TickTiming::from_report(report, stats.remote.any());
             live_timing.on_tick(&timing);
             recorder.tick(&timing).map_err(Failure::io)?;
-            progressed = true;
         }
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
             let state = *sample.payload();
             stats.on_state(&state, now());
+            if !in_run(state.seq) {
+                continue;
+            }
+            progressed = true;
             recorder.state(&state).map_err(Failure::io)?;
             if let Some((error, stamp_ns)) = pairing.state(&state) {
                 stats.on_error(&error.error);
@@ -882,11 +978,15 @@ impl Session {
             drain.last_state_seen |= state.flags & FLAG_LAST != 0;
             drain.state_at = Some(Instant::now());
             drain.last_state_seq = Some(state.seq);
-            progressed = true;
+            drain.newest_state_seq = drain.newest_state_seq.max(Some(state.seq));
         }
         while let Some(sample) = self.torque.receive().map_err(|e| rx("torques", e))? {
             let torque = *sample.payload();
             stats.on_torque(&torque, now());
+            if !in_run(torque.seq) {
+                continue;
+            }
+            progressed = true;
             live_timing.on_torque(&torque);
             let (change, error) = pairing.torque(&torque);
             if let Some(setpoint) = change {
@@ -903,9 +1003,111 @@ impl Session {
             }
             drain.last_torque_seq = Some(torque.seq);
             drain.torque_at = Some(Instant::now());
-            progressed = true;
         }
         Ok(progressed)
+    }
+}
+
+/// What [`Session::record`] leaves: the report, the write failure that stopped recording if there was
+/// one (the run itself went on), the live view (the caller ends it once the report is out), and the
+/// failures of the supervisor's own ports that ended the run or kept Stop from the peers.
+pub struct Recorded {
+    pub report: Report,
+    pub log_failure: Option<String>,
+    pub live: Option<Live>,
+    pub failures: Vec<Failure>,
+}
+
+/// Hellos refused because their role was another process's, one entry per process and role.
+#[derive(Default)]
+pub struct Refusals {
+    list: Vec<RefusedHello>,
+}
+
+impl Refusals {
+    /// `hello` claims a role that process `kept` has: said once, and listed.
+    fn refuse(&mut self, run: &str, hello: &Hello, kept: u32) {
+        let role = if hello.role == ROLE_PLANT {
+            "plant"
+        } else {
+            "controller"
+        };
+        self.add(
+            run,
+            hello,
+            format!("it said it is the {role} of run {run}, whose {role} is pid {kept} (kept)"),
+        );
+    }
+
+    /// After Start: a hello of a role the protocol does not have.
+    fn refuse_role(&mut self, run: &str, hello: &Hello) {
+        let reason = format!(
+            "it said it has role {} in run {run}, which has a plant (1) and a controller (2)",
+            hello.role
+        );
+        self.add(run, hello, reason);
+    }
+
+    fn add(&mut self, run: &str, hello: &Hello, reason: String) {
+        let known = self
+            .list
+            .iter()
+            .any(|r| r.pid == hello.pid && r.role == hello.role);
+        if known || self.list.len() >= REFUSALS_LISTED {
+            return;
+        }
+        eprintln!(
+            "armrt-supervisor: refused a hello from pid {} in run {run}: {reason}",
+            hello.pid
+        );
+        self.list.push(RefusedHello {
+            pid: hello.pid,
+            role: hello.role,
+            reason,
+        });
+    }
+}
+
+/// What one read of iceoryx2's node list showed of a peer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sighting {
+    Alive,
+    /// Its node is there and dead: the process ended without cleaning up (SIGKILL).
+    Dead,
+    /// Not there, or not readable in this read.
+    Missing,
+}
+
+/// Each peer's reads in a row that did not find it alive.
+#[derive(Debug, Default)]
+struct Liveness {
+    misses: [u32; 2],
+    /// Whether one of those reads saw its node dead (then cleaned up: the next read misses it).
+    seen_dead: [bool; 2],
+}
+
+impl Liveness {
+    /// The peers (plant, controller) that this read, with the ones before it, shows dead: not alive in
+    /// [`LIVENESS_MISSES`] reads in a row, and whether one of them saw the node dead. A read that failed
+    /// (`None`) says nothing either way.
+    fn after(&mut self, read: Option<[Sighting; 2]>) -> Vec<(Peer, bool)> {
+        let Some(sighted) = read else {
+            return Vec::new();
+        };
+        let mut gone = Vec::new();
+        for (i, peer) in [Peer::Plant, Peer::Controller].into_iter().enumerate() {
+            if sighted[i] == Sighting::Alive {
+                self.misses[i] = 0;
+                self.seen_dead[i] = false;
+                continue;
+            }
+            self.misses[i] = self.misses[i].saturating_add(1);
+            self.seen_dead[i] |= sighted[i] == Sighting::Dead;
+            if self.misses[i] >= LIVENESS_MISSES {
+                gone.push((peer, self.seen_dead[i]));
+            }
+        }
+        gone
     }
 }
 
@@ -919,10 +1121,14 @@ struct Plan {
 
 /// Everything one run accumulates while it is recorded.
 struct Recording {
+    /// The ticks Start asked for: samples numbered 0 … ticks − 1 are the run's.
+    ticks: u64,
     stats: RunStats,
     drain: Drain,
     pairing: Pairing,
     deaths: Vec<PeerDeath>,
+    liveness: Liveness,
+    refused: Refusals,
     started: Instant,
     last_state_at: Option<Instant>,
     live_timing: LiveTiming,
@@ -947,7 +1153,7 @@ impl Recording {
             .push(at);
     }
 
-    fn new(args: &Args, peers: &Peers, start_at_ns: u64) -> Self {
+    fn new(args: &Args, peers: &Peers, ticks: u64, start_at_ns: u64) -> Self {
         let remote = crate::report::Remote {
             plant: args.remote.contains(&Peer::Plant),
             controller: args.remote.contains(&Peer::Controller),
@@ -959,10 +1165,20 @@ impl Recording {
             .map(|&(at, _)| (at * rate_hz).round() as u64)
             .collect();
         Self {
-            stats: RunStats::new(peers.plant.period_ns, peers.plant.deadline_ns, remote),
+            ticks,
+            stats: RunStats::new(
+                peers.plant.period_ns,
+                peers.plant.deadline_ns,
+                ticks,
+                remote,
+            ),
             drain: Drain::default(),
             pairing: Pairing::new(changes),
             deaths: Vec::new(),
+            liveness: Liveness::default(),
+            refused: Refusals {
+                list: peers.refused.list.clone(),
+            },
             started: Instant::now(),
             last_state_at: None,
             live_timing: LiveTiming::new(remote.any()),
@@ -1071,6 +1287,8 @@ struct Drain {
     last_tick_seen: bool,
     last_torque_seq: Option<u64>,
     last_state_seq: Option<u64>,
+    /// The highest tick whose state arrived (the dead-peer report's "after tick").
+    newest_state_seq: Option<u64>,
     last_tick_seq: Option<u64>,
     /// `seq` of the newest ControllerStats (constrained law only).
     last_stats_seq: Option<u64>,
@@ -1162,5 +1380,38 @@ fn error(seq: u64, theta_d: &[f64; 2], theta: &[f64; 2]) -> JointError {
     JointError {
         seq,
         error: [theta_d[0] - theta[0], theta_d[1] - theta[1]],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ALIVE: Option<[Sighting; 2]> = Some([Sighting::Alive; 2]);
+    const PLANT_MISSING: Option<[Sighting; 2]> = Some([Sighting::Missing, Sighting::Alive]);
+
+    #[test]
+    fn a_peer_missing_from_one_read_is_not_dead() {
+        let mut liveness = Liveness::default();
+        assert!(liveness.after(PLANT_MISSING).is_empty());
+        assert!(liveness.after(ALIVE).is_empty());
+        assert!(liveness.after(PLANT_MISSING).is_empty());
+    }
+
+    #[test]
+    fn a_peer_missing_from_two_reads_in_a_row_is_dead_and_how_is_kept() {
+        let mut liveness = Liveness::default();
+        let dead = Some([Sighting::Dead, Sighting::Alive]);
+        assert!(liveness.after(dead).is_empty());
+        // Its stale resources were removed after the first read: the second misses it.
+        assert_eq!(liveness.after(PLANT_MISSING), vec![(Peer::Plant, true)]);
+    }
+
+    #[test]
+    fn a_node_list_that_cannot_be_read_says_nothing_either_way() {
+        let mut liveness = Liveness::default();
+        assert!(liveness.after(PLANT_MISSING).is_empty());
+        assert!(liveness.after(None).is_empty());
+        assert_eq!(liveness.after(PLANT_MISSING), vec![(Peer::Plant, false)]);
     }
 }

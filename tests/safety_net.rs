@@ -427,7 +427,7 @@ fn a_second_process_is_refused_while_the_first_runs_on(tag: &str, role: Role) {
     };
     let second = wait_with_timeout(spec.spawn(role), Duration::from_secs(20));
     let stderr = String::from_utf8_lossy(&second.stderr);
-    assert!(!second.status.success(), "{stderr}");
+    assert_eq!(second.status.code(), Some(2), "{stderr}");
     let refusal = format!(
         "another {} is already in run {} (pid {first})",
         role.name(),

@@ -735,7 +735,7 @@ pub fn run<S: PlantStep>(
     let _rt = options.rt.apply()?;
 
     let transport =
-        super::transport::Iceoryx2::open("plant", &options.run.run).map_err(Failure::transport)?;
+        super::transport::Iceoryx2::open("plant", &options.run.run).map_err(Failure::open_ports)?;
     let ports = PlantPorts::open(&transport, &timing).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,

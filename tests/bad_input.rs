@@ -557,3 +557,23 @@ fn armrt_recover_keeps_the_messages_before_a_record_that_panics_the_mcap_parser(
     assert!(log.has_summary);
     assert_eq!(log.summary_message_count, before);
 }
+
+#[test]
+fn a_torque_timeout_that_is_no_number_of_seconds_is_refused() {
+    for value in ["-0.5", "NaN", "1e9"] {
+        refused(
+            "armrt-plant",
+            &["--run", "bad", "--torque-timeout", value],
+            "must be between 0 (never) and 86400 s",
+        );
+    }
+}
+
+#[test]
+fn a_late_by_not_shorter_than_the_period_is_refused() {
+    refused(
+        "armrt-plant",
+        &["--run", "bad", "--rate", "1000", "--late-by-us", "1000"],
+        "--late-by-us 1000 must be at least 0 and shorter than the period (1000 µs)",
+    );
+}

@@ -698,7 +698,9 @@ impl PlantOptions {
             fallback: self.fallback,
             clock: self.clock,
             spin_margin_ns: match self.clock {
-                Clock::Hybrid => spin_margin_ns(self.spin_margin_us, period_ns)?,
+                Clock::Hybrid => {
+                    within_period_ns("--spin-margin-us", self.spin_margin_us, period_ns)?
+                }
                 Clock::Sleep => 0,
             },
             wait: self.wait,
@@ -713,7 +715,7 @@ impl PlantOptions {
                 damping: self.safe_damping,
             },
             torque_clock: self.torque_clock,
-            late_by_ns: late_by_ns(self.late_by_us, period_ns)?,
+            late_by_ns: within_period_ns("--late-by-us", self.late_by_us, period_ns)?,
         })
     }
 }
@@ -805,22 +807,12 @@ fn torque_timeout_ns(
     Ok((ns.round() >= 1.0).then_some(ns.round() as u64))
 }
 
-fn late_by_ns(us: f64, period_ns: u64) -> Result<u64, Failure> {
+/// `flag`'s µs as ns: at least 0 and shorter than the period (`--late-by-us`, `--spin-margin-us`).
+fn within_period_ns(flag: &str, us: f64, period_ns: u64) -> Result<u64, Failure> {
     let ns = us * 1e3;
     if !ns.is_finite() || ns < 0.0 || ns.round() as u64 >= period_ns {
         return Err(Failure::bad_input(format!(
-            "--late-by-us {us} must be at least 0 and shorter than the period ({} µs)",
-            period_ns as f64 / 1e3
-        )));
-    }
-    Ok(ns.round() as u64)
-}
-
-fn spin_margin_ns(us: f64, period_ns: u64) -> Result<u64, Failure> {
-    let ns = us * 1e3;
-    if !ns.is_finite() || ns < 0.0 || ns.round() as u64 >= period_ns {
-        return Err(Failure::bad_input(format!(
-            "--spin-margin-us {us} must be at least 0 and shorter than the period ({} µs)",
+            "{flag} {us} must be at least 0 and shorter than the period ({} µs)",
             period_ns as f64 / 1e3
         )));
     }

@@ -7,7 +7,7 @@
 //! Why the crate and not a hand-written encoder (there was one): `cargo run --release --example cdr_crate`
 //! shows the same bytes for the joint state and the torque command (the other channels are checked by the
 //! Python ROS 2 reader in tests/log_readers.rs), no allocation per message into a reused buffer, and a
-//! cost per message of a few tens of nanoseconds either way (README, "What a run writes").
+//! cost per message of a few tens of nanoseconds either way (docs/log.md, "What a run writes").
 
 use crate::protocol::{TickReport, TorqueOutcome};
 use serde::{Deserialize, Serialize};

@@ -442,14 +442,69 @@ fn supervisor_prints_plain_status_lines_when_not_on_a_terminal() {
     );
 }
 
+/// Asserts that the report counts as lost exactly what the log of a run of `ticks` (of `period_ns`) is
+/// missing, stream by stream: the states and tick reports numbered 0 … ticks − 1 that are not in it, and
+/// the torques missing from the controller's numbering (`count`) up to the last one logged (the supervisor
+/// waits for that one). Returns the total.
+fn assert_lost_is_what_the_log_misses(
+    report: &armrt::report::Report,
+    log: &Log,
+    ticks: u64,
+    period_ns: u64,
+) -> u64 {
+    use std::collections::BTreeSet;
+    let missing = |what: &str, numbers: Vec<u64>, of: u64| {
+        let distinct: BTreeSet<u64> = numbers.iter().copied().collect();
+        assert_eq!(distinct.len(), numbers.len(), "{what}: logged twice");
+        assert!(
+            distinct.iter().all(|&n| n < of),
+            "{what}: numbered past {of}"
+        );
+        of - distinct.len() as u64
+    };
+    let states = missing(
+        "states",
+        log.states.iter().map(|(t, _)| t / period_ns).collect(),
+        ticks,
+    );
+    let tick_reports = missing(
+        "tick reports",
+        log.ticks.iter().map(|(_, t)| t.seq).collect(),
+        ticks,
+    );
+    let published = log
+        .torques
+        .iter()
+        .map(|(_, t)| t.count + 1)
+        .max()
+        .unwrap_or(0);
+    let torques = missing(
+        "torques",
+        log.torques.iter().map(|(_, t)| t.count).collect(),
+        published,
+    );
+    let logger = &report.logger;
+    assert_eq!(
+        (logger.state.lost, logger.tick.lost, logger.torque.lost),
+        (states, tick_reports, torques),
+        "lost (states, tick reports, torques) vs missing from the log: {logger:?}"
+    );
+    assert_eq!(logger.samples_lost, states + tick_reports + torques);
+    logger.samples_lost
+}
+
 #[test]
 fn a_logger_stalled_for_a_second_in_a_lockstep_run_slows_the_plant_and_loses_nothing() {
     // 100 000 ticks at well over 10 000 ticks/s: a 1 s stall is many times the logger's queue, so only the
     // plant's flow control keeps every sample.
     let spec = RunSpec::new("stall-ls", "i", "lockstep", 100.0);
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs(1));
-    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
     let log = read_log(&spec.mcap());
+    assert_eq!(
+        assert_lost_is_what_the_log_misses(&report, &log, 100_000, 1_000_000),
+        0,
+        "{report:?}"
+    );
     assert_eq!(log.states.len(), 100_000);
     assert_eq!(log.torques.len(), 100_000);
     assert_eq!(log.ticks.len(), 100_000);
@@ -466,15 +521,22 @@ fn fast_realtime_spec(tag: &str) -> RunSpec {
     spec
 }
 
+const FAST_TICKS: u64 = 12_000;
+const FAST_PERIOD_NS: u64 = 250_000;
+
 #[test]
 fn a_realtime_logger_stalled_for_less_than_its_queue_loses_nothing() {
     let spec = fast_realtime_spec("stall-rt");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 0.6;
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
-    assert_eq!(report.logger.samples_lost, 0, "{report:?}");
     let log = read_log(&spec.mcap());
-    assert_eq!(log.states.len(), 12_000);
-    assert_eq!(log.ticks.len(), 12_000);
+    assert_eq!(
+        assert_lost_is_what_the_log_misses(&report, &log, FAST_TICKS, FAST_PERIOD_NS),
+        0,
+        "{report:?}"
+    );
+    assert_eq!(log.states.len() as u64, FAST_TICKS);
+    assert_eq!(log.ticks.len() as u64, FAST_TICKS);
 }
 
 #[test]
@@ -482,14 +544,13 @@ fn a_realtime_logger_stalled_for_longer_than_its_queue_counts_what_it_lost() {
     let spec = fast_realtime_spec("stall-rt-long");
     let stall = LOGGER_BUFFER as f64 / 4000.0 * 1.6;
     let report = spec.run_with_a_stall(Role::Supervisor, Duration::from_secs_f64(stall));
-    let lost = report.logger.samples_lost;
     let log = read_log(&spec.mcap());
-    let recorded = (log.states.len() + log.ticks.len()) as u64;
-    // Every state and tick report is either in the log or counted as lost (torques: the controller may skip).
+    // Every state, tick report and torque is either in the log or counted as lost, never both.
+    let lost = assert_lost_is_what_the_log_misses(&report, &log, FAST_TICKS, FAST_PERIOD_NS);
     assert!(lost > 0, "{report:?}");
     assert!(
-        recorded + lost >= 24_000 && recorded < 24_000,
-        "recorded {recorded}, lost {lost}"
+        report.logger.state.lost > 0 && report.logger.tick.lost > 0,
+        "{report:?}"
     );
 }
 

@@ -86,8 +86,23 @@ fn a_log_split_by_duration_holds_every_tick_exactly_once_in_files_complete_on_th
     );
 }
 
+/// The bytes of a file's message records as the recorder counts them for `--split-size-mb` (opcode,
+/// length, channel, sequence, two times, then the data), before chunk compression.
+fn message_bytes(path: &std::path::Path) -> u64 {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    mcap::MessageStream::new(&bytes)
+        .expect("valid MCAP")
+        .map(|m| 1 + 8 + 2 + 4 + 8 + 8 + m.expect("valid message").data.len() as u64)
+        .sum()
+}
+
 #[test]
 fn a_log_split_by_size_keeps_each_file_near_that_size() {
+    const SPLIT: u64 = 100_000;
+    // The next file begins at the first state after a drain that took the file to SPLIT: at most one drain
+    // of a realtime run at 1 kHz over, a few ms of data (a tick's messages are under 1 kB; seen: 1.7 kB
+    // over at most).
+    const OVER: u64 = 20_000;
     let mut spec = RunSpec::new("split-b", "i", "realtime", 4.0);
     set_arg(&mut spec.supervisor, "--split-size-mb", "0.1");
     spec.run_all().assert_success();
@@ -95,14 +110,22 @@ fn a_log_split_by_size_keeps_each_file_near_that_size() {
     assert!(files.len() >= 3, "{files:?}");
     let mut states = 0;
     for (i, f) in files.iter().enumerate() {
+        // Every file but the last was closed only once its messages had reached the size, and soon after.
+        let messages = message_bytes(f);
+        let last = i + 1 == files.len();
+        let least = if last { 1 } else { SPLIT };
+        assert!(
+            (least..=SPLIT + OVER).contains(&messages),
+            "{f:?}: {messages} bytes of messages"
+        );
+        // Compression keeps the file itself no larger than its messages and its records around them.
         let size = std::fs::metadata(f).expect("file").len();
-        // Closed at the first drain after 100 kB of messages: a few ms of data over, at most.
-        assert!(size <= 100_000 + 20_000, "{f:?}: {size} bytes");
+        assert!(size <= SPLIT + OVER, "{f:?}: {size} bytes");
         let log = read_log(f);
         assert!(log.has_summary, "{f:?}");
         // The official Python reader opens a file alone too (the first, the second and the last), with the
         // same count.
-        if i <= 1 || i + 1 == files.len() {
+        if i <= 1 || last {
             let decoded = common::python_decode(f);
             assert_eq!(
                 decoded["topics"]["/joint_state"]["count"],

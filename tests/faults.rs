@@ -64,14 +64,22 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     );
     assert_eq!(logged_safe_mode(&log), vec![(safe_from, None)]);
     assert!(String::from_utf8_lossy(&supervisor_out.stdout).contains("SAFE MODE from tick"));
-    // The supervisor saw the controller's node dead within 500 ms (500 ticks) of its last answer. Its
-    // logger may lag the plant by a few ticks, so detection can come before it drained the first miss.
+    // docs/protocol.md: the supervisor reads the node list every 100 ms and takes a peer for dead after
+    // two reads in a row without it, so it sees the controller's node dead within 200 ms of the kill,
+    // 200 ticks at 1 kHz (the first miss is the first tick after the kill). Margin: one more read period,
+    // for a supervisor kept off the CPU on a loaded machine. Its logger may lag the plant by a few ticks,
+    // so detection can come before it drained the first miss.
+    const LIVENESS_READ_EVERY_MS: u64 = 100;
+    const LIVENESS_READS: u64 = 2;
+    let ticks_per_ms = 1; // RunSpec runs at 1 kHz
+    let detection = LIVENESS_READS * LIVENESS_READ_EVERY_MS * ticks_per_ms;
+    let margin = LIVENESS_READ_EVERY_MS * ticks_per_ms;
     let death = &report.head.dead_peers[0];
     assert_eq!(death.peer, Peer::Controller);
     let seen = death.last_tick_seen.expect("tick at detection");
     assert!(
-        seen + 100 >= first_miss && seen <= first_miss + 500,
-        "detected at tick {seen}, first miss {first_miss}"
+        seen + margin >= first_miss && seen <= first_miss + detection + margin,
+        "detected at tick {seen}, first miss {first_miss}: not within {detection} ticks (+ {margin})"
     );
 
     assert_eq!(

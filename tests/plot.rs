@@ -42,46 +42,176 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
         assert!(bytes.len() > 10_000, "{file} is nearly empty");
     }
 
-    // The plotted series are the logged ones: same point counts and data ranges.
+    // The plotted series are the logged ones: figures.json summarizes the data each one drew (count,
+    // ranges, first and last point, sums in log order), and each summary is that of the series computed
+    // here from the log, read by the mcap crate. A series drawn from another field, another joint, in
+    // another order or with a sample left out or added gives another summary.
     let figures: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("figures.json")).expect("figures.json"))
             .expect("JSON");
     let log = read_log(&spec.mcap());
-    let theta1 = &figures[0]["series"][0];
-    assert_eq!(figures[0]["file"], "theta1.png");
-    assert_eq!(theta1["points"].as_u64(), Some(log.states.len() as u64));
-    let (lo, hi) = log
-        .states
-        .iter()
-        .map(|(_, s)| s.position[0])
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    assert_eq!(theta1["y_min"].as_f64(), Some(lo));
-    assert_eq!(theta1["y_max"].as_f64(), Some(hi));
-    let tau2 = &figures[2]["series"][1];
-    let tau2_max = log
-        .torques
-        .iter()
-        .map(|(_, t)| t.tau[1])
-        .fold(f64::NEG_INFINITY, f64::max);
-    assert_eq!(tau2["y_max"].as_f64(), Some(tau2_max));
-    let wake = &figures[4]["series"][0];
-    assert_eq!(wake["points"].as_u64(), Some(log.ticks.len() as u64));
-    // Sense-to-actuate is the tick channel's own figure (on one clock across hosts, tests/distributed.rs):
-    // tick 0 answers no state and has none.
-    let s2a: Vec<i64> = log
+    let seconds = |log_time: u64| log_time as f64 / 1e9;
+    // No reference change in this run: θd is the scenario's from tick 0 on, in the torques too.
+    assert_eq!(log.setpoints.len(), 1, "{:?}", log.setpoints);
+    let (at, (from_seq, theta_d)) = log.setpoints[0];
+    assert_eq!((at, from_seq), (0, 0));
+    assert!(log.torques.iter().all(|(_, t)| t.theta_d == theta_d));
+    let per_state = |f: &dyn Fn(&armrt::cdr::JointStateMsg) -> f64| -> Vec<(f64, f64)> {
+        log.states
+            .iter()
+            .map(|(t, s)| (seconds(*t), f(s)))
+            .collect()
+    };
+    let mut expected: Vec<(&str, Vec<Line>)> = Vec::new();
+    for (file, j) in [("theta1.png", 0), ("theta2.png", 1)] {
+        expected.push((
+            file,
+            vec![
+                (format!("θ{}", j + 1), per_state(&|s| s.position[j])),
+                (format!("θ{}d", j + 1), per_state(&|_| theta_d[j])),
+            ],
+        ));
+    }
+    expected.push((
+        "torque.png",
+        (0..2)
+            .map(|j| {
+                let tau = log
+                    .torques
+                    .iter()
+                    .map(|(t, q)| (seconds(*t), q.tau[j]))
+                    .collect();
+                (format!("τ{}", j + 1), tau)
+            })
+            .collect(),
+    ));
+    expected.push((
+        "error.png",
+        (0..2)
+            .map(|j| {
+                (
+                    format!("e{}", j + 1),
+                    per_state(&|s| theta_d[j] - s.position[j]),
+                )
+            })
+            .collect(),
+    ));
+    for (file, series) in &expected {
+        let figure = figure_named(&figures, file);
+        assert_eq!(
+            figure["series"].as_array().map(Vec::len),
+            Some(series.len()),
+            "{file}"
+        );
+        for (i, (name, points)) in series.iter().enumerate() {
+            assert_eq!(figure["series"][i]["name"], name.as_str(), "{file}");
+            assert_summary_of_line(&figure["series"][i], points, &format!("{file}: {name}"));
+        }
+    }
+    // The histograms: the wake-up latency of every tick with a nominal time and the tick channel's own
+    // sense-to-actuate figure (on one clock across hosts, tests/distributed.rs); tick 0 answers no state
+    // and has none. In µs, in log order.
+    let wake: Vec<f64> = log
         .ticks
         .iter()
-        .map(|(_, t)| t.sense_to_actuate_ns)
-        .filter(|&ns| ns >= 0)
+        .filter(|(_, t)| t.nominal_ns != 0)
+        .map(|(_, t)| t.wake_latency_ns.max(0) as f64 / 1e3)
+        .collect();
+    assert_eq!(wake.len(), log.ticks.len(), "a realtime run");
+    let s2a: Vec<f64> = log
+        .ticks
+        .iter()
+        .filter(|(_, t)| t.sense_to_actuate_ns >= 0)
+        .map(|(_, t)| t.sense_to_actuate_ns as f64 / 1e3)
         .collect();
     assert!(s2a.len() < log.ticks.len());
-    let plotted = &figures[5]["series"][0];
-    assert_eq!(figures[5]["file"], "sense_to_actuate.png");
-    assert_eq!(plotted["points"].as_u64(), Some(s2a.len() as u64));
-    let s2a_max = s2a.iter().copied().max().map(|ns| ns as f64 / 1e3);
-    assert_eq!(plotted["x_max"].as_f64(), s2a_max);
+    for (file, samples) in [("wake_latency.png", wake), ("sense_to_actuate.png", s2a)] {
+        let series = &figure_named(&figures, file)["series"];
+        assert_eq!(series.as_array().map(Vec::len), Some(1), "{file}");
+        assert_summary_of_histogram(&series[0], &samples, file);
+    }
+}
+
+/// A line series as it should be drawn: its name and its points in log order.
+type Line = (String, Vec<(f64, f64)>);
+
+fn figure_named<'a>(figures: &'a serde_json::Value, file: &str) -> &'a serde_json::Value {
+    figures
+        .as_array()
+        .expect("a list of figures")
+        .iter()
+        .find(|f| f["file"] == file)
+        .unwrap_or_else(|| panic!("no {file} in figures.json: {figures}"))
+}
+
+fn f64_of(series: &serde_json::Value, key: &str) -> f64 {
+    series[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no {key} in {series}"))
+}
+
+fn pair_of(series: &serde_json::Value, key: &str) -> [f64; 2] {
+    let v = &series[key];
+    [0, 1].map(|i| v[i].as_f64().unwrap_or_else(|| panic!("{key} in {series}")))
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    })
+}
+
+/// A line's summary in figures.json is that of `points`, exactly.
+fn assert_summary_of_line(series: &serde_json::Value, points: &[(f64, f64)], what: &str) {
+    assert!(!points.is_empty(), "{what}: nothing to compare");
+    let (x_min, x_max) = range(points.iter().map(|p| p.0));
+    let (y_min, y_max) = range(points.iter().map(|p| p.1));
+    let (first, last) = (points[0], points[points.len() - 1]);
+    assert_eq!(
+        series["points"].as_u64(),
+        Some(points.len() as u64),
+        "{what}"
+    );
+    for (key, value) in [
+        ("x_min", x_min),
+        ("x_max", x_max),
+        ("y_min", y_min),
+        ("y_max", y_max),
+        ("x_sum", points.iter().map(|p| p.0).sum()),
+        ("y_sum", points.iter().map(|p| p.1).sum()),
+    ] {
+        assert_eq!(f64_of(series, key), value, "{what}: {key}");
+    }
+    assert_eq!(
+        pair_of(series, "first"),
+        [first.0, first.1],
+        "{what}: first"
+    );
+    assert_eq!(pair_of(series, "last"), [last.0, last.1], "{what}: last");
+}
+
+/// A histogram's summary in figures.json is that of `samples` (its y range is the bins' counts).
+fn assert_summary_of_histogram(series: &serde_json::Value, samples: &[f64], what: &str) {
+    assert!(!samples.is_empty(), "{what}: nothing to compare");
+    let (lo, hi) = range(samples.iter().copied());
+    assert_eq!(
+        series["points"].as_u64(),
+        Some(samples.len() as u64),
+        "{what}"
+    );
+    for (key, value) in [
+        ("x_min", lo),
+        ("x_max", hi),
+        ("x_sum", samples.iter().sum()),
+    ] {
+        assert_eq!(f64_of(series, key), value, "{what}: {key}");
+    }
+    assert_eq!(pair_of(series, "first")[0], samples[0], "{what}: first");
+    assert_eq!(
+        pair_of(series, "last")[0],
+        samples[samples.len() - 1],
+        "{what}: last"
+    );
 }
 
 #[test]

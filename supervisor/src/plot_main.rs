@@ -47,6 +47,8 @@ struct FigureInfo {
     series: Vec<SeriesInfo>,
 }
 
+/// One series, summarized from the very data drawn: a line's points (x, y) in log order; a histogram's
+/// samples (x, its µs) in log order, its y range the bins' counts.
 #[derive(Debug, Serialize)]
 struct SeriesInfo {
     name: String,
@@ -55,6 +57,31 @@ struct SeriesInfo {
     x_max: f64,
     y_min: f64,
     y_max: f64,
+    /// The first and the last point of a line; a histogram's first and last sample as [x, 0].
+    first: Option<[f64; 2]>,
+    last: Option<[f64; 2]>,
+    /// Σx and Σy over the points in log order (a histogram: Σ of its samples, y_sum 0).
+    x_sum: f64,
+    y_sum: f64,
+}
+
+impl SeriesInfo {
+    fn of_points(name: &str, points: &[(f64, f64)]) -> Self {
+        let (x_min, x_max) = range(points.iter().map(|p| p.0));
+        let (y_min, y_max) = range(points.iter().map(|p| p.1));
+        Self {
+            name: name.to_owned(),
+            points: points.len(),
+            x_min,
+            x_max,
+            y_min,
+            y_max,
+            first: points.first().map(|&(x, y)| [x, y]),
+            last: points.last().map(|&(x, y)| [x, y]),
+            x_sum: points.iter().map(|p| p.0).sum(),
+            y_sum: points.iter().map(|p| p.1).sum(),
+        }
+    }
 }
 
 fn main() -> std::process::ExitCode {
@@ -258,16 +285,7 @@ fn lines(
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
-        let (sx0, sx1) = range(points.iter().map(|p| p.0));
-        let (sy0, sy1) = range(points.iter().map(|p| p.1));
-        info.series.push(SeriesInfo {
-            name: name.clone(),
-            points: points.len(),
-            x_min: sx0,
-            x_max: sx1,
-            y_min: sy0,
-            y_max: sy1,
-        });
+        info.series.push(SeriesInfo::of_points(name, points));
     }
     draw_legend(&mut chart, &path)?;
     root.present().map_err(|e| draw_err(&path, e))?;
@@ -283,7 +301,8 @@ fn histogram(
     deadline_us: Option<f64>,
 ) -> Result<FigureInfo, Failure> {
     let path = dir.join(file);
-    let (lo, hi) = range(values_us.iter().copied());
+    let samples: Vec<(f64, f64)> = values_us.iter().map(|&v| (v, 0.0)).collect();
+    let (_, hi) = range(values_us.iter().copied());
     let top = deadline_us.map_or(hi, |d| hi.max(d * 1.05)).max(1.0);
     const BINS: usize = 200;
     let width = top / BINS as f64;
@@ -340,12 +359,10 @@ fn histogram(
     Ok(FigureInfo {
         file: file.to_owned(),
         series: vec![SeriesInfo {
-            name: title.to_owned(),
-            points: values_us.len(),
-            x_min: lo,
-            x_max: hi,
             y_min: 0.0,
             y_max: max_count as f64,
+            y_sum: 0.0,
+            ..SeriesInfo::of_points(title, &samples)
         }],
     })
 }

@@ -188,6 +188,41 @@ fn signal(child: &Child, signal: i32) {
     unsafe { libc::kill(child.id() as i32, signal) };
 }
 
+/// Waits (10 s at most) until the iceoryx2 node `name` is alive on the host `child` runs on, or `child` has
+/// exited. A host's iceoryx2 folder is its own (scripts/two-hosts.sh): it is read through the child's root,
+/// /proc/<pid>/root, which is in the host's mount namespace once two-hosts.sh has entered it (before that
+/// it is this one's, where no node of the run's name is).
+fn wait_for_node_on_its_host(name: &str, child: &mut Child) {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let mut config = Config::global_config().clone();
+    let root = format!("/proc/{}/root{}", child.id(), config.global.root_path());
+    config
+        .global
+        .set_root_path(&Path::new(root.as_bytes()).expect("an iceoryx2 path"));
+    let began = Instant::now();
+    while began.elapsed() < Duration::from_secs(10) {
+        if child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        let mut found = false;
+        let _ = Node::<ipc::Service>::list(&config, |state| {
+            if let NodeState::Alive(view) = state {
+                found |= view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name);
+            }
+            CallbackProgression::Continue
+        });
+        if found {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no iceoryx2 node {name} on its host within 10 s");
+}
+
 /// One run with the plant and supervisor on host a and the controller on host b.
 struct Across<'h> {
     hosts: &'h Hosts,
@@ -288,8 +323,10 @@ impl<'h> Across<'h> {
         let links = self.links(via);
         let mut children = Vec::new();
         for role in order {
-            children.push((*role, self.spawn(role)));
-            std::thread::sleep(Duration::from_millis(200));
+            let mut child = self.spawn(role);
+            // The next one starts once this one is up: its iceoryx2 node alive on its host.
+            wait_for_node_on_its_host(&format!("armrt-{role}-{}", self.run), &mut child);
+            children.push((*role, child));
         }
         self.expect_success(children);
         for link in links {
@@ -369,11 +406,14 @@ fn lockstep_across_hosts_works_with_the_links_started_after_the_processes() {
     let local = local_lockstep("dist-late-local", "i");
     let across = Across::new(&hosts, "dist-late", "i", "lockstep", 1000, 0.5)
         .with("supervisor", &["--quiet"]);
-    let children: Vec<(&str, Child)> = ["plant", "controller", "supervisor"]
+    let mut children: Vec<(&str, Child)> = ["plant", "controller", "supervisor"]
         .into_iter()
         .map(|role| (role, across.spawn(role)))
         .collect();
-    std::thread::sleep(Duration::from_millis(500));
+    // The links start once all three are up and waiting for their peers: their nodes alive on their hosts.
+    for (role, child) in &mut children {
+        wait_for_node_on_its_host(&format!("armrt-{role}-{}", across.run), child);
+    }
     let links = across.links(None);
     across.expect_success(children);
     for link in links {

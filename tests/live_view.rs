@@ -51,6 +51,16 @@ impl Seen {
 /// once the supervisor listens; returns the JSON lines the client printed, the log and the controller's
 /// stderr, all four having succeeded.
 fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>, Log, String) {
+    run_with_after(spec, |_| {}, client)
+}
+
+/// [`run_with`], the client started only once `ready` has seen what it waits for on the supervisor's
+/// stderr.
+fn run_with_after(
+    spec: &RunSpec,
+    ready: impl FnOnce(&mut common::Lines),
+    client: impl FnOnce(&str) -> Command,
+) -> (Vec<Value>, Log, String) {
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
     let url = line
@@ -60,6 +70,7 @@ fn run_with(spec: &RunSpec, client: impl FnOnce(&str) -> Command) -> (Vec<Value>
         .to_owned();
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
+    ready(&mut lines);
     let client = client(&url)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -521,18 +532,28 @@ fn live_changes_reach_the_controller_without_a_heap_allocation_in_its_loop() {
 #[test]
 fn a_client_that_subscribes_late_gets_the_arms_urdf_at_once() {
     let spec = live_spec("live-urdf", 3.0);
-    // It connects a second and a half into the run, long after the URDF went out.
-    let (seen, log) = run_with_client(
+    // It connects once the supervisor reports progress, about a second into the run: long after the URDF
+    // went out, before tick 0.
+    let (events, log, _) = run_with_after(
         &spec,
-        &[
-            "--topic",
-            "/robot_description",
-            "--count",
-            "1",
-            "--connect-after",
-            "1.5",
-        ],
+        |lines| {
+            lines.wait_for_progress();
+        },
+        |url| {
+            let mut node = Command::new("node");
+            node.arg(common::repo_root().join("tests/live_client/client.mjs"))
+                .args([
+                    "--url",
+                    url,
+                    "--topic",
+                    "/robot_description",
+                    "--count",
+                    "1",
+                ]);
+            node
+        },
     );
+    let seen = Seen { events };
     let urdf = seen.messages("/robot_description");
     assert_eq!(urdf.len(), 1);
     assert_eq!(

@@ -307,12 +307,39 @@ fn controller_refuses_a_plant_whose_state_size_differs_and_says_so() {
     controller_refuses_state_type("size", "differs in size", "96 bytes");
 }
 
+/// Waits (10 s at most) until the publish-subscribe service `name` exists, or `child` has exited.
+fn wait_for_service(name: &str, child: &mut std::process::Child) {
+    use iceoryx2::prelude::*;
+    let service: ServiceName = name.try_into().expect("a service name");
+    let began = std::time::Instant::now();
+    while began.elapsed() < Duration::from_secs(10) {
+        if child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        let exists = ipc::Service::does_exist(
+            &service,
+            Config::global_config(),
+            MessagingPattern::PublishSubscribe,
+        );
+        if exists.unwrap_or(false) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no service {name} within 10 s");
+}
+
 #[test]
 fn a_python_plant_with_another_state_type_is_refused_by_a_running_pipeline() {
     let mut spec = RunSpec::new("mismatch-late", "i", "lockstep", 1.0);
     common::set_arg(&mut spec.supervisor, "--peer-timeout", "3");
-    let supervisor = spec.spawn(Role::Supervisor);
-    std::thread::sleep(Duration::from_millis(500));
+    let mut supervisor = spec.spawn(Role::Supervisor);
+    // The pipeline is running once the supervisor has created the run's state service (with the real
+    // StateSample type): only then is there a service for the plant to be refused by.
+    wait_for_service(
+        &armrt::protocol::service_name(&spec.run, armrt::protocol::TOPIC_STATE),
+        &mut supervisor,
+    );
     let plant = mismatched_plant(&spec.run, "size", 0.0)
         .output()
         .expect("run the mismatched plant");

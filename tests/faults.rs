@@ -182,7 +182,7 @@ fn clean_run_under(run: &str) {
 fn kill_mid_run(tag: &str, victim: Role) -> String {
     const TICKS: u64 = 600_000;
     let mut spec = RunSpec::new(tag, "i", "lockstep", TICKS as f64 / 1000.0);
-    // Time enough for the supervisor to see the death (within 100 ms) and send Stop before a survivor gives
+    // Time enough for the supervisor to see the death (within 200 ms) and send Stop before a survivor gives
     // up on its peer by itself, even on a loaded machine.
     set_arg(&mut spec.plant, "--peer-timeout", "5");
     set_arg(&mut spec.controller, "--peer-timeout", "5");

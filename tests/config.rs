@@ -105,6 +105,7 @@ fn example_value(option: &str) -> &'static str {
         "torque-clock" => "\"arrival\"",
         "torque-timeout" => "0.05",
         "late-by-us" => "100",
+        "inject-transport-failure" => "100",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

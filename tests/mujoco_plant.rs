@@ -176,48 +176,6 @@ fn with_payload_and_friction_mujoco_and_the_rust_plant_agree_within_1e6_rad() {
     assert!(effect > 1e-3, "the variant moved θ by {effect:e} rad only");
 }
 
-#[test]
-fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
-    let spec = RunSpec::new("mj-rt", "i", "realtime", 2.0).with_mujoco_plant();
-    spec.run_all().assert_success();
-    let report = spec.report();
-    eprintln!(
-        "MuJoCo plant realtime 1 kHz: wake {:?}, s2a {:?}, misses {}",
-        report.wake_latency_ns, report.sense_to_actuate_ns, report.deadline_misses
-    );
-    assert_eq!(report.ticks_recorded, 2000);
-    assert_eq!(report.head.mode, "realtime");
-    assert_eq!(report.wake_latency_ns.count, 2000, "one wake-up per tick");
-    assert_eq!(report.period_deviation_ns.count, 1999);
-    // Every state is answered or skipped as stale (the answer to the very last one may come after the
-    // supervisor's grace period under load).
-    let log = read_log(&spec.mcap());
-    let torques = log.torques.len() as u64;
-    let skipped = report.controller_states_skipped;
-    assert!(
-        (1999..=2000).contains(&(torques + skipped)),
-        "{torques} torques + {skipped} skipped for 2000 states"
-    );
-    common::assert_latency_figures_match_the_log(&report, &log);
-    // Misses are counted, not bounded (an interpreter on a loaded 2-CPU machine misses 2-12 % of the ticks
-    // here): the report's count and causes are exactly the log's per-tick outcomes.
-    let outcomes = |wanted: u8| {
-        log.ticks
-            .iter()
-            .filter(|(_, t)| t.outcome == wanted)
-            .count() as u64
-    };
-    let causes = &report.misses_by_cause;
-    assert_eq!(causes.torque_late, outcomes(2), "late");
-    assert_eq!(causes.torque_missing, outcomes(3), "missing");
-    assert_eq!(causes.plant_woke_late, outcomes(4), "plant late");
-    assert_eq!(
-        report.deadline_misses,
-        outcomes(2) + outcomes(3) + outcomes(4)
-    );
-    assert_eq!(report.logger.samples_lost, 0);
-}
-
 /// A Python plant whose StateSample differs from docs/protocol.md (`change`: "name" or "size").
 /// It opens the state service and then waits, so that a Rust peer meets the wrong type.
 fn mismatched_plant(run: &str, change: &str, hold_s: f64) -> Command {
@@ -549,4 +507,52 @@ fn run_script_hands_the_configs_plant_section_to_a_foreign_plant_and_the_command
     assert!(plant.contains("torque limit ±50,±50 N·m"), "{plant}");
     assert!(plant.contains("lockstep"), "{plant}");
     assert_eq!(report.head.mode, "lockstep");
+}
+
+/// Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound): scripts/test.sh
+/// runs them alone, one at a time, after every other test.
+mod timing_sensitive {
+    use super::*;
+
+    #[test]
+    fn mujoco_plant_runs_in_realtime_at_1khz_and_the_report_has_timing_figures() {
+        let spec = RunSpec::new("mj-rt", "i", "realtime", 2.0).with_mujoco_plant();
+        spec.run_all().assert_success();
+        let report = spec.report();
+        eprintln!(
+            "MuJoCo plant realtime 1 kHz: wake {:?}, s2a {:?}, misses {}",
+            report.wake_latency_ns, report.sense_to_actuate_ns, report.deadline_misses
+        );
+        assert_eq!(report.ticks_recorded, 2000);
+        assert_eq!(report.head.mode, "realtime");
+        assert_eq!(report.wake_latency_ns.count, 2000, "one wake-up per tick");
+        assert_eq!(report.period_deviation_ns.count, 1999);
+        // Every state is answered or skipped as stale (the answer to the very last one may come after the
+        // supervisor's grace period under load; beside other tests, two were seen to).
+        let log = read_log(&spec.mcap());
+        let torques = log.torques.len() as u64;
+        let skipped = report.controller_states_skipped;
+        assert!(
+            (1999..=2000).contains(&(torques + skipped)),
+            "{torques} torques + {skipped} skipped for 2000 states"
+        );
+        common::assert_latency_figures_match_the_log(&report, &log);
+        // Misses are counted, not bounded (an interpreter on a loaded 2-CPU machine misses 2-12 % of the ticks
+        // here): the report's count and causes are exactly the log's per-tick outcomes.
+        let outcomes = |wanted: u8| {
+            log.ticks
+                .iter()
+                .filter(|(_, t)| t.outcome == wanted)
+                .count() as u64
+        };
+        let causes = &report.misses_by_cause;
+        assert_eq!(causes.torque_late, outcomes(2), "late");
+        assert_eq!(causes.torque_missing, outcomes(3), "missing");
+        assert_eq!(causes.plant_woke_late, outcomes(4), "plant late");
+        assert_eq!(
+            report.deadline_misses,
+            outcomes(2) + outcomes(3) + outcomes(4)
+        );
+        assert_eq!(report.logger.samples_lost, 0);
+    }
 }

@@ -47,6 +47,15 @@ impl Seen {
     }
 }
 
+/// The live view's ws:// URL, once the supervisor says it listens.
+fn live_url(lines: &mut common::Lines) -> String {
+    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
+    line.split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .expect("ws:// URL")
+        .to_owned()
+}
+
 /// Runs the three processes and a client (`client`: its command for the live view's URL), which starts
 /// once the supervisor listens; returns the JSON lines the client printed, the log and the controller's
 /// stderr, all four having succeeded.
@@ -62,12 +71,7 @@ fn run_with_after(
     client: impl FnOnce(&str) -> Command,
 ) -> (Vec<Value>, Log, String) {
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
-    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("ws://"))
-        .expect("ws:// URL")
-        .to_owned();
+    let url = live_url(&mut lines);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
     ready(&mut lines);
@@ -598,12 +602,7 @@ fn a_client_flooding_the_steering_topic_before_the_run_queues_64_requests_and_20
 ) {
     let spec = live_spec("live-flood", 1.0);
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
-    let line = lines.wait_for("live view address", |l| l.contains("live view on ws://"));
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("ws://"))
-        .expect("ws:// URL")
-        .to_owned();
+    let url = live_url(&mut lines);
     let burst = 200;
     let mut client = Command::new("node")
         .arg(common::repo_root().join("tests/live_client/client.mjs"))

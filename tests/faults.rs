@@ -13,34 +13,6 @@ fn kill9(child: &std::process::Child) {
     unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
 }
 
-/// Runs the three, SIGKILLs the controller at the supervisor's first progress line, and asserts that the
-/// plant completed its run and the supervisor exited 3 (a dead peer is a peer failure); returns the
-/// supervisor's output and its stderr.
-fn run_and_kill_the_controller_at_the_first_progress(
-    spec: &RunSpec,
-) -> (std::process::Output, String) {
-    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    supervisor_lines.wait_for_progress();
-    kill9(&controller);
-    let _ = common::wait_with_timeout(controller, Duration::from_secs(5));
-    let plant_out = common::wait_with_timeout(plant, Duration::from_secs(30));
-    let supervisor_out = common::wait_with_timeout(supervisor, Duration::from_secs(30));
-    assert!(
-        plant_out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&plant_out.stderr)
-    );
-    let supervisor_err = supervisor_lines.all();
-    assert_eq!(
-        supervisor_out.status.code(),
-        Some(3),
-        "a dead peer is a peer failure: {supervisor_err}"
-    );
-    (supervisor_out, supervisor_err)
-}
-
 #[test]
 fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_rest() {
     // Not the default 20: on a loaded 2-core machine the controller alone can be kept off the CPU for 20 ms
@@ -50,7 +22,7 @@ fn sigkill_of_the_controller_puts_the_plant_in_safe_mode_and_brings_the_arm_to_r
     set_arg(&mut spec.plant, "--safe-after", &safe_after.to_string());
     set_arg(&mut spec.plant, "--safe-damping", "20");
     // About 1 s into the 4 s run: time enough after it for the arm to come to rest.
-    let (supervisor_out, supervisor_err) = run_and_kill_the_controller_at_the_first_progress(&spec);
+    let (supervisor_out, supervisor_err) = spec.run_and_kill_the_controller_at_the_first_progress();
     assert!(
         supervisor_err.contains("the controller of run"),
         "{supervisor_err}"
@@ -110,7 +82,7 @@ fn a_plant_late_on_every_tick_brakes_within_its_torque_timeout_when_the_controll
     let mut spec = RunSpec::new("late-plant-kill", "ii", "realtime", 3.0);
     set_arg(&mut spec.plant, "--rate", "100");
     spec.plant.extend(["--late-by-us".into(), "6000".into()]);
-    run_and_kill_the_controller_at_the_first_progress(&spec);
+    spec.run_and_kill_the_controller_at_the_first_progress();
 
     let report = spec.report();
     assert_eq!(

@@ -200,22 +200,7 @@ fn the_python_example_plant_brakes_in_safe_mode_when_the_controller_dies() {
     // The consecutive-miss rule alone: the torque timeout, which could come first when the plant is late
     // after the kill, has its own test below.
     set_arg(&mut spec.plant, "--torque-timeout", "0");
-    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    supervisor_lines.wait_for_progress();
-    // SAFETY: kill(2) on our own child process.
-    unsafe { libc::kill(controller.id() as i32, libc::SIGKILL) };
-    let _ = wait_with_timeout(controller, Duration::from_secs(5));
-    let plant_out = wait_with_timeout(plant, Duration::from_secs(30));
-    let supervisor_out = wait_with_timeout(supervisor, Duration::from_secs(30));
-    assert!(plant_out.status.success(), "{}", stderr(&plant_out));
-    assert_eq!(
-        supervisor_out.status.code(),
-        Some(3),
-        "a dead peer: {}",
-        supervisor_lines.all()
-    );
+    spec.run_and_kill_the_controller_at_the_first_progress();
     let report = spec.report();
     assert_eq!(report.head.dead_peers[0].peer, Peer::Controller);
     let safe_from = report.safe_mode_from_tick.expect("safe mode");
@@ -279,21 +264,7 @@ fn a_python_plant_late_on_every_tick_still_brakes_in_safe_mode_when_its_controll
     let mut spec = RunSpec::new("py-late-safe", "ii", "realtime", 3.0).with_python_plant(EXAMPLE);
     set_arg(&mut spec.plant, "--rate", "100");
     set_arg(&mut spec.plant, "--late-by-us", "6000");
-    let (supervisor, mut supervisor_lines) = spec.spawn_watched(Role::Supervisor);
-    let controller = spec.spawn(Role::Controller);
-    let plant = spec.spawn(Role::Plant);
-    supervisor_lines.wait_for_progress();
-    signal(&controller, libc::SIGKILL);
-    let _ = wait_with_timeout(controller, Duration::from_secs(5));
-    let plant_out = wait_with_timeout(plant, Duration::from_secs(30));
-    let supervisor_out = wait_with_timeout(supervisor, Duration::from_secs(30));
-    assert!(plant_out.status.success(), "{}", stderr(&plant_out));
-    assert_eq!(
-        supervisor_out.status.code(),
-        Some(3),
-        "a dead peer: {}",
-        supervisor_lines.all()
-    );
+    spec.run_and_kill_the_controller_at_the_first_progress();
     let report = spec.report();
     assert_eq!(report.head.dead_peers[0].peer, Peer::Controller);
 

@@ -255,6 +255,33 @@ impl RunSpec {
         self.report()
     }
 
+    /// Runs the three, SIGKILLs the controller at the supervisor's first progress line, and asserts that
+    /// the plant completed its run and the supervisor exited 3 (a dead peer is a peer failure); returns the
+    /// supervisor's output and its stderr.
+    pub fn run_and_kill_the_controller_at_the_first_progress(&self) -> (Output, String) {
+        let (supervisor, mut supervisor_lines) = self.spawn_watched(Role::Supervisor);
+        let controller = self.spawn(Role::Controller);
+        let plant = self.spawn(Role::Plant);
+        supervisor_lines.wait_for_progress();
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(controller.id() as i32, libc::SIGKILL) };
+        let _ = wait_with_timeout(controller, Duration::from_secs(5));
+        let plant_out = wait_with_timeout(plant, Duration::from_secs(30));
+        let supervisor_out = wait_with_timeout(supervisor, Duration::from_secs(30));
+        assert!(
+            plant_out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&plant_out.stderr)
+        );
+        let supervisor_err = supervisor_lines.all();
+        assert_eq!(
+            supervisor_out.status.code(),
+            Some(3),
+            "a dead peer is a peer failure: {supervisor_err}"
+        );
+        (supervisor_out, supervisor_err)
+    }
+
     /// Starts the three processes in the given order (with a short pause between) and waits for all.
     pub fn run_in_order(&self, order: [Role; 3]) -> Outcome {
         let mut children = Vec::new();

@@ -2,6 +2,14 @@
 # The project's test command: formatting, lints, then every unit, property and integration test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# --times: each test's wall time, and the 15 slowest at the end (libtest's --report-time, which stable
+# Rust keeps behind RUSTC_BOOTSTRAP; set only for the test binaries, through a cargo runner, so nothing rebuilds).
+times=false
+case "${1:-}" in
+  --times) times=true ;;
+  "") ;;
+  *) echo "usage: scripts/test.sh [--times]" >&2; exit 2 ;;
+esac
 # What the tests need beyond a Rust toolchain, checked before anything is built (.ci/run installs it all).
 missing=()
 python3 -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)
@@ -18,6 +26,10 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --all-features -- -D warnings
 results=$(mktemp)
 trap 'rm -f "$results"' EXIT
+if $times; then
+  host=$(rustc -vV | sed -n 's/^host: //p' | tr 'a-z-' 'A-Z_')
+  export "CARGO_TARGET_${host}_RUNNER=$PWD/scripts/support/report-time.sh"
+fi
 status=0
 # Four test threads: the integration tests run three processes each, and the machine has two cores.
 # Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound) sit in modules
@@ -30,4 +42,12 @@ cargo test --workspace --release --all-features --no-fail-fast -- --test-threads
 # Both runs in one line (the second alone ends on a doc-test binary with nothing to run).
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      END { printf "tests: %d passed, %d failed\n", p, f }' "$results"
+if $times; then
+  echo "the 15 slowest tests:"
+  sed -nE 's/^test (.*) \.\.\. [A-Za-z]+ <([0-9.]+)s>$/\2 \1/p' "$results" | sort -rn | head -15 |
+    awk '{ printf "  %7.1f s  %s\n", $1, $2 }'
+  echo "time per test binary (both runs):"
+  sed -nE 's/^test binary ([^:]+): ([0-9.]+) s$/\1 \2/p' "$results" |
+    awk '{ t[$1] += $2 } END { for (b in t) printf "  %7.1f s  %s\n", t[b], b }' | sort -rn
+fi
 exit "$status"

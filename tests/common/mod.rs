@@ -34,6 +34,9 @@ pub fn bin_dir() -> &'static Path {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
             .current_dir(repo_root())
+            // Set by `scripts/test.sh --times` for libtest only; cargo fingerprints it, so passing it on
+            // would rebuild every dependency.
+            .env_remove("RUSTC_BOOTSTRAP")
             .args([
                 "build",
                 "--release",

@@ -170,10 +170,15 @@ if [ "$rt" = 1 ]; then
   plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-resume-latency 0)
   # The plant writes the old value back when it exits; if it is killed, this does.
   resume_file=/sys/devices/system/cpu/cpu$last_cpu/power/pm_qos_resume_latency_us
-  resume_before=$(cat "$resume_file" 2>/dev/null || true)
+  resume_before=""
+  read -r resume_before 2>/dev/null < "$resume_file" || true
+  # `read`, not $(cat): a command substitution in the EXIT trap, after `wait -n -p` had reaped the children,
+  # once made bash print "wait_for: No record of process <plant pid>".
   restore_resume() {
-    [ -n "$resume_before" ] && [ "$(cat "$resume_file" 2>/dev/null)" != "$resume_before" ] &&
-      echo "$resume_before" > "$resume_file" 2>/dev/null
+    local now=""
+    [ -n "$resume_before" ] || return 0
+    read -r now 2>/dev/null < "$resume_file" || true
+    [ "$now" != "$resume_before" ] && echo "$resume_before" > "$resume_file" 2>/dev/null
     return 0
   }
   trap restore_resume EXIT

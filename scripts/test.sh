@@ -20,16 +20,27 @@ if [ ${#missing[@]} -gt 0 ]; then
   echo "test.sh: missing ${missing[*]}; on Debian/Ubuntu: apt-get install ${missing[*]}" >&2
   exit 1
 fi
+began=$SECONDS
+took() { echo "test.sh: $1 took $((SECONDS - began)) s" >&2; began=$SECONDS; }
 scripts/setup-python.sh
 scripts/setup-node.sh
-cargo fmt --all -- --check
-cargo clippy --workspace --all-targets --all-features -- -D warnings
-results=$(mktemp)
-trap 'rm -f "$results"' EXIT
+took "the Python and Node.js setup"
 if $times; then
   host=$(rustc -vV | sed -n 's/^host: //p' | tr 'a-z-' 'A-Z_')
   export "CARGO_TARGET_${host}_RUNNER=$PWD/scripts/support/report-time.sh"
 fi
+cargo fmt --all -- --check
+# --release: clippy's build scripts and proc macros are then the ones the release build below uses, built
+# once (zstd's and ring's C code, bindgen for iceoryx2, serde's derive...).
+cargo clippy --workspace --all-targets --all-features --release -- -D warnings
+took "cargo fmt and clippy"
+# Every binary the tests launch, with the arguments tests/common's bin_dir() builds them with (so that it
+# finds them built).
+cargo build --release --workspace --all-features --bins --examples
+cargo test --workspace --release --all-features --no-run
+took "the release build"
+results=$(mktemp)
+trap 'rm -f "$results"' EXIT
 status=0
 # Four test threads: the integration tests run three processes each, and the machine has two cores.
 # Tests whose assertions need CPU headroom (no miss, exact miss ticks, a latency bound) sit in modules
@@ -39,6 +50,7 @@ cargo test --workspace --release --all-features --no-fail-fast -- --test-threads
   tee -a "$results" || status=1
 cargo test --workspace --release --all-features --no-fail-fast -- --test-threads=1 timing_sensitive:: 2>&1 |
   tee -a "$results" || status=1
+took "the tests"
 # Both runs in one line (the second alone ends on a doc-test binary with nothing to run).
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      END { printf "tests: %d passed, %d failed\n", p, f }' "$results"

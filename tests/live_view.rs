@@ -8,7 +8,8 @@ use armrt::cdr::Steering;
 use armrt::protocol::TorqueSample;
 use common::{read_log, Log, Role, RunSpec};
 use serde_json::Value;
-use std::process::{Command, Stdio};
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 /// A 100 Hz realtime run of scenario (i) with the supervisor's live view on a free localhost port.
@@ -87,10 +88,27 @@ fn run_with_after(
         "client: {}",
         String::from_utf8_lossy(&client.stderr)
     );
-    let events = String::from_utf8_lossy(&client.stdout)
+    let events = json_lines(&String::from_utf8_lossy(&client.stdout));
+    let (log, controller_stderr) = finish(spec, supervisor, lines, controller, plant);
+    (events, log, controller_stderr)
+}
+
+/// The client's JSON lines.
+fn json_lines(stdout: &str) -> Vec<Value> {
+    stdout
         .lines()
         .map(|l| serde_json::from_str(l).expect("client prints JSON lines"))
-        .collect();
+        .collect()
+}
+
+/// Waits for the run's three processes, each of which must succeed; the log and the controller's stderr.
+fn finish(
+    spec: &RunSpec,
+    supervisor: Child,
+    mut lines: common::Lines,
+    controller: Child,
+    plant: Child,
+) -> (Log, String) {
     let mut controller_stderr = String::new();
     for (child, role) in [(controller, Role::Controller), (plant, Role::Plant)] {
         let out = common::wait_with_timeout(child, Duration::from_secs(60));
@@ -102,7 +120,45 @@ fn run_with_after(
     }
     let out = common::wait_with_timeout(supervisor, Duration::from_secs(60));
     assert!(out.status.success(), "supervisor: {}", lines.all());
-    (events, read_log(&spec.mcap()), controller_stderr)
+    (read_log(&spec.mcap()), controller_stderr)
+}
+
+/// Like [`run_with`], but the client connects before the plant and the controller start, and they start
+/// only once the client's first line (`first_event`) says it has done what it does before the run.
+fn run_with_client_first(
+    spec: &RunSpec,
+    first_event: &str,
+    client: impl FnOnce(&str) -> Command,
+) -> (Vec<Value>, Log) {
+    let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
+    let url = live_url(&mut lines);
+    let mut client = client(&url)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the client");
+    let mut stdout = BufReader::new(client.stdout.take().expect("piped stdout"));
+    // Bounded: without peers the supervisor gives up after its peer timeout and closes the server.
+    let mut first = String::new();
+    stdout.read_line(&mut first).expect("read the client");
+    let first: Value = serde_json::from_str(&first)
+        .unwrap_or_else(|_| panic!("the client's first line is JSON: {first:?}"));
+    assert_eq!(first["event"], first_event, "{first}");
+    let controller = spec.spawn(Role::Controller);
+    let plant = spec.spawn(Role::Plant);
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).expect("read the client");
+    let client = common::wait_with_timeout(client, Duration::from_secs(60));
+    assert!(
+        client.status.success(),
+        "client: {}",
+        String::from_utf8_lossy(&client.stderr)
+    );
+    let mut events = vec![first];
+    events.extend(json_lines(&rest));
+    let (log, _) = finish(spec, supervisor, lines, controller, plant);
+    (events, log)
 }
 
 /// Runs the three processes with Foxglove's client connected (`client_args` go to client.mjs after the
@@ -426,8 +482,10 @@ fn a_stalled_live_client_loses_its_own_messages_and_the_run_loses_none() {
     common::set_arg(&mut spec.plant, "--rate", "5000");
     spec.supervisor
         .extend(["--live".into(), "127.0.0.1:0".into()]);
-    // Stalled for most of the run, then it reads what is left.
-    let (events, log, _) = run_with(&spec, |url| {
+    // Subscribed and stalled before the run starts, so the stall spans its first 2-3 s however late the
+    // client got a CPU: far more than the server's 16 384-message queue and the kernel's buffers hold. Then
+    // it reads what is left.
+    let (events, log) = run_with_client_first(&spec, "stalled", |url| {
         let mut python = Command::new("python3");
         python
             .arg(common::repo_root().join("tests/live_client/stalled_client.py"))

@@ -32,35 +32,45 @@ pub fn bin_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(repo_root())
-            // Set by `scripts/test.sh --times` for libtest only; cargo fingerprints it, so passing it on
-            // would rebuild every dependency.
-            .env_remove("RUSTC_BOOTSTRAP")
-            .args([
-                "build",
-                "--release",
-                "--quiet",
-                "-p",
-                "armrt-plant",
-                "-p",
-                "armrt-controller",
-                "-p",
-                "armrt-supervisor",
-                "-p",
-                "armrt-link",
-                "-p",
-                "armrt",
-                "--all-features",
-                "--bins",
-                "--examples",
-            ])
-            .status()
-            .expect("run cargo build");
+        let mut build = Command::new(cargo);
+        build.current_dir(repo_root()).args(BUILD_ARGS);
+        // Cargo sets these for a test process. Some build scripts (ring's) declare them with
+        // rerun-if-env-changed, so a build that saw them would rebuild ring, rustls and Zenoh, and the next
+        // `cargo test` from the shell would rebuild them back (minutes each, both ways).
+        for (name, _) in std::env::vars_os() {
+            let name = name.to_string_lossy();
+            if name.starts_with("CARGO_PKG_")
+                || name.starts_with("CARGO_MANIFEST_")
+                || name.starts_with("CARGO_BIN_")
+                || [
+                    "CARGO_CRATE_NAME",
+                    "CARGO_PRIMARY_PACKAGE",
+                    "CARGO_TARGET_TMPDIR",
+                    "OUT_DIR",
+                    // Set by `scripts/test.sh --times` for libtest only.
+                    "RUSTC_BOOTSTRAP",
+                ]
+                .contains(&name.as_ref())
+            {
+                build.env_remove(name.as_ref());
+            }
+        }
+        let status = build.status().expect("run cargo build");
         assert!(status.success(), "building the binaries failed");
         target_dir().join("release")
     })
 }
+
+/// What `scripts/test.sh` builds before the tests (the same arguments, so that this build finds it done).
+const BUILD_ARGS: [&str; 7] = [
+    "build",
+    "--release",
+    "--quiet",
+    "--workspace",
+    "--all-features",
+    "--bins",
+    "--examples",
+];
 
 pub fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)

@@ -53,8 +53,9 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
     let seconds = |log_time: u64| log_time as f64 / 1e9;
     // No reference change in this run: θd is the scenario's from tick 0 on, in the torques too.
     assert_eq!(log.setpoints.len(), 1, "{:?}", log.setpoints);
+    // Logged at the first tick the controller answered in time: tick 0, or later after a miss (1 kHz here).
     let (at, (from_seq, theta_d)) = log.setpoints[0];
-    assert_eq!((at, from_seq), (0, 0));
+    assert_eq!(at, from_seq * 1_000_000);
     assert!(log.torques.iter().all(|(_, t)| t.theta_d == theta_d));
     let per_state = |f: &dyn Fn(&armrt::cdr::JointStateMsg) -> f64| -> Vec<(f64, f64)> {
         log.states

@@ -46,6 +46,11 @@ const START_LEAD: Duration = Duration::from_millis(50);
 /// After the last state, how long to wait for its torque and tick report before closing the log.
 const LAST_TORQUE_GRACE: Duration = Duration::from_millis(500);
 
+/// After a stop, how long to wait for the tick reports of the states already logged: the plant publishes a
+/// tick's state and then its report, and Ctrl-C under run.sh stops the plant and the supervisor at once, so
+/// the supervisor's last drain can fall between the two (a fresh-clone run of the suite saw it once).
+const REPORT_GRACE: Duration = Duration::from_millis(500);
+
 /// Realtime: a live change applies this far after the tick now due, so that it reaches the controller
 /// before the state it applies from (a control command takes microseconds; the supervisor's loop polls
 /// every millisecond).
@@ -340,7 +345,7 @@ impl Session {
         let ended_by = match self.run_loop(args, peers, &plan, &mut recorder, &mut run, stop) {
             Ok(ended_by) => {
                 // Whatever arrived before Stop is part of the run.
-                if let Err(failure) = self.drain(&mut recorder, &mut run) {
+                if let Err(failure) = self.final_drain(&mut recorder, &mut run) {
                     failures.push(failure);
                 }
                 ended_by
@@ -924,6 +929,23 @@ impl Session {
         )
         .map_err(|e| Failure::transport(format!("publishing the logger's progress: {e:?}")))?;
         Ok(logged)
+    }
+
+    /// The last drain: also waits (at most [`REPORT_GRACE`]) for the tick report of the newest state, so
+    /// that a log never ends on a state without its report because the stop came between the two.
+    fn final_drain(&self, recorder: &mut Recorder, run: &mut Recording) -> Result<(), Failure> {
+        let began = Instant::now();
+        loop {
+            self.drain(recorder, run)?;
+            let drain = &run.drain;
+            let report_pending = drain
+                .newest_state_seq
+                .is_some_and(|state| drain.last_tick_seq.is_none_or(|tick| tick < state));
+            if !report_pending || began.elapsed() > REPORT_GRACE {
+                return Ok(());
+            }
+            std::thread::sleep(POLL);
+        }
     }
 
     /// Moves everything queued into the log and the statistics; true if anything arrived. A sample

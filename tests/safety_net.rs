@@ -3,7 +3,7 @@
 //! and one bad read of iceoryx2's node list is no death. Where a real peer cannot misbehave on purpose, the
 //! test process plays it: a node of the peer's name and crafted samples on the run's services.
 
-mod common;
+use crate::common;
 
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, StateSample, TickReport,
@@ -123,6 +123,12 @@ impl PlayedPlant {
 
     /// Says `hellos` every 20 ms until the supervisor sends Start or Stop (20 s at most).
     fn await_verdict(&self, hellos: &[Hello]) -> Verdict {
+        self.verdict_within(hellos)
+            .unwrap_or_else(|| panic!("the supervisor sent neither Start nor Stop within 20 s"))
+    }
+
+    /// As await_verdict, `None` after 20 s without a verdict.
+    fn verdict_within(&self, hellos: &[Hello]) -> Option<Verdict> {
         let began = Instant::now();
         while began.elapsed() < Duration::from_secs(20) {
             for hello in hellos {
@@ -130,14 +136,14 @@ impl PlayedPlant {
             }
             while let Some(sample) = self.control.receive().expect("receive control") {
                 match sample.payload().kind {
-                    CONTROL_START => return Verdict::Start(*sample.payload()),
-                    CONTROL_STOP => return Verdict::Stop,
+                    CONTROL_START => return Some(Verdict::Start(*sample.payload())),
+                    CONTROL_STOP => return Some(Verdict::Stop),
                     _ => {}
                 }
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        panic!("the supervisor sent neither Start nor Stop within 20 s");
+        None
     }
 
     fn start(&self, hellos: &[Hello]) -> ControlCommand {
@@ -541,8 +547,14 @@ fn a_refused_hello_releases_the_peers(tag: &str, bad: Hello, needle: &str) {
     let controller = spec.spawn(Role::Controller);
     let plant = PlayedPlant::open(&spec.run);
     plant.wait_for_hello_of(ROLE_CONTROLLER);
-    assert_eq!(plant.await_verdict(&[bad]), Verdict::Stop);
+    let verdict = plant.verdict_within(&[bad]);
     let (out, stderr) = finish(supervisor, &mut lines);
+    assert_eq!(
+        verdict,
+        Some(Verdict::Stop),
+        "supervisor {:?}: {stderr}",
+        out.status
+    );
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains(needle), "{stderr}");
     let controller = wait_with_timeout(controller, Duration::from_secs(30));
@@ -631,6 +643,45 @@ fn a_dead_plant_is_reported_after_the_newest_tick_it_published() {
         (Peer::Plant, Some(10))
     );
     drop(controller);
+}
+
+/// The plant publishes a tick's state, then its report; Ctrl-C under run.sh stops it and the supervisor at
+/// once. A supervisor whose last drain falls between the two waits for the report: the log does not end on a
+/// state without its tick report.
+#[test]
+fn a_stop_between_a_state_and_its_tick_report_still_logs_the_report() {
+    let ticks = 1000;
+    let (spec, supervisor, mut lines) = supervisor_for("stop-mid-tick", ticks);
+    let plant = PlayedPlant::open(&spec.run);
+    let controller = PlayedController::open(&spec.run);
+    let me = std::process::id();
+    plant.start(&[plant_hello(me), controller_hello(me)]);
+    let mut run = HonestRun::new(ticks);
+    for k in 0..10 {
+        publish(&plant, &controller, &run.tick(k));
+    }
+    let mid_tick = run.tick(10);
+    send(&plant.state, mid_tick.state);
+    std::thread::sleep(Duration::from_millis(200));
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(supervisor.id() as i32, libc::SIGTERM) };
+    // The supervisor's last drain has begun by now (it looks every 1 ms); without the wait it ends the log
+    // on state 10.
+    std::thread::sleep(Duration::from_millis(20));
+    send(&plant.tick, mid_tick.report);
+    send(&controller.torque, mid_tick.torque);
+    let (_, stderr) = finish(supervisor, &mut lines);
+    let report = spec.report();
+    assert_eq!(report.head.ended_by, EndedBy::Signal, "{stderr}");
+    let log = read_log(&spec.mcap());
+    assert_eq!(log.states.len(), 11, "{stderr}");
+    let reported: Vec<u64> = log.ticks.iter().map(|(_, tick)| tick.seq).collect();
+    assert_eq!(
+        reported,
+        (0..11).collect::<Vec<u64>>(),
+        "a tick report for every state"
+    );
+    drop((plant, controller));
 }
 
 /// Watches one file for being opened (inotify).

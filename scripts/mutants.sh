@@ -7,10 +7,10 @@
 #
 # Not part of CI; mutates a clone of the last commit. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
 # timeout.txt), and a summary line per file at the end. The tests run are the in-process ones (unit tests and
-# the tests/ files that launch no process), built with the `mutants` profile of Cargo.toml: a mutant is
+# the test binary `inprocess`, the tests/ files that launch no process), built with the `mutants` profile of Cargo.toml: a mutant is
 # caught when one of them fails. The plant's deadline and fallback decisions (src/node/plant.rs) are covered by
 # process tests (tests/timing.rs, tests/faults.rs), too slow to run per mutant; its watchdog and the node runtime's
-# tick order also run in-process (tests/node_runtime.rs, over the in-memory transport), which is in the list.
+# tick order also run in-process (tests/node_runtime.rs, over the in-memory transport), which is in `inprocess`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
@@ -28,7 +28,7 @@ else
   rm -rf "$tree" && mkdir -p "$out" && git clone --quiet . "$tree"
 fi
 cd "$tree"
-targets=(lib model control reference trajectory plant_model parsing_props mpc_prediction node_runtime)
+targets=(lib inprocess)
 for f in "${files[@]}"; do
   these=("${targets[@]}")
   case "$f" in src/math/mpc.rs|src/math/box_qp.rs) these+=(constrained_mpc) ;; esac

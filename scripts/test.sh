@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The project's test command: formatting, lints, then every unit, property and integration test.
+# The project's test command: every unit, property and integration test (the lints are scripts/lint.sh's).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # --times: each test's wall time, and the 15 slowest at the end (libtest's --report-time, which stable
@@ -29,11 +29,6 @@ if $times; then
   host=$(rustc -vV | sed -n 's/^host: //p' | tr 'a-z-' 'A-Z_')
   export "CARGO_TARGET_${host}_RUNNER=$PWD/scripts/support/report-time.sh"
 fi
-cargo fmt --all -- --check
-# --release: clippy's build scripts and proc macros are then the ones the release build below uses, built
-# once (zstd's and ring's C code, bindgen for iceoryx2, serde's derive...).
-cargo clippy --workspace --all-targets --all-features --release -- -D warnings
-took "cargo fmt and clippy"
 # Every binary the tests launch, with the arguments tests/common's bin_dir() builds them with (so that it
 # finds them built).
 cargo build --release --workspace --all-features --bins --examples
@@ -61,5 +56,9 @@ if $times; then
   echo "time per test binary (both runs):"
   sed -nE 's/^test binary ([^:]+): ([0-9.]+) s$/\1 \2/p' "$results" |
     awk '{ t[$1] += $2 } END { for (b in t) printf "  %7.1f s  %s\n", t[b], b }' | sort -rn
+  # A test's first name part is its file in tests/ (or its module in src/); its tests run four at a time.
+  echo "test time summed per file (tests/<file>.rs, or a module of src/):"
+  sed -nE 's/^test ([^:]+)::.* \.\.\. [A-Za-z]+ <([0-9.]+)s>$/\1 \2/p' "$results" |
+    awk '{ t[$1] += $2 } END { for (f in t) printf "  %7.1f s  %s\n", t[f], f }' | sort -rn
 fi
 exit "$status"

@@ -1,6 +1,6 @@
 //! Invalid options are refused before anything starts: exit status 2 and one line naming the option.
 
-mod common;
+use crate::common;
 
 use common::refused;
 use std::path::Path;

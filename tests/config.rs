@@ -1,7 +1,7 @@
 //! Config files: every option has a key, values get the option's own validation, the command line wins,
 //! and errors name the file and the line.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

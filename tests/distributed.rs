@@ -2,7 +2,7 @@
 //! (scripts/two-hosts.sh), joined by veth pairs, each running armrt-link over Zenoh. Nothing passes
 //! between hosts but the link. Needs root (CI runs as root).
 
-mod common;
+use crate::common;
 
 use armrt::report::{Clocks, Peer, Report};
 use common::{bin, expected_safe_mode, logged_safe_mode, read_log, repo_root, wait_with_timeout};

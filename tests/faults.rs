@@ -1,6 +1,6 @@
 //! Faults with real processes and real signals.
 
-mod common;
+use crate::common;
 
 use armrt::report::Peer;
 

@@ -1,7 +1,7 @@
 //! scripts/run.sh keeps the safety design: when one of the three processes dies (a real SIGKILL), the
 //! others do what docs/protocol.md says, and run.sh's exit status names the failure.
 
-mod common;
+use crate::common;
 
 use armrt::report::{EndedBy, Report};
 

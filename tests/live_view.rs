@@ -2,7 +2,7 @@
 //! (`@foxglove/ws-protocol` over `ws`, decoding with `@foxglove/rosmsg2-serialization`) connects to a
 //! running supervisor, reads what it streams, and steers the run (tests/live_client/client.mjs).
 
-mod common;
+use crate::common;
 
 use armrt::cdr::Steering;
 use armrt::protocol::TorqueSample;

@@ -1,6 +1,6 @@
 //! armrt-diff and scripts/determinism.sh, the determinism tests as tools: on real logs of real runs.
 
-mod common;
+use crate::common;
 
 use common::{bin, bin_dir, repo_root, set_arg, RunSpec};
 use std::path::Path;

@@ -1,6 +1,6 @@
 //! The MCAP log decodes with the official Python readers (mcap + mcap-ros2-support), not only ours.
 
-mod common;
+use crate::common;
 
 use common::{read_log, RunSpec};
 

@@ -1,7 +1,7 @@
 //! A long run's log split into files by duration or size (like rosbag2's max-bag-duration / max-bag-size):
 //! every file complete and readable on its own, every sample in exactly one of them.
 
-mod common;
+use crate::common;
 
 use common::{read_log, set_arg, Log, RunSpec};
 use std::path::PathBuf;

@@ -3,7 +3,7 @@
 //! Python bindings (the armrt Python package's Plant base class, python/armrt). Also the contract's
 //! enforcement: mismatched types, bad tick numbers, NaN states.
 
-mod common;
+use crate::common;
 
 use armrt::sim::settling_time;
 use common::{read_log, repo_root, venv_python, wait_with_timeout, Log, Role, RunSpec};

@@ -6,7 +6,7 @@
 //! tests/reference.rs (against the ideal second-order response), tests/mpc_prediction.rs and the MuJoCo
 //! plant (tests/mujoco_plant.rs), which shares no code with armrt-plant.
 
-mod common;
+use crate::common;
 
 use armrt::law::Law;
 use armrt::plant_model::PlantModel;

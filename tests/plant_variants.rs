@@ -1,7 +1,7 @@
 //! armrt-plant's robustness variants (payload, friction, torque limits, sensor noise) in real
 //! lockstep runs: each runs, is deterministic, and does what it says in the report and the log.
 
-mod common;
+use crate::common;
 
 use common::{read_log, refused, Log, RunSpec};
 

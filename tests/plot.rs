@@ -1,6 +1,6 @@
 //! Figures from a log: armrt-plot renders valid PNGs whose plotted series are the logged ones.
 
-mod common;
+use crate::common;
 
 use common::{read_log, RunSpec};
 use std::process::Command;

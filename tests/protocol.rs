@@ -1,6 +1,6 @@
 //! The wire layouts and names that docs/protocol.md promises to plants written in other languages.
 
-mod common;
+use crate::common;
 
 use armrt::protocol::{
     service_name, topic_qos, validate_run_name, ControlCommand, ControllerStats, Hello,

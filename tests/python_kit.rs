@@ -4,7 +4,7 @@
 //! deadlines, watchdog and reports are the base class's. (The MuJoCo plant, on the same base class, is
 //! tests/mujoco_plant.rs.)
 
-mod common;
+use crate::common;
 
 use armrt::protocol::LOCKSTEP_LOGGER_LEAD;
 use armrt::report::Peer;

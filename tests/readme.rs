@@ -1,6 +1,6 @@
 //! The README's quick start is what CI runs.
 
-mod common;
+use crate::common;
 
 /// The command lines of the README's first code block under "## Quick start".
 fn quick_start_commands() -> Vec<String> {

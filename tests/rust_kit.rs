@@ -3,7 +3,7 @@
 //! other processes. The physics and the law are the examples'; timing, misses, safe mode, the log and the
 //! report are the runtime's.
 
-mod common;
+use crate::common;
 
 use armrt::report::Report;
 use common::{bin_dir, out_dir, read_log, read_report, run_script, unique_run, Log};

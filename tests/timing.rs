@@ -1,7 +1,7 @@
 //! Detection and the real-time path: injected faults are reported exactly, the loops allocate nothing of
 //! their own, every wait strategy stays deterministic, refused real-time requests are errors.
 
-mod common;
+use crate::common;
 
 use armrt::report::Report;
 

@@ -2,7 +2,7 @@
 //! docs/model.md's tip position x = L1 sin θ1 + L2 sin(θ1+θ2), y = L1 cos θ1 + L2 cos(θ1+θ2), which the
 //! 3D view shows in its x–z plane (z up).
 
-mod common;
+use crate::common;
 
 use armrt::urdf::{frames, urdf, ArmGeometry};
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};

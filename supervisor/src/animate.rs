@@ -58,16 +58,23 @@ pub fn write(log: &RunLog, path: &Path, options: &Animation) -> Result<usize, Fa
     let draw_err = |e: &dyn std::fmt::Display| {
         Failure::io(format!("cannot draw the animation {}: {e}", path.display()))
     };
-    let delay_ms = (1000 / options.fps).max(10);
+    // GIF delays are in hundredths of a second.
+    let delay_cs = ((1000 / options.fps).max(10) + 5) / 10;
+    let side = options.size as u16; // at most 2048, checked above
     let size = (options.size, options.size);
-    let root = BitMapBackend::gif(path, size, delay_ms)
-        .map_err(|e| draw_err(&e))?
-        .into_drawing_area();
+    // Encoded to memory, then written at once: a failed write (a full disk) is an error naming the file.
+    let mut bytes = Vec::new();
+    let mut encoder = gif::Encoder::new(&mut bytes, side, side, &[]).map_err(|e| draw_err(&e))?;
+    encoder
+        .set_repeat(gif::Repeat::Infinite)
+        .map_err(|e| draw_err(&e))?;
     let reach = (arm.l1 + arm.l2) * 1.1;
     let radius = |m: f64| (f64::from(options.size) * 0.025 * m.cbrt()).round() as i32;
+    let mut rgb = crate::canvas(size);
     for &t in &times {
         let at = log.states.partition_point(|s| s.t <= t).saturating_sub(1);
         let state = &log.states[at];
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| draw_err(&e))?;
         let mut chart = ChartBuilder::on(&root)
             .margin(10)
@@ -123,7 +130,15 @@ pub fn write(log: &RunLog, path: &Path, options: &Animation) -> Result<usize, Fa
             .draw()
             .map_err(|e| draw_err(&e))?;
         root.present().map_err(|e| draw_err(&e))?;
+        drop(chart);
+        drop(root);
+        let mut frame = gif::Frame::from_rgb_speed(side, side, &rgb, 10);
+        frame.delay = delay_cs as u16;
+        encoder.write_frame(&frame).map_err(|e| draw_err(&e))?;
     }
+    drop(encoder);
+    std::fs::write(path, &bytes)
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", path.display())))?;
     Ok(times.len())
 }
 

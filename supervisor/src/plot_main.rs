@@ -224,6 +224,28 @@ fn draw_err(path: &Path, e: impl std::fmt::Display) -> Failure {
     Failure::io(format!("cannot render {}: {e}", path.display()))
 }
 
+/// An RGB canvas of `(width, height)` for plotters' BitMapBackend::with_buffer. The figures are encoded
+/// here with the png crate (and the animation with the gif crate): plotters' own encoders bring the image
+/// crate, a tenth of the one-host first build's CPU time for two formats.
+pub fn canvas((width, height): (u32, u32)) -> Vec<u8> {
+    vec![0; width as usize * height as usize * 3]
+}
+
+/// Writes an RGB canvas of SIZE as a PNG file, all of it or an error naming the file (a full disk too).
+fn write_png(path: &Path, rgb: &[u8]) -> Result<(), Failure> {
+    let mut bytes = Vec::new();
+    let mut encoder = png::Encoder::new(&mut bytes, SIZE.0, SIZE.1);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| draw_err(path, e))?;
+    writer
+        .write_image_data(rgb)
+        .map_err(|e| draw_err(path, e))?;
+    writer.finish().map_err(|e| draw_err(path, e))?;
+    std::fs::write(path, &bytes)
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", path.display())))
+}
+
 /// The legend box every figure uses.
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -253,7 +275,8 @@ fn lines(
     let path = dir.join(file);
     let (x0, x1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
     let (y0, y1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.1)));
-    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
+    let mut rgb = canvas(SIZE);
+    let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(&path, e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 26))
@@ -289,6 +312,9 @@ fn lines(
     }
     draw_legend(&mut chart, &path)?;
     root.present().map_err(|e| draw_err(&path, e))?;
+    drop(chart);
+    drop(root);
+    write_png(&path, &rgb)?;
     Ok(info)
 }
 
@@ -311,7 +337,8 @@ fn histogram(
         counts[((v / width) as usize).min(BINS - 1)] += 1;
     }
     let max_count = counts.iter().copied().max().unwrap_or(0).max(1);
-    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
+    let mut rgb = canvas(SIZE);
+    let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(&path, e))?;
     let caption = if values_us.is_empty() {
         format!("{title} (no samples: lockstep, or across hosts without --torque-clock arrival)")
@@ -356,6 +383,9 @@ fn histogram(
         draw_legend(&mut chart, &path)?;
     }
     root.present().map_err(|e| draw_err(&path, e))?;
+    drop(chart);
+    drop(root);
+    write_png(&path, &rgb)?;
     Ok(FigureInfo {
         file: file.to_owned(),
         series: vec![SeriesInfo {

@@ -237,6 +237,9 @@ fn write_png(path: &Path, rgb: &[u8]) -> Result<(), Failure> {
     let mut encoder = png::Encoder::new(&mut bytes, SIZE.0, SIZE.1);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
+    // Adaptive filtering: theta1.png of a 3 s run is 23 KB, against 338 KB with png's default filter.
+    encoder.set_compression(png::Compression::Default);
+    encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
     let mut writer = encoder.write_header().map_err(|e| draw_err(path, e))?;
     writer
         .write_image_data(rgb)

@@ -289,69 +289,63 @@ fn pids_of_run(run: &str) -> Vec<u32> {
     pids
 }
 
-/// Its bound (every process gone 2 s after the signal) is run.sh's own escalation from SIGTERM to SIGKILL: under
-/// the parallel phase's load a process once took longer to exit, so it runs alone.
-mod timing_sensitive {
-    use super::*;
-
-    #[test]
-    fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
-        let run = common::unique_run("sigint");
-        let out = common::out_dir(&run);
-        let child = common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run])
-            .arg("--out")
-            .arg(&out)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start run.sh");
-        // Let the run get going: wait until the log has data.
-        let mcap = out.join(format!("{run}.mcap"));
-        let began = Instant::now();
-        while began.elapsed() < Duration::from_secs(15) {
-            if std::fs::metadata(&mcap)
-                .map(|m| m.len() > 50_000)
-                .unwrap_or(false)
-            {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(50));
+#[test]
+fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
+    let run = common::unique_run("sigint");
+    let out = common::out_dir(&run);
+    let child = common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run])
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start run.sh");
+    // Let the run get going: wait until the log has data.
+    let mcap = out.join(format!("{run}.mcap"));
+    let began = Instant::now();
+    while began.elapsed() < Duration::from_secs(15) {
+        if std::fs::metadata(&mcap)
+            .map(|m| m.len() > 50_000)
+            .unwrap_or(false)
+        {
+            break;
         }
-        let pids = pids_of_run(&run);
-        assert_eq!(pids.len(), 3, "three armrt processes run: {pids:?}");
-        // SAFETY: plain kill(2) on our own child.
-        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-        let stopped = Instant::now();
-        let output = common::wait_with_timeout(child, Duration::from_secs(10));
-        while stopped.elapsed() < Duration::from_secs(2) && pids.iter().any(|&p| process_alive(p)) {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let alive: Vec<u32> = pids.iter().copied().filter(|&p| process_alive(p)).collect();
-        assert!(
-            alive.is_empty(),
-            "still running 2 s after SIGINT: {alive:?}"
-        );
-        assert!(
-            output.status.success(),
-            "run.sh exit {:?}: {}",
-            output.status,
-            String::from_utf8_lossy(&output.stderr)
-        );
-
-        let log = read_log(&mcap);
-        assert!(log.has_summary, "the MCAP file was finished");
-        let n = log.states.len();
-        assert!(n > 100, "only {n} states before the stop");
-        assert_eq!(log.ticks.len(), n, "a tick report for every state");
-        for (k, (_, tick)) in log.ticks.iter().enumerate() {
-            assert_eq!(
-                tick.seq, k as u64,
-                "every tick up to the stop is in the log"
-            );
-        }
-        assert!(n < 30_000, "the run was stopped early");
+        std::thread::sleep(Duration::from_millis(50));
     }
+    let pids = pids_of_run(&run);
+    assert_eq!(pids.len(), 3, "three armrt processes run: {pids:?}");
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let stopped = Instant::now();
+    let output = common::wait_with_timeout(child, Duration::from_secs(10));
+    while stopped.elapsed() < Duration::from_secs(2) && pids.iter().any(|&p| process_alive(p)) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let alive: Vec<u32> = pids.iter().copied().filter(|&p| process_alive(p)).collect();
+    assert!(
+        alive.is_empty(),
+        "still running 2 s after SIGINT: {alive:?}"
+    );
+    assert!(
+        output.status.success(),
+        "run.sh exit {:?}: {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+
+    let log = read_log(&mcap);
+    assert!(log.has_summary, "the MCAP file was finished");
+    let n = log.states.len();
+    assert!(n > 100, "only {n} states before the stop");
+    assert_eq!(log.ticks.len(), n, "a tick report for every state");
+    for (k, (_, tick)) in log.ticks.iter().enumerate() {
+        assert_eq!(
+            tick.seq, k as u64,
+            "every tick up to the stop is in the log"
+        );
+    }
+    assert!(n < 30_000, "the run was stopped early");
 }
 
 #[test]

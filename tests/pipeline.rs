@@ -293,14 +293,25 @@ fn pids_of_run(run: &str) -> Vec<u32> {
 fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
     let run = common::unique_run("sigint");
     let out = common::out_dir(&run);
-    let child = common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run])
+    let mut command =
+        common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run]);
+    command
         .arg("--out")
         .arg(&out)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start run.sh");
+        .stderr(Stdio::piped());
+    // A shell started with SIGINT ignored cannot trap it (POSIX), and a suite launched in the background of
+    // a non-interactive shell (`(cmd &)`) inherits it ignored: run.sh would run its 30 s to the end.
+    // SAFETY: signal(2) is async-signal-safe, as pre_exec requires.
+    unsafe {
+        use std::os::unix::process::CommandExt as _;
+        command.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let child = command.spawn().expect("start run.sh");
     // Let the run get going: wait until the log has data.
     let mcap = out.join(format!("{run}.mcap"));
     let began = Instant::now();

@@ -226,7 +226,7 @@ fn draw_err(path: &Path, e: impl std::fmt::Display) -> Failure {
 
 /// An RGB canvas of `(width, height)` for plotters' BitMapBackend::with_buffer. The figures are encoded
 /// here with the png crate (and the animation with the gif crate): plotters' own encoders bring the image
-/// crate, a tenth of the one-host first build's CPU time for two formats.
+/// crate (22 s of the 603 s of CPU that the one-host first build took in the 2026-12-21 timings) for two formats.
 pub fn canvas((width, height): (u32, u32)) -> Vec<u8> {
     vec![0; width as usize * height as usize * 3]
 }

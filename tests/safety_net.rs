@@ -645,43 +645,49 @@ fn a_dead_plant_is_reported_after_the_newest_tick_it_published() {
     drop(controller);
 }
 
-/// The plant publishes a tick's state, then its report; Ctrl-C under run.sh stops it and the supervisor at
-/// once. A supervisor whose last drain falls between the two waits for the report: the log does not end on a
-/// state without its tick report.
-#[test]
-fn a_stop_between_a_state_and_its_tick_report_still_logs_the_report() {
-    let ticks = 1000;
-    let (spec, supervisor, mut lines) = supervisor_for("stop-mid-tick", ticks);
-    let plant = PlayedPlant::open(&spec.run);
-    let controller = PlayedController::open(&spec.run);
-    let me = std::process::id();
-    plant.start(&[plant_hello(me), controller_hello(me)]);
-    let mut run = HonestRun::new(ticks);
-    for k in 0..10 {
-        publish(&plant, &controller, &run.tick(k));
+/// The report must come within the supervisor's 500 ms grace after the test sent SIGTERM: a bound on this
+/// process's speed, so the test runs alone.
+mod timing_sensitive {
+    use super::*;
+
+    /// The plant publishes a tick's state, then its report; Ctrl-C under run.sh stops it and the supervisor at
+    /// once. A supervisor whose last drain falls between the two waits for the report: the log does not end on a
+    /// state without its tick report.
+    #[test]
+    fn a_stop_between_a_state_and_its_tick_report_still_logs_the_report() {
+        let ticks = 1000;
+        let (spec, supervisor, mut lines) = supervisor_for("stop-mid-tick", ticks);
+        let plant = PlayedPlant::open(&spec.run);
+        let controller = PlayedController::open(&spec.run);
+        let me = std::process::id();
+        plant.start(&[plant_hello(me), controller_hello(me)]);
+        let mut run = HonestRun::new(ticks);
+        for k in 0..10 {
+            publish(&plant, &controller, &run.tick(k));
+        }
+        let mid_tick = run.tick(10);
+        send(&plant.state, mid_tick.state);
+        std::thread::sleep(Duration::from_millis(200));
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(supervisor.id() as i32, libc::SIGTERM) };
+        // The supervisor's last drain has begun by now (it looks every 1 ms); without the wait it ends the log
+        // on state 10.
+        std::thread::sleep(Duration::from_millis(20));
+        send(&plant.tick, mid_tick.report);
+        send(&controller.torque, mid_tick.torque);
+        let (_, stderr) = finish(supervisor, &mut lines);
+        let report = spec.report();
+        assert_eq!(report.head.ended_by, EndedBy::Signal, "{stderr}");
+        let log = read_log(&spec.mcap());
+        assert_eq!(log.states.len(), 11, "{stderr}");
+        let reported: Vec<u64> = log.ticks.iter().map(|(_, tick)| tick.seq).collect();
+        assert_eq!(
+            reported,
+            (0..11).collect::<Vec<u64>>(),
+            "a tick report for every state"
+        );
+        drop((plant, controller));
     }
-    let mid_tick = run.tick(10);
-    send(&plant.state, mid_tick.state);
-    std::thread::sleep(Duration::from_millis(200));
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(supervisor.id() as i32, libc::SIGTERM) };
-    // The supervisor's last drain has begun by now (it looks every 1 ms); without the wait it ends the log
-    // on state 10.
-    std::thread::sleep(Duration::from_millis(20));
-    send(&plant.tick, mid_tick.report);
-    send(&controller.torque, mid_tick.torque);
-    let (_, stderr) = finish(supervisor, &mut lines);
-    let report = spec.report();
-    assert_eq!(report.head.ended_by, EndedBy::Signal, "{stderr}");
-    let log = read_log(&spec.mcap());
-    assert_eq!(log.states.len(), 11, "{stderr}");
-    let reported: Vec<u64> = log.ticks.iter().map(|(_, tick)| tick.seq).collect();
-    assert_eq!(
-        reported,
-        (0..11).collect::<Vec<u64>>(),
-        "a tick report for every state"
-    );
-    drop((plant, controller));
 }
 
 /// Watches one file for being opened (inotify).

@@ -125,7 +125,8 @@ pub struct JointStateMsg {
     pub effort: Vec<f64>,
 }
 
-/// The same message borrowed from a state sample, for encoding without a copy into Vecs.
+/// The same message through serde (the reference the hand-written encoder is tested against).
+#[cfg(test)]
 #[derive(Serialize)]
 struct JointStateRef<'a> {
     sec: i32,
@@ -148,6 +149,32 @@ pub fn encode_joint_state(
     effort: &[f64; 2],
 ) {
     let (sec, nanosec) = ros_time(stamp_ns);
+    let mut w = Writer::begin(buf);
+    w.i32(sec);
+    w.u32(nanosec);
+    w.str("arm");
+    w.u32(JOINT_NAMES.len() as u32);
+    for name in JOINT_NAMES {
+        w.str(name);
+    }
+    for values in [theta, omega, effort] {
+        w.u32(values.len() as u32);
+        for &v in values {
+            w.f64(v);
+        }
+    }
+}
+
+/// The joint state through serde's encoder: what [`encode_joint_state`] must equal byte for byte.
+#[cfg(test)]
+fn encode_joint_state_serde(
+    buf: &mut Vec<u8>,
+    stamp_ns: u64,
+    theta: &[f64; 2],
+    omega: &[f64; 2],
+    effort: &[f64; 2],
+) {
+    let (sec, nanosec) = ros_time(stamp_ns);
     let message = JointStateRef {
         sec,
         nanosec,
@@ -158,6 +185,49 @@ pub fn encode_joint_state(
         effort,
     };
     encode(buf, &message);
+}
+
+/// Little-endian CDR written field by field, for the per-tick messages with strings (`/joint_state`,
+/// `/tf`): serde's encoder took 245 ns for a `/tf` message, a third of the recorder's whole cost per tick
+/// (examples/recorder_rate.rs). The tests check it gives serde's bytes.
+struct Writer<'a> {
+    buf: &'a mut Vec<u8>,
+}
+
+impl<'a> Writer<'a> {
+    fn begin(buf: &'a mut Vec<u8>) -> Self {
+        buf.clear();
+        buf.extend_from_slice(&ENCAPSULATION_LE);
+        Self { buf }
+    }
+
+    /// Pads to a multiple of `n` from the end of the encapsulation header, as CDR aligns.
+    fn align(&mut self, n: usize) {
+        let pad = (n - (self.buf.len() - ENCAPSULATION_LE.len()) % n) % n;
+        self.buf.resize(self.buf.len() + pad, 0);
+    }
+
+    fn u32(&mut self, v: u32) {
+        self.align(4);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    fn i32(&mut self, v: i32) {
+        self.align(4);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    fn f64(&mut self, v: f64) {
+        self.align(8);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
+    /// Its length with the terminating NUL, its bytes, the NUL.
+    fn str(&mut self, s: &str) {
+        self.u32(s.len() as u32 + 1);
+        self.buf.extend_from_slice(s.as_bytes());
+        self.buf.push(0);
+    }
 }
 
 pub fn decode_joint_state(data: &[u8]) -> Result<JointStateMsg, CdrError> {
@@ -283,6 +353,7 @@ fn ros_time(ns: u64) -> (i32, u32) {
 }
 
 /// One geometry_msgs/TransformStamped, borrowed (frame names are static).
+#[cfg(test)]
 #[derive(Serialize)]
 struct TransformRef {
     sec: i32,
@@ -293,6 +364,7 @@ struct TransformRef {
     rotation: [f64; 4],
 }
 
+#[cfg(test)]
 #[derive(Serialize)]
 struct TfRef<'a> {
     transforms: &'a [TransformRef],
@@ -339,6 +411,23 @@ pub struct TransformStamped {
 
 impl ArmFrames {
     pub fn encode(&self, buf: &mut Vec<u8>) {
+        let (sec, nanosec) = ros_time(self.log_time_ns);
+        let mut w = Writer::begin(buf);
+        w.u32(self.frames.len() as u32);
+        for f in &self.frames {
+            w.i32(sec);
+            w.u32(nanosec);
+            w.str(f.parent);
+            w.str(f.child);
+            for &v in f.translation.iter().chain(&f.rotation) {
+                w.f64(v);
+            }
+        }
+    }
+
+    /// Through serde's encoder: what [`Self::encode`] must equal byte for byte.
+    #[cfg(test)]
+    fn encode_serde(&self, buf: &mut Vec<u8>) {
         let (sec, nanosec) = ros_time(self.log_time_ns);
         let transform = |f: &crate::urdf::Frame| TransformRef {
             sec,
@@ -443,6 +532,40 @@ pub struct Steering {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The hand-written encoder of the per-tick messages with strings gives serde's bytes, for angles and
+    /// stamps across their range (alignment depends on nothing else: the strings are fixed).
+    #[test]
+    fn the_per_tick_messages_encode_as_serde_does() {
+        let arm = crate::urdf::ArmGeometry::seed();
+        let (mut hand, mut serde) = (Vec::new(), Vec::new());
+        for (k, stamp) in [
+            0u64,
+            1,
+            999_999_999,
+            1_000_000_000,
+            1_234_567_890_123,
+            u64::MAX,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let theta = [0.3 * k as f64 - 1.0, f64::NAN];
+            let omega = [-2.5e-9, 1e300];
+            let tau = [f64::INFINITY, -0.0];
+            encode_joint_state(&mut hand, stamp, &theta, &omega, &tau);
+            encode_joint_state_serde(&mut serde, stamp, &theta, &omega, &tau);
+            assert_eq!(hand, serde, "joint state at stamp {stamp}");
+            let frames = ArmFrames {
+                log_time_ns: stamp,
+                frames: crate::urdf::frames(&arm, &theta),
+            };
+            frames.encode(&mut hand);
+            frames.encode_serde(&mut serde);
+            assert_eq!(hand, serde, "/tf at stamp {stamp}");
+        }
+    }
+
     use crate::protocol::TorqueSample;
 
     #[test]

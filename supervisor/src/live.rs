@@ -222,3 +222,12 @@ impl Drop for Live {
         }
     }
 }
+
+impl armrt::log::write::Tap for Live {
+    fn log(&self, channel: &Channel, data: &[u8], log_time_ns: u64) {
+        Live::log(self, channel, data, log_time_ns);
+    }
+    fn set_arm(&self, data: &[u8], log_time_ns: u64) {
+        Live::set_arm(self, data, log_time_ns);
+    }
+}

@@ -9,7 +9,11 @@ mod live;
 mod live_timing;
 mod memory;
 mod outcome;
-mod recorder;
+mod recorder {
+    //! The log writer is the library's ([`armrt::log::write`]), with the live view as its tap.
+    pub use armrt::log::write::Split;
+    pub type Recorder = armrt::log::write::Recorder<crate::live::Live>;
+}
 mod report;
 mod session;
 mod steering;
@@ -17,6 +21,7 @@ mod steering;
 use armrt::cli::{self, Failure, RunArgs};
 use clap::Parser;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// The armrt supervisor: orchestration, MCAP recording and the timing report.
 #[derive(Debug, Parser)]
@@ -57,6 +62,17 @@ pub struct Args {
     /// Split the log into files of this many simulated seconds each, each complete on its own.
     #[arg(long, allow_negative_numbers = true)]
     split_duration: Option<f64>,
+    /// How the log's chunks are compressed; auto: zstd in realtime, none in lockstep, where the logger
+    /// paces the run (compression took half the supervisor's time per tick: docs/log.md).
+    #[arg(long, value_enum, default_value_t = LogCompression::Auto)]
+    log_compression: LogCompression,
+    /// A log chunk is closed once it holds this many MB (before compression).
+    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_bytes as f64 / 1e6)]
+    chunk_size_mb: f64,
+    /// …or once it is this many seconds old (wall time): a SIGKILLed supervisor loses at most the open
+    /// chunk. Each chunk keeps an index entry in memory until the file is finished.
+    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_age.as_secs_f64())]
+    chunk_max_age: f64,
     /// Print only the final report.
     #[arg(long)]
     quiet: bool,
@@ -99,7 +115,43 @@ fn parse_listen(s: &str) -> Result<(String, u16), String> {
     Ok((host.to_owned(), port))
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LogCompression {
+    Auto,
+    None,
+    Lz4,
+    Zstd,
+}
+
 impl Args {
+    /// How the log is chunked, checked: chunks of 4 kB to 1 GB, closed at least every hour.
+    pub fn chunking(&self, lockstep: bool) -> Result<armrt::log::write::Chunking, Failure> {
+        use armrt::log::write::Codec;
+        let codec = match self.log_compression {
+            LogCompression::Auto if lockstep => Codec::None,
+            LogCompression::Auto | LogCompression::Zstd => Codec::Zstd,
+            LogCompression::None => Codec::None,
+            LogCompression::Lz4 => Codec::Lz4,
+        };
+        let mb = self.chunk_size_mb;
+        if !(mb.is_finite() && (0.004..=1000.0).contains(&mb)) {
+            return Err(Failure::bad_input(format!(
+                "--chunk-size-mb {mb} must be a number of MB from 0.004 to 1000"
+            )));
+        }
+        let age = self.chunk_max_age;
+        if !(age.is_finite() && (1e-3..=3600.0).contains(&age)) {
+            return Err(Failure::bad_input(format!(
+                "--chunk-max-age {age} must be a number of seconds from 0.001 to 3600"
+            )));
+        }
+        Ok(armrt::log::write::Chunking {
+            codec,
+            max_bytes: (mb * 1e6) as u64,
+            max_age: Duration::from_secs_f64(age),
+        })
+    }
+
     /// The log's split rule, checked: a size of at least 0.1 MB, a duration of at least one millisecond.
     pub fn split(&self) -> Result<recorder::Split, Failure> {
         let max_bytes = match self.split_size_mb {
@@ -182,6 +234,7 @@ fn run(args: Args) -> Result<(), Failure> {
     let peer_timeout = cli::timeout("--peer-timeout", args.peer_timeout)?;
     cli::timeout("--remote-timeout", args.remote_timeout)?;
     args.split()?;
+    args.chunking(false)?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
         Failure::bad_input(format!(
             "--out: cannot create output folder {}: {e}",

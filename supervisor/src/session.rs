@@ -471,7 +471,14 @@ impl Session {
             }
         };
         let log_base = args.out.join(&self.run);
-        Recorder::create(&log_base, plan.period_ns, metadata, split).map_err(|e| {
+        Recorder::create(
+            &log_base,
+            plan.period_ns,
+            metadata,
+            split,
+            args.chunking(peers.plant.mode == MODE_LOCKSTEP)?,
+        )
+        .map_err(|e| {
             self.release_peers();
             Failure::io(format!("{e}; the run was not started"))
         })

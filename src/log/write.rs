@@ -1,13 +1,13 @@
 //! MCAP recording: one channel per sample stream, ROS 2 CDR with ros2msg schemas, log time = simulated
 //! time of the tick, wall (CLOCK_MONOTONIC) stamps kept inside the messages and as publish time.
+//! The supervisor records with it; it lives here so the benchmark can time it alone (examples/recorder_rate.rs).
 
-use crate::live::Live;
-use armrt::cdr::{
+use super::cdr::{
     ArmFrames, JointError, RobotDescription, Setpoint, Steering, TickTiming, TimingSummary,
 };
-use armrt::log::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
-use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
-use armrt::urdf::{self, ArmGeometry};
+use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
+use crate::protocol::{ControllerStats, StateSample, TorqueSample};
+use crate::urdf::{self, ArmGeometry};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -15,8 +15,59 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// At most this much accepted data is lost if the supervisor is killed (each flush closes a chunk).
-const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
+/// The file's write buffer: one write syscall per this many bytes (with the default 8 KiB, the syscalls
+/// took a tenth of the writer's time; examples/recorder_rate.rs).
+const WRITE_BUFFER: usize = 1 << 20;
+
+/// How each chunk of the log is compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Codec {
+    None,
+    Lz4,
+    Zstd,
+}
+
+impl Codec {
+    fn mcap(self) -> Option<mcap::Compression> {
+        match self {
+            Codec::None => None,
+            Codec::Lz4 => Some(mcap::Compression::Lz4),
+            Codec::Zstd => Some(mcap::Compression::Zstd),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Codec::None => "none",
+            Codec::Lz4 => "lz4",
+            Codec::Zstd => "zstd",
+        }
+    }
+}
+
+/// How the log is cut into MCAP chunks: a chunk is what is compressed at once, one entry of the file's
+/// index (which the writer keeps in memory until the file is finished), and what a SIGKILLed supervisor
+/// loses at most (only closed chunks are on disk).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chunking {
+    pub codec: Codec,
+    /// A chunk is closed once its messages add up to this many bytes (before compression)…
+    pub max_bytes: u64,
+    /// …or once it has been open this long.
+    pub max_age: Duration,
+}
+
+impl Default for Chunking {
+    /// 4 MiB chunks (the MCAP study's 1–4 MiB) closed at least every 5 s: one index entry (≈ 290 B of the
+    /// writer's memory) per 4 MiB of log or 5 s, where 100 ms chunks grew the supervisor by 172 kB a minute.
+    fn default() -> Self {
+        Self {
+            codec: Codec::Zstd,
+            max_bytes: 4 << 20,
+            max_age: Duration::from_secs(5),
+        }
+    }
+}
 
 /// When a log file is closed and the next one begun (like rosbag2's max-bag-size and max-bag-duration).
 /// Each file is a complete MCAP on its own: channels, the run's metadata, the reference in effect, a summary.
@@ -35,7 +86,27 @@ impl Split {
     }
 }
 
-pub struct Recorder {
+/// Where every message written also goes as it is written: the supervisor's live view (Foxglove).
+pub trait Tap {
+    /// One encoded message of `channel`.
+    fn log(&self, channel: &Channel, data: &[u8], log_time_ns: u64);
+    /// The arm's encoded URDF, which a client that joins later gets first.
+    fn set_arm(&self, data: &[u8], log_time_ns: u64);
+}
+
+/// A recorder without a live view.
+pub enum NoTap {}
+
+impl Tap for NoTap {
+    fn log(&self, _: &Channel, _: &[u8], _: u64) {
+        match *self {}
+    }
+    fn set_arm(&self, _: &[u8], _: u64) {
+        match *self {}
+    }
+}
+
+pub struct Recorder<L: Tap = NoTap> {
     /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
     writer: Option<mcap::Writer<BufWriter<File>>>,
     /// The file being written.
@@ -43,6 +114,7 @@ pub struct Recorder {
     /// `<out>/<run>`: files are `<run>.mcap`, or `<run>_0.mcap`, `<run>_1.mcap`, … when split.
     base: PathBuf,
     split: Split,
+    chunking: Chunking,
     /// Every file begun, in order.
     files: Vec<PathBuf>,
     /// The run's metadata, written into every file.
@@ -67,7 +139,7 @@ pub struct Recorder {
     /// The first write failure (disk full, file gone): recording stops, the run goes on.
     failure: Option<String>,
     /// The live view: every message written is also streamed to its clients (`--live`).
-    live: Option<Live>,
+    live: Option<L>,
     /// The plant's arm, if it described one: `/tf` each state and its URDF on `/robot_description`.
     arm: Option<(ArmGeometry, RobotDescription)>,
 }
@@ -85,17 +157,19 @@ fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
     format!("{what} {}: {e}", path.display())
 }
 
-impl Recorder {
+impl<L: Tap> Recorder<L> {
     /// Starts `<base>.mcap` (or `<base>_0.mcap` when `split` is on).
     pub fn create(
         base: &Path,
         period_ns: u64,
         metadata: BTreeMap<String, String>,
         split: Split,
+        chunking: Chunking,
     ) -> Result<Self, String> {
         let mut recorder = Self::disabled(period_ns);
         recorder.base = base.to_owned();
         recorder.split = split;
+        recorder.chunking = chunking;
         recorder.metadata = metadata;
         let path = recorder.file_path(0);
         recorder.open(path)?;
@@ -114,9 +188,16 @@ impl Recorder {
     /// Begins a file: its channels and the run's metadata (with the file's index when split).
     fn open(&mut self, path: PathBuf) -> Result<(), String> {
         let file = File::create(&path).map_err(|e| io_err(&path, "cannot create", e))?;
-        let options = mcap::WriteOptions::new().profile("ros2").library("armrt");
+        let options = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library("armrt")
+            .compression(self.chunking.codec.mcap())
+            .chunk_size(Some(self.chunking.max_bytes))
+            // zstd on the supervisor's own thread: its worker threads cost a lock per message written
+            // (1.2 against 1.6 M messages/s, examples/recorder_rate.rs), and no helper thread runs.
+            .compression_threads(0);
         let mut writer = options
-            .create(BufWriter::new(file))
+            .create(BufWriter::with_capacity(WRITE_BUFFER, file))
             .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
         self.channel_ids = [None; CHANNELS.len()];
         for channel in &ALWAYS {
@@ -130,7 +211,7 @@ impl Recorder {
         }
         writer
             .write_metadata(&mcap::records::Metadata {
-                name: armrt::log::read::RUN_METADATA.into(),
+                name: super::read::RUN_METADATA.into(),
                 metadata,
             })
             .map_err(|e| io_err(&path, "cannot write metadata to", e))?;
@@ -197,6 +278,7 @@ impl Recorder {
             path: PathBuf::new(),
             base: PathBuf::new(),
             split: Split::default(),
+            chunking: Chunking::default(),
             files: Vec::new(),
             metadata: BTreeMap::new(),
             file_first_log_ns: None,
@@ -217,11 +299,11 @@ impl Recorder {
     }
 
     /// Streams everything written from now on to the live view's clients too.
-    pub fn attach_live(&mut self, live: Live) {
+    pub fn attach_live(&mut self, live: L) {
         self.live = Some(live);
     }
 
-    pub fn live(&self) -> Option<&Live> {
+    pub fn live(&self) -> Option<&L> {
         self.live.as_ref()
     }
 
@@ -239,7 +321,7 @@ impl Recorder {
     }
 
     /// The live view, taken out before the log is closed (the caller ends it after the report).
-    pub fn take_live(&mut self) -> Option<Live> {
+    pub fn take_live(&mut self) -> Option<L> {
         self.live.take()
     }
 
@@ -359,7 +441,7 @@ impl Recorder {
         self.write(stats, stats.seq, publish_ns)
     }
 
-    /// Closes the current chunk and pushes it to the file, at most every [`FLUSH_INTERVAL`]; begins the
+    /// Closes the current chunk and pushes it to the file once it is [`Chunking::max_age`] old; begins the
     /// next file when the current one has reached its size or duration. Called between drains.
     pub fn flush_if_due(&mut self) -> Result<(), String> {
         if self.writer.is_none() {
@@ -379,7 +461,7 @@ impl Recorder {
             self.roll_due = true;
             return Ok(());
         }
-        if self.last_flush.elapsed() >= FLUSH_INTERVAL {
+        if self.last_flush.elapsed() >= self.chunking.max_age {
             self.last_flush = Instant::now();
             let flushed = self.writer.as_mut().map_or(Ok(()), |w| w.flush());
             if let Err(e) = flushed {

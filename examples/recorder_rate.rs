@@ -8,14 +8,14 @@
 
 use armrt::cdr::{ArmFrames, JointError, TickTiming};
 use armrt::log::format::{Channel, Logged, ALWAYS, JOINT_STATE, TF};
-use armrt::log::write::{Chunking, Codec, Recorder, Split};
+use armrt::log::write::{Chunking, Codec, Recorder, Split, WRITE_BUFFER};
 use armrt::protocol::{StateSample, TorqueSample};
 use armrt::urdf::{self, ArmGeometry};
 use armrt::{Scenario, SimConfig};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 const PERIOD_NS: u64 = 1_000_000;
 /// Messages per tick in the mix: state, /tf, torque, tick report, error.
@@ -161,7 +161,8 @@ fn encode_all(ticks: &[Tick]) -> Encoded {
     out
 }
 
-/// The `mcap` crate alone: the pre-encoded messages, same channels, codec, chunk size and flush rule.
+/// The `mcap` crate alone: the pre-encoded messages, same channels, codec, chunk size, flush rule and
+/// write buffer as the recorder's.
 fn raw<W: Write + Seek>(encoded: &Encoded, sink: W, chunking: Chunking) -> Result<f64, String> {
     let began = Instant::now();
     let err = |e: mcap::McapError| e.to_string();
@@ -169,11 +170,7 @@ fn raw<W: Write + Seek>(encoded: &Encoded, sink: W, chunking: Chunking) -> Resul
         .profile("ros2")
         .compression(codec_mcap(chunking.codec))
         .chunk_size(Some(chunking.max_bytes))
-        .emit_message_indexes(std::env::var("NOIDX").is_err())
-        .compression_level(std::env::var("LEVEL").map_or(0, |v| v.parse().unwrap()))
-        .compression_threads(std::env::var("THREADS").map_or(1, |v| v.parse().unwrap()))
-        .calculate_chunk_crcs(std::env::var("NOCRC").is_err())
-        .calculate_data_section_crc(std::env::var("NOCRC").is_err())
+        .compression_threads(0)
         .create(sink)
         .map_err(err)?;
     let mut ids = [0u16; armrt::log::format::CHANNELS.len()];
@@ -256,7 +253,7 @@ fn main() {
 }
 
 fn run() -> Result<(), String> {
-    let mut ticks_n: u64 = 200_000;
+    let mut ticks_n: u64 = 100_000;
     let mut out = PathBuf::from("target/bench/recorder");
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
@@ -281,7 +278,8 @@ fn run() -> Result<(), String> {
     let defaults = Chunking::default();
     for codec in [Codec::None, Codec::Lz4, Codec::Zstd] {
         for max_bytes in [256 * 1024, 1024 * 1024, 4 * 1024 * 1024] {
-            for max_age in [defaults.max_age, Duration::from_secs(3600)] {
+            {
+                let max_age = defaults.max_age;
                 let chunking = Chunking {
                     codec,
                     max_bytes,
@@ -303,10 +301,7 @@ fn run() -> Result<(), String> {
                     let file = std::fs::File::create(&raw_path).map_err(|e| e.to_string())?;
                     raw(
                         &encoded,
-                        std::io::BufWriter::with_capacity(
-                            std::env::var("BUF").map_or(8192, |v| v.parse().unwrap()),
-                            file,
-                        ),
+                        std::io::BufWriter::with_capacity(WRITE_BUFFER, file),
                         chunking,
                     )
                 })?;

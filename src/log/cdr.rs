@@ -149,21 +149,31 @@ pub fn encode_joint_state(
     effort: &[f64; 2],
 ) {
     let (sec, nanosec) = ros_time(stamp_ns);
-    let mut w = Writer::begin(buf);
-    w.i32(sec);
-    w.u32(nanosec);
-    w.str("arm");
-    w.u32(JOINT_NAMES.len() as u32);
-    for name in JOINT_NAMES {
-        w.str(name);
-    }
-    for values in [theta, omega, effort] {
-        w.u32(values.len() as u32);
-        for &v in values {
-            w.f64(v);
+    const ROOM: usize = 8
+        + str_room(JOINT_FRAME)
+        + 4
+        + str_room(JOINT_NAMES[0])
+        + str_room(JOINT_NAMES[1])
+        + 3 * (4 + 7 + 2 * 8);
+    write_cdr(buf, ROOM, |w| {
+        w.i32(sec);
+        w.u32(nanosec);
+        w.str(JOINT_FRAME);
+        w.u32(JOINT_NAMES.len() as u32);
+        for name in JOINT_NAMES {
+            w.str(name);
         }
-    }
+        for values in [theta, omega, effort] {
+            w.u32(values.len() as u32);
+            for &v in values {
+                w.f64(v);
+            }
+        }
+    });
 }
+
+/// The joint state's header.frame_id.
+const JOINT_FRAME: &str = "arm";
 
 /// The joint state through serde's encoder: what [`encode_joint_state`] must equal byte for byte.
 #[cfg(test)]
@@ -178,7 +188,7 @@ fn encode_joint_state_serde(
     let message = JointStateRef {
         sec,
         nanosec,
-        frame_id: "arm",
+        frame_id: JOINT_FRAME,
         name: &JOINT_NAMES,
         position: theta,
         velocity: omega,
@@ -188,45 +198,73 @@ fn encode_joint_state_serde(
 }
 
 /// Little-endian CDR written field by field, for the per-tick messages with strings (`/joint_state`,
-/// `/tf`): serde's encoder took 245 ns for a `/tf` message, a third of the recorder's whole cost per tick
-/// (examples/recorder_rate.rs). The tests check it gives serde's bytes.
+/// `/tf`): serde's encoder took about 250 ns for a `/tf` message (examples/recorder_rate.rs). It writes
+/// into a slice with its position in a local, not through the Vec: a byte stored through the Vec could
+/// alias its length, which the compiler then reloads after every byte. The tests check it gives serde's
+/// bytes.
 struct Writer<'a> {
-    buf: &'a mut Vec<u8>,
+    out: &'a mut [u8],
+    pos: usize,
 }
 
-impl<'a> Writer<'a> {
-    fn begin(buf: &'a mut Vec<u8>) -> Self {
-        buf.clear();
-        buf.extend_from_slice(&ENCAPSULATION_LE);
-        Self { buf }
-    }
+/// Room for a string: its length, up to 3 bytes of padding before it, its bytes and the NUL.
+const fn str_room(s: &str) -> usize {
+    4 + 3 + s.len() + 1
+}
 
+/// Encodes into `buf` with `f`, given at least the room the message takes (every field's size plus
+/// its worst padding).
+fn write_cdr(buf: &mut Vec<u8>, room: usize, f: impl FnOnce(&mut Writer)) {
+    buf.clear();
+    buf.resize(ENCAPSULATION_LE.len() + room, 0);
+    buf[..ENCAPSULATION_LE.len()].copy_from_slice(&ENCAPSULATION_LE);
+    let mut w = Writer {
+        out: &mut buf[..],
+        pos: ENCAPSULATION_LE.len(),
+    };
+    f(&mut w);
+    let len = w.pos;
+    buf.truncate(len);
+}
+
+impl Writer<'_> {
     /// Pads to a multiple of `n` from the end of the encapsulation header, as CDR aligns.
+    #[inline]
     fn align(&mut self, n: usize) {
-        let pad = (n - (self.buf.len() - ENCAPSULATION_LE.len()) % n) % n;
-        self.buf.resize(self.buf.len() + pad, 0);
+        let pad = (n - (self.pos - ENCAPSULATION_LE.len()) % n) % n;
+        self.pos += pad;
     }
 
+    #[inline]
+    fn bytes(&mut self, b: &[u8]) {
+        self.out[self.pos..self.pos + b.len()].copy_from_slice(b);
+        self.pos += b.len();
+    }
+
+    #[inline]
     fn u32(&mut self, v: u32) {
         self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.bytes(&v.to_le_bytes());
     }
 
+    #[inline]
     fn i32(&mut self, v: i32) {
         self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.bytes(&v.to_le_bytes());
     }
 
+    #[inline]
     fn f64(&mut self, v: f64) {
         self.align(8);
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.bytes(&v.to_le_bytes());
     }
 
-    /// Its length with the terminating NUL, its bytes, the NUL.
+    /// Its length with the terminating NUL, its bytes, the NUL (the room is zeroed already).
+    #[inline]
     fn str(&mut self, s: &str) {
         self.u32(s.len() as u32 + 1);
-        self.buf.extend_from_slice(s.as_bytes());
-        self.buf.push(0);
+        self.bytes(s.as_bytes());
+        self.pos += 1;
     }
 }
 
@@ -412,17 +450,23 @@ pub struct TransformStamped {
 impl ArmFrames {
     pub fn encode(&self, buf: &mut Vec<u8>) {
         let (sec, nanosec) = ros_time(self.log_time_ns);
-        let mut w = Writer::begin(buf);
-        w.u32(self.frames.len() as u32);
-        for f in &self.frames {
-            w.i32(sec);
-            w.u32(nanosec);
-            w.str(f.parent);
-            w.str(f.child);
-            for &v in f.translation.iter().chain(&f.rotation) {
-                w.f64(v);
+        let room = 4 + self
+            .frames
+            .iter()
+            .map(|f| 8 + str_room(f.parent) + str_room(f.child) + 7 + 7 * 8)
+            .sum::<usize>();
+        write_cdr(buf, room, |w| {
+            w.u32(self.frames.len() as u32);
+            for f in &self.frames {
+                w.i32(sec);
+                w.u32(nanosec);
+                w.str(f.parent);
+                w.str(f.child);
+                for &v in f.translation.iter().chain(&f.rotation) {
+                    w.f64(v);
+                }
             }
-        }
+        });
     }
 
     /// Through serde's encoder: what [`Self::encode`] must equal byte for byte.

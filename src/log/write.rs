@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 /// The file's write buffer: one write syscall per this many bytes (with the default 8 KiB, the syscalls
 /// took a tenth of the writer's time; examples/recorder_rate.rs).
-const WRITE_BUFFER: usize = 1 << 20;
+pub const WRITE_BUFFER: usize = 1 << 20;
 
 /// How each chunk of the log is compressed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

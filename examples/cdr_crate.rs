@@ -1,6 +1,8 @@
-//! Why the log encoder (src/log/cdr.rs) is the serde-based `cdr` crate and no longer hand-written: this
-//! encodes the two messages the supervisor logs every tick both ways, checks that the bytes are the
-//! same, and times them and counts their heap allocations per message.
+//! The log's encoders (src/log/cdr.rs) against the hand-written one armrt had first: the fixed-layout
+//! messages (the torque command here) go through the serde-based `cdr` crate; the per-tick messages with
+//! strings (the joint state here, and `/tf`) are written field by field into a slice, which took a
+//! quarter of serde's time for `/tf` (src/log/cdr.rs, `Writer`). This encodes both messages both ways,
+//! checks that the bytes are the same, and times them and counts their heap allocations per message.
 //!
 //!   cargo run --release --example cdr_crate
 
@@ -73,8 +75,8 @@ fn hand_state(buf: &mut Vec<u8>, s: &StateSample) {
     hand_written::encode_joint_state(buf, s.stamp_ns, &s.theta, &s.omega, &s.tau_applied);
 }
 
-/// The hand-written encoder armrt had before (src/cdr.rs until the crate replaced it), as the
-/// baseline.
+/// The hand-written encoder armrt had first (src/cdr.rs until the crate replaced it), as the
+/// baseline: it writes through the Vec, whose length the compiler reloads after every byte.
 mod hand_written {
     use armrt::protocol::TorqueSample;
 
@@ -182,15 +184,15 @@ fn main() {
     println!("same bytes from both encoders for JointState and TorqueCommand");
     let rows = [
         (
-            "JointState, hand-written",
+            "JointState, first hand-written",
             measure(|k| hand_state(&mut ours, &state(k))),
         ),
         (
-            "JointState, cdr crate",
+            "JointState, armrt's slice writer",
             measure(|k| state(k).encode(&mut theirs)),
         ),
         (
-            "TorqueCommand, hand-written",
+            "TorqueCommand, first hand-written",
             measure(|k| hand_written::encode_torque(&mut ours, &torque(k))),
         ),
         (
@@ -199,6 +201,6 @@ fn main() {
         ),
     ];
     for (name, (ns, allocations)) in rows {
-        println!("{name:<28} {ns:6.1} ns/message  {allocations:.2} allocations/message");
+        println!("{name:<34} {ns:6.1} ns/message  {allocations:.2} allocations/message");
     }
 }

@@ -32,6 +32,8 @@ BIN = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release"
 OUT = ROOT / "target" / "bench"
 
 PLANT_CPU, OTHER_CPU = 1, 0
+# Lockstep rows: this many runs with logging on and off each, alternated.
+LOCK_REPEATS = 3
 PLANT_PRIO, CTRL_PRIO = 80, 81
 # --plant CMD / --controller CMD: a process of the user's in place of armrt's (split with shlex). It gets the
 # run's options and is placed by taskset and chrt from outside, the way armrt's own processes place
@@ -218,7 +220,7 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
     # plant's priority: sharing CPU 0 with the logger put its s2a p99 at 45-51 µs, alone 4.7-4.9 µs
     # (docs/timing.md). In lockstep the plant spins on CPU 1 itself, so the logger stays on CPU 0.
     sup_cpu = PLANT_CPU if (wait == "spin" and mode == "realtime") else OTHER_CPU
-    supervisor = ["taskset", "-c", str(sup_cpu), str(BIN / "armrt-supervisor"), "--run", run,
+    supervisor = ["taskset", "-c", str(sup_cpu), (CUSTOM.get("supervisor") or [str(BIN / "armrt-supervisor")])[0], "--run", run,
                   "--duration", str(seconds), "--out", str(out_dir), "--quiet"]
     if not record:
         supervisor.append("--no-record")
@@ -328,8 +330,86 @@ def rss_slope(seconds, supervisor_args=()):
     result["log_files"] = len(report.get("mcap_files", []))
     for f in out_dir.glob(f"{run}*.mcap"):
         f.unlink()
+    slope = result["supervisor"]["slope_kb_per_min"]
+    result["supervisor_args"] = list(supervisor_args)
+    result["targets"] = [{"target": "supervisor RSS slope ≤ 5 kB/min" + (" (default options)" if not supervisor_args
+                                                                         else f" ({' '.join(supervisor_args)})"),
+                          "measured": "?" if slope is None else f"{slope:.1f} kB/min", "limit": "5 kB/min",
+                          "met": slope is not None and slope <= 5.0}]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "rss-slope.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
     return 0
+
+
+def log_sections(data, row, scale):
+    """The logger's rows (issue 26): lockstep with logging on and off, the recorder alone against the raw mcap
+    writer, and the logger's CPU per tick in a 10 kHz realtime run."""
+    # The pipeline, lockstep throughput: logging on and off alternated, LOCK_REPEATS runs each, so that the
+    # ratio compares runs of the same minutes and the spread is stated (one 20 000-tick run was too short:
+    # a single run gave 45 810 ticks/s where the others gave 168 367–343 048).
+    data["lockstep"] = {}
+    lock_seconds = 200.0 * scale
+    for wait in ("block", "spin"):
+        runs = {True: [], False: []}
+        for i in range(LOCK_REPEATS):
+            for record in (True, False):
+                tag = f"lock-{wait}-{'log' if record else 'nolog'}-{i}"
+                r = armrt(tag, "lockstep", 1000, wait, lock_seconds, record=record)
+                r["ticks_per_s"] = r["ticks_recorded"] / r["wall_s"]
+                runs[record].append(r)
+        for record in (True, False):
+            rs = runs[record]
+            rates = sorted(r["ticks_per_s"] for r in rs)
+            median = rates[len(rates) // 2]
+            r = next(r for r in rs if r["ticks_per_s"] == median)
+            r["ticks_per_s_runs"] = [x["ticks_per_s"] for x in rs]
+            r["samples_lost_runs"] = [x["logger"]["samples_lost"] for x in rs]
+            tag = f"lock-{wait}-{'log' if record else 'nolog'}"
+            data["lockstep"][tag] = r
+            row(f"armrt lockstep, {wait}, {'full logging' if record else 'logging off'} "
+                f"(median of {len(rs)} × {r['ticks_recorded']} ticks)", s2a=r["sense_to_actuate_ns"],
+                misses=f"lost {sum(r['samples_lost_runs'])}", cpu=cpu_text(r["cpu_s"]),
+                rate=f"{median:.0f} ticks/s", note=f"runs {min(rates):.0f}–{max(rates):.0f}")
+
+    # The recorder alone against the mcap crate writing the same pre-encoded messages (examples/recorder_rate.rs).
+    rec = json.loads(subprocess.run(["taskset", "-c", str(OTHER_CPU), str(BIN / "examples" / "recorder_rate"),
+                                     "--ticks", str(int(100000 * max(scale, 0.5))), "--out", str(OUT / "recorder")],
+                                    capture_output=True, text=True, check=True).stdout)
+    data["recorder"] = rec
+    row("recorder alone: encoding (mean of the 5 messages of a tick)",
+        note=f"{rec['encode_ns_per_msg']:.0f} ns per message; /tf {rec['tf_ns_per_tick']:.0f} ns per tick; "
+             f"{rec['bytes_per_tick']:.0f} B per tick")
+    for r in rec["rows"]:
+        kib = r["chunk_bytes"] // 1024
+        ns = r["ns_per_msg"]
+        row(f"recorder alone vs raw mcap writer, {r['codec']}, {kib} KiB chunks",
+            rate=f"{r['recorder_msgs_per_s'] / 1e6:.2f} vs {r['raw_msgs_per_s'] / 1e6:.2f} M msg/s",
+            note=f"{r['recorder_mb_per_s']:.0f} vs {r['raw_mb_per_s']:.0f} MB/s; ns/msg: recorder {ns['recorder']:.0f}, "
+                 f"raw {ns['raw']:.0f}, raw into memory {ns['raw_to_memory']:.0f}; file {r['file_bytes'] / 1e6:.1f} MB")
+
+
+    # The logger's CPU per tick at 10 kHz realtime (block, the recommended wait; the supervisor on CPU 0):
+    # logging on and off alternated, twice each; the difference per tick is what recording costs.
+    data["logger_10khz"] = {}
+    seconds = max(2.0, 10.0 * scale)
+    for i in range(2):
+        for record in (True, False):
+            tag = f"log-10k-{'log' if record else 'nolog'}-{i}"
+            r = armrt(tag, "realtime", 10000, "block", seconds, record=record)
+            per_tick_us = r["cpu_s"]["supervisor"] / max(r["ticks_recorded"], 1) * 1e6
+            data["logger_10khz"][tag] = {"supervisor_cpu_us_per_tick": per_tick_us, "cpu_s": r["cpu_s"],
+                                         "ticks": r["ticks_recorded"], "samples_lost": r["logger"]["samples_lost"],
+                                         "wake_latency_ns": r["wake_latency_ns"], "sense_to_actuate_ns": r["sense_to_actuate_ns"]}
+            row(f"armrt realtime 10 kHz, block, {'full logging' if record else 'logging off'} (run {i + 1} of 2)",
+                wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r), cpu=cpu_text(r["cpu_s"]),
+                note=f"supervisor {per_tick_us:.2f} µs CPU per tick; lost {r['logger']['samples_lost']}")
+    runs = data["logger_10khz"]
+    for i in range(2):
+        on, off = runs[f"log-10k-log-{i}"], runs[f"log-10k-nolog-{i}"]
+        on["recording_cpu_us_per_tick"] = on["supervisor_cpu_us_per_tick"] - off["supervisor_cpu_us_per_tick"]
+    row("  recording's CPU per tick at 10 kHz (logging on − off, each pair)",
+        note=", ".join(f"{runs[f'log-10k-log-{i}']['recording_cpu_us_per_tick']:.2f} µs" for i in range(2)))
 
 
 def run_sections(args, data, row, scale, rt_seconds, long_seconds):
@@ -388,17 +468,7 @@ def run_sections(args, data, row, scale, rt_seconds, long_seconds):
         rate=f"{lw['count']} late in {r['late_wake_bursts']} bursts",
         note=f"largest 100 ms phase share {r['late_wake_phase_share']:.2f}; {memory_text(r['memory'])}")
 
-    # The pipeline, lockstep throughput.
-    data["lockstep"] = {}
-    for wait in ("block", "spin"):
-        for record in (True, False):
-            tag = f"lock-{wait}-{'log' if record else 'nolog'}"
-            r = armrt(tag, "lockstep", 1000, wait, 20.0 * max(scale, 0.5), record=record)
-            r["ticks_per_s"] = r["ticks_recorded"] / r["wall_s"]
-            data["lockstep"][tag] = r
-            row(f"armrt lockstep, {wait}, {'full logging' if record else 'logging off'}", s2a=r["sense_to_actuate_ns"],
-                misses=f"lost {r['logger']['samples_lost']}", cpu=cpu_text(r["cpu_s"]),
-                rate=f"{r['ticks_per_s']:.0f} ticks/s")
+    log_sections(data, row, scale)
 
     # The constrained MPC in the pipeline: scenario (ii) with ±50 N·m actuators, warm start vs Clarabel alone.
     data["constrained"] = {}
@@ -489,16 +559,22 @@ def main():
     ap.add_argument("--rss-slope", type=float, metavar="SECONDS",
                     help="only: one recommended 1 kHz run of this length, each process's RSS slope (kB/min)")
     ap.add_argument("--supervisor-args", default="", help="with --rss-slope: more supervisor options")
+    ap.add_argument("--log-only", action="store_true",
+                    help="only the logger's rows: lockstep logging on/off, the recorder against raw mcap, 10 kHz CPU")
     ap.add_argument("--live-only", action="store_true",
                     help="only the live-view rows (off / no client / a stalled client), in one run")
     ap.add_argument("--across-only", action="store_true",
                     help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
     ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
+    ap.add_argument("--supervisor-bin", metavar="PATH",
+                    help="this armrt-supervisor binary in armrt's rows (another build's, for a before/after comparison)")
     ap.add_argument("--controller", metavar="CMD",
                     help="this controller command in place of armrt-controller in armrt's rows")
     args = ap.parse_args()
     CUSTOM["plant"] = shlex.split(args.plant) if args.plant else None
     CUSTOM["controller"] = shlex.split(args.controller) if args.controller else None
+    if args.supervisor_bin:
+        CUSTOM["supervisor"] = [args.supervisor_bin]
     if args.rss_slope:
         return rss_slope(args.rss_slope, args.supervisor_args.split())
     scale = 0.2 if args.quick else 1.0
@@ -511,10 +587,12 @@ def main():
         rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
                      fmt(s2a, "max"), misses, cpu, rate, note])
 
-    if not (args.live_only or args.across_only):
+    if args.log_only:
+        log_sections(data, row, scale)
+    elif not (args.live_only or args.across_only):
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
 
-    if args.across_only or (not args.live_only and os.geteuid() == 0):
+    if args.across_only or (not (args.live_only or args.log_only) and os.geteuid() == 0):
         # Across hosts (network namespaces: root): raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
         across = across_hosts(rt_seconds, int(3000 * scale) or 200)
         data["across"] = across
@@ -543,7 +621,7 @@ def main():
     # client subscribed to every channel that reads nothing (it stalls for the whole run). A stalled client
     # must cost the run nothing: the same figures as without one.
     data["live"] = {}
-    for live in ((None, "idle", "stalled") if not args.across_only else ()):
+    for live in ((None, "idle", "stalled") if not (args.across_only or args.log_only) else ()):
         tag = f"live-{live or 'off'}"
         r = armrt(tag, "realtime", 1000, "block", rt_seconds, live=live)
         data["live"][tag] = r
@@ -602,9 +680,24 @@ def targets(d):
         lock = d["lockstep"]["lock-spin-nolog"]["ticks_per_s"]
         out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
                     "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
-        lost = sum(d["lockstep"][k]["logger"]["samples_lost"] for k in ("lock-block-log", "lock-spin-log"))
+    if d.get("lockstep"):
+        lost = sum(sum(d["lockstep"][k]["samples_lost_runs"]) for k in ("lock-block-log", "lock-spin-log"))
         out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
                     "met": lost == 0})
+        for wait in ("spin", "block"):
+            on, off = d["lockstep"][f"lock-{wait}-log"]["ticks_per_s"], d["lockstep"][f"lock-{wait}-nolog"]["ticks_per_s"]
+            out.append({"target": f"lockstep {wait}, full logging ≥ 0.5 × logging off (medians, alternated runs)",
+                        "measured": f"{on:.0f} ticks/s ({on / off:.2f} ×)", "limit": f"{0.5 * off:.0f}",
+                        "met": on >= 0.5 * off})
+    if d.get("recorder"):
+        default_chunk = 4 * 1024 * 1024
+        for r in d["recorder"]["rows"]:
+            if r["chunk_bytes"] != default_chunk:
+                continue
+            limit = 0.7 * r["raw_msgs_per_s"]
+            out.append({"target": f"recorder ≥ 0.7 × raw mcap writer, {r['codec']}, 4 MiB chunks (same messages)",
+                        "measured": f"{r['recorder_msgs_per_s']:.0f} msg/s ({r['recorder_over_raw']:.2f} ×)",
+                        "limit": f"{limit:.0f}", "met": r["recorder_msgs_per_s"] >= limit})
     for n in (10, 20) if d.get("constrained") else ():
         warm = d["constrained"][f"mpc-n{n}-warm"]
         cold = d["constrained"][f"mpc-n{n}-clarabel"]

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The benchmark: builds, installs its baselines' tools (cyclictest, stress-ng) if missing, then runs
-# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 5 minutes on 2 vCPUs.
+# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 8 minutes on 2 vCPUs.
 #   scripts/bench.sh            full run (table + target/bench/bench.json)
 #   scripts/bench.sh --quick    shorter runs, for a smoke test
 #   scripts/bench.sh --plant CMD / --controller CMD   your plant or controller in armrt's rows, same baselines
+#   scripts/bench.sh --log-only   only the logger's rows: lockstep logging on/off, the recorder vs raw mcap, 10 kHz CPU
 #   scripts/bench.sh --live-only  only the live-view rows: off, on without a client, on with a stalled client
 #   scripts/bench.sh --across-only  only the across-hosts rows: raw Zenoh round trip vs armrt over armrt-link
 set -euo pipefail

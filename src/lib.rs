@@ -7,7 +7,7 @@
 //! - [`node`]: the node runtime a plant or controller process is built on (transport seam, handshake,
 //!   clock master, newest-state rule, real-time set-up, the allocation window);
 //! - [`protocol`]: the wire payloads and services, the contract of docs/protocol.md;
-//! - [`log`]: how the supervisor's MCAP log encodes each message;
+//! - [`log`]: the supervisor's MCAP log: how each message is encoded, the recorder, the reader;
 //! - [`cli`], [`config`]: options, exit statuses and TOML configuration shared by every process;
 //! - [`report`]: the run's report as types (the supervisor writes it, tests and tools read it back);
 //! - [`sim`], [`compare`]: the in-process reference loop and the figures compared across laws;

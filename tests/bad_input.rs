@@ -298,6 +298,21 @@ const BAD_INPUTS: &[(&str, &[&str], &str)] = &[
         &["--run", "b", "--duration", "2", "--setpoint", "5:0.1,0.1"],
         "--setpoint at 5 s is not inside the run",
     ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--chunk-size-mb", "0"],
+        "--chunk-size-mb 0 must be a number of MB from 0.004 to 1000",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--chunk-max-age", "NaN"],
+        "--chunk-max-age NaN must be a number of seconds",
+    ),
+    (
+        "armrt-supervisor",
+        &["--run", "b", "--log-compression", "gzip"],
+        "possible values: auto, none, lz4, zstd",
+    ),
 ];
 
 #[test]

@@ -359,7 +359,10 @@ fn a_runs_shared_memory_is_accessible_only_to_its_user() {
 /// A realtime run of 10 s whose supervisor is SIGKILLed once it reports progress, its peers then stopped
 /// with SIGTERM; returns the run and the monotonic time of the kill.
 fn supervisor_killed_mid_run(tag: &str) -> (RunSpec, u64) {
-    let spec = RunSpec::new(tag, "i", "realtime", 10.0);
+    let mut spec = RunSpec::new(tag, "i", "realtime", 10.0);
+    // Chunks closed every 100 ms (the default is 5 s or 4 MiB): what a killed supervisor may lose.
+    spec.supervisor
+        .extend(["--chunk-max-age", "0.1"].map(String::from));
     let (supervisor, mut lines) = spec.spawn_watched(Role::Supervisor);
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
@@ -408,7 +411,7 @@ fn metadata_records(path: &std::path::Path) -> Vec<(String, BTreeMap<String, Str
 }
 
 #[test]
-fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flush_interval() {
+fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_open_chunk() {
     let (spec, kill_ns) = supervisor_killed_mid_run("kill-sup-log");
     let recovered = recover(&spec);
     let log = read_log(&recovered);
@@ -428,7 +431,7 @@ fn after_sigkill_of_the_supervisor_the_recovered_log_misses_at_most_the_last_flu
     );
     assert!(
         lost_ms <= 100.0 + 20.0,
-        "the last recovered state was published {lost_ms:.1} ms before the kill (flush interval 100 ms)"
+        "the last recovered state was published {lost_ms:.1} ms before the kill (--chunk-max-age 0.1)"
     );
 }
 

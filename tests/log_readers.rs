@@ -67,6 +67,39 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
     }
 }
 
+/// Every codec the supervisor offers (`auto` gives none in lockstep and zstd in realtime) reads back with
+/// the Python reader and ours, message for message.
+#[test]
+fn every_log_compression_decodes_with_the_python_reader_and_ours() {
+    for codec in ["none", "lz4", "zstd"] {
+        let mut spec = RunSpec::new(&format!("codec-{codec}"), "i", "lockstep", 0.3);
+        spec.supervisor
+            .extend(["--log-compression", codec].map(String::from));
+        spec.run_all().assert_success();
+        let chunk_codecs: std::collections::BTreeSet<String> =
+            mcap::read::LinearReader::new(&std::fs::read(spec.mcap()).expect("read the log"))
+                .expect("MCAP")
+                .filter_map(|record| match record.expect("a record") {
+                    mcap::records::Record::Chunk { header, .. } => Some(header.compression),
+                    _ => None,
+                })
+                .collect();
+        let written = if codec == "none" { "" } else { codec };
+        assert_eq!(chunk_codecs, [written.to_owned()].into(), "{codec}");
+        let decoded = common::python_decode(&spec.mcap());
+        let log = read_log(&spec.mcap());
+        assert_eq!(log.states.len(), 300, "{codec}");
+        for topic in ["/joint_state", "/armrt/torque", "/armrt/tick", "/tf"] {
+            assert_eq!(decoded["topics"][topic]["count"], 300, "{codec} {topic}");
+        }
+        assert_eq!(
+            decoded["topics"]["/joint_state"]["first"]["position"][0].as_f64(),
+            Some(log.states[0].1.position[0]),
+            "{codec}"
+        );
+    }
+}
+
 /// The type of `field` in a channel's ros2msg schema (its own fields, before any dependency).
 fn schema_type(channel: &armrt::log::format::Channel, field: &str) -> Option<String> {
     channel

@@ -137,3 +137,60 @@ fn a_log_split_by_size_keeps_each_file_near_that_size() {
     }
     assert_eq!(states, 4000, "every state in one of the files");
 }
+
+/// The chunks of a log (uncompressed size, message start and end log time), read record by record.
+fn chunks_of(path: &std::path::Path) -> Vec<(u64, u64, u64)> {
+    let bytes = std::fs::read(path).expect("read the log");
+    mcap::read::LinearReader::new(&bytes)
+        .expect("MCAP")
+        .filter_map(|record| match record.expect("a record") {
+            mcap::records::Record::Chunk { header, .. } => Some((
+                header.uncompressed_size,
+                header.message_start_time,
+                header.message_end_time,
+            )),
+            _ => None,
+        })
+        .collect()
+}
+
+/// `--chunk-size-mb`: a chunk is closed once it holds that much, so the writer's index (one entry per
+/// chunk, kept in memory until the file is finished) grows with the log's size, not per drain.
+#[test]
+fn a_log_is_cut_into_chunks_of_the_size_asked_for() {
+    let mut spec = RunSpec::new("chunk-size", "i", "lockstep", 3.0);
+    set_arg(&mut spec.supervisor, "--chunk-size-mb", "0.1");
+    spec.run_all().assert_success();
+    let chunks = chunks_of(&spec.mcap());
+    let total: u64 = chunks.iter().map(|c| c.0).sum();
+    // 3000 ticks of about 755 B of records each: some 22 chunks of 0.1 MB, each closed by the first
+    // message past its size.
+    assert!(
+        chunks.len() as u64 >= total / 100_000,
+        "{} chunks of {total} B",
+        chunks.len()
+    );
+    for (i, (size, ..)) in chunks.iter().enumerate() {
+        assert!(*size <= 100_000 + 4096, "chunk {i}: {size} B");
+    }
+    let default = RunSpec::new("chunk-default", "i", "lockstep", 3.0);
+    default.run_all().assert_success();
+    assert_eq!(
+        chunks_of(&default.mcap()).len(),
+        1,
+        "3000 ticks fit one default 4 MiB chunk"
+    );
+}
+
+/// `--chunk-max-age`: a slow run's chunk is closed once it is that old, so that a killed supervisor
+/// loses at most that much.
+#[test]
+fn a_realtime_log_closes_a_chunk_once_it_is_as_old_as_asked() {
+    let mut spec = RunSpec::new("chunk-age", "i", "realtime", 2.0);
+    set_arg(&mut spec.supervisor, "--chunk-max-age", "0.25");
+    spec.run_all().assert_success();
+    let chunks = chunks_of(&spec.mcap());
+    // 2 s of 1 kHz (1.5 MB, far below the 4 MiB size) in chunks closed 0.25 s apart by wall time between
+    // drains: about 8, fewer only if the supervisor stood still for more than a second.
+    assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+}

@@ -468,8 +468,6 @@ impl<L: Tap> Recorder<L> {
                 let message = io_err(&self.path, "cannot flush", e);
                 self.fail(message);
             }
-            // The chunks closed since the last flush freed their index buffers: keep the RSS flat.
-            crate::rt::return_free_memory();
         }
         Ok(())
     }

@@ -72,19 +72,6 @@ pub fn one_malloc_arena() {
     }
 }
 
-/// Gives the heap's free pages back to the OS. Memory freed in the middle of the heap stays resident:
-/// the recorder frees each chunk's message-index buffers (up to 64 KiB each, under the mmap threshold),
-/// and with 5 s chunks the supervisor's RSS crept up by 22 kB/min while its live heap stayed the same
-/// (10.75 MB at 40 s, 10.76 MB at 160 s, heaptrack). Walks the heap: call it now and then, never on a
-/// tick path.
-pub fn return_free_memory() {
-    // SAFETY: malloc_trim only releases free memory; it has no preconditions.
-    #[cfg(target_env = "gnu")]
-    unsafe {
-        libc::malloc_trim(0);
-    }
-}
-
 /// Locks all current and future pages in RAM so that no tick waits for a page fault.
 pub fn lock_memory() -> Result<(), Failure> {
     // SAFETY: mlockall has no memory-safety preconditions.

@@ -461,7 +461,9 @@ fn read_before_the_error(bytes: &[u8]) -> (u64, u64) {
 
 /// A realtime run's log (flushed every 100 ms, so in several chunks).
 fn realtime_log(tag: &str) -> (common::RunSpec, Vec<u8>) {
-    let spec = common::RunSpec::new(tag, "i", "realtime", 1.0);
+    let mut spec = common::RunSpec::new(tag, "i", "realtime", 1.0);
+    // Chunks of 0.1 s: a log of several chunks, so that records can be cut or inserted between them.
+    common::set_arg(&mut spec.supervisor, "--chunk-max-age", "0.1");
     spec.run_all().assert_success();
     let bytes = std::fs::read(spec.mcap()).expect("read the log");
     (spec, bytes)

@@ -262,6 +262,8 @@ impl Drop for TmpfsMount {
 #[test]
 fn a_disk_that_fills_mid_run_stops_recording_at_once_while_the_control_loop_runs_on() {
     let mut spec = RunSpec::new("full-disk", "i", "realtime", 2.0);
+    // A full disk shows at the next write, when a chunk is closed: every 0.1 s here (default 5 s).
+    set_arg(&mut spec.supervisor, "--chunk-max-age", "0.1");
     let small = spec.out.join("small");
     let _mount = TmpfsMount::new(&small, "128k");
     set_arg(

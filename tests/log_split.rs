@@ -173,11 +173,15 @@ fn a_log_is_cut_into_chunks_of_the_size_asked_for() {
     for (i, (size, ..)) in chunks.iter().enumerate() {
         assert!(*size <= 100_000 + 4096, "chunk {i}: {size} B");
     }
-    let default = RunSpec::new("chunk-default", "i", "lockstep", 3.0);
+    // The default size, with the age rule out of the way (a loaded machine may take seconds for the run).
+    let mut default = RunSpec::new("chunk-default", "i", "lockstep", 3.0);
+    set_arg(&mut default.supervisor, "--chunk-max-age", "3600");
     default.run_all().assert_success();
+    // The first chunk holds the file's schemas and channels (the run's metadata record after them closes
+    // it); all 3000 ticks fit the second, one default 4 MiB chunk.
     assert_eq!(
         chunks_of(&default.mcap()).len(),
-        1,
+        2,
         "3000 ticks fit one default 4 MiB chunk"
     );
 }

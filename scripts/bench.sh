@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The benchmark: builds, installs its baselines' tools (cyclictest, stress-ng) if missing, then runs
-# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 8 minutes on 2 vCPUs.
+# scripts/bench.py. Needs root for SCHED_FIFO, pinning and mlock. About 5 minutes on 2 vCPUs before the logger's rows, which alone take 1.5 (`--log-only`, 2026-12-22).
 #   scripts/bench.sh            full run (table + target/bench/bench.json)
 #   scripts/bench.sh --quick    shorter runs, for a smoke test
 #   scripts/bench.sh --plant CMD / --controller CMD   your plant or controller in armrt's rows, same baselines

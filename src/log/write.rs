@@ -15,8 +15,8 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// The file's write buffer: one write syscall per this many bytes (with the default 8 KiB, the syscalls
-/// took a tenth of the writer's time; examples/recorder_rate.rs).
+/// The file's write buffer: one write syscall per this many bytes. With std's 8 KiB the raw mcap writer
+/// managed 2.7 against 3.6 M messages/s uncompressed (a variant of examples/recorder_rate.rs, 2026-12-22).
 pub const WRITE_BUFFER: usize = 1 << 20;
 
 /// How each chunk of the log is compressed.

@@ -83,14 +83,6 @@ fn mix(ticks: u64) -> Vec<Tick> {
         .collect()
 }
 
-fn codec_mcap(codec: Codec) -> Option<mcap::Compression> {
-    match codec {
-        Codec::None => None,
-        Codec::Lz4 => Some(mcap::Compression::Lz4),
-        Codec::Zstd => Some(mcap::Compression::Zstd),
-    }
-}
-
 /// armrt's recorder, as the supervisor drives it.
 fn recorder(ticks: &[Tick], base: &Path, chunking: Chunking) -> Result<f64, String> {
     let began = Instant::now();
@@ -168,7 +160,7 @@ fn raw<W: Write + Seek>(encoded: &Encoded, sink: W, chunking: Chunking) -> Resul
     let err = |e: mcap::McapError| e.to_string();
     let mut writer = mcap::WriteOptions::new()
         .profile("ros2")
-        .compression(codec_mcap(chunking.codec))
+        .compression(chunking.codec.mcap())
         .chunk_size(Some(chunking.max_bytes))
         .compression_threads(0)
         .create(sink)

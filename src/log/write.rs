@@ -28,7 +28,8 @@ pub enum Codec {
 }
 
 impl Codec {
-    fn mcap(self) -> Option<mcap::Compression> {
+    /// The mcap crate's setting for it (None: uncompressed chunks).
+    pub fn mcap(self) -> Option<mcap::Compression> {
         match self {
             Codec::None => None,
             Codec::Lz4 => Some(mcap::Compression::Lz4),
@@ -53,7 +54,8 @@ pub struct Chunking {
     pub codec: Codec,
     /// A chunk is closed once its messages add up to this many bytes (before compression)…
     pub max_bytes: u64,
-    /// …or once it has been open this long.
+    /// …and all open data is closed into a chunk and written at least this often (a chunk closed by size
+    /// in between does not reset it), which bounds what a SIGKILL loses.
     pub max_age: Duration,
 }
 
@@ -441,7 +443,7 @@ impl<L: Tap> Recorder<L> {
         self.write(stats, stats.seq, publish_ns)
     }
 
-    /// Closes the current chunk and pushes it to the file once it is [`Chunking::max_age`] old; begins the
+    /// Closes the current chunk and pushes it to the file every [`Chunking::max_age`]; begins the
     /// next file when the current one has reached its size or duration. Called between drains.
     pub fn flush_if_due(&mut self) -> Result<(), String> {
         if self.writer.is_none() {

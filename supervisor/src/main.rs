@@ -69,8 +69,8 @@ pub struct Args {
     /// A log chunk is closed once it holds this many MB (before compression).
     #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_bytes as f64 / 1e6)]
     chunk_size_mb: f64,
-    /// …or once it is this many seconds old (wall time): a SIGKILLed supervisor loses at most the open
-    /// chunk. Each chunk keeps an index entry in memory until the file is finished.
+    /// …and the open chunk is closed and written at least every this many seconds (wall time): a SIGKILLed
+    /// supervisor loses at most that much. Each chunk keeps an index entry in memory until the file is finished.
     #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_age.as_secs_f64())]
     chunk_max_age: f64,
     /// Print only the final report.

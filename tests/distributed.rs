@@ -401,6 +401,35 @@ fn lockstep_with_the_controller_on_another_host_gives_the_one_host_bits_in_any_s
 }
 
 #[test]
+fn a_log_of_a_run_across_hosts_replays_bit_for_bit_on_one_host() {
+    let hosts = Hosts::up("rp", "a b");
+    let across = Across::new(&hosts, "dist-replay", "ii", "lockstep", 1000, 0.5)
+        .with("supervisor", &["--quiet"]);
+    across.run_in_order(&["plant", "controller", "supervisor"], None);
+    let run = common::unique_run("dist-replayed");
+    let out = Command::new(bin("armrt-replay"))
+        .arg(across.mcap())
+        .args([
+            "--controller",
+            &bin("armrt-controller").display().to_string(),
+            "--run",
+            &run,
+            "--out",
+        ])
+        .arg(common::out_dir(&run))
+        .output()
+        .expect("armrt-replay");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("compared 500 ticks: 500 equal"), "{text}");
+}
+
+#[test]
 fn lockstep_across_hosts_works_with_the_links_started_after_the_processes() {
     let hosts = Hosts::up("ll", "a b");
     let local = local_lockstep("dist-late-local", "i");

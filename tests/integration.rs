@@ -21,6 +21,7 @@ mod plot;
 mod protocol;
 mod python_kit;
 mod readme;
+mod replay;
 mod rust_kit;
 mod safety_net;
 mod timing;

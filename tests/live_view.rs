@@ -439,6 +439,55 @@ fn a_run_steered_live_replays_in_lockstep_to_the_same_bits() {
 }
 
 #[test]
+fn a_run_steered_live_replays_bit_for_bit_with_armrt_replay() {
+    let spec = live_spec("live-steer-replay", 2.0);
+    let (seen, live_log) = run_with_client(
+        &spec,
+        &[
+            "--topic",
+            "/joint_state",
+            "--count",
+            "20",
+            "--send",
+            r#"{"theta_d": [0.5, -0.3]}"#,
+            "--send",
+            r#"{"k1": 30, "k2": 12}"#,
+        ],
+    );
+    assert!(
+        seen.statuses().iter().all(|(level, _)| *level == 0),
+        "{:?}",
+        seen.statuses()
+    );
+    assert_eq!(accepted(&live_log).len(), 2);
+    let run = common::unique_run("live-replayed");
+    let out = std::process::Command::new(common::bin("armrt-replay"))
+        .arg(spec.mcap())
+        .args([
+            "--controller",
+            &common::bin("armrt-controller").display().to_string(),
+            "--run",
+            &run,
+            "--out",
+        ])
+        .arg(common::out_dir(&run))
+        .output()
+        .expect("armrt-replay");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let answered = live_log.torques.len();
+    assert!(
+        text.contains(&format!("compared {answered} ticks: {answered} equal")),
+        "{text}"
+    );
+}
+
+#[test]
 fn the_constrained_law_refuses_gain_changes_and_says_why() {
     let mut spec = live_spec("live-constrained", 2.0);
     spec.controller.extend(

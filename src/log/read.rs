@@ -56,16 +56,7 @@ impl RunLog {
 
     /// The plant's arm (l1, l2, m1, m2) as the run's metadata records it ("arm"), if the plant said.
     pub fn arm(&self) -> Option<crate::urdf::ArmGeometry> {
-        let values: Vec<f64> = self
-            .metadata
-            .get("arm")?
-            .split(',')
-            .map(|v| v.trim().parse().ok())
-            .collect::<Option<_>>()?;
-        let arm: [f64; 4] = values.try_into().ok()?;
-        arm.iter()
-            .all(|v| v.is_finite() && *v > 0.0)
-            .then(|| crate::urdf::ArmGeometry::from_array(arm))
+        arm_of(&self.metadata)
     }
 
     pub fn deadline_ns(&self) -> Option<u64> {
@@ -75,6 +66,19 @@ impl RunLog {
             .ok()
             .filter(|&d| d > 0)
     }
+}
+
+/// The plant's arm (l1, l2, m1, m2) as a run's metadata records it ("arm"), if the plant said.
+pub fn arm_of(metadata: &BTreeMap<String, String>) -> Option<crate::urdf::ArmGeometry> {
+    let values: Vec<f64> = metadata
+        .get("arm")?
+        .split(',')
+        .map(|v| v.trim().parse().ok())
+        .collect::<Option<_>>()?;
+    let arm: [f64; 4] = values.try_into().ok()?;
+    arm.iter()
+        .all(|v| v.is_finite() && *v > 0.0)
+        .then(|| crate::urdf::ArmGeometry::from_array(arm))
 }
 
 pub fn read(path: &Path) -> Result<RunLog, String> {
@@ -483,6 +487,126 @@ fn parse(bytes: &[u8]) -> Result<RunLog, String> {
     .map_err(cut_short)?;
     if log.states.is_empty() {
         return Err("it holds no /joint_state messages".into());
+    }
+    Ok(log)
+}
+
+/// What a controller was given and what it answered in a recorded run: the input of a replay
+/// (armrt-replay). States are rebuilt as the plant published them (θ, ω, τ applied, stamp, and the tick's
+/// flags), with the simulated time k·T armrt's plants give it.
+#[derive(Debug, Default)]
+pub struct Recorded {
+    pub period_ns: u64,
+    pub metadata: BTreeMap<String, String>,
+    /// The states in the log, by seq.
+    pub states: BTreeMap<u64, StateSample>,
+    /// The controller's answers, in log order.
+    pub torques: Vec<TorqueSample>,
+    /// `/armrt/setpoint`: the first reference, then each change from the tick it applied.
+    pub setpoints: Vec<Setpoint>,
+    /// Accepted changes of `/armrt/steering`, with the tick they were logged at.
+    pub steering: Vec<(u64, Steering)>,
+    /// The plant's tick reports.
+    pub ticks: Vec<TickTiming>,
+    /// Why the file ends early, if it does (what was read before is kept).
+    pub cut: Option<String>,
+}
+
+pub fn read_recorded(path: &Path) -> Result<Recorded, String> {
+    read_with(path, parse_recorded)
+}
+
+fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
+    let mut log = Recorded::default();
+    let mut period_ns = None;
+    let scanned = scan(bytes, |record| {
+        let message = match record {
+            LogRecord::Message(message) => message,
+            LogRecord::Metadata(metadata) => {
+                if let Some(period) = period_of(&metadata)? {
+                    period_ns = Some(period);
+                }
+                log.metadata.extend(metadata.metadata);
+                return Ok(());
+            }
+        };
+        let data = &message.data;
+        let bad = |e: cdr::CdrError| format!("message on {}: {e}", message.channel.topic);
+        let topic = message.channel.topic.as_str();
+        if topic == format::JOINT_STATE.topic {
+            let period =
+                period_ns.ok_or("a joint state before the run's metadata (its tick period)")?;
+            if message.log_time % period != 0 {
+                return Err(format!(
+                    "a joint state at log time {} ns, not a whole tick of {period} ns",
+                    message.log_time
+                ));
+            }
+            let js = StateSample::decode(data).map_err(bad)?;
+            let two = |v: &[f64], what: &str| -> Result<[f64; 2], String> {
+                v.try_into().map_err(|_| {
+                    format!("a joint state with {} {what} values, expected 2", v.len())
+                })
+            };
+            let seq = message.log_time / period;
+            log.states.insert(
+                seq,
+                StateSample {
+                    seq,
+                    stamp_ns: u64::try_from(js.sec).unwrap_or(0) * 1_000_000_000
+                        + u64::from(js.nanosec),
+                    nominal_ns: 0,
+                    sim_time: crate::timing::tick_time(seq, crate::timing::period_s(period)),
+                    theta: two(&js.position, "position")?,
+                    omega: two(&js.velocity, "velocity")?,
+                    tau_applied: two(&js.effort, "effort")?,
+                    flags: 0,
+                    reserved: 0,
+                },
+            );
+        } else if topic == format::TORQUE.topic {
+            log.torques.push(TorqueSample::decode(data).map_err(bad)?);
+        } else if topic == format::TICK.topic {
+            log.ticks.push(TickTiming::decode(data).map_err(bad)?);
+        } else if topic == format::SETPOINT.topic {
+            log.setpoints.push(Setpoint::decode(data).map_err(bad)?);
+        } else if topic == format::STEERING.topic {
+            let s = Steering::decode(data).map_err(bad)?;
+            if s.accepted {
+                log.steering
+                    .push((message.log_time / period_ns.unwrap_or(1), s));
+            }
+        }
+        Ok(())
+    });
+    match scanned {
+        Ok(_) => {}
+        Err(Cut {
+            progress,
+            stop: Stop::Unreadable(e),
+        }) => {
+            log.cut = Some(if progress.messages == 0 {
+                e
+            } else {
+                format!("{e}, {}", progress.kept())
+            })
+        }
+        Err(Cut {
+            stop: Stop::Visitor(e),
+            ..
+        }) => return Err(e),
+    }
+    log.period_ns = period_ns.ok_or_else(|| {
+        format!(
+            "it does not say its tick period (no {RUN_METADATA} metadata record with period_ns)"
+        )
+    })?;
+    // What the plant flagged the state with (last tick, safe mode); only the tick report says.
+    for tick in &log.ticks {
+        if let Some(state) = log.states.get_mut(&tick.seq) {
+            state.flags =
+                tick.flags & (crate::protocol::FLAG_LAST | crate::protocol::FLAG_SAFE_MODE);
+        }
     }
     Ok(log)
 }

@@ -594,3 +594,34 @@ fn a_late_by_not_shorter_than_the_period_is_refused() {
         "--late-by-us 1000 must be at least 0 and shorter than the period (1000 µs)",
     );
 }
+
+#[test]
+fn armrt_replay_refuses_bad_options_before_it_reads_the_log_or_starts_a_controller() {
+    let log = "no-such-log.mcap";
+    let args = |extra: &[&'static str]| {
+        let mut v = vec![log, "--controller", "/bin/false"];
+        v.extend_from_slice(extra);
+        v
+    };
+    refused(
+        "armrt-replay",
+        &args(&["--tolerance", "-1"]),
+        "--tolerance -1 must be a finite number ≥ 0",
+    );
+    refused(
+        "armrt-replay",
+        &args(&["--gains", "10:1,2"]),
+        "is not three numbers K1,K2,K3",
+    );
+    refused(
+        "armrt-replay",
+        &args(&["--gains", "10:1,-2,3"]),
+        "must be finite and above 0",
+    );
+    refused("armrt-replay", &args(&["--run", "a/b"]), "--run");
+    refused(
+        "armrt-replay",
+        &args(&["--peer-timeout", "nan"]),
+        "--peer-timeout",
+    );
+}

@@ -43,7 +43,7 @@ struct Args {
     #[arg(long)]
     controller: String,
     /// Largest |recorded − replayed| that still counts as equal (default 0: bit for bit).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     tolerance: f64,
     /// Replay into a controller whose law or nominal model differs from the recorded one (the report then
     /// shows where they part).

@@ -72,6 +72,16 @@ impl fmt::Display for Failure {
     }
 }
 
+/// A tool whose output goes into a pipe that closes early (`armrt-diff A B | head -1`) ends quietly, as a Unix
+/// filter does, instead of panicking in `println!` (Rust ignores SIGPIPE, so the write fails instead).
+pub fn end_quietly_on_a_closed_pipe() {
+    // SAFETY: restores one signal's default disposition; the tools call it first thing in main, before any
+    // thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Prints the failure as one line and turns it into the process exit status.
 pub fn report_failure(process: &str, result: Result<(), Failure>) -> std::process::ExitCode {
     match result {

@@ -233,3 +233,21 @@ fn determinism_sh_finds_armrt_plant_deterministic_and_equal_to_the_reference() {
         "{text}"
     );
 }
+
+#[test]
+fn armrt_diff_into_a_pipe_closed_early_ends_without_a_panic() {
+    let (a, b) = (lockstep("diff-pipe-a", 0.2), lockstep("diff-pipe-b", 0.2));
+    let mut child = Command::new(bin("armrt-diff"))
+        .arg(a.mcap())
+        .arg(b.mcap())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run armrt-diff");
+    // The reader goes away before anything is read: every line armrt-diff writes meets a closed pipe.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.is_empty(), "{stderr}");
+}

@@ -28,6 +28,7 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
+    armrt::cli::end_quietly_on_a_closed_pipe();
     let (args, _) = armrt::config::parse::<Args>("diff");
     match run(&args) {
         Ok(true) => std::process::ExitCode::SUCCESS,

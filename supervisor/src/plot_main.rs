@@ -85,6 +85,7 @@ impl SeriesInfo {
 }
 
 fn main() -> std::process::ExitCode {
+    cli::end_quietly_on_a_closed_pipe();
     cli::report_failure("armrt-plot", run(Args::parse()))
 }
 

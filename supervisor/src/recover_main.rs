@@ -27,6 +27,7 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
+    cli::end_quietly_on_a_closed_pipe();
     cli::report_failure("armrt-recover", recover(Args::parse()))
 }
 

@@ -65,6 +65,7 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
+    armrt::cli::end_quietly_on_a_closed_pipe();
     let (args, _) = armrt::config::parse::<Args>("replay");
     match replay(&args) {
         Ok(Verdict::Agree) => std::process::ExitCode::SUCCESS,

@@ -406,19 +406,7 @@ fn a_log_of_a_run_across_hosts_replays_bit_for_bit_on_one_host() {
     let across = Across::new(&hosts, "dist-replay", "ii", "lockstep", 1000, 0.5)
         .with("supervisor", &["--quiet"]);
     across.run_in_order(&["plant", "controller", "supervisor"], None);
-    let run = common::unique_run("dist-replayed");
-    let out = Command::new(bin("armrt-replay"))
-        .arg(across.mcap())
-        .args([
-            "--controller",
-            &bin("armrt-controller").display().to_string(),
-            "--run",
-            &run,
-            "--out",
-        ])
-        .arg(common::out_dir(&run))
-        .output()
-        .expect("armrt-replay");
+    let (out, _) = common::replay(&across.mcap(), None, &[]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         out.status.code(),

@@ -460,19 +460,7 @@ fn a_run_steered_live_replays_bit_for_bit_with_armrt_replay() {
         seen.statuses()
     );
     assert_eq!(accepted(&live_log).len(), 2);
-    let run = common::unique_run("live-replayed");
-    let out = std::process::Command::new(common::bin("armrt-replay"))
-        .arg(spec.mcap())
-        .args([
-            "--controller",
-            &common::bin("armrt-controller").display().to_string(),
-            "--run",
-            &run,
-            "--out",
-        ])
-        .arg(common::out_dir(&run))
-        .output()
-        .expect("armrt-replay");
+    let (out, _) = common::replay(&spec.mcap(), None, &[]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         out.status.code(),

@@ -3,22 +3,13 @@
 
 use crate::common;
 
-use common::{bin, bin_dir, out_dir, read_log, unique_run, RunSpec};
+use common::{bin, bin_dir, read_log, RunSpec};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// armrt-replay of `log` into `controller` (a command line), its replay log in a fresh folder.
+/// armrt-replay of `log` into `controller` (a command line).
 fn replay(log: &Path, controller: &str, options: &[&str]) -> (Output, PathBuf) {
-    let run = unique_run("replay");
-    let out = out_dir(&run);
-    let output = Command::new(bin("armrt-replay"))
-        .arg(log)
-        .args(["--controller", controller, "--run", &run, "--out"])
-        .arg(&out)
-        .args(options)
-        .output()
-        .expect("run armrt-replay");
-    (output, out.join(format!("{run}.mcap")))
+    common::replay(log, Some(controller), options)
 }
 
 fn armrt_controller() -> String {

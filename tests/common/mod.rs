@@ -454,6 +454,28 @@ pub fn read_log(path: &Path) -> Log {
     log
 }
 
+/// armrt-replay of `log` into `controller` (a command line; None: armrt's own), its replay log in a fresh
+/// folder: the output, and the replay log's path.
+pub fn replay(log: &Path, controller: Option<&str>, options: &[&str]) -> (Output, PathBuf) {
+    let run = unique_run("replay");
+    let out = out_dir(&run);
+    let armrt_controller = bin("armrt-controller").display().to_string();
+    let output = Command::new(bin("armrt-replay"))
+        .arg(log)
+        .args([
+            "--controller",
+            controller.unwrap_or(&armrt_controller),
+            "--run",
+            &run,
+            "--out",
+        ])
+        .arg(&out)
+        .args(options)
+        .output()
+        .expect("run armrt-replay");
+    (output, out.join(format!("{run}.mcap")))
+}
+
 /// Sets `flag value` in an argument list, replacing an earlier value of the same flag.
 pub fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
     if let Some(i) = args.iter().position(|a| a == flag) {

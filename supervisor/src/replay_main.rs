@@ -3,8 +3,9 @@
 //! controller answered, in lockstep, with every setpoint and gain change at its recorded tick, and compares
 //! each torque with the recorded one: a regression test of a controller on yesterday's run.
 
+mod pairing;
+
 use armrt::cli::{report_failure, Failure};
-use armrt::log::cdr::{JointError, Setpoint};
 use armrt::log::read::{self as logread, Recorded};
 use armrt::log::write::{Chunking, Codec, NoTap, Recorder, Split};
 use armrt::node::handshake;
@@ -571,10 +572,8 @@ fn feed<T: Transport>(
 /// replayed controller's torques, so that `armrt-diff RECORDED REPLAY` shows where they part.
 struct ReplayLog {
     recorder: Recorder<NoTap>,
-    /// θd of the newest torque, and the ticks at which a change was sent (for `/armrt/setpoint`).
-    last_theta_d: Option<[f64; 2]>,
-    changes_at: Vec<u64>,
-    awaiting: Option<[f64; 2]>,
+    /// The run's rule for `/armrt/error` and `/armrt/setpoint`, on the replayed torques.
+    pairing: pairing::Pairing,
 }
 
 impl ReplayLog {
@@ -614,62 +613,36 @@ impl ReplayLog {
         for (at, steering) in &recorded.steering {
             recorder.steering(steering, *at, 0).map_err(Failure::io)?;
         }
-        let mut changes_at: Vec<u64> = recorded
-            .setpoints
+        // The ticks the recorded run's reference changes were meant for, as the session knew them.
+        let mut pairing = pairing::Pairing::new(Vec::new());
+        let setpoint_changes = recorded.setpoints.iter().skip(1).map(|s| s.from_seq);
+        let steered = recorded
+            .steering
             .iter()
-            .skip(1)
-            .map(|s| s.from_seq)
-            .collect();
-        changes_at.extend(
-            recorded
-                .steering
-                .iter()
-                .filter(|(_, s)| s.kind == "setpoint")
-                .map(|(_, s)| s.from_seq),
-        );
-        changes_at.sort_unstable_by(|a, b| b.cmp(a));
-        Ok(Self {
-            recorder,
-            last_theta_d: None,
-            changes_at,
-            awaiting: None,
-        })
+            .filter(|(_, s)| s.kind == "setpoint")
+            .map(|(_, s)| s.from_seq);
+        for at in setpoint_changes.chain(steered) {
+            pairing.expect_change(at);
+        }
+        Ok(Self { recorder, pairing })
     }
 
     /// A replayed torque, its error against the recorded state, and the reference change it starts.
     fn answer(&mut self, state: &StateSample, torque: &TorqueSample) -> Result<(), Failure> {
-        while self.changes_at.last().is_some_and(|&at| at <= torque.seq) {
-            self.changes_at.pop();
-            if self.awaiting.is_none() {
-                self.awaiting = Some(self.last_theta_d.unwrap_or(torque.theta_d));
-            }
-        }
-        let bits = |t: [f64; 2]| t.map(f64::to_bits);
-        let moved = self
-            .awaiting
-            .is_some_and(|b| bits(b) != bits(torque.theta_d));
-        if self.last_theta_d.is_none() || moved {
-            self.awaiting = None;
-            let setpoint = Setpoint {
-                from_seq: torque.seq,
-                theta_d: torque.theta_d,
-            };
+        // The state comes first here, so its error comes with the torque.
+        let _ = self.pairing.state(state);
+        let (setpoint, error) = self.pairing.torque(torque);
+        if let Some(setpoint) = setpoint {
             self.recorder
                 .setpoint(&setpoint, torque.stamp_ns)
                 .map_err(Failure::io)?;
         }
-        self.last_theta_d = Some(torque.theta_d);
         self.recorder.torque(torque).map_err(Failure::io)?;
-        let error = JointError {
-            seq: state.seq,
-            error: [
-                torque.theta_d[0] - state.theta[0],
-                torque.theta_d[1] - state.theta[1],
-            ],
-        };
-        self.recorder
-            .error(&error, torque.stamp_ns)
-            .map_err(Failure::io)?;
+        if let Some(error) = error {
+            self.recorder
+                .error(&error, torque.stamp_ns)
+                .map_err(Failure::io)?;
+        }
         self.recorder.flush_if_due().map_err(Failure::io)
     }
 

@@ -406,15 +406,15 @@ fn a_log_of_a_run_across_hosts_replays_bit_for_bit_on_one_host() {
     let across = Across::new(&hosts, "dist-replay", "ii", "lockstep", 1000, 0.5)
         .with("supervisor", &["--quiet"]);
     across.run_in_order(&["plant", "controller", "supervisor"], None);
-    let (out, _) = common::replay(&across.mcap(), None, &[]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
+    // The remote controller's description came with its hello (over its own service and path through the
+    // link), so the replay checks that its law and model are the recorded ones.
+    let recorded = armrt::log::read::read(&across.mcap()).expect("the log");
+    assert!(
+        recorded.metadata["controller"].starts_with("armrt-controller "),
+        "{:?}",
+        recorded.metadata.get("controller")
     );
-    assert!(text.contains("compared 500 ticks: 500 equal"), "{text}");
+    common::assert_replays_bit_for_bit(&across.mcap(), 500);
 }
 
 #[test]

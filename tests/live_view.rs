@@ -460,19 +460,7 @@ fn a_run_steered_live_replays_bit_for_bit_with_armrt_replay() {
         seen.statuses()
     );
     assert_eq!(accepted(&live_log).len(), 2);
-    let (out, _) = common::replay(&spec.mcap(), None, &[]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let answered = live_log.torques.len();
-    assert!(
-        text.contains(&format!("compared {answered} ticks: {answered} equal")),
-        "{text}"
-    );
+    common::assert_replays_bit_for_bit(&spec.mcap(), live_log.torques.len());
 }
 
 #[test]

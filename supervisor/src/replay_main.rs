@@ -472,6 +472,13 @@ fn check_description(recorded: &Recorded, described: &Described, allow: bool) ->
         .get("controller")
         .map(String::as_str)
         .unwrap_or(NOT_DESCRIBED);
+    if before.starts_with("(not described") {
+        eprintln!(
+            "armrt-replay: note: the recorded controller did not describe itself: whether this one has its law \
+             and nominal model is not checked"
+        );
+        return None;
+    }
     let (p0, l0, n0) = identity(before);
     let (p1, l1, n1) = identity(&described.text);
     let what = if p0 != p1 {

@@ -141,6 +141,8 @@ impl Session {
         let mut refused = Refusals::default();
         let (mut plant_info, mut controller_info) = (None, None);
         let (mut plant_arm, mut controller_retunes) = (None, false);
+        // Hellos heard from the kept plant and controller.
+        let mut hellos = [0u32; 2];
         let mut descriptions = |info_port: &Subscriber<ipc::Service, PeerInfo, ()>| {
             while let Some(sample) = info_port
                 .receive()
@@ -159,7 +161,7 @@ impl Session {
                     _ => {}
                 }
             }
-            Ok::<(), Failure>(())
+            Ok::<[bool; 2], Failure>([plant_info.is_some(), controller_info.is_some()])
         };
         loop {
             // Descriptions first: a peer sends its description before each hello.
@@ -192,11 +194,18 @@ impl Session {
                     Some(first) if first.pid == hello.pid => *slot = Some(hello),
                     Some(first) => refused.refuse(&self.run, &hello, first.pid),
                 }
+                let role = usize::from(hello.role == ROLE_CONTROLLER);
+                if slot.is_some_and(|kept| kept.pid == hello.pid) {
+                    hellos[role] += 1;
+                }
             }
-            if let (Some(plant), Some(controller)) = (plant, controller) {
-                // A hello read above may have come after the descriptions were read: its own description,
-                // sent before it, is queued now.
-                descriptions(&self.info)?;
+            // A hello read above may have come after the descriptions were read: its own description,
+            // sent before it, is queued now. Across hosts a description can also arrive after its hello (two
+            // services, two paths through the link): a peer repeats both every 20 ms, so one that has said
+            // hello three times without a description sends none.
+            let described = descriptions(&self.info)?;
+            let settled = (0..2).all(|role| described[role] || hellos[role] >= 3);
+            if let (Some(plant), Some(controller), true) = (plant, controller, settled) {
                 // What armrt-plant would refuse as bad input: a rate outside 0.1 Hz … 1 MHz, a deadline of 0
                 // or longer than the period, a mode that is neither realtime nor lockstep.
                 let announced = if !(1_000..=10_000_000_000).contains(&plant.period_ns) {

@@ -476,6 +476,23 @@ pub fn replay(log: &Path, controller: Option<&str>, options: &[&str]) -> (Output
     (output, out.join(format!("{run}.mcap")))
 }
 
+/// armrt-replay of `log` into armrt's own controller gives every one of its `answered` torques again, bit
+/// for bit (exit 0).
+pub fn assert_replays_bit_for_bit(log: &Path, answered: usize) {
+    let (out, _) = replay(log, None, &[]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains(&format!("compared {answered} ticks: {answered} equal")),
+        "{text}"
+    );
+}
+
 /// Sets `flag value` in an argument list, replacing an earlier value of the same flag.
 pub fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
     if let Some(i) = args.iter().position(|a| a == flag) {

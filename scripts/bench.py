@@ -196,7 +196,7 @@ def start_stalled_client(port, stall_s):
 
 
 def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(), controller_extra=(),
-          live=None):
+          live=None, keep_log=False):
     run = f"bench-{tag}-{os.getpid()}"
     out_dir = OUT / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -259,9 +259,37 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
         report["live_client"] = {"channels": stalled["channels"],
                                  "joint_states_received": resumed["received"].get("/joint_state", [0])[0]}
     mcap = out_dir / f"{run}.mcap"
-    if mcap.exists():
+    if keep_log:
+        report["kept_log"] = str(mcap)
+    elif mcap.exists():
         mcap.unlink()
     return report
+
+
+def replay_rate(ticks, repeats):
+    """armrt-replay's pace on the log of a lockstep run of `ticks` ticks (block, full logging), against that
+    run's own: the replayer in the plant's place (CPU 1, SCHED_FIFO 80) and armrt-controller as in the run."""
+    r = armrt("replay-source", "lockstep", 1000, "block", ticks / 1000, keep_log=True)
+    log = Path(r["kept_log"])
+    run_rate = r["ticks_recorded"] / r["wall_s"]
+    controller = f"{BIN / 'armrt-controller'} --cpu {PLANT_CPU} --priority {CTRL_PRIO} --mlock"
+    rates, lines = [], []
+    for i in range(repeats):
+        out = subprocess.run(["taskset", "-c", str(PLANT_CPU), "chrt", "-f", str(PLANT_PRIO),
+                              str(BIN / "armrt-replay"), str(log), "--controller", controller,
+                              "--run", f"bench-replay-{os.getpid()}-{i}", "--out", str(OUT / "runs")],
+                             capture_output=True, text=True, timeout=600)
+        if out.returncode != 0:
+            raise RuntimeError(f"armrt-replay exited {out.returncode}: {out.stdout}{out.stderr}")
+        line = next(l for l in out.stdout.splitlines() if l.startswith("replayed "))
+        rates.append(float(line.split(": ")[1].split()[0]))
+        lines.append(next(l for l in out.stdout.splitlines() if l.startswith("compared ")))
+        for f in (OUT / "runs").glob(f"bench-replay-{os.getpid()}-{i}*"):
+            f.unlink()
+    log.unlink()
+    rates.sort()
+    return {"ticks": r["ticks_recorded"], "lockstep_ticks_per_s": run_rate, "replay_ticks_per_s": rates,
+            "replay_median": rates[len(rates) // 2], "compared": lines}
 
 
 def rss_kb(pid):
@@ -565,6 +593,8 @@ def main():
                     help="only the live-view rows (off / no client / a stalled client), in one run")
     ap.add_argument("--across-only", action="store_true",
                     help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
+    ap.add_argument("--replay-only", action="store_true",
+                    help="only armrt-replay's pace on a 100 000-tick lockstep log against the run that wrote it")
     ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
     ap.add_argument("--supervisor-bin", metavar="PATH",
                     help="this armrt-supervisor binary in armrt's rows (another build's, for a before/after comparison)")
@@ -587,12 +617,22 @@ def main():
         rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
                      fmt(s2a, "max"), misses, cpu, rate, note])
 
+    only = args.live_only or args.across_only or args.log_only or args.replay_only
     if args.log_only:
         log_sections(data, row, scale)
-    elif not (args.live_only or args.across_only):
+    elif not only:
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
 
-    if args.across_only or (not (args.live_only or args.log_only) and os.geteuid() == 0):
+    if args.replay_only or not only:
+        rp = replay_rate(int(100_000 * scale), 3)
+        data["replay"] = rp
+        row("lockstep 1 kHz, block, full logging: the run that wrote the log", rate=f"{rp['lockstep_ticks_per_s']:.0f} ticks/s",
+            note=f"{rp['ticks']} ticks")
+        row("  armrt-replay of that log with armrt-controller (3 runs: median, range)",
+            rate=f"{rp['replay_median']:.0f} ticks/s ({rp['replay_ticks_per_s'][0]:.0f}–{rp['replay_ticks_per_s'][-1]:.0f})",
+            note=rp["compared"][0])
+
+    if args.across_only or (not (args.live_only or args.log_only or args.replay_only) and os.geteuid() == 0):
         # Across hosts (network namespaces: root): raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
         across = across_hosts(rt_seconds, int(3000 * scale) or 200)
         data["across"] = across
@@ -621,7 +661,7 @@ def main():
     # client subscribed to every channel that reads nothing (it stalls for the whole run). A stalled client
     # must cost the run nothing: the same figures as without one.
     data["live"] = {}
-    for live in ((None, "idle", "stalled") if not (args.across_only or args.log_only) else ()):
+    for live in ((None, "idle", "stalled") if not only or args.live_only else ()):
         tag = f"live-{live or 'off'}"
         r = armrt(tag, "realtime", 1000, "block", rt_seconds, live=live)
         data["live"][tag] = r

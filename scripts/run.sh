@@ -8,6 +8,7 @@
 #   scripts/run.sh --live --duration 120             watch and steer it in Foxglove at ws://127.0.0.1:8765
 #   scripts/run.sh --run R --here plant,supervisor --link-listen tcp/10.0.0.1:7447   host a of two (docs/distributed.md)
 #   scripts/run.sh --run R --here controller --link-connect tcp/10.0.0.1:7447         host b
+#   scripts/run.sh --join R --controller target/release/examples/pd_controller   replace run R's controller
 #
 # No child outlives the script. On Ctrl-C or SIGTERM every child is stopped (SIGTERM, then SIGKILL after 2 s).
 # A dead plant or controller stops nobody: the plant brakes in safe mode, the supervisor records and reports
@@ -44,6 +45,9 @@ usage: scripts/run.sh [options]
                          and that CPU kept out of idle states beyond polling, supervisor on CPU 0. The default when the user may use
                          SCHED_FIFO and mlock (root, or CAP_SYS_NICE + CAP_IPC_LOCK) and there are 2+ CPUs
   --no-rt                a plain run: normal priority, no pinning, no mlock
+  --join RUN             start a controller into running run RUN, to take the place of its controller once that
+                         one has left (SIGTERM) or died (docs/usage.md, "Swap a controller"); the run's
+                         --scenario/--theta0/--theta-d/--config are taken from <out>/RUN.launch unless given
   --here ROLES           the roles that run on this host (comma-separated: plant,controller,supervisor; default all
                          three); the others run on other hosts, reached through armrt-link (docs/distributed.md).
                          Needs --run (the same on every host) and one of:
@@ -62,7 +66,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 scenario="" theta0="" theta_d="" duration="" rate="" mode="" deadline="" fallback="" config=""
 out=runs run="" plant_cmd="" controller_cmd="" build=1 rt=auto max_misses="" plot=1 live="" steer_from=""
 extra_plant=() extra_controller=() here=plant,controller,supervisor link_listen="" link_connect="" link_mode=peer
-given_run=0
+given_run=0 join=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -82,6 +86,7 @@ while [ $# -gt 0 ]; do
     --steer-from) steer_from=$2; shift 2 ;;
     --run) run=$2; given_run=1; shift 2 ;;
     --here) here=$2; shift 2 ;;
+    --join) run=$2; given_run=1; join=1; here=controller; shift 2 ;;
     --link-listen) link_listen=$2; shift 2 ;;
     --link-connect) link_connect=$2; shift 2 ;;
     --link-mode) link_mode=$2; shift 2 ;;
@@ -98,13 +103,21 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -n "$run" ] || run="run-$(date +%Y%m%d-%H%M%S)-$$"
+# What a controller of this run is started with, for `--join`: the run's own choices, unless given again.
+launch_file="$out/$run.launch"
+if [ "$join" = 1 ] && [ -f "$launch_file" ]; then
+  given=(scenario="$scenario" theta0="$theta0" theta_d="$theta_d" config="$config")
+  # shellcheck source=/dev/null
+  . "$launch_file"
+  for kept in "${given[@]}"; do [ -n "${kept#*=}" ] && printf -v "${kept%%=*}" '%s' "${kept#*=}"; done
+fi
 is_here() { [[ ",$here," == *",$1,"* ]]; }
 [[ $here =~ ^[a-z,]+$ ]] || { echo "run.sh: --here takes roles separated by commas, no spaces: plant,controller,supervisor" >&2; exit 2; }
 for role in ${here//,/ }; do
   case "$role" in plant|controller|supervisor) ;; *) echo "run.sh: --here: unknown role $role (plant, controller, supervisor)" >&2; exit 2 ;; esac
 done
 across=0
-if ! { is_here plant && is_here controller && is_here supervisor; }; then
+if [ "$join" = 0 ] && ! { is_here plant && is_here controller && is_here supervisor; }; then
   across=1
   [ "$given_run" = 1 ] || { echo "run.sh: --here needs --run NAME, the same on every host" >&2; exit 2; }
   [ -n "$link_listen$link_connect" ] || { echo "run.sh: --here needs --link-listen or --link-connect (docs/distributed.md)" >&2; exit 2; }
@@ -256,6 +269,10 @@ if [ "$across" = 1 ]; then
   trap 'stop_link; restore_resume 2>/dev/null; true' EXIT
 fi
 
+if is_here supervisor; then
+  mkdir -p "$out" && printf 'scenario=%q theta0=%q theta_d=%q config=%q\n' "$scenario" "$theta0" "$theta_d" "$config" \
+    > "$launch_file" 2>/dev/null || true
+fi
 is_here supervisor && launch supervisor "${supervisor_prefix[@]}" "$bin/armrt-supervisor" "${supervisor_args[@]}"
 # Another plant or controller gets every choice spelled out, defaults included, so it needs no armrt defaults of
 # its own: the defaults, then the config's section (checked against the built-in process's options), then the

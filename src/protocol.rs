@@ -225,6 +225,10 @@ pub const CONTROL_STOP: u32 = 2;
 pub const CONTROL_SETPOINT: u32 = 3;
 /// New gains from `apply_at_seq` on; only a controller that says [`CAN_RETUNE`] gets one.
 pub const CONTROL_GAINS: u32 = 4;
+/// To the plant, after a controller took the place of one that left: publish the newest state again, so
+/// that a lockstep plant waiting for its torque has it answered by the new controller (which was not
+/// subscribed when it first went out). A realtime plant ignores it: its next tick is a new state anyway.
+pub const CONTROL_RESUME: u32 = 5;
 
 /// Peer → supervisor, repeated until the run starts: "I am here, with these ports open".
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

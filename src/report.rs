@@ -250,6 +250,27 @@ pub struct RefusedHello {
     pub reason: String,
 }
 
+/// One controller's part of a run: the run's first controller from Start, a replacement from the moment
+/// the supervisor accepted its hello, each until it left or the run ended.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ControllerStretch {
+    pub pid: u32,
+    /// Its own description (its `PeerInfo`).
+    pub description: String,
+    /// Seconds from Start to the supervisor's accepting it (0 for the run's first controller).
+    pub joined_after_s: f64,
+    /// The newest state the supervisor had when it joined (None: before tick 0).
+    pub joined_after_tick: Option<u64>,
+    /// The first and last state it answered, and how many torques it published.
+    pub first_tick: Option<u64>,
+    pub last_tick: Option<u64>,
+    pub torques: u64,
+    /// Its compute time (took the state → published the torque), on its own clock.
+    pub compute_ns: Percentiles,
+    /// How it left (None: it stayed to the end of the run).
+    pub left: Option<String>,
+}
+
 /// What the supervisor knows about the run before any sample arrives.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ReportHead {
@@ -271,6 +292,9 @@ pub struct ReportHead {
     /// The plant's and the controller's own description of themselves (their `PeerInfo`).
     pub plant: String,
     pub controller: String,
+    /// Every controller of the run in order: one, unless a controller left and another took its place.
+    #[serde(default)]
+    pub controllers: Vec<ControllerStretch>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -403,6 +427,42 @@ impl Report {
                     .last_tick_seen
                     .map_or("none".into(), |k| k.to_string())
             );
+        }
+        if h.controllers.len() > 1 {
+            for (i, c) in h.controllers.iter().enumerate() {
+                let ticks = match (c.first_tick, c.last_tick) {
+                    (Some(first), Some(last)) => format!("answered ticks {first}–{last}"),
+                    _ => "answered no tick".to_owned(),
+                };
+                let joined = if i == 0 {
+                    "from Start".to_owned()
+                } else {
+                    format!(
+                        "joined {:.3} s into the run, after tick {}",
+                        c.joined_after_s,
+                        c.joined_after_tick.map_or("none".into(), |k| k.to_string())
+                    )
+                };
+                let compute = if c.compute_ns.count == 0 {
+                    String::new()
+                } else {
+                    format!(
+                        ", compute p50 {} p99 {} max {} µs",
+                        us(c.compute_ns.p50),
+                        us(c.compute_ns.p99),
+                        us(c.compute_ns.max)
+                    )
+                };
+                let _ = writeln!(
+                    out,
+                    "  CONTROLLER {} (pid {}): {joined}; {ticks} ({} torques{compute}); {}: {}",
+                    i + 1,
+                    c.pid,
+                    c.torques,
+                    c.left.as_deref().unwrap_or("stayed to the end"),
+                    c.description
+                );
+            }
         }
         for refused in &h.refused_hellos {
             let _ = writeln!(

@@ -24,5 +24,6 @@ mod readme;
 mod replay;
 mod rust_kit;
 mod safety_net;
+mod swap;
 mod timing;
 mod urdf;

@@ -61,6 +61,36 @@ fn a_lockstep_log_replays_bit_for_bit_and_armrt_diff_finds_the_replay_log_the_sa
 }
 
 #[test]
+fn the_controllers_loop_makes_no_heap_allocation_under_replay() {
+    let recorded = lockstep("replay-alloc", 0.5);
+    let controller = format!("{} --report-allocations", armrt_controller());
+    let (out, _) = replay(&recorded.mcap(), &controller, &[]);
+    let (text, err) = (stdout(&out), stderr(&out));
+    assert_eq!(out.status.code(), Some(0), "{text}{err}");
+    let report = line_of(&err, "armrt-controller: ");
+    assert!(
+        report.starts_with("armrt-controller: 0 heap allocations in the answer loop"),
+        "{err}"
+    );
+    assert!(report.contains("500 samples published"), "{report}");
+}
+
+#[test]
+fn the_replay_says_its_pace_in_ticks_per_second() {
+    let recorded = lockstep("replay-pace", 0.3);
+    let (out, _) = replay(&recorded.mcap(), &armrt_controller(), &[]);
+    let text = stdout(&out);
+    let line = line_of(&text, "replayed 300 ticks in ");
+    let rate: f64 = line
+        .rsplit(": ")
+        .next()
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(rate > 0.0, "{line}");
+}
+
+#[test]
 fn the_replay_reports_the_controllers_compute_time_under_the_recorded_inputs() {
     let recorded = lockstep("replay-compute", 0.3);
     let (out, _) = replay(&recorded.mcap(), &armrt_controller(), &[]);

@@ -538,6 +538,24 @@ fn a_hello_for_a_taken_role_during_the_run_is_refused_and_reported() {
         (refused[0].pid, refused[0].role),
         (intruder, ROLE_CONTROLLER)
     );
+    // And logged, with the tick it came at.
+    let log = armrt::log::read::read_recorded(&spec.mcap()).expect("read the log");
+    let events: Vec<_> = log
+        .peers
+        .iter()
+        .map(|e| (e.event.as_str(), e.role.as_str(), e.pid))
+        .collect();
+    assert_eq!(
+        events,
+        [("refused", "controller", intruder)],
+        "{:?}",
+        log.peers
+    );
+    assert!(
+        (4..10).contains(&log.peers[0].after_tick),
+        "{:?}",
+        log.peers
+    );
 }
 
 /// A real controller waits for Start; the played plant says `bad` once the controller's ports are open.

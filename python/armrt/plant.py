@@ -178,6 +178,8 @@ class Plant:
         # Judged on arrival: the torque that answered the last state and when it came (plant's clock), if it
         # came while the plant waited for it.
         self.arrived = None
+        self.last_state = None
+        self.resume_asked = False
         self.setup()
         theta, omega = self.initial_state()
         self.theta = (float(theta[0]), float(theta[1]))
@@ -225,8 +227,11 @@ class Plant:
         """Ends the run between ticks: "signal" (SIGINT/SIGTERM), "stopped" (the supervisor's Stop), or None."""
         if stop.raised:
             return "signal"
-        if any(cmd.kind == ap.CONTROL_STOP for cmd in ap.receive_all(self.ports.control, ap.ControlCommand)):
+        kinds = [cmd.kind for cmd in ap.receive_all(self.ports.control, ap.ControlCommand)]
+        if ap.CONTROL_STOP in kinds:
             return "stopped"
+        # A new controller took the place of one that left (lockstep): state k again, for it.
+        self.resume_asked = self.resume_asked or ap.CONTROL_RESUME in kinds
         return None
 
     def collect_answer(self, want, deadline_ns, wake_lateness_ns):
@@ -342,6 +347,7 @@ class Plant:
             flags=flags,
         )
         self.ports.state.send_copy(state)
+        self.last_state = state
         if fault == "repeat":
             self.ports.state.send_copy(state)
         elif fault == "reorder" and k >= 2:
@@ -436,6 +442,13 @@ class Plant:
                 ended = self.stop_requested(stop)
                 if ended:
                     return ended
+                if self.resume_asked:
+                    # Bit for bit and with its first stamp: the logger drops the repeat, the new controller
+                    # answers it, within a whole --peer-timeout.
+                    self.resume_asked = False
+                    self.ports.state.send_copy(self.last_state)
+                    self.ports.state_ready.notify()
+                    waited = time.monotonic()
                 if time.monotonic() - waited > self.args.peer_timeout:
                     raise ap.ContractError(
                         f"the controller did not answer state {k} within {self.args.peer_timeout:.1f} s"

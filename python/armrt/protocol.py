@@ -27,6 +27,8 @@ CONTROL_START = 1
 CONTROL_STOP = 2
 CONTROL_SETPOINT = 3
 CONTROL_GAINS = 4
+# To the plant: a new controller took the place of one that left; a lockstep plant publishes its newest state again.
+CONTROL_RESUME = 5
 FLAG_LAST = 1
 FLAG_SAFE_MODE = 2
 # Tick report only: torque_receive_ns is when the torque arrived, and the deadline was judged by it.

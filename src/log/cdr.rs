@@ -573,6 +573,33 @@ pub struct Steering {
     pub source: String,
 }
 
+/// [`PeerEvent`]'s layout.
+pub const PEER_EVENT_FIELDS: &[Field] = &[
+    Field::Fixed(8),
+    Field::Str,
+    Field::Str,
+    Field::Fixed(4),
+    Field::Str,
+    Field::Str,
+];
+
+/// A peer joined or left the running run, or was refused, on `/armrt/peers` (the run's first plant and
+/// controller are in the metadata: they are here only when they leave).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeerEvent {
+    /// The newest state the supervisor had when it happened (0 before tick 0).
+    pub after_tick: u64,
+    /// "join", "leave" or "refused".
+    pub event: String,
+    /// "plant" or "controller".
+    pub role: String,
+    pub pid: u32,
+    /// Its own description (its `PeerInfo`), for a join.
+    pub description: String,
+    /// How it left, or why it was refused; empty for a join.
+    pub reason: String,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

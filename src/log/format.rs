@@ -3,8 +3,8 @@
 //! and the tests all go through this table; armrt-recover copies every channel as it is.
 
 use super::cdr::{
-    self, ArmFrames, CdrError, JointError, JointStateMsg, MpcTick, RobotDescription, Setpoint,
-    Steering, TfMessage, TickTiming, TimingSummary,
+    self, ArmFrames, CdrError, JointError, JointStateMsg, MpcTick, PeerEvent, RobotDescription,
+    Setpoint, Steering, TfMessage, TickTiming, TimingSummary,
 };
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 
@@ -122,8 +122,16 @@ float64 omega0\nbool accepted\nstring reason\nstring source\n",
     index: 9,
 };
 
+/// A controller joining a running run or leaving it, and hellos refused during the run.
+pub const PEERS: Channel = Channel {
+    topic: "/armrt/peers",
+    schema_name: "armrt_msgs/msg/PeerEvent",
+    schema: "uint64 after_tick\nstring event\nstring role\nuint32 pid\nstring description\nstring reason\n",
+    index: 10,
+};
+
 /// Every channel, in index order.
-pub const CHANNELS: [Channel; 10] = [
+pub const CHANNELS: [Channel; 11] = [
     JOINT_STATE,
     TORQUE,
     TICK,
@@ -134,6 +142,7 @@ pub const CHANNELS: [Channel; 10] = [
     ROBOT_DESCRIPTION,
     TIMING,
     STEERING,
+    PEERS,
 ];
 
 /// The channels every log has from its start; the others begin with their first message.
@@ -263,6 +272,7 @@ logged_as_itself!(
     RobotDescription => ROBOT_DESCRIPTION, Some(cdr::ROBOT_DESCRIPTION_FIELDS);
     TimingSummary => TIMING, None::<&[cdr::Field]>;
     Steering => STEERING, Some(cdr::STEERING_FIELDS);
+    PeerEvent => PEERS, Some(cdr::PEER_EVENT_FIELDS);
 );
 
 #[cfg(test)]

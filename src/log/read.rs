@@ -4,7 +4,7 @@
 //! only the records it needs, each checked first where mcap's parser would panic (an attachment's
 //! lengths), so no crafted file reaches a panicking path and nothing process-wide is touched.
 
-use crate::cdr::{self, ArmFrames, JointError, Setpoint, Steering, TickTiming};
+use crate::cdr::{self, ArmFrames, JointError, PeerEvent, Setpoint, Steering, TickTiming};
 use crate::log::format::{self, Logged, CHANNELS};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 use mcap::records::{op, Metadata, Record};
@@ -422,8 +422,14 @@ fn fields_of(
                 })
                 .collect()
         }
-        // The same URDF in both runs, or the figures of two runs' wall clocks: nothing to compare.
-        i if i == format::ROBOT_DESCRIPTION.index || i == format::TIMING.index => return Ok(None),
+        // The same URDF in both runs, the figures of two runs' wall clocks, or which processes came and
+        // went (pids): nothing to compare.
+        i if i == format::ROBOT_DESCRIPTION.index
+            || i == format::TIMING.index
+            || i == format::PEERS.index =>
+        {
+            return Ok(None)
+        }
         i if i == format::STEERING.index => {
             let s = Steering::decode(data).map_err(bad)?;
             // A refusal changed nothing; a replay (--steer-from) repeats only the accepted changes.
@@ -508,6 +514,8 @@ pub struct Recorded {
     pub steering: Vec<(u64, Steering)>,
     /// The plant's tick reports.
     pub ticks: Vec<TickTiming>,
+    /// `/armrt/peers`: controllers that joined or left during the run, hellos refused.
+    pub peers: Vec<PeerEvent>,
     /// Why the file ends early, if it does (what was read before is kept).
     pub cut: Option<String>,
 }
@@ -576,6 +584,8 @@ fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
                 log.steering
                     .push((message.log_time / period_ns.unwrap_or(1), s));
             }
+        } else if topic == format::PEERS.topic {
+            log.peers.push(PeerEvent::decode(data).map_err(bad)?);
         }
         Ok(())
     });

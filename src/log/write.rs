@@ -3,7 +3,8 @@
 //! The supervisor records with it; it lives here so the benchmark can time it alone (examples/recorder_rate.rs).
 
 use super::cdr::{
-    ArmFrames, JointError, RobotDescription, Setpoint, Steering, TickTiming, TimingSummary,
+    ArmFrames, JointError, PeerEvent, RobotDescription, Setpoint, Steering, TickTiming,
+    TimingSummary,
 };
 use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
@@ -418,6 +419,11 @@ impl<L: Tap> Recorder<L> {
         publish_ns: u64,
     ) -> Result<(), String> {
         self.write(steering, at_seq, publish_ns)
+    }
+
+    /// A peer that joined or left the running run, or was refused, at the log time of the newest tick.
+    pub fn peer_event(&mut self, event: &PeerEvent, publish_ns: u64) -> Result<(), String> {
+        self.write(event, event.after_tick, publish_ns)
     }
 
     pub fn torque(&mut self, t: &TorqueSample) -> Result<(), String> {

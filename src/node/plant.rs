@@ -9,10 +9,10 @@ use crate::cli::{self, Failure, RunArgs};
 use crate::model::{Joint, JointState};
 use crate::protocol::{
     ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
-    TorqueSample, CONTROL_BUFFER, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE,
-    FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER,
-    PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED,
-    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    TorqueSample, CONTROL_BUFFER, CONTROL_RESUME, EVENT_STATE, EVENT_TORQUE, FLAG_LAST,
+    FLAG_SAFE_MODE, FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME,
+    PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO,
+    TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use crate::timing::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
@@ -252,6 +252,8 @@ pub struct ClockMaster<S> {
     last_answer_wake_ns: u64,
     /// Samples published by the tick loop (for the allocation report: iceoryx2 0.10 allocates per loan).
     pub published: u64,
+    /// The newest state as published, for [`CONTROL_RESUME`].
+    last_state: StateSample,
 }
 
 impl<S: PlantStep> ClockMaster<S> {
@@ -271,6 +273,7 @@ impl<S: PlantStep> ClockMaster<S> {
             arrived: None,
             last_answer_wake_ns: 0,
             published: 0,
+            last_state: StateSample::default(),
         }
     }
 
@@ -363,14 +366,23 @@ impl<S: PlantStep> ClockMaster<S> {
             if k + 1 == ticks {
                 break;
             }
-            let waited = Instant::now();
+            let mut waited = Instant::now();
             loop {
                 answer = self.collect_answer(ports, k, None, 0)?;
                 if answer.sample.is_some() {
                     break;
                 }
-                if let Some(ended) = stop_requested(&ports.control, stop, |_| {}) {
+                let mut resume = false;
+                if let Some(ended) = stop_requested(&ports.control, stop, |c| {
+                    resume |= c.kind == CONTROL_RESUME;
+                }) {
                     return Ok(ended);
+                }
+                if resume {
+                    // A new controller took the place of one that left: state k again, for it, and a
+                    // whole --peer-timeout for its answer.
+                    self.republish(ports, k)?;
+                    waited = Instant::now();
                 }
                 if self.timing.wait == Wait::Spin {
                     core::hint::spin_loop();
@@ -620,8 +632,26 @@ impl<S: PlantStep> ClockMaster<S> {
             .send(report)
             .map_err(|e| Failure::transport(format!("publishing tick report {k}: {e}")))?;
         self.published += 2;
+        self.last_state = state;
         self.last_state_stamp_ns = stamp;
         self.last_nominal_ns = nominal;
+        Ok(())
+    }
+}
+
+impl<S> ClockMaster<S> {
+    /// Lockstep: state `k` once more, bit for bit and with its first stamp (the logger, which has it,
+    /// drops the repeat; a controller that joined after it went out answers it).
+    fn republish<T: Transport>(&mut self, ports: &PlantPorts<T>, k: u64) -> Result<(), Failure> {
+        ports
+            .state
+            .send(self.last_state)
+            .map_err(|e| Failure::transport(format!("publishing state {k} again: {e}")))?;
+        ports
+            .state_ready
+            .ring()
+            .map_err(|e| Failure::transport(format!("notifying state {k}: {e}")))?;
+        self.published += 1;
         Ok(())
     }
 }

@@ -1,6 +1,7 @@
 //! armrt-supervisor: waits for the plant and the controller, starts the run, records every sample to
 //! MCAP, stops the run at the end (or on Ctrl-C) and reports timing, misses and logger loss.
 
+mod handover;
 #[cfg(feature = "live")]
 mod live;
 #[cfg(not(feature = "live"))]

@@ -22,13 +22,20 @@ pub fn failures(report: &Report, max_misses: Option<u64>) -> Vec<Failure> {
             )));
         }
     }
-    if !report.head.dead_peers.is_empty() {
-        let peers: Vec<String> = report
-            .head
-            .dead_peers
-            .iter()
-            .map(|d| d.peer.to_string())
-            .collect();
+    // A controller that died and was replaced by one that stayed to the end handed the run over: its death
+    // is in the report, but the run did not fail by it.
+    let controllers = &report.head.controllers;
+    let handed_over = controllers.len() > 1 && controllers.last().is_some_and(|c| c.left.is_none());
+    let dead: Vec<String> = report
+        .head
+        .dead_peers
+        .iter()
+        .filter(|d| !(handed_over && d.peer == crate::report::Peer::Controller))
+        .map(|d| d.peer.to_string())
+        .collect();
+    if !dead.is_empty() {
+        let mut peers = dead;
+        peers.dedup();
         failures.push(Failure::peer(format!(
             "the {} died during the run (the log and the report are complete up to that point)",
             peers.join(" and the ")

@@ -165,6 +165,7 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
         .map_err(Failure::transport)?;
     armrt::timing::sleep_until_ns(start_at_ns);
 
+    let fed_from = Instant::now();
     let answers = feed(
         &plan,
         &ports,
@@ -178,11 +179,19 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
     let _ = control.send(command(CONTROL_STOP));
     let exited = child.end();
     let answers = answers?;
+    let fed_s = fed_from.elapsed().as_secs_f64();
     let comparison = Comparison::of(&plan, &answers, args.tolerance);
     let path = log.finish(&comparison)?;
     print!(
         "{}",
         comparison.report(&args.log, &recorded, &plan, &answers)
+    );
+    // The replay's pace (the controller's loop and this process's, in lockstep): scripts/bench.py sets it
+    // beside the lockstep run's.
+    println!(
+        "replayed {} ticks in {fed_s:.3} s: {:.0} ticks/s",
+        answers.len(),
+        answers.len() as f64 / fed_s.max(1e-9)
     );
     println!("replay log: {}", path.display());
     if let Some(status) = exited.filter(|s| !s.success()) {

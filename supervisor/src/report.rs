@@ -69,6 +69,21 @@ pub struct RunStats {
     mpc: Option<MpcCounts>,
     /// From the torques' publication counter: what the controller published, seen or not.
     torques_published: u64,
+    /// Each controller's figures (the current one last); a replacement numbers its torques from 0 again,
+    /// so its counters are offset by what its predecessors published.
+    stretches: Vec<StretchFigures>,
+}
+
+/// One controller's torques, for its [`ControllerStretch`].
+#[derive(Default)]
+struct StretchFigures {
+    first_tick: Option<u64>,
+    last_tick: Option<u64>,
+    torques: u64,
+    compute: LatencyHistogram,
+    /// Its predecessors' torques and skipped states: added to its own counters.
+    count_base: u64,
+    skipped_base: u64,
 }
 
 /// Which peers run on another host. Their stamps are on their own CLOCK_MONOTONIC, unrelated to this
@@ -218,7 +233,20 @@ impl RunStats {
                 .outside(t.seq, "torque answering a state past the run's last tick");
             return;
         }
-        self.torque.see(t.count);
+        if self.stretches.is_empty() {
+            self.stretches.push(StretchFigures::default());
+        }
+        let last = self.stretches.len() - 1;
+        let stretch = &mut self.stretches[last];
+        let count = t.count.saturating_add(stretch.count_base);
+        let skipped = t.states_skipped.saturating_add(stretch.skipped_base);
+        stretch.first_tick.get_or_insert(t.seq);
+        stretch.last_tick = Some(t.seq);
+        stretch.torques += 1;
+        stretch
+            .compute
+            .record(t.stamp_ns.saturating_sub(t.receive_ns));
+        self.torque.see(count);
         // The controller's own stamps: taken ≤ published ≤ now. (It echoes the state's stamp, which is the
         // plant's to get right and checked on the state.)
         let after_now = !self.remote.controller && t.stamp_ns > now_ns;
@@ -233,8 +261,8 @@ impl RunStats {
             self.controller_contract
                 .note(t.seq, "non-finite torque or reference");
         }
-        self.torques_published = self.torques_published.max(t.count.saturating_add(1));
-        self.states_skipped = self.states_skipped.max(t.states_skipped);
+        self.torques_published = self.torques_published.max(count.saturating_add(1));
+        self.states_skipped = self.states_skipped.max(skipped);
         let compute = t.stamp_ns.saturating_sub(t.receive_ns);
         self.compute.record(compute);
         if self.remote.any() {
@@ -246,6 +274,30 @@ impl RunStats {
             .record(t.receive_ns.saturating_sub(t.state_stamp_ns));
         self.sense_to_actuate
             .record(t.stamp_ns.saturating_sub(t.state_stamp_ns));
+    }
+
+    /// A replacement controller from here on: its torques count on from its predecessors'. The
+    /// predecessor's torques must all be taken first (it is gone, none can come after).
+    pub fn controller_joined(&mut self) {
+        if self.stretches.is_empty() {
+            self.stretches.push(StretchFigures::default());
+        }
+        self.stretches.push(StretchFigures {
+            count_base: self.torque.next(),
+            skipped_base: self.states_skipped,
+            ..StretchFigures::default()
+        });
+    }
+
+    /// Each controller's figures in order, onto the stretches the session kept (pid, description, joins).
+    pub fn stretches(&self, mut kept: Vec<ControllerStretch>) -> Vec<ControllerStretch> {
+        for (stretch, figures) in kept.iter_mut().zip(&self.stretches) {
+            stretch.first_tick = figures.first_tick;
+            stretch.last_tick = figures.last_tick;
+            stretch.torques = figures.torques;
+            stretch.compute_ns = figures.compute.percentiles();
+        }
+        kept
     }
 
     /// Cross-host: the plant's own sense-to-actuate (state k−1 published → its torque arrived, one clock)

@@ -1,5 +1,6 @@
 //! One supervised run: handshake, Start, drain and record, Stop.
 
+use crate::handover::Controllers;
 use crate::live::{Live, STEER_TOPIC};
 use crate::live_timing::LiveTiming;
 use crate::pairing::Pairing;
@@ -9,14 +10,16 @@ use crate::report::{
 };
 use crate::steering::{self, Change};
 use crate::Args;
+use armrt::cdr::PeerEvent;
 use armrt::cdr::TickTiming;
 use armrt::cli::Failure;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
-    TickReport, TorqueSample, CAN_RETUNE, CONTROL_SETPOINT, CONTROL_START, CONTROL_STOP, FLAG_LAST,
-    LOCKSTEP_LOGGER_LEAD, LOGGER_BUFFER, MAX_SETPOINTS, MODE_LOCKSTEP, MODE_REALTIME,
-    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
-    TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    TickReport, TorqueSample, CAN_RETUNE, CONTROL_RESUME, CONTROL_SETPOINT, CONTROL_START,
+    CONTROL_STOP, FLAG_LAST, LOCKSTEP_LOGGER_LEAD, LOGGER_BUFFER, MAX_SETPOINTS, MODE_LOCKSTEP,
+    MODE_REALTIME, PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT, TOPIC_CONTROL,
+    TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK,
+    TOPIC_TORQUE,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
@@ -192,7 +195,9 @@ impl Session {
                 match *slot {
                     None => *slot = Some(hello),
                     Some(first) if first.pid == hello.pid => *slot = Some(hello),
-                    Some(first) => refused.refuse(&self.run, &hello, first.pid),
+                    Some(first) => {
+                        refused.refuse(&self.run, &hello, first.pid);
+                    }
                 }
                 let role = usize::from(hello.role == ROLE_CONTROLLER);
                 if slot.is_some_and(|kept| kept.pid == hello.pid) {
@@ -261,15 +266,21 @@ impl Session {
     /// What one read of iceoryx2's node list shows of the plant and the controller (in that order), or
     /// `None` if the list could not be read (which says nothing about them). A dead peer's stale resources
     /// are removed, so a restarted peer finds a clean run.
-    fn sight_peers(&self) -> Option<[Sighting; 2]> {
+    fn sight_peers(&self, controller_pid: u32) -> Option<[Sighting; 2]> {
         let names = [
             format!("armrt-plant-{}", self.run),
             format!("armrt-controller-{}", self.run),
         ];
+        // A controller that came to take the place of the run's one has the same node name: the run's
+        // controller is the node of its pid (where iceoryx2 can tell the pid).
         let index_of = |view: &dyn NodeView| {
-            view.details()
+            let i = view
+                .details()
                 .as_ref()
-                .and_then(|d| names.iter().position(|name| d.name().as_str() == name))
+                .and_then(|d| names.iter().position(|name| d.name().as_str() == name))?;
+            let pid = view.id().pid::<ipc::Service>().ok().map(|p| p.value());
+            let another = i == 1 && pid.is_some_and(|pid| pid as u32 != controller_pid);
+            (!another).then_some(i)
         };
         // A node whose details cannot be read now (or that is not there) is missing from this read.
         let mut sighted = [Sighting::Missing; 2];
@@ -371,7 +382,7 @@ impl Session {
         let local = |peer: Peer, pid: u32| (!args.remote.contains(&peer)).then_some(pid);
         let memory = crate::memory::measure(
             local(Peer::Plant, peers.plant.pid),
-            local(Peer::Controller, peers.controller.pid),
+            local(Peer::Controller, run.controllers.hello.pid),
         );
         let stop_command = ControlCommand {
             kind: CONTROL_STOP,
@@ -600,10 +611,10 @@ impl Session {
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
-                self.refuse_late_hellos(peers, run);
-                if self.watch_peers(args, run, args.on_peer_death) {
+                if self.watch_peers(args, recorder, run, args.on_peer_death)? {
                     break EndedBy::PeerDied;
                 }
+                self.hellos_during_run(args, peers, recorder, run)?;
             }
             let progressed = self.drain(recorder, run)?;
             if let Some(at) = args.inject_transport_failure {
@@ -659,10 +670,16 @@ impl Session {
 
     /// Notes peers that died since the last look (and says so at once); true if the run must end: the
     /// plant died, or any peer under `--on-peer-death end`.
-    fn watch_peers(&self, args: &Args, run: &mut Recording, on_death: OnPeerDeath) -> bool {
+    fn watch_peers(
+        &self,
+        args: &Args,
+        recorder: &mut Recorder,
+        run: &mut Recording,
+        on_death: OnPeerDeath,
+    ) -> Result<bool, Failure> {
         let mut gone: Vec<(Peer, &str)> = run
             .liveness
-            .after(self.sight_peers())
+            .after(self.sight_peers(run.controllers.hello.pid))
             .into_iter()
             .map(|(peer, seen_dead)| {
                 let how = if seen_dead {
@@ -691,7 +708,12 @@ impl Session {
             ));
         }
         for (peer, how) in gone {
-            if run.deaths.iter().any(|d| d.peer == peer) {
+            let noticed = match peer {
+                Peer::Plant => run.deaths.iter().any(|d| d.peer == peer),
+                // A controller can leave more than once: each one that was answering.
+                Peer::Controller => !run.controllers.present,
+            };
+            if noticed {
                 continue;
             }
             let death = PeerDeath {
@@ -708,29 +730,178 @@ impl Session {
                     .map_or("none".into(), |k| k.to_string())
             );
             run.deaths.push(death);
-        }
-        let plant_dead = run.deaths.iter().any(|d| d.peer == Peer::Plant);
-        plant_dead || (!run.deaths.is_empty() && on_death == OnPeerDeath::End)
-    }
-
-    /// Hellos that came after Start: the run's own peers repeating theirs are nothing; another process
-    /// claiming a role is refused (said and reported), the run goes on with its peers. A hello port that
-    /// fails cannot harm the run, which needs no hello any more.
-    fn refuse_late_hellos(&self, peers: &Peers, run: &mut Recording) {
-        while let Ok(Some(sample)) = self.hello.receive() {
-            let hello = *sample.payload();
-            let kept = match hello.role {
-                ROLE_PLANT => peers.plant.pid,
-                ROLE_CONTROLLER => peers.controller.pid,
-                _ => {
-                    run.refused.refuse_role(&self.run, &hello);
-                    continue;
-                }
-            };
-            if hello.pid != kept {
-                run.refused.refuse(&self.run, &hello, kept);
+            if peer == Peer::Controller {
+                run.controllers.left(how);
+                let event = PeerEvent {
+                    after_tick: run.drain.newest_state_seq.unwrap_or(0),
+                    event: "leave".into(),
+                    role: "controller".into(),
+                    pid: run.controllers.hello.pid,
+                    description: String::new(),
+                    reason: format!("it {how}"),
+                };
+                recorder
+                    .peer_event(&event, armrt::timing::monotonic_ns())
+                    .map_err(Failure::io)?;
             }
         }
+        let plant_dead = run.deaths.iter().any(|d| d.peer == Peer::Plant);
+        Ok(plant_dead || (!run.deaths.is_empty() && on_death == OnPeerDeath::End))
+    }
+
+    /// Hellos that came after Start: the run's own peers repeating theirs are nothing; a controller after
+    /// the run's controller left takes its place; any other process claiming a role is refused (said,
+    /// reported and logged), the run goes on with its peers.
+    fn hellos_during_run(
+        &self,
+        args: &Args,
+        peers: &Peers,
+        recorder: &mut Recorder,
+        run: &mut Recording,
+    ) -> Result<(), Failure> {
+        // One read of the node list per look, however many hellos are queued.
+        let mut sighted: Option<Option<[Sighting; 2]>> = None;
+        while let Ok(Some(sample)) = self.hello.receive() {
+            let hello = *sample.payload();
+            let refused = match hello.role {
+                ROLE_PLANT if hello.pid == peers.plant.pid => continue,
+                ROLE_PLANT => run.refused.refuse(&self.run, &hello, peers.plant.pid),
+                ROLE_CONTROLLER if hello.pid == run.controllers.hello.pid => continue,
+                ROLE_CONTROLLER if run.controllers.present => {
+                    // Its predecessor may have just died, unnoticed yet: only a controller seen alive now
+                    // keeps the role against it (the newcomer repeats its hello until it is noticed).
+                    let alive = sighted
+                        .get_or_insert_with(|| self.sight_peers(run.controllers.hello.pid))
+                        .is_none_or(|sighted| sighted[1] == Sighting::Alive);
+                    if !alive {
+                        continue;
+                    }
+                    run.refused
+                        .refuse(&self.run, &hello, run.controllers.hello.pid)
+                }
+                ROLE_CONTROLLER if args.remote.contains(&Peer::Controller) => run.refused.add(
+                    &self.run,
+                    &hello,
+                    "a controller on another host is not replaced during the run".into(),
+                ),
+                ROLE_CONTROLLER if hello.protocol_version != PROTOCOL_VERSION => {
+                    run.refused.add(
+                        &self.run,
+                        &hello,
+                        format!(
+                            "it speaks armrt protocol version {}, this supervisor version {PROTOCOL_VERSION}",
+                            hello.protocol_version
+                        ),
+                    )
+                }
+                ROLE_CONTROLLER => {
+                    self.join(peers, recorder, run, hello)?;
+                    continue;
+                }
+                _ => run.refused.refuse_role(&self.run, &hello),
+            };
+            if let Some(reason) = refused {
+                let event = PeerEvent {
+                    after_tick: run.drain.newest_state_seq.unwrap_or(0),
+                    event: "refused".into(),
+                    role: if hello.role == ROLE_PLANT {
+                        "plant"
+                    } else {
+                        "controller"
+                    }
+                    .into(),
+                    pid: hello.pid,
+                    description: String::new(),
+                    reason,
+                };
+                recorder
+                    .peer_event(&event, armrt::timing::monotonic_ns())
+                    .map_err(Failure::io)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A controller takes the place of the one that left: it is sent the changes its predecessor held and
+    /// Start; a lockstep plant, waiting for the torque of its newest state, publishes that state again.
+    fn join(
+        &self,
+        peers: &Peers,
+        recorder: &mut Recorder,
+        run: &mut Recording,
+        hello: Hello,
+    ) -> Result<(), Failure> {
+        // The predecessor's torques first: the newcomer numbers its own from 0 again.
+        self.drain(recorder, run)?;
+        let (description, retunes) = self.newest_controller_info()?;
+        let newest = run.drain.newest_state_seq;
+        let changes = run
+            .controllers
+            .for_replacement(newest.unwrap_or(0), retunes);
+        for (from_seq, change) in &changes {
+            self.send_control(change.command(*from_seq))?;
+        }
+        run.stats.controller_joined();
+        let lockstep = peers.plant.mode == MODE_LOCKSTEP;
+        self.send_control(ControlCommand {
+            kind: CONTROL_START,
+            ticks: run.ticks,
+            start_at_ns: armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64,
+            start_delay_us: START_LEAD.as_micros() as u32,
+            ..Default::default()
+        })?;
+        if lockstep && newest.is_some() {
+            run.resumed = newest;
+            self.send_control(ControlCommand {
+                kind: CONTROL_RESUME,
+                ..Default::default()
+            })?;
+        }
+        let note = if run.controllers.gains_changed() && !retunes {
+            "it takes no gain changes: it answers with its own gains, not the run's".to_owned()
+        } else {
+            String::new()
+        };
+        let after_s = run.started.elapsed().as_secs_f64();
+        run.controllers
+            .joined(hello, description.clone(), retunes, after_s, newest);
+        run.liveness.forget(Peer::Controller);
+        let after = newest.map_or("before tick 0".into(), |k| format!("after tick {k}"));
+        eprintln!(
+            "armrt-supervisor: controller pid {} joined run {} {after} ({} changes sent{}{}): {description}",
+            hello.pid,
+            self.run,
+            changes.len(),
+            if note.is_empty() { "" } else { "; " },
+            note
+        );
+        let event = PeerEvent {
+            after_tick: newest.unwrap_or(0),
+            event: "join".into(),
+            role: "controller".into(),
+            pid: hello.pid,
+            description,
+            reason: note,
+        };
+        recorder
+            .peer_event(&event, armrt::timing::monotonic_ns())
+            .map_err(Failure::io)
+    }
+
+    /// The newest controller description on the info topic (a peer sends one before each hello).
+    fn newest_controller_info(&self) -> Result<(String, bool), Failure> {
+        let mut newest = None;
+        while let Some(sample) = self
+            .info
+            .receive()
+            .map_err(|e| Failure::transport(format!("receiving peer descriptions: {e:?}")))?
+        {
+            let info = sample.payload();
+            if info.role == ROLE_CONTROLLER {
+                newest = Some((info.description(), info.capabilities & CAN_RETUNE != 0));
+            }
+        }
+        Ok(newest.unwrap_or_else(|| (NOT_DESCRIBED.to_owned(), false)))
     }
 
     /// The report, and the log closed with its summary (or the write failure that stopped it).
@@ -768,6 +939,7 @@ impl Session {
             refused_hellos: run.refused.list,
             plant: peers.plant_info.clone(),
             controller: peers.controller_info.clone(),
+            controllers: run.stats.stretches(run.controllers.stretches.clone()),
         };
         let mut report = run.stats.report(head, memory);
         let summary = BTreeMap::from([
@@ -883,10 +1055,10 @@ impl Session {
         run: &mut Recording,
     ) -> Result<u64, String> {
         if let Change::Gains { .. } = change {
-            if !peers.controller_retunes {
+            if !run.controllers.retunes {
                 return Err(format!(
                     "this controller takes no gain changes ({})",
-                    peers.controller_info
+                    run.controllers.description
                 ));
             }
         }
@@ -1002,8 +1174,14 @@ impl Session {
             live_timing.on_tick(&timing);
             recorder.tick(&timing).map_err(Failure::io)?;
         }
+        let resumed = &mut run.resumed;
         while let Some(sample) = self.state.receive().map_err(|e| rx("states", e))? {
             let state = *sample.payload();
+            if *resumed == Some(state.seq) && drain.last_state_seq == Some(state.seq) {
+                // Published again for a new controller (CONTROL_RESUME): logged already.
+                *resumed = None;
+                continue;
+            }
             stats.on_state(&state, now());
             if !in_run(state.seq) {
                 continue;
@@ -1064,8 +1242,8 @@ pub struct Refusals {
 }
 
 impl Refusals {
-    /// `hello` claims a role that process `kept` has: said once, and listed.
-    fn refuse(&mut self, run: &str, hello: &Hello, kept: u32) {
+    /// `hello` claims a role that process `kept` has: said once, and listed; the reason if it is new.
+    fn refuse(&mut self, run: &str, hello: &Hello, kept: u32) -> Option<String> {
         let role = if hello.role == ROLE_PLANT {
             "plant"
         } else {
@@ -1075,25 +1253,26 @@ impl Refusals {
             run,
             hello,
             format!("it said it is the {role} of run {run}, whose {role} is pid {kept} (kept)"),
-        );
+        )
     }
 
     /// After Start: a hello of a role the protocol does not have.
-    fn refuse_role(&mut self, run: &str, hello: &Hello) {
+    fn refuse_role(&mut self, run: &str, hello: &Hello) -> Option<String> {
         let reason = format!(
             "it said it has role {} in run {run}, which has a plant (1) and a controller (2)",
             hello.role
         );
-        self.add(run, hello, reason);
+        self.add(run, hello, reason)
     }
 
-    fn add(&mut self, run: &str, hello: &Hello, reason: String) {
+    /// The reason, if this process and role were not refused before (and the list is not full).
+    fn add(&mut self, run: &str, hello: &Hello, reason: String) -> Option<String> {
         let known = self
             .list
             .iter()
             .any(|r| r.pid == hello.pid && r.role == hello.role);
         if known || self.list.len() >= REFUSALS_LISTED {
-            return;
+            return None;
         }
         eprintln!(
             "armrt-supervisor: refused a hello from pid {} in run {run}: {reason}",
@@ -1102,8 +1281,9 @@ impl Refusals {
         self.list.push(RefusedHello {
             pid: hello.pid,
             role: hello.role,
-            reason,
+            reason: reason.clone(),
         });
+        Some(reason)
     }
 }
 
@@ -1126,6 +1306,12 @@ struct Liveness {
 }
 
 impl Liveness {
+    /// A new process has the role: the reads before it say nothing about it.
+    fn forget(&mut self, peer: Peer) {
+        let i = usize::from(peer == Peer::Controller);
+        (self.misses[i], self.seen_dead[i]) = (0, false);
+    }
+
     /// The peers (plant, controller) that this read, with the ones before it, shows dead: not alive in
     /// [`LIVENESS_MISSES`] reads in a row, and whether one of them saw the node dead. A read that failed
     /// (`None`) says nothing either way.
@@ -1181,11 +1367,17 @@ struct Recording {
     steer_in_window: u32,
     steer_window: Instant,
     steer_flooded: u64,
+    /// The controller answering now, every controller of the run so far, and what they were sent.
+    controllers: Controllers,
+    /// Lockstep: the state the plant was asked to publish again for a new controller; the repeat is not
+    /// logged twice.
+    resumed: Option<u64>,
 }
 
 impl Recording {
     /// A change the controller holds from now until state `at`.
     fn queued(&mut self, change: &Change, at: u64) {
+        self.controllers.sent(at, *change);
         self.pending
             .entry(std::mem::discriminant(change))
             .or_default()
@@ -1227,6 +1419,12 @@ impl Recording {
             steer_in_window: 0,
             steer_window: Instant::now(),
             steer_flooded: 0,
+            controllers: Controllers::new(
+                peers.controller,
+                peers.controller_info.clone(),
+                peers.controller_retunes,
+            ),
+            resumed: None,
         }
     }
 }

@@ -394,6 +394,8 @@ pub struct Log {
     pub timing: Vec<(u64, cdr::TimingSummary)>,
     /// `/armrt/steering`.
     pub steering: Vec<(u64, cdr::Steering)>,
+    /// `/armrt/peers`.
+    pub peers: Vec<(u64, cdr::PeerEvent)>,
     pub has_summary: bool,
     pub summary_message_count: u64,
 }
@@ -446,6 +448,9 @@ pub fn read_log(path: &Path) -> Log {
             i if i == format::TIMING.index => log
                 .timing
                 .push((t, cdr::TimingSummary::decode(data).expect("timing"))),
+            i if i == format::PEERS.index => log
+                .peers
+                .push((t, cdr::PeerEvent::decode(data).expect("peer event"))),
             _ => log
                 .steering
                 .push((t, cdr::Steering::decode(data).expect("steering"))),

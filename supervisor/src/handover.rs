@@ -119,8 +119,9 @@ mod tests {
     fn gains(k1: f64) -> Change {
         Change::Gains {
             gains: Gains::direct(k1, 1.0, k1).unwrap(),
-            zeta: f64::NAN,
-            omega0: f64::NAN,
+            // Finite, so that two changes compare equal (a direct change has NaN here).
+            zeta: 1.0,
+            omega0: k1,
         }
     }
 

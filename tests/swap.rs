@@ -4,7 +4,7 @@
 use crate::common;
 
 use common::{
-    assert_replays_bit_for_bit, bin, expected_safe_mode, logged_safe_mode, read_log, read_report,
+    assert_replays_bit_for_bit, bin, expected_safe_mode, logged_safe_mode, read_log,
     wait_with_timeout, Role, RunSpec,
 };
 use std::process::{Command, Output};

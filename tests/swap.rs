@@ -157,6 +157,103 @@ fn bin_example(name: &str) -> std::path::PathBuf {
     common::bin_dir().join("examples").join(name)
 }
 
+#[test]
+fn a_python_kit_plant_publishes_its_state_again_for_the_replacement_and_keeps_the_bits() {
+    const PLANT: &str = "examples/python/arm_plant.py";
+    let whole = RunSpec::new("swap-py-whole", "ii", "lockstep", 2.0).with_python_plant(PLANT);
+    whole.run_all().assert_success();
+    let swapped = lockstep_held_at_500("swap-py").with_python_plant(PLANT);
+    let _ = swap_in_lockstep(&swapped, libc::SIGKILL, armrt_controller(&swapped));
+    let diff = armrt_diff(&whole.mcap(), &swapped.mcap());
+    assert_eq!(
+        diff.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&diff.stdout)
+    );
+    assert_eq!(swapped.report().head.controllers.len(), 2);
+}
+
+/// The line `run.sh: run R: supervisor pid …, controller pid N, plant pid …`: N.
+fn controller_pid(line: &str) -> i32 {
+    line.split("controller pid ")
+        .nth(1)
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|pid| pid.parse().ok())
+        .unwrap_or_else(|| panic!("no controller pid in {line:?}"))
+}
+
+#[test]
+fn run_sh_join_starts_a_controller_with_the_runs_own_options_into_the_running_run() {
+    let run = common::unique_run("swap-join");
+    let out_dir = common::out_dir(&run);
+    let out = out_dir.to_str().expect("utf-8 path");
+    let first = |run: &str| {
+        let mut command = common::run_script(&[
+            "--mode",
+            "lockstep",
+            "--scenario",
+            "ii",
+            "--duration",
+            "2",
+            "--run",
+            run,
+            "--out",
+            out,
+            "--no-plot",
+        ]);
+        command.stdout(std::process::Stdio::null());
+        command.stderr(std::process::Stdio::piped());
+        command
+    };
+    let whole_run = format!("{run}-whole");
+    let whole = first(&whole_run).output().expect("run.sh");
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+    let mut swapped = first(&run)
+        .args(["--controller-args", "--inject-delay 500:5000000"])
+        .spawn()
+        .expect("run.sh");
+    let mut lines = common::Lines::of(swapped.stderr.take().expect("stderr"));
+    let started = lines.wait_for("run.sh's pids", |l| l.starts_with("run.sh: run "));
+    lines.wait_for_progress();
+    // SAFETY: kill(2) on a process of this test's run.
+    unsafe { libc::kill(controller_pid(&started), libc::SIGKILL) };
+    std::thread::sleep(Duration::from_millis(300));
+    // Not --scenario ii: run.sh takes it from the run's launch file.
+    let join = common::run_script(&["--join", &run, "--out", out])
+        .output()
+        .expect("run.sh --join");
+    assert!(
+        join.status.success(),
+        "{}",
+        String::from_utf8_lossy(&join.stderr)
+    );
+    let swapped = wait_with_timeout(swapped, Duration::from_secs(60));
+    // The first run.sh started the killed controller: its death is that run.sh's failure to report.
+    assert_eq!(swapped.status.code(), Some(3), "{}", lines.all());
+    let report = common::read_report(&out_dir, &run);
+    assert_eq!(
+        report.head.controllers.len(),
+        2,
+        "{:?}",
+        report.head.controllers
+    );
+    let diff = armrt_diff(
+        &out_dir.join(format!("{whole_run}.mcap")),
+        &out_dir.join(format!("{run}.mcap")),
+    );
+    assert_eq!(
+        diff.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&diff.stdout)
+    );
+}
+
 /// Realtime swaps need the CPU headroom to recover: run alone (scripts/test.sh).
 mod timing_sensitive {
     use super::*;

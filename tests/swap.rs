@@ -131,6 +131,12 @@ fn a_join_and_a_leave_are_logged_on_armrt_peers_with_their_ticks() {
         "{}",
         report.text()
     );
+    // The official Python reader (mcap-ros2-support) decodes the channel from its embedded schema.
+    let decoded = common::python_decode(&spec.mcap());
+    let peers = &decoded["topics"]["/armrt/peers"];
+    assert_eq!(peers["count"], 2, "{decoded}");
+    assert_eq!(peers["first"]["event"], "leave", "{decoded}");
+    assert_eq!(peers["first"]["after_tick"], 500, "{decoded}");
 }
 
 #[test]

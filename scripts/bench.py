@@ -320,7 +320,8 @@ def rss_slope(seconds, supervisor_args=()):
     out_dir = OUT / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
     procs = {
-        "supervisor": subprocess.Popen(["taskset", "-c", str(OTHER_CPU), str(BIN / "armrt-supervisor"), "--run", run,
+        "supervisor": subprocess.Popen(["taskset", "-c", str(OTHER_CPU),
+                                        (CUSTOM.get("supervisor") or [str(BIN / "armrt-supervisor")])[0], "--run", run,
                                         "--duration", str(seconds), "--out", str(out_dir), "--quiet",
                                         *supervisor_args],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
@@ -360,6 +361,7 @@ def rss_slope(seconds, supervisor_args=()):
         f.unlink()
     slope = result["supervisor"]["slope_kb_per_min"]
     result["supervisor_args"] = list(supervisor_args)
+    result["supervisor_bin"] = (CUSTOM.get("supervisor") or [str(BIN / "armrt-supervisor")])[0]
     result["targets"] = [{"target": "supervisor RSS slope ≤ 5 kB/min" + (" (default options)" if not supervisor_args
                                                                          else f" ({' '.join(supervisor_args)})"),
                           "measured": "?" if slope is None else f"{slope:.1f} kB/min", "limit": "5 kB/min",

@@ -75,3 +75,21 @@ mod tests {
         assert_eq!(process(u32::MAX), None);
     }
 }
+
+/// The recorder allocates and frees the same buffers every chunk (the mcap writer's message indexes grow to
+/// 128 KiB and more per channel, the chunk's compressed copy). glibc gave the big ones their own mmap and
+/// unmapped them at the chunk's end, and trimmed the heap's top whenever 128 KiB were free there, so the
+/// supervisor's resident memory went up and down by several hundred kB from one chunk to the next and drifted
+/// with where the heap's top happened to be (docs/benchmarks.md, "Memory over a long run"). Served from the
+/// heap and never trimmed, they are reused chunk after chunk: the resident memory climbs to the high-water mark
+/// of one chunk in the first chunks, and stays there.
+pub fn keep_freed_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets two of glibc's malloc parameters, before any thread exists.
+    unsafe {
+        // 16 MiB (glibc 2.36 refused 32): above the default 4 MiB chunk and its compressed copy (a bigger
+        // --chunk-size-mb's buffers are mapped and unmapped as before).
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 16 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}

@@ -76,20 +76,18 @@ mod tests {
     }
 }
 
-/// The recorder allocates and frees the same buffers every chunk (the mcap writer's message indexes grow to
-/// 128 KiB and more per channel, the chunk's compressed copy). glibc gave the big ones their own mmap and
-/// unmapped them at the chunk's end, and trimmed the heap's top whenever 128 KiB were free there, so the
-/// supervisor's resident memory went up and down by several hundred kB from one chunk to the next and drifted
-/// with where the heap's top happened to be (docs/benchmarks.md, "Memory over a long run"). Served from the
-/// heap and never trimmed, they are reused chunk after chunk: the resident memory climbs to the high-water mark
-/// of one chunk in the first chunks, and stays there.
+/// The recorder frees and allocates again much of the heap every chunk (the mcap writer's message indexes,
+/// the chunk's compressed copy), and glibc trimmed the heap's top whenever 128 KiB were free there: the
+/// supervisor's resident memory went up and down by hundreds of kB with the chunks and drifted with where the
+/// heap's top happened to be (docs/benchmarks.md, "Memory over a long run"). Untrimmed, the heap stays at the
+/// high-water mark of its first chunks and is reused from then on. The fixed 128 KiB mmap threshold that
+/// armrt::rt::one_malloc_arena sets stays: a buffer above it (an index grown past 128 KiB) is mapped and
+/// unmapped whole, so it cannot leave the heap fragmented (a 16 MiB threshold, tried, let the heap creep by 16
+/// kB a minute).
 pub fn keep_freed_heap() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets two of glibc's malloc parameters, before any thread exists.
+    // SAFETY: mallopt only sets one of glibc's malloc parameters, before any thread exists.
     unsafe {
-        // 16 MiB (glibc 2.36 refused 32): above the default 4 MiB chunk and its compressed copy (a bigger
-        // --chunk-size-mb's buffers are mapped and unmapped as before).
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 16 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }

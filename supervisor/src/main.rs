@@ -213,8 +213,6 @@ impl armrt::config::WithConfig for Args {
 }
 
 fn run(args: Args) -> Result<(), Failure> {
-    // Beside armrt::config::main's allocator set-up (one arena, a fixed 128 KiB mmap threshold).
-    memory::keep_freed_heap();
     // The upper bound keeps every tick's nominal time t_0 + k·T within a u64 of nanoseconds.
     if !(args.duration > 0.0 && args.duration <= MAX_DURATION_S) {
         return Err(Failure::bad_input(format!(

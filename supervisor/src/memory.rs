@@ -75,19 +75,3 @@ mod tests {
         assert_eq!(process(u32::MAX), None);
     }
 }
-
-/// The recorder frees and allocates again much of the heap every chunk (the mcap writer's message indexes,
-/// the chunk's compressed copy), and glibc trimmed the heap's top whenever 128 KiB were free there: the
-/// supervisor's resident memory went up and down by hundreds of kB with the chunks and drifted with where the
-/// heap's top happened to be (docs/benchmarks.md, "Memory over a long run"). Untrimmed, the heap stays at the
-/// high-water mark of its first chunks and is reused from then on. The fixed 128 KiB mmap threshold that
-/// armrt::rt::one_malloc_arena sets stays: a buffer above it (an index grown past 128 KiB) is mapped and
-/// unmapped whole, so it cannot leave the heap fragmented (a 16 MiB threshold, tried, let the heap creep by 16
-/// kB a minute).
-pub fn keep_freed_heap() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets one of glibc's malloc parameters, before any thread exists.
-    unsafe {
-        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
-    }
-}

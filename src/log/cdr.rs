@@ -594,7 +594,7 @@ pub struct PeerEvent {
     /// "plant" or "controller".
     pub role: String,
     pub pid: u32,
-    /// Its own description (its `PeerInfo`), for a join.
+    /// Its own description (its `PeerInfo`), for a join and a leave.
     pub description: String,
     /// How it left, or why it was refused; empty for a join.
     pub reason: String,

@@ -41,9 +41,20 @@ impl Controllers {
         }
     }
 
-    /// A change the controller was sent (before Start, replayed or live).
-    pub fn sent(&mut self, from_seq: u64, change: Change) {
+    /// A change the controller was sent (before Start, replayed or live), `newest` the newest state so far.
+    /// Of each kind only what a replacement needs is kept (the last applied, and those to come), so that a
+    /// day of live steering does not grow the list.
+    pub fn sent(&mut self, from_seq: u64, change: Change, newest: Option<u64>) {
         self.sent.push((from_seq, change));
+        let Some(newest) = newest else {
+            return;
+        };
+        let needed = self.needed(newest, true);
+        let mut i = 0;
+        self.sent.retain(|_| {
+            i += 1;
+            needed.contains(&(i - 1))
+        });
     }
 
     /// The controller is gone (`how`); a replacement may take its place.
@@ -83,24 +94,39 @@ impl Controllers {
     /// answer first), and every change still to come. Gain changes only for a controller that takes them.
     /// At most one applied change per kind plus those pending: the controller's queues hold them.
     pub fn for_replacement(&self, next_tick: u64, retunes: bool) -> Vec<(u64, Change)> {
+        self.needed(next_tick, retunes)
+            .into_iter()
+            .map(|i| self.sent[i])
+            .collect()
+    }
+
+    /// The places in `sent` of [`Self::for_replacement`]'s changes, in the order it gives them.
+    fn needed(&self, next_tick: u64, retunes: bool) -> Vec<usize> {
         let is_gains = |c: &Change| matches!(c, Change::Gains { .. });
-        let mut sent: Vec<(u64, Change)> = Vec::new();
+        let mut needed = Vec::new();
         for gains in [false, true] {
             if gains && !retunes {
                 continue;
             }
-            let of_kind = self.sent.iter().filter(|(_, c)| is_gains(c) == gains);
+            let of_kind = || {
+                self.sent
+                    .iter()
+                    .enumerate()
+                    .filter(move |(_, (_, c))| is_gains(c) == gains)
+            };
             // The controller applies changes by tick, and those of one tick in the order they came.
-            let applied = of_kind
-                .clone()
-                .enumerate()
+            let applied = of_kind()
                 .filter(|(_, (at, _))| *at <= next_tick)
                 .max_by_key(|(i, (at, _))| (*at, *i))
-                .map(|(_, change)| *change);
-            sent.extend(applied);
-            sent.extend(of_kind.filter(|(at, _)| *at > next_tick).copied());
+                .map(|(i, _)| i);
+            needed.extend(applied);
+            needed.extend(
+                of_kind()
+                    .filter(|(_, (at, _))| *at > next_tick)
+                    .map(|(i, _)| i),
+            );
         }
-        sent
+        needed
     }
 
     /// Whether the run changed the gains (a replacement that takes none answers with its own).
@@ -127,11 +153,11 @@ mod tests {
 
     fn controllers() -> Controllers {
         let mut c = Controllers::new(Hello::default(), "first".into(), true);
-        c.sent(10, Change::Setpoint([0.1, 0.2]));
-        c.sent(20, Change::Setpoint([0.3, 0.4]));
-        c.sent(15, gains(4.0));
-        c.sent(500, Change::Setpoint([0.5, 0.6]));
-        c.sent(600, gains(9.0));
+        c.sent(10, Change::Setpoint([0.1, 0.2]), None);
+        c.sent(20, Change::Setpoint([0.3, 0.4]), None);
+        c.sent(15, gains(4.0), None);
+        c.sent(500, Change::Setpoint([0.5, 0.6]), None);
+        c.sent(600, gains(9.0), None);
         c
     }
 
@@ -152,11 +178,43 @@ mod tests {
     #[test]
     fn the_applied_change_is_the_latest_by_tick_not_by_sending() {
         let mut c = Controllers::new(Hello::default(), "first".into(), true);
-        c.sent(30, Change::Setpoint([0.3, 0.3]));
-        c.sent(10, Change::Setpoint([0.1, 0.1]));
+        c.sent(30, Change::Setpoint([0.3, 0.3]), None);
+        c.sent(10, Change::Setpoint([0.1, 0.1]), None);
         assert_eq!(
             c.for_replacement(50, true),
             vec![(30, Change::Setpoint([0.3, 0.3]))]
+        );
+    }
+
+    #[test]
+    fn changes_no_replacement_needs_are_not_kept() {
+        let mut c = Controllers::new(Hello::default(), "first".into(), true);
+        for k in 0..10_000u64 {
+            // A live change every 50 ticks, applying 20 ticks after it was decided.
+            c.sent(k * 50 + 20, Change::Setpoint([k as f64, 0.0]), Some(k * 50));
+        }
+        assert!(c.sent.len() <= 2, "{}", c.sent.len());
+        assert_eq!(
+            c.for_replacement(10_000 * 50, true),
+            vec![(9_999 * 50 + 20, Change::Setpoint([9_999.0, 0.0]))]
+        );
+    }
+
+    #[test]
+    fn a_direct_gain_change_is_kept_though_its_response_is_nan() {
+        let mut c = Controllers::new(Hello::default(), "first".into(), true);
+        let direct = Change::Gains {
+            gains: Gains::direct(7.0, 2.0, 7.0).unwrap(),
+            zeta: f64::NAN,
+            omega0: f64::NAN,
+        };
+        c.sent(100, direct, Some(50));
+        c.sent(200, Change::Setpoint([0.1, 0.1]), Some(150));
+        let sent = c.for_replacement(300, true);
+        assert_eq!(sent.len(), 2);
+        assert!(
+            matches!(sent[1], (100, Change::Gains { gains, .. }) if gains.k1 == 7.0),
+            "{sent:?}"
         );
     }
 

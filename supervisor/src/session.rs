@@ -737,7 +737,7 @@ impl Session {
                     event: "leave".into(),
                     role: "controller".into(),
                     pid: run.controllers.hello.pid,
-                    description: String::new(),
+                    description: run.controllers.description.clone(),
                     reason: format!("it {how}"),
                 };
                 recorder
@@ -1377,7 +1377,8 @@ struct Recording {
 impl Recording {
     /// A change the controller holds from now until state `at`.
     fn queued(&mut self, change: &Change, at: u64) {
-        self.controllers.sent(at, *change);
+        self.controllers
+            .sent(at, *change, self.drain.newest_state_seq);
         self.pending
             .entry(std::mem::discriminant(change))
             .or_default()

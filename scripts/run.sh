@@ -110,6 +110,8 @@ if [ "$join" = 1 ] && [ -f "$launch_file" ]; then
   # shellcheck source=/dev/null
   . "$launch_file"
   for kept in "${given[@]}"; do [ -n "${kept#*=}" ] && printf -v "${kept%%=*}" '%s' "${kept#*=}"; done
+elif [ "$join" = 1 ]; then
+  echo "run.sh: no $launch_file (was run $run started by run.sh with --out $out?): the controller gets only the options given here" >&2
 fi
 is_here() { [[ ",$here," == *",$1,"* ]]; }
 [[ $here =~ ^[a-z,]+$ ]] || { echo "run.sh: --here takes roles separated by commas, no spaces: plant,controller,supervisor" >&2; exit 2; }

@@ -37,6 +37,9 @@ const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 /// reads without retrying. A death is therefore seen within this many [`LIVENESS_EVERY`] periods.
 const LIVENESS_MISSES: u32 = 2;
 
+/// A Stop that releases the peers before Start is sent this many times (see `release_peers`).
+const RELEASE_REPEATS: u32 = 5;
+
 /// With a remote peer, Stop is sent again this many times, this far apart.
 const REMOTE_STOP_REPEATS: u32 = 10;
 const REMOTE_STOP_EVERY: Duration = Duration::from_millis(50);
@@ -306,12 +309,20 @@ impl Session {
         listed.ok().map(|()| sighted)
     }
 
-    /// Nothing has started: Stop releases the peers instead of leaving them waiting for Start.
+    /// Nothing has started: Stop releases the peers instead of leaving them waiting for Start. Sent a few
+    /// times, 20 ms apart: iceoryx2 makes a connection it cannot make at once a warning, not an error, and a
+    /// peer whose control subscriber was not connected at the first send would wait for its own timeout (a
+    /// fresh-clone run of the suite saw it once). A peer takes the first Stop; the others are never read.
     fn release_peers(&self) {
-        let _ = self.send_control(ControlCommand {
-            kind: CONTROL_STOP,
-            ..Default::default()
-        });
+        for repeat in 0..RELEASE_REPEATS {
+            if repeat > 0 {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.send_control(ControlCommand {
+                kind: CONTROL_STOP,
+                ..Default::default()
+            });
+        }
     }
 
     fn send_control(&self, cmd: ControlCommand) -> Result<(), Failure> {

@@ -534,24 +534,6 @@ fn a_killed_controller_under_max_misses_is_exit_3_and_both_failures_are_printed(
 }
 
 #[test]
-fn a_plant_stopped_for_200_ms_is_not_the_controllers_miss_and_does_not_trip_the_watchdog() {
-    // Before the watchdog counted only the controller's misses, a plant stall of this length (200 ticks)
-    // put the plant in safe mode for the rest of the run.
-    let mut spec = RunSpec::new("stop-plant", "ii", "realtime", 2.5);
-    set_arg(&mut spec.plant, "--safe-after", "50");
-    let report = spec.run_with_a_stall(Role::Plant, Duration::from_millis(200));
-    let log = read_log(&spec.mcap());
-    assert_eq!(report.safe_mode, [], "{report:?}");
-    assert!(logged_safe_mode(&log).is_empty());
-    let plant_late = report.misses_by_cause.plant_woke_late;
-    assert!(
-        plant_late >= 150,
-        "the stall's ticks are the plant's: {report:?}"
-    );
-    assert_eq!(log.ticks.len(), 2500, "every tick is logged");
-}
-
-#[test]
 fn a_controller_stopped_for_300_ms_trips_safe_mode_after_exactly_safe_after_misses_and_recovers() {
     let (safe_after, recover_after) = (20, 100);
     let mut spec = RunSpec::new("stop-ctrl", "ii", "realtime", 2.5);
@@ -616,4 +598,29 @@ fn a_logger_progress_of_u64_max_does_not_stall_a_lockstep_plant() {
     let report = spec.report();
     assert_eq!(report.ticks_recorded, 3000);
     assert_eq!(report.logger.samples_lost, 0);
+}
+
+/// The plant's catch-up after its stall must find the controller answering: with other tests on the two CPUs
+/// the controller once went unanswered for longer than the torque timeout there (a fresh-clone run), and the
+/// timeout rule rightly put the plant in safe mode. Run alone (scripts/test.sh).
+mod timing_sensitive {
+    use super::*;
+
+    #[test]
+    fn a_plant_stopped_for_200_ms_is_not_the_controllers_miss_and_does_not_trip_the_watchdog() {
+        // Before the watchdog counted only the controller's misses, a plant stall of this length (200 ticks)
+        // put the plant in safe mode for the rest of the run.
+        let mut spec = RunSpec::new("stop-plant", "ii", "realtime", 2.5);
+        set_arg(&mut spec.plant, "--safe-after", "50");
+        let report = spec.run_with_a_stall(Role::Plant, Duration::from_millis(200));
+        let log = read_log(&spec.mcap());
+        assert_eq!(report.safe_mode, [], "{report:?}");
+        assert!(logged_safe_mode(&log).is_empty());
+        let plant_late = report.misses_by_cause.plant_woke_late;
+        assert!(
+            plant_late >= 150,
+            "the stall's ticks are the plant's: {report:?}"
+        );
+        assert_eq!(log.ticks.len(), 2500, "every tick is logged");
+    }
 }

@@ -175,51 +175,6 @@ fn every_start_order_reaches_the_same_lockstep_result() {
 }
 
 #[test]
-fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() {
-    let spec = RunSpec::new("rt", "i", "realtime", 2.0);
-    spec.run_all().assert_success();
-    let report = spec.report();
-    let ticks = report.ticks_recorded;
-    assert!(
-        (1999..=2001).contains(&ticks),
-        "{ticks} ticks in 2 s at 1 kHz"
-    );
-    let log = read_log(&spec.mcap());
-    let skipped = report.controller_states_skipped;
-    let torques = log.torques.len() as u64;
-    // Every state is answered or skipped; under heavy load the answer to the very last state may come
-    // after the supervisor's grace period and is then not in the run.
-    assert!(
-        torques + skipped == ticks || torques + skipped + 1 == ticks,
-        "{torques} torques + {skipped} skipped for {ticks} states"
-    );
-    // The report's figures are the log's per-tick stamps, summarized.
-    assert_eq!(log.ticks.len() as u64, ticks, "one tick report per tick");
-    common::assert_latency_figures_match_the_log(&report, &log);
-    assert_eq!(report.logger.samples_lost, 0);
-
-    let lockstep = reference("i", ticks);
-    let missed: Vec<u64> = report.missed_ticks.clone();
-    assert_eq!(missed.len() as u64, report.deadline_misses);
-    match missed.first() {
-        None => assert_eq!(
-            first_difference(&log, &lockstep),
-            None,
-            "a run without misses is bit-exact"
-        ),
-        Some(&first_miss) => {
-            // The torque answering state `first_miss` was not applied, so state first_miss + 1 differs.
-            let diff = first_difference(&log, &lockstep).expect("a miss changes the trajectory");
-            assert_eq!(
-                diff,
-                first_miss + 1,
-                "first difference vs first miss {first_miss}"
-            );
-        }
-    }
-}
-
-#[test]
 fn supervisor_without_peers_fails_within_its_timeout_naming_them() {
     let mut spec = RunSpec::new("lonely", "i", "lockstep", 1.0);
     spec.supervisor
@@ -624,4 +579,56 @@ fn the_report_file_keeps_its_key_names() {
     }
     assert_eq!(json["ended_by"], "completed");
     assert_eq!(json["logger"]["samples_lost"], 0);
+}
+
+/// A realtime run whose every state must reach the controller: with other tests on the two CPUs a starved
+/// controller's queue once dropped 64 states (a fresh-clone run). Run alone (scripts/test.sh).
+mod timing_sensitive {
+    use super::*;
+
+    #[test]
+    fn realtime_run_has_latency_figures_and_matches_lockstep_until_the_first_miss() {
+        let spec = RunSpec::new("rt", "i", "realtime", 2.0);
+        spec.run_all().assert_success();
+        let report = spec.report();
+        let ticks = report.ticks_recorded;
+        assert!(
+            (1999..=2001).contains(&ticks),
+            "{ticks} ticks in 2 s at 1 kHz"
+        );
+        let log = read_log(&spec.mcap());
+        let skipped = report.controller_states_skipped;
+        let torques = log.torques.len() as u64;
+        // Every state is answered or skipped; under heavy load the answer to the very last state may come
+        // after the supervisor's grace period and is then not in the run.
+        assert!(
+            torques + skipped == ticks || torques + skipped + 1 == ticks,
+            "{torques} torques + {skipped} skipped for {ticks} states"
+        );
+        // The report's figures are the log's per-tick stamps, summarized.
+        assert_eq!(log.ticks.len() as u64, ticks, "one tick report per tick");
+        common::assert_latency_figures_match_the_log(&report, &log);
+        assert_eq!(report.logger.samples_lost, 0);
+
+        let lockstep = reference("i", ticks);
+        let missed: Vec<u64> = report.missed_ticks.clone();
+        assert_eq!(missed.len() as u64, report.deadline_misses);
+        match missed.first() {
+            None => assert_eq!(
+                first_difference(&log, &lockstep),
+                None,
+                "a run without misses is bit-exact"
+            ),
+            Some(&first_miss) => {
+                // The torque answering state `first_miss` was not applied, so state first_miss + 1 differs.
+                let diff =
+                    first_difference(&log, &lockstep).expect("a miss changes the trajectory");
+                assert_eq!(
+                    diff,
+                    first_miss + 1,
+                    "first difference vs first miss {first_miss}"
+                );
+            }
+        }
+    }
 }

@@ -24,12 +24,19 @@ fn succeeded(out: &Output, who: &str) {
     );
 }
 
-fn armrt_diff(a: &std::path::Path, b: &std::path::Path) -> Output {
-    Command::new(bin("armrt-diff"))
+/// `armrt-diff A B` exits 0: the two logs are the same bits on every compared channel.
+fn assert_same_bits(a: &std::path::Path, b: &std::path::Path) {
+    let diff = Command::new(bin("armrt-diff"))
         .arg(a)
         .arg(b)
         .output()
-        .expect("run armrt-diff")
+        .expect("run armrt-diff");
+    assert_eq!(
+        diff.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&diff.stdout)
+    );
 }
 
 /// A lockstep run whose controller holds its answer to state 500 back for 5 s: long enough for the test to
@@ -84,13 +91,7 @@ fn a_lockstep_run_whose_controller_is_killed_and_replaced_gives_the_bits_of_the_
     let swapped = lockstep_held_at_500("swap-killed");
     let err = swap_in_lockstep(&swapped, libc::SIGKILL, armrt_controller(&swapped));
     assert!(err.contains("joined run"), "{err}");
-    let diff = armrt_diff(&whole.mcap(), &swapped.mcap());
-    assert_eq!(
-        diff.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&diff.stdout)
-    );
+    assert_same_bits(&whole.mcap(), &swapped.mcap());
     let report = swapped.report();
     assert_eq!(report.ticks_recorded, 2000);
     assert_eq!(
@@ -170,13 +171,7 @@ fn a_python_kit_plant_publishes_its_state_again_for_the_replacement_and_keeps_th
     whole.run_all().assert_success();
     let swapped = lockstep_held_at_500("swap-py").with_python_plant(PLANT);
     let _ = swap_in_lockstep(&swapped, libc::SIGKILL, armrt_controller(&swapped));
-    let diff = armrt_diff(&whole.mcap(), &swapped.mcap());
-    assert_eq!(
-        diff.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&diff.stdout)
-    );
+    assert_same_bits(&whole.mcap(), &swapped.mcap());
     assert_eq!(swapped.report().head.controllers.len(), 2);
 }
 
@@ -248,15 +243,9 @@ fn run_sh_join_starts_a_controller_with_the_runs_own_options_into_the_running_ru
         "{:?}",
         report.head.controllers
     );
-    let diff = armrt_diff(
+    assert_same_bits(
         &out_dir.join(format!("{whole_run}.mcap")),
         &out_dir.join(format!("{run}.mcap")),
-    );
-    assert_eq!(
-        diff.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&diff.stdout)
     );
 }
 

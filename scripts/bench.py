@@ -39,6 +39,8 @@ PLANT_PRIO, CTRL_PRIO = 80, 81
 # run's options and is placed by taskset and chrt from outside, the way armrt's own processes place
 # themselves, so it needs no real-time options of its own (it is not mlocked unless it does so itself).
 CUSTOM = {"plant": None, "controller": None}
+# Another build's armrt-plant, with the same options and placement (a before/after pair of a change to its tick).
+BINARY = {}
 
 
 def us(ns):
@@ -200,7 +202,7 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
     run = f"bench-{tag}-{os.getpid()}"
     out_dir = OUT / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
-    plant = [str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
+    plant = [BINARY.get("plant") or str(BIN / "armrt-plant"), "--run", run, "--mode", mode, "--rate", str(rate),
              "--cpu", str(PLANT_CPU), "--priority", str(PLANT_PRIO), "--mlock", "--wait", wait,
              "--cpu-resume-latency", "0", *plant_extra]
     if CUSTOM["plant"]:
@@ -442,8 +444,10 @@ def log_sections(data, row, scale):
         note=", ".join(f"{runs[f'log-10k-log-{i}']['recording_cpu_us_per_tick']:.2f} µs" for i in range(2)))
 
 
-def run_sections(args, data, row, scale, rt_seconds, long_seconds):
-    """Every row but the live view's: the baselines, the pipeline realtime and lockstep, the constrained MPC."""
+def run_sections(args, data, row, scale, rt_seconds, long_seconds, realtime_only=False):
+    """Every row but the live view's: the baselines, the pipeline realtime and lockstep, the constrained MPC.
+    With realtime_only, the baselines and the short realtime rows alone: a before/after pair of a change to the
+    tick in minutes, not a full run's half hour."""
     # Baselines.
     data["cyclictest"] = {}
     for rate in (1000, 5000, 10000):
@@ -481,6 +485,8 @@ def run_sections(args, data, row, scale, rt_seconds, long_seconds):
                 row(f"armrt realtime {rate // 1000} kHz, {wait}{', stress-ng' if load else ''}",
                     wake=r["wake_latency_ns"], s2a=r["sense_to_actuate_ns"], misses=miss_text(r),
                     cpu=cpu_text(r["cpu_s"]))
+    if realtime_only:
+        return
     # Late wake-ups (> D/2 = 500 µs) of a long recommended run against cyclictest's over the same time: how
     # many stalls (runs of consecutive late ticks) and how many of them lock to one 100 ms phase.
     late, loops = cyclictest_late_loops(1000, long_seconds, 500)
@@ -597,9 +603,13 @@ def main():
                     help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
     ap.add_argument("--replay-only", action="store_true",
                     help="only armrt-replay's pace on a 100 000-tick lockstep log against the run that wrote it")
+    ap.add_argument("--realtime-only", action="store_true",
+                    help="only the baselines and the short realtime rows (1/5/10 kHz, block/spin, idle/stress-ng)")
     ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
     ap.add_argument("--supervisor-bin", metavar="PATH",
                     help="this armrt-supervisor binary in armrt's rows (another build's, for a before/after comparison)")
+    ap.add_argument("--plant-bin", metavar="PATH",
+                    help="this armrt-plant binary in armrt's rows, same options (another build's, for a before/after pair)")
     ap.add_argument("--controller", metavar="CMD",
                     help="this controller command in place of armrt-controller in armrt's rows")
     args = ap.parse_args()
@@ -607,6 +617,8 @@ def main():
     CUSTOM["controller"] = shlex.split(args.controller) if args.controller else None
     if args.supervisor_bin:
         CUSTOM["supervisor"] = [args.supervisor_bin]
+    if args.plant_bin:
+        BINARY["plant"] = args.plant_bin
     if args.rss_slope:
         return rss_slope(args.rss_slope, args.supervisor_args.split())
     scale = 0.2 if args.quick else 1.0
@@ -619,9 +631,11 @@ def main():
         rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
                      fmt(s2a, "max"), misses, cpu, rate, note])
 
-    only = args.live_only or args.across_only or args.log_only or args.replay_only
+    only = args.live_only or args.across_only or args.log_only or args.replay_only or args.realtime_only
     if args.log_only:
         log_sections(data, row, scale)
+    elif args.realtime_only:
+        run_sections(args, data, row, scale, rt_seconds, long_seconds, realtime_only=True)
     elif not only:
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
 
@@ -634,7 +648,7 @@ def main():
             rate=f"{rp['replay_median']:.0f} ticks/s ({rp['replay_ticks_per_s'][0]:.0f}–{rp['replay_ticks_per_s'][-1]:.0f})",
             note=rp["compared"][0])
 
-    if args.across_only or (not (args.live_only or args.log_only or args.replay_only) and os.geteuid() == 0):
+    if args.across_only or (not only and os.geteuid() == 0):
         # Across hosts (network namespaces: root): raw Zenoh's round trip is the baseline of the link's share of armrt's (s2a − compute).
         across = across_hosts(rt_seconds, int(3000 * scale) or 200)
         data["across"] = across
@@ -688,6 +702,9 @@ def main():
         lines.append(f"| {t['target']} | {t['measured']} | {t['limit']} | {'yes' if t['met'] else 'no'} |")
     table = "\n".join(lines)
     print(f"armrt benchmark, {data['date']}, {data['machine']}")
+    if BINARY.get("plant"):
+        data["plant_bin"] = BINARY["plant"]
+        print(f"armrt's rows run this armrt-plant binary: {BINARY['plant']}")
     for role, cmd in CUSTOM.items():
         if cmd:
             data[f"custom_{role}"] = cmd
@@ -719,9 +736,10 @@ def targets(d):
             out.append({"target": f"wake p99 {rate // 1000} kHz ≤ 1.1 × cyclictest p99", "measured": f"{us(run)} µs",
                         "limit": f"{us(1.1 * base)} µs", "met": run <= 1.1 * base})
         rt_rate = d["pingpong"]["spin-back-to-back"]["round_trips_per_s"]
-        lock = d["lockstep"]["lock-spin-nolog"]["ticks_per_s"]
-        out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
-                    "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
+        lock = (d.get("lockstep") or {}).get("lock-spin-nolog", {}).get("ticks_per_s")
+        if lock is not None:
+            out.append({"target": "lockstep spin, logging off ≥ 50 % of ping-pong round trips/s",
+                        "measured": f"{lock:.0f} ticks/s", "limit": f"{0.5 * rt_rate:.0f}", "met": lock >= 0.5 * rt_rate})
     if d.get("lockstep"):
         lost = sum(sum(d["lockstep"][k]["samples_lost_runs"]) for k in ("lock-block-log", "lock-spin-log"))
         out.append({"target": "lockstep with full logging loses no sample", "measured": str(lost), "limit": "0",
@@ -750,7 +768,7 @@ def targets(d):
         out.append({"target": f"constrained MPC N = {n}, warm start: no fallback within the 500 µs budget",
                     "measured": str(warm["constrained_mpc"]["fallbacks"]), "limit": "0",
                     "met": warm["constrained_mpc"]["fallbacks"] == 0})
-    if "realtime" in d:
+    if "rt-1000-block-long" in d.get("realtime", {}):
         long_run, cyc = d["realtime"]["rt-1000-block-long"], d["cyclictest_late_1000"]
         limit = 1.5 * cyc["bursts"] + 3
         out.append({"target": "1 kHz recommended: late wake-up bursts ≤ 1.5 × cyclictest's + 3 (same run)",

@@ -14,6 +14,7 @@ mod live_view;
 mod log_diff;
 mod log_readers;
 mod log_split;
+mod misses;
 mod mujoco_plant;
 mod pipeline;
 mod plant_variants;

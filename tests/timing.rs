@@ -65,6 +65,12 @@ fn lockstep_loops_make_no_heap_allocation() {
 }
 
 #[test]
+fn forced_misses_make_no_heap_allocation_in_the_plants_loop() {
+    // A seeded draw every tick, and every 20th tick's torque dropped for the fallback.
+    check_loops_make_no_heap_allocation("lockstep", &["--miss-rate", "0.05"], &[]);
+}
+
+#[test]
 fn moving_references_make_no_heap_allocation_either() {
     for trajectory in [
         &["--trajectory", "min-jerk", "--move-duration", "0.5"][..],

@@ -8,6 +8,7 @@ pub mod alloc_count;
 pub mod controller;
 pub mod handshake;
 pub mod memory;
+pub mod misses;
 pub mod plant;
 pub mod rt;
 pub mod transport;

@@ -3,6 +3,7 @@
 //! reports the tick's timing. Everything inside a tick is allocation-free: copies of fixed-size samples,
 //! the plant's step, non-blocking receives and one absolute sleep.
 
+use super::misses::MissSchedule;
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
 use crate::cli::{self, Failure, RunArgs};
@@ -254,6 +255,8 @@ pub struct ClockMaster<S> {
     pub published: u64,
     /// The newest state as published, for [`CONTROL_RESUME`].
     last_state: StateSample,
+    /// Lockstep: the ticks whose torque counts as missed (none by default).
+    misses: MissSchedule,
 }
 
 impl<S: PlantStep> ClockMaster<S> {
@@ -274,7 +277,14 @@ impl<S: PlantStep> ClockMaster<S> {
             last_answer_wake_ns: 0,
             published: 0,
             last_state: StateSample::default(),
+            misses: MissSchedule::None,
         }
+    }
+
+    /// Lockstep with forced misses: each scheduled tick applies the fallback as if its torque had missed.
+    pub fn with_misses(mut self, misses: MissSchedule) -> Self {
+        self.misses = misses;
+        self
     }
 
     /// Realtime: tick k wakes at t_k = t_0 + k·T; the torque for state k−1 counts if it was published by
@@ -370,6 +380,7 @@ impl<S: PlantStep> ClockMaster<S> {
             loop {
                 answer = self.collect_answer(ports, k, None, 0)?;
                 if answer.sample.is_some() {
+                    self.force_miss(k, &mut answer);
                     break;
                 }
                 let mut resume = false;
@@ -405,6 +416,19 @@ impl<S: PlantStep> ClockMaster<S> {
             }
         }
         Ok(Ended::Completed)
+    }
+
+    /// A scheduled miss turns the answer to state `k` (applied at tick k + 1) into that outcome: a missing torque is
+    /// dropped (the watchdog's torque timeout sees silence), a late one kept, as a real miss would be.
+    #[inline]
+    fn force_miss(&mut self, k: u64, answer: &mut Answer) {
+        if let Some(outcome) = self.misses.forced(k) {
+            answer.outcome = outcome;
+            if outcome == TorqueOutcome::Missing {
+                answer.sample = None;
+                answer.receive_ns = 0;
+            }
+        }
     }
 
     /// Lockstep flow control: waits until the supervisor has logged enough ticks that state `k` fits in its
@@ -522,7 +546,13 @@ impl<S: PlantStep> ClockMaster<S> {
         if k == 0 {
             return;
         }
-        self.watch(answer, wake);
+        // Lockstep has no clock: its watchdog's torque timeout counts ticks (k·T), so forced misses trip
+        // it as they would in realtime, and the same misses give the same safe mode.
+        let watch_clock = match self.timing.mode {
+            Mode::Realtime => wake,
+            Mode::Lockstep => k.saturating_mul(self.timing.period_ns),
+        };
+        self.watch(answer, watch_clock);
         let commanded = if self.safe {
             self.step.gravity(&self.state.theta) - self.state.omega * self.timing.watchdog.damping
         } else {
@@ -558,10 +588,9 @@ impl<S: PlantStep> ClockMaster<S> {
         if answer.sample.is_some() {
             self.last_answer_wake_ns = wake;
         }
-        let silent = self.timing.mode == Mode::Realtime
-            && watchdog
-                .torque_timeout_ns
-                .is_some_and(|timeout| wake.saturating_sub(self.last_answer_wake_ns) > timeout);
+        let silent = watchdog
+            .torque_timeout_ns
+            .is_some_and(|timeout| wake.saturating_sub(self.last_answer_wake_ns) > timeout);
         if self.safe {
             if watchdog
                 .recover_after
@@ -709,6 +738,75 @@ pub struct PlantOptions {
     /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub peer_timeout: f64,
+    #[command(flatten)]
+    pub misses: MissArgs,
+}
+
+/// Lockstep only: torques that count as missed although they came (docs/robustness.md).
+#[derive(Debug, Default, clap::Args)]
+pub struct MissArgs {
+    /// The torques answering the states of these ticks count as missed: "100,200-209" (the plant applies
+    /// its fallback one tick later, as for a real miss; the report names the state's tick).
+    #[arg(long, value_name = "TICKS", group = "miss_model")]
+    pub miss_ticks: Option<String>,
+    /// Each tick's torque counts as missed with this probability (seeded by --miss-seed).
+    #[arg(
+        long,
+        value_name = "P",
+        group = "miss_model",
+        allow_negative_numbers = true
+    )]
+    pub miss_rate: Option<f64>,
+    /// Each torque gets the outcome it had in this recorded run's log (/armrt/tick): its misses on the same ticks.
+    #[arg(long, value_name = "LOG", group = "miss_model")]
+    pub misses_from: Option<std::path::PathBuf>,
+    /// Outcomes drawn (seeded by --miss-seed) from a Markov chain fitted to this recorded run's: its miss
+    /// rate and burst lengths, on other ticks.
+    #[arg(long, value_name = "LOG", group = "miss_model")]
+    pub misses_like: Option<std::path::PathBuf>,
+    /// What a forced miss of --miss-ticks or --miss-rate is: a torque that came late, or none at all.
+    #[arg(long, value_enum, default_value_t = MissKind::Missing)]
+    pub miss_kind: MissKind,
+    /// Seed of --miss-rate and --misses-like (same seed, same misses).
+    #[arg(long, default_value_t = 1)]
+    pub miss_seed: u64,
+}
+
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MissKind {
+    /// Nothing came: the fallback, and the watchdog's torque timeout runs on.
+    #[default]
+    Missing,
+    /// It came after the deadline: the fallback, but the torque timeout sees an answer.
+    Late,
+}
+
+impl MissArgs {
+    /// The schedule these options ask for; refused outside lockstep, where misses are the machine's.
+    pub fn schedule(&self, mode: Mode) -> Result<MissSchedule, Failure> {
+        let kind = match self.miss_kind {
+            MissKind::Missing => TorqueOutcome::Missing,
+            MissKind::Late => TorqueOutcome::Late,
+        };
+        let schedule = if let Some(list) = &self.miss_ticks {
+            MissSchedule::ticks(list, kind)?
+        } else if let Some(rate) = self.miss_rate {
+            MissSchedule::bernoulli(rate, kind, self.miss_seed)?
+        } else if let Some(log) = &self.misses_from {
+            MissSchedule::recorded(log)?
+        } else if let Some(log) = &self.misses_like {
+            MissSchedule::like(log, self.miss_seed)?
+        } else {
+            MissSchedule::None
+        };
+        if mode == Mode::Realtime && !schedule.is_none() {
+            return Err(Failure::bad_input(
+                "--miss-ticks, --miss-rate, --misses-from and --misses-like are for --mode lockstep: \
+                 a realtime run's misses are the machine's",
+            ));
+        }
+        Ok(schedule)
+    }
 }
 
 impl PlantOptions {
@@ -761,6 +859,7 @@ pub fn run<S: PlantStep>(
     // Idempotent: armrt's mains have done it already in config::main; a kit user's main may not have.
     super::rt::one_malloc_arena();
     let timing = options.timing()?;
+    let misses = options.misses.schedule(timing.mode)?;
     let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
     let stop = handshake::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.
@@ -771,7 +870,7 @@ pub fn run<S: PlantStep>(
     let ports = PlantPorts::open(&transport, &timing).map_err(Failure::open_ports)?;
     let greeting = handshake::Greeting {
         info_pub: &ports.info,
-        info: PeerInfo::new(ROLE_PLANT, &step.describe()).with_arm(arm_of(step.arm())),
+        info: PeerInfo::new(ROLE_PLANT, &describe(&step, &misses)).with_arm(arm_of(step.arm())),
         hello_pub: &ports.hello,
         hello: Hello {
             role: ROLE_PLANT,
@@ -801,7 +900,7 @@ pub fn run<S: PlantStep>(
         )));
     }
 
-    let mut plant = ClockMaster::new(step, initial, timing);
+    let mut plant = ClockMaster::new(step, initial, timing).with_misses(misses);
     ports.connect_now().map_err(Failure::transport)?;
     let window = alloc_count::open_realtime_window();
     let ended = match timing.mode {
@@ -817,6 +916,14 @@ pub fn run<S: PlantStep>(
         handshake::await_stop(&ports.control, handshake::linger(&stop));
     }
     Ok(())
+}
+
+/// The plant's description, with its forced misses if it has any (so the log says how it was run).
+fn describe<S: PlantStep>(step: &S, misses: &MissSchedule) -> String {
+    match misses.describe() {
+        Some(m) => format!("{}; {m}", step.describe()),
+        None => step.describe(),
+    }
 }
 
 /// `--torque-timeout`, or as long as `--safe-after` ticks take; None when either is 0.

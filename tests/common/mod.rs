@@ -796,21 +796,44 @@ pub fn expected_safe_mode(
 }
 
 /// The watchdog's rules on the logged ticks. Late (2) and missing (3) count, on time (1) resets, the
-/// plant's own lateness (4) is neutral; a `recover_after` of 0 never ends safe mode. In realtime (nominal
-/// times logged), a tick that woke more than `torque_timeout_ns` after the last tick that took an answer
-/// (a sense-to-actuate figure logged) enters safe mode whatever its outcome.
+/// plant's own lateness (4) is neutral; a `recover_after` of 0 never ends safe mode. A tick that woke more
+/// than `torque_timeout_ns` after the last tick that took an answer (a sense-to-actuate figure logged)
+/// enters safe mode whatever its outcome: in realtime (nominal times logged) by its wake time, in lockstep
+/// by its tick (k·T, `lockstep_period_ns`; the plant has no clock there).
 pub fn expected_safe_mode_with(
     log: &Log,
     safe_after: u32,
     recover_after: u32,
     torque_timeout_ns: Option<u64>,
 ) -> Vec<(u64, Option<u64>)> {
+    expected_safe_mode_on(log, safe_after, recover_after, torque_timeout_ns, None)
+}
+
+/// The watchdog's rules on a lockstep log of period `period_ns`, whose torque timeout counts ticks.
+pub fn expected_lockstep_safe_mode(
+    log: &Log,
+    safe_after: u32,
+    recover_after: u32,
+    period_ns: u64,
+) -> Vec<(u64, Option<u64>)> {
+    let timeout = (safe_after > 0).then(|| u64::from(safe_after) * period_ns);
+    expected_safe_mode_on(log, safe_after, recover_after, timeout, Some(period_ns))
+}
+
+fn expected_safe_mode_on(
+    log: &Log,
+    safe_after: u32,
+    recover_after: u32,
+    torque_timeout_ns: Option<u64>,
+    lockstep_period_ns: Option<u64>,
+) -> Vec<(u64, Option<u64>)> {
     let (mut misses, mut on_time, mut safe) = (0, 0, false);
     let mut last_answer_wake = 0;
     let mut episodes: Vec<(u64, Option<u64>)> = Vec::new();
+    let wake = |t: &TickTiming| lockstep_period_ns.map_or(t.wake_ns, |p| t.seq * p);
     for (_, t) in &log.ticks {
         if t.seq == 0 {
-            last_answer_wake = t.wake_ns;
+            last_answer_wake = wake(t);
             continue;
         }
         match t.outcome {
@@ -819,10 +842,11 @@ pub fn expected_safe_mode_with(
             _ => {}
         }
         if t.sense_to_actuate_ns >= 0 {
-            last_answer_wake = t.wake_ns;
+            last_answer_wake = wake(t);
         }
-        let silent = t.nominal_ns != 0
-            && torque_timeout_ns.is_some_and(|timeout| t.wake_ns - last_answer_wake > timeout);
+        let clocked = t.nominal_ns != 0 || lockstep_period_ns.is_some();
+        let silent = clocked
+            && torque_timeout_ns.is_some_and(|timeout| wake(t) - last_answer_wake > timeout);
         if safe && recover_after > 0 && on_time >= recover_after {
             safe = false;
             misses = 0;

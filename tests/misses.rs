@@ -237,3 +237,20 @@ fn miss_options_outside_lockstep_or_malformed_are_refused_in_one_line() {
         "cannot be used with",
     );
 }
+
+#[test]
+fn a_lockstep_run_with_a_realtime_runs_misses_has_that_runs_trajectory_bit_for_bit() {
+    // The one-step law answers each state from that state alone, so with the same misses (the same
+    // fallbacks on the same ticks) lockstep integrates exactly what the realtime plant did.
+    let realtime = realtime_with_misses("miss-same-rt");
+    let source = realtime.mcap();
+    let replayed = lockstep_at_20_hz(
+        "miss-same-ls",
+        3.0,
+        &["--misses-from", source.to_str().expect("utf-8 path")],
+    );
+    let (realtime_log, replayed_log) = (read_log(&source), read_log(&replayed.mcap()));
+    assert!(!missed(&realtime_log).is_empty());
+    assert_eq!(realtime_log.states.len(), replayed_log.states.len());
+    assert_eq!(first_different_state(&realtime_log, &replayed_log), None);
+}

@@ -29,7 +29,8 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// How often the supervisor looks for dead peers in iceoryx2's node list.
+/// How often the supervisor looks for dead peers: in /proc first, in iceoryx2's node list when /proc does
+/// not show both alive.
 const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
 /// A peer is reported dead only after this many reads of the node list in a row did not find it alive
@@ -622,7 +623,7 @@ impl Session {
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
                 last_liveness = Instant::now();
-                if self.watch_peers(args, recorder, run, args.on_peer_death)? {
+                if self.watch_peers(args, peers.plant.pid, recorder, run, args.on_peer_death)? {
                     break EndedBy::PeerDied;
                 }
                 self.hellos_during_run(args, peers, recorder, run)?;
@@ -684,13 +685,29 @@ impl Session {
     fn watch_peers(
         &self,
         args: &Args,
+        plant_pid: u32,
         recorder: &mut Recorder,
         run: &mut Recording,
         on_death: OnPeerDeath,
     ) -> Result<bool, Failure> {
+        // The node list costs about 1 200 allocations a read (iceoryx2 0.10), ten reads a second; their
+        // churn grew the supervisor's resident memory by tens of kB a minute. Both peers running on this
+        // host as /proc shows them is the common case and needs no read; anything else (a peer gone, a
+        // zombie, a pid of another namespace, a peer on another host) is decided by the node list, as before.
+        let local = args.remote.is_empty() && run.controllers.present;
+        let controller_pid = run.controllers.hello.pid;
+        let read = if local && run.processes.both_alive(plant_pid, controller_pid) {
+            Some([Sighting::Alive; 2])
+        } else {
+            let read = self.sight_peers(controller_pid);
+            if local && read == Some([Sighting::Alive; 2]) {
+                run.processes.confirm(plant_pid, controller_pid);
+            }
+            read
+        };
         let mut gone: Vec<(Peer, &str)> = run
             .liveness
-            .after(self.sight_peers(run.controllers.hello.pid))
+            .after(read)
             .into_iter()
             .map(|(peer, seen_dead)| {
                 let how = if seen_dead {
@@ -1308,6 +1325,54 @@ enum Sighting {
     Missing,
 }
 
+/// The peers' processes as /proc shows them, as the node list last saw them alive: each pid with the start
+/// time it had then, so that a pid the kernel gave to another process does not pass for the peer, and a
+/// process whose node the list never found (a wrong node name) is never taken for alive by its pid alone.
+#[derive(Debug, Default)]
+struct Processes {
+    /// (pid, start time in clock ticks since boot) of the plant and the controller.
+    known: [Option<(u32, u64)>; 2],
+}
+
+impl Processes {
+    /// Both peers still run as the processes the node list last saw alive.
+    fn both_alive(&self, plant_pid: u32, controller_pid: u32) -> bool {
+        same_process(plant_pid, self.known[0]) && same_process(controller_pid, self.known[1])
+    }
+
+    /// The node list has just seen both alive: their processes, for the reads /proc can spare.
+    fn confirm(&mut self, plant_pid: u32, controller_pid: u32) {
+        self.known = [running(plant_pid), running(controller_pid)];
+    }
+}
+
+/// (pid, start time) of process `pid` if it runs (any state but zombie or dead).
+fn running(pid: u32) -> Option<(u32, u64)> {
+    let (state, start) = proc_stat(pid)?;
+    (!matches!(state, b'Z' | b'X' | b'x')).then_some((pid, start))
+}
+
+fn same_process(pid: u32, known: Option<(u32, u64)>) -> bool {
+    known.is_some_and(|known| running(pid) == Some(known))
+}
+
+/// (state, start time) from /proc/PID/stat: the fields after the command name, which is in parentheses
+/// and may hold spaces and parentheses itself.
+fn proc_stat(pid: u32) -> Option<(u8, u64)> {
+    if pid == 0 {
+        return None;
+    }
+    let stat = std::fs::read(format!("/proc/{pid}/stat")).ok()?;
+    let after = stat.iter().rposition(|&b| b == b')')?;
+    let mut fields = stat[after + 1..]
+        .split(|b| b.is_ascii_whitespace())
+        .filter(|f| !f.is_empty());
+    let state = *fields.next()?.first()?;
+    // Field 22 (starttime); the state is field 3.
+    let start = std::str::from_utf8(fields.nth(18)?).ok()?.parse().ok()?;
+    Some((state, start))
+}
+
 /// Each peer's reads in a row that did not find it alive.
 #[derive(Debug, Default)]
 struct Liveness {
@@ -1364,6 +1429,7 @@ struct Recording {
     pairing: Pairing,
     deaths: Vec<PeerDeath>,
     liveness: Liveness,
+    processes: Processes,
     refused: Refusals,
     started: Instant,
     last_state_at: Option<Instant>,
@@ -1419,6 +1485,7 @@ impl Recording {
             pairing: Pairing::new(changes),
             deaths: Vec::new(),
             liveness: Liveness::default(),
+            processes: Processes::default(),
             refused: Refusals {
                 list: peers.refused.list.clone(),
             },
@@ -1538,6 +1605,51 @@ mod tests {
 
     const ALIVE: Option<[Sighting; 2]> = Some([Sighting::Alive; 2]);
     const PLANT_MISSING: Option<[Sighting; 2]> = Some([Sighting::Missing, Sighting::Alive]);
+
+    #[test]
+    fn a_process_the_node_list_saw_alive_is_alive_while_it_runs() {
+        let me = std::process::id();
+        let mut processes = Processes::default();
+        assert!(
+            !processes.both_alive(me, me),
+            "before any read of the node list"
+        );
+        processes.confirm(me, me);
+        assert!(processes.both_alive(me, me));
+        assert!(
+            !processes.both_alive(me, 0),
+            "another pid than the one confirmed"
+        );
+    }
+
+    #[test]
+    fn a_zombie_an_unknown_pid_and_pid_0_do_not_run() {
+        let mut child = std::process::Command::new("true")
+            .spawn()
+            .expect("spawn true");
+        let pid = child.id();
+        // Not reaped yet: a zombie, which kill(pid, 0) would still find.
+        let waited = std::time::Instant::now();
+        while proc_stat(pid).is_some_and(|(state, _)| state != b'Z') {
+            assert!(
+                waited.elapsed() < Duration::from_secs(10),
+                "true never exited"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(running(pid), None);
+        child.wait().expect("reap");
+        assert_eq!(running(pid), None);
+        assert_eq!(running(0), None);
+    }
+
+    #[test]
+    fn a_pid_with_another_start_time_is_another_process() {
+        let me = std::process::id();
+        let (_, start) = running(me).expect("this process runs");
+        assert!(same_process(me, Some((me, start))));
+        assert!(!same_process(me, Some((me, start + 1))));
+    }
 
     #[test]
     fn a_peer_missing_from_one_read_is_not_dead() {

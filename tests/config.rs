@@ -109,6 +109,12 @@ fn example_value(option: &str) -> &'static str {
         "torque-timeout" => "0.05",
         "late-by-us" => "100",
         "inject-transport-failure" => "100",
+        "miss-ticks" => "\"100,200-209\"",
+        "miss-rate" => "0.05",
+        "misses-from" => "\"/tmp/armrt-cfg/recorded.mcap\"",
+        "misses-like" => "\"/tmp/armrt-cfg/recorded.mcap\"",
+        "miss-kind" => "\"late\"",
+        "miss-seed" => "7",
         other => {
             panic!("no example value for --{other}: add one (every option must have a config key)")
         }

@@ -234,7 +234,7 @@ fn miss_options_outside_lockstep_or_malformed_are_refused_in_one_line() {
             "--miss-ticks",
             "5",
         ],
-        "cannot be used with",
+        "give only one of",
     );
 }
 

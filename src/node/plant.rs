@@ -747,22 +747,17 @@ pub struct PlantOptions {
 pub struct MissArgs {
     /// The torques answering the states of these ticks count as missed: "100,200-209" (the plant applies
     /// its fallback one tick later, as for a real miss; the report names the state's tick).
-    #[arg(long, value_name = "TICKS", group = "miss_model")]
+    #[arg(long, value_name = "TICKS")]
     pub miss_ticks: Option<String>,
     /// Each tick's torque counts as missed with this probability (seeded by --miss-seed).
-    #[arg(
-        long,
-        value_name = "P",
-        group = "miss_model",
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_name = "P", allow_negative_numbers = true)]
     pub miss_rate: Option<f64>,
     /// Each torque gets the outcome it had in this recorded run's log (/armrt/tick): its misses on the same ticks.
-    #[arg(long, value_name = "LOG", group = "miss_model")]
+    #[arg(long, value_name = "LOG")]
     pub misses_from: Option<std::path::PathBuf>,
     /// Outcomes drawn (seeded by --miss-seed) from a Markov chain fitted to this recorded run's: its miss
     /// rate and burst lengths, on other ticks.
-    #[arg(long, value_name = "LOG", group = "miss_model")]
+    #[arg(long, value_name = "LOG")]
     pub misses_like: Option<std::path::PathBuf>,
     /// What a forced miss of --miss-ticks or --miss-rate is: a torque that came late, or none at all.
     #[arg(long, value_enum, default_value_t = MissKind::Missing)]
@@ -784,6 +779,17 @@ pub enum MissKind {
 impl MissArgs {
     /// The schedule these options ask for; refused outside lockstep, where misses are the machine's.
     pub fn schedule(&self, mode: Mode) -> Result<MissSchedule, Failure> {
+        let given = [
+            self.miss_ticks.is_some(),
+            self.miss_rate.is_some(),
+            self.misses_from.is_some(),
+            self.misses_like.is_some(),
+        ];
+        if given.iter().filter(|&&g| g).count() > 1 {
+            return Err(Failure::bad_input(
+                "give only one of --miss-ticks, --miss-rate, --misses-from and --misses-like",
+            ));
+        }
         let kind = match self.miss_kind {
             MissKind::Missing => TorqueOutcome::Missing,
             MissKind::Late => TorqueOutcome::Late,

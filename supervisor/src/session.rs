@@ -33,6 +33,10 @@ use std::time::{Duration, Instant};
 /// not show both alive.
 const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
+/// With both peers running as /proc shows them, the node list is read only this often: a peer whose node
+/// is gone while its process runs on is no peer any more, and is found within about two of these.
+const NODE_LIST_EVERY: Duration = Duration::from_secs(1);
+
 /// A peer is reported dead only after this many reads of the node list in a row did not find it alive
 /// (dead, missing, or its node unreadable): one read can miss a live node, whose details file iceoryx2
 /// reads without retrying. A death is therefore seen within this many [`LIVENESS_EVERY`] periods.
@@ -690,18 +694,24 @@ impl Session {
         run: &mut Recording,
         on_death: OnPeerDeath,
     ) -> Result<bool, Failure> {
-        // The node list costs about 1 200 allocations a read (iceoryx2 0.10), ten reads a second; their
-        // churn grew the supervisor's resident memory by tens of kB a minute. Both peers running on this
-        // host as /proc shows them is the common case and needs no read; anything else (a peer gone, a
-        // zombie, a pid of another namespace, a peer on another host) is decided by the node list, as before.
+        // The node list costs about 1 240 allocations a read (iceoryx2 0.10); read on every look, ten a
+        // second, it was nearly all of the supervisor's allocations. Both peers running on this host as
+        // /proc shows them is the common case: the list is then read once a second. Anything else (a
+        // process gone, a zombie, a pid of another namespace, a peer on another host, a list that last
+        // missed a peer) is decided by the list on every look, as before.
         let local = args.remote.is_empty() && run.controllers.present;
         let controller_pid = run.controllers.hello.pid;
-        let read = if local && run.processes.both_alive(plant_pid, controller_pid) {
+        let list_due = run.node_list_read_at.elapsed() >= NODE_LIST_EVERY;
+        let read = if local && !list_due && run.processes.both_alive(plant_pid, controller_pid) {
             Some([Sighting::Alive; 2])
         } else {
             let read = self.sight_peers(controller_pid);
+            run.node_list_read_at = Instant::now();
             if local && read == Some([Sighting::Alive; 2]) {
                 run.processes.confirm(plant_pid, controller_pid);
+            } else {
+                // Until a read finds both alive again, every look reads the list (two in a row decide).
+                run.processes = Processes::default();
             }
             read
         };
@@ -1430,6 +1440,8 @@ struct Recording {
     deaths: Vec<PeerDeath>,
     liveness: Liveness,
     processes: Processes,
+    /// When the node list was last read by the look for dead peers.
+    node_list_read_at: Instant,
     refused: Refusals,
     started: Instant,
     last_state_at: Option<Instant>,
@@ -1486,6 +1498,7 @@ impl Recording {
             deaths: Vec::new(),
             liveness: Liveness::default(),
             processes: Processes::default(),
+            node_list_read_at: Instant::now(),
             refused: Refusals {
                 list: peers.refused.list.clone(),
             },

@@ -715,8 +715,9 @@ pub struct PlantOptions {
     /// Enter safe mode after this many consecutive late or missing torques while the plant was on time (0: never).
     #[arg(long, default_value_t = 20)]
     pub safe_after: u32,
-    /// Realtime: enter safe mode when no torque has come for this long, s, however the plant's own
-    /// lateness labelled the ticks (default: as long as --safe-after ticks take; 0: never).
+    /// Enter safe mode when no torque has come for this long, s, however the plant's own lateness labelled
+    /// the ticks (default: as long as --safe-after ticks take; 0: never). In lockstep the time is k·T: only
+    /// forced missing torques (--miss-*) can trip it there.
     #[arg(long, allow_negative_numbers = true)]
     pub torque_timeout: Option<f64>,
     /// Test fault: publish every realtime state this many µs after waking (a plant late on every tick).

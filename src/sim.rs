@@ -9,6 +9,7 @@ use crate::control::Controller;
 use crate::model::{ArmParams, Joint, JointState};
 use crate::node::controller::{ControllerPorts, ControllerStep, Responder};
 use crate::node::memory::Memory;
+use crate::node::misses::MissSchedule;
 use crate::node::plant::{Answer, ClockMaster, PlantPorts, PlantStep, Timing};
 use crate::node::transport::{Inbox, Transport};
 use crate::node::Wait;
@@ -169,6 +170,28 @@ pub fn run_in_memory<P: PlantStep, C: ControllerStep>(
     period_ns: u64,
     ticks: u64,
 ) -> Result<Vec<PipelineTick>, Failure> {
+    run_in_memory_with_misses(
+        plant,
+        controller,
+        reference,
+        initial,
+        period_ns,
+        ticks,
+        MissSchedule::None,
+    )
+}
+
+/// [`run_in_memory`] with lockstep's forced misses (docs/robustness.md): the bits of an armrt-plant
+/// lockstep run given the same schedule.
+pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
+    plant: P,
+    controller: C,
+    reference: crate::trajectory::Trajectory,
+    initial: JointState,
+    period_ns: u64,
+    ticks: u64,
+    misses: MissSchedule,
+) -> Result<Vec<PipelineTick>, Failure> {
     let bus = Memory::new();
     let timing = Timing::lockstep(period_ns);
     let wire = |e| Failure::transport(format!("in-memory transport: {e}"));
@@ -180,7 +203,7 @@ pub fn run_in_memory<P: PlantStep, C: ControllerStep>(
     let logged_torques = bus
         .subscriber::<TorqueSample>(TOPIC_TORQUE, 2)
         .map_err(wire)?;
-    let mut master = ClockMaster::new(plant, initial, timing);
+    let mut master = ClockMaster::new(plant, initial, timing).with_misses(misses);
     let mut responder = Responder::new(controller, reference, Vec::new());
     let mut answer = Answer::INITIAL;
     let mut out = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
@@ -189,6 +212,10 @@ pub fn run_in_memory<P: PlantStep, C: ControllerStep>(
         master.tick(&plant_ports, k, 0, now, &answer, k + 1 == ticks)?;
         responder.answer_newest(&controller_ports)?;
         answer = master.collect_answer(&plant_ports, k, None, 0)?;
+        if k + 1 < ticks && answer.sample.is_some() {
+            // As the process plant does: once per answered state, none for the last one.
+            master.force_miss(k, &mut answer);
+        }
         let state = logged_states
             .receive()
             .map_err(wire)?

@@ -254,3 +254,46 @@ fn a_lockstep_run_with_a_realtime_runs_misses_has_that_runs_trajectory_bit_for_b
     assert_eq!(realtime_log.states.len(), replayed_log.states.len());
     assert_eq!(first_different_state(&realtime_log, &replayed_log), None);
 }
+
+#[test]
+fn an_in_memory_run_with_forced_misses_gives_the_bits_of_the_process_run() {
+    use armrt::law::Law;
+    use armrt::node::misses::MissSchedule;
+    use armrt::plant_model::PlantModel;
+    use armrt::protocol::TorqueOutcome;
+    use armrt::sim::run_in_memory_with_misses;
+    use armrt::trajectory::Trajectory;
+    use armrt::{ArmParams, Controller, Scenario};
+
+    let spec = lockstep(
+        "miss-in-memory",
+        2.0,
+        &["--miss-rate", "0.05", "--miss-seed", "7"],
+    );
+    let log = read_log(&spec.mcap());
+    assert!(!missed(&log).is_empty());
+    let scenario = Scenario::preset("i").expect("preset");
+    let schedule = MissSchedule::bernoulli(0.05, TorqueOutcome::Missing, 7).expect("schedule");
+    let in_memory = run_in_memory_with_misses(
+        PlantModel::ideal(ArmParams::seed()),
+        Law::OneStep(Controller::seed()),
+        Trajectory::Step {
+            theta_d: scenario.theta_d,
+        },
+        scenario.initial,
+        1_000_000,
+        2000,
+        schedule,
+    )
+    .expect("in-memory run");
+    assert_eq!(in_memory.len(), log.states.len());
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (tick, (_, logged)) in in_memory.iter().zip(&log.states) {
+        assert_eq!(
+            (bits(&tick.state.theta), bits(&tick.state.omega)),
+            (bits(&logged.position), bits(&logged.velocity)),
+            "state {}",
+            tick.state.seq
+        );
+    }
+}

@@ -419,9 +419,10 @@ impl<S: PlantStep> ClockMaster<S> {
     }
 
     /// A scheduled miss turns the answer to state `k` (applied at tick k + 1) into that outcome: a missing torque is
-    /// dropped (the watchdog's torque timeout sees silence), a late one kept, as a real miss would be.
+    /// dropped (the watchdog's torque timeout sees silence), a late one kept, as a real miss would be. Called
+    /// once per answered state, in order (the seeded schedules draw once per call).
     #[inline]
-    fn force_miss(&mut self, k: u64, answer: &mut Answer) {
+    pub fn force_miss(&mut self, k: u64, answer: &mut Answer) {
         if let Some(outcome) = self.misses.forced(k) {
             answer.outcome = outcome;
             if outcome == TorqueOutcome::Missing {

@@ -210,6 +210,12 @@ fn miss_options_outside_lockstep_or_malformed_are_refused_in_one_line() {
         &["--run", &run, "--miss-rate", "0.1"],
         "--mode lockstep",
     );
+    // The mode is what is wrong, even with a log that is not there.
+    refused(
+        "armrt-plant",
+        &["--run", &run, "--misses-from", "/nonexistent/run.mcap"],
+        "--mode lockstep",
+    );
     for (flag, value, needle) in [
         ("--miss-ticks", "5-3", "a range runs upwards"),
         ("--miss-ticks", "ten", "not a tick number"),

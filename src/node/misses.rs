@@ -160,10 +160,6 @@ impl MissSchedule {
         }
     }
 
-    pub fn is_none(&self) -> bool {
-        matches!(self, Self::None)
-    }
-
     /// The outcome forced on the torque answering state `k` (the plant applies it, or its fallback, at tick
     /// k + 1), or None: the answer as it came. Called once per tick, in order from tick 0, so the seeded
     /// schedules draw the same numbers for the same ticks.
@@ -261,6 +257,15 @@ fn recorded_outcomes(log: &Path) -> Result<Vec<TorqueOutcome>, Failure> {
             log.display()
         )));
     };
+    // A run's log numbers its ticks 0 … N−1 (the supervisor keeps no other); a seq far past the reports'
+    // count is a damaged or foreign log, refused before a table that long is allocated.
+    let reports = recorded.ticks.len() as u64;
+    if last > reports.saturating_mul(2).saturating_add(1_000) {
+        return Err(Failure::bad_input(format!(
+            "miss pattern {}: a tick report numbered {last} among only {reports} reports: not a run's log",
+            log.display()
+        )));
+    }
     let len = usize::try_from(last)
         .map_err(|_| Failure::bad_input(format!("miss pattern {}: tick {last}", log.display())))?;
     let mut outcomes = vec![TorqueOutcome::OnTime; len];

@@ -792,28 +792,28 @@ impl MissArgs {
                 "give only one of --miss-ticks, --miss-rate, --misses-from and --misses-like",
             ));
         }
-        let kind = match self.miss_kind {
-            MissKind::Missing => TorqueOutcome::Missing,
-            MissKind::Late => TorqueOutcome::Late,
-        };
-        let schedule = if let Some(list) = &self.miss_ticks {
-            MissSchedule::ticks(list, kind)?
-        } else if let Some(rate) = self.miss_rate {
-            MissSchedule::bernoulli(rate, kind, self.miss_seed)?
-        } else if let Some(log) = &self.misses_from {
-            MissSchedule::recorded(log)?
-        } else if let Some(log) = &self.misses_like {
-            MissSchedule::like(log, self.miss_seed)?
-        } else {
-            MissSchedule::None
-        };
-        if mode == Mode::Realtime && !schedule.is_none() {
+        // Before any log is read: in realtime the mode is what is wrong, not the file.
+        if mode == Mode::Realtime && given.contains(&true) {
             return Err(Failure::bad_input(
                 "--miss-ticks, --miss-rate, --misses-from and --misses-like are for --mode lockstep: \
                  a realtime run's misses are the machine's",
             ));
         }
-        Ok(schedule)
+        let kind = match self.miss_kind {
+            MissKind::Missing => TorqueOutcome::Missing,
+            MissKind::Late => TorqueOutcome::Late,
+        };
+        if let Some(list) = &self.miss_ticks {
+            MissSchedule::ticks(list, kind)
+        } else if let Some(rate) = self.miss_rate {
+            MissSchedule::bernoulli(rate, kind, self.miss_seed)
+        } else if let Some(log) = &self.misses_from {
+            MissSchedule::recorded(log)
+        } else if let Some(log) = &self.misses_like {
+            MissSchedule::like(log, self.miss_seed)
+        } else {
+            Ok(MissSchedule::None)
+        }
     }
 }
 

@@ -10,7 +10,9 @@
 //! - [`log`]: the supervisor's MCAP log: how each message is encoded, the recorder, the reader;
 //! - [`cli`], [`config`]: options, exit statuses and TOML configuration shared by every process;
 //! - [`report`]: the run's report as types (the supervisor writes it, tests and tools read it back);
-//! - [`sim`], [`compare`]: the in-process reference loop and the figures compared across laws;
+//! - [`setup`]: the command lines of armrt's own plant and controller (their physics and law options);
+//! - [`sim`], [`compare`], [`metrics`]: the in-process reference loop, the figures compared across laws, and a
+//!   run's score (tracking error, settling, misses) that the sweep tabulates;
 //! - [`timing`]: the clock and latency statistics everything above uses;
 //! - [`urdf`]: the arm as a 3D viewer draws it (its URDF and link frames).
 
@@ -19,10 +21,13 @@ pub mod compare;
 pub mod config;
 pub mod log;
 pub mod math;
+pub mod metrics;
 pub mod node;
 pub mod protocol;
 pub mod report;
+pub mod setup;
 pub mod sim;
+pub mod sweep;
 pub mod timing;
 pub mod urdf;
 

@@ -13,7 +13,9 @@ use crate::node::misses::MissSchedule;
 use crate::node::plant::{Answer, ClockMaster, PlantPorts, PlantStep, Timing};
 use crate::node::transport::{Inbox, Transport};
 use crate::node::Wait;
-use crate::protocol::{StateSample, TorqueSample, TOPIC_STATE, TOPIC_TORQUE};
+use crate::protocol::{
+    StateSample, TickReport, TorqueSample, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+};
 pub use crate::scenario::Scenario;
 pub use crate::timing::tick_time;
 
@@ -156,6 +158,8 @@ pub fn ideal_error_fraction(zeta: f64, omega0: f64, t: f64) -> f64 {
 pub struct PipelineTick {
     pub state: StateSample,
     pub torque: Option<TorqueSample>,
+    /// The plant's tick report for this state (the outcome of the torque that answered the one before).
+    pub report: TickReport,
 }
 
 /// The lockstep pipeline inside one process: the plant and controller steps under the node runtime's
@@ -192,8 +196,29 @@ pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
     ticks: u64,
     misses: MissSchedule,
 ) -> Result<Vec<PipelineTick>, Failure> {
+    run_in_memory_timed(
+        plant,
+        controller,
+        reference,
+        initial,
+        Timing::lockstep(period_ns),
+        ticks,
+        misses,
+    )
+}
+
+/// [`run_in_memory_with_misses`] under any lockstep timing (fallback, watchdog) that armrt-plant's options
+/// give: what a sweep point runs.
+pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
+    plant: P,
+    controller: C,
+    reference: crate::trajectory::Trajectory,
+    initial: JointState,
+    timing: Timing,
+    ticks: u64,
+    misses: MissSchedule,
+) -> Result<Vec<PipelineTick>, Failure> {
     let bus = Memory::new();
-    let timing = Timing::lockstep(period_ns);
     let wire = |e| Failure::transport(format!("in-memory transport: {e}"));
     let plant_ports = PlantPorts::open(&bus, &timing).map_err(wire)?;
     let controller_ports = ControllerPorts::open(&bus, Wait::Block).map_err(wire)?;
@@ -203,6 +228,7 @@ pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
     let logged_torques = bus
         .subscriber::<TorqueSample>(TOPIC_TORQUE, 2)
         .map_err(wire)?;
+    let logged_ticks = bus.subscriber::<TickReport>(TOPIC_TICK, 2).map_err(wire)?;
     let mut master = ClockMaster::new(plant, initial, timing).with_misses(misses);
     let mut responder = Responder::new(controller, reference, Vec::new());
     let mut answer = Answer::INITIAL;
@@ -221,7 +247,15 @@ pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
             .map_err(wire)?
             .ok_or_else(|| Failure::transport(format!("state {k} was not published")))?;
         let torque = logged_torques.receive().map_err(wire)?;
-        out.push(PipelineTick { state, torque });
+        let report = logged_ticks
+            .receive()
+            .map_err(wire)?
+            .ok_or_else(|| Failure::transport(format!("tick report {k} was not published")))?;
+        out.push(PipelineTick {
+            state,
+            torque,
+            report,
+        });
     }
     Ok(out)
 }

@@ -3,17 +3,17 @@
 //! The law answers each joint state with (v, τ) towards the reference; the node runtime does the rest:
 //! waiting for states, the newest-state rule, setpoint changes, publishing, the handshake.
 
-mod law_options;
-
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
 use armrt::node::controller;
-use law_options::Args;
+use armrt::setup::law::Args;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
 
-armrt::process_main!(Args, "controller", "armrt-controller", run);
+fn main() -> std::process::ExitCode {
+    armrt::config::main::<Args>("controller", "armrt-controller", run)
+}
 
 fn run(args: Args) -> Result<(), Failure> {
     let setup = &args.law;

@@ -4,17 +4,17 @@
 //! sensor noise); the node runtime does the rest: the clock, deadlines, fallback, safe mode, the log's
 //! samples and the handshake.
 
-mod arm;
-
-use arm::{Args, ArmPlant, Physics};
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
 use armrt::node::plant;
+use armrt::setup::plant::{Args, ArmPlant, Physics};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
 
-armrt::process_main!(Args, "plant", "armrt-plant", run);
+fn main() -> std::process::ExitCode {
+    armrt::config::main::<Args>("plant", "armrt-plant", run)
+}
 
 fn run(args: Args) -> Result<(), Failure> {
     let Physics {

@@ -1,18 +1,18 @@
-//! The plant's command line: the runtime's options, and the arm's physics with its robustness variants (what
-//! the real arm has that the controller's nominal model does not); the plant step, and the one-line
-//! description the report shows.
+//! armrt-plant's physics options: the arm, where it starts, and its robustness variants (what the real arm has
+//! that the controller's nominal model does not); the plant step, and the one-line description the report
+//! shows. In the library so that the sweep's in-process runs (armrt-sim) read a point's options as armrt-plant does.
 
-use armrt::cli::{self, ArmArgs, Failure, ScenarioArgs};
-use armrt::config::ConfigArgs;
-use armrt::node::plant::PlantOptions;
-use armrt::node::plant::{Mode, PlantStep};
-use armrt::plant_model::{PlantModel, SensorNoise};
-use armrt::{ArmParams, Joint, JointState};
-use clap::Parser;
+use crate::cli::{self, ArmArgs, Failure, ScenarioArgs};
+use crate::config::ConfigArgs;
+use crate::node::plant::PlantOptions;
+use crate::node::plant::{Mode, PlantStep};
+use crate::plant_model::{PlantModel, SensorNoise};
+use crate::{ArmParams, Joint, JointState};
 
 /// The armrt plant process: simulates the two-link arm and publishes its joint state every tick.
-#[derive(Debug, Parser)]
+#[derive(Debug, clap::Parser)]
 #[command(
+    name = "armrt-plant",
     version,
     after_help = "Example:\n  armrt-plant --run demo --scenario ii --rate 1000 --mode realtime"
 )]
@@ -25,6 +25,12 @@ pub struct Args {
     /// The arm's physics and where it starts.
     #[command(flatten)]
     pub physics: Physics,
+}
+
+impl crate::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut ConfigArgs {
+        &mut self.config
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -56,7 +62,7 @@ impl PlantStep for ArmPlant {
     fn describe(&self) -> String {
         self.description.clone()
     }
-    fn arm(&self) -> Option<armrt::model::ArmParams> {
+    fn arm(&self) -> Option<crate::model::ArmParams> {
         Some(self.model.arm)
     }
     fn saturate(&self, tau: &Joint) -> Joint {

@@ -1,18 +1,18 @@
-//! The controller's command line: the runtime's options, the choice of law and reference trajectory, and the
-//! law's one-line description.
+//! armrt-controller's law options: the nominal model, gains, the choice of law and the reference trajectory. In
+//! the library so that the sweep's in-process runs (armrt-sim) read a point's options as armrt-controller does.
 
-use armrt::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
-use armrt::config::ConfigArgs;
-use armrt::law::Law;
-use armrt::node::controller::ControllerOptions;
-use armrt::trajectory::Trajectory;
-use armrt::{Controller, Joint};
-use clap::Parser;
+use crate::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
+use crate::config::ConfigArgs;
+use crate::law::Law;
+use crate::node::controller::ControllerOptions;
+use crate::trajectory::Trajectory;
+use crate::{Controller, Joint};
 use std::time::Duration;
 
 /// The armrt controller process: answers every joint state with a torque.
-#[derive(Debug, Parser)]
+#[derive(Debug, clap::Parser)]
 #[command(
+    name = "armrt-controller",
     version,
     after_help = "Example:\n  armrt-controller --run demo --scenario ii --zeta 0.7071 --omega0 4 --priority 79 --cpu 1\n  armrt-controller --run demo --scenario ii --law constrained --horizon 10 --torque-limit 50,50\n\n\
                   The nominal model (--m1 … --g) defaults to the plant's defaults; set it to model a mismatch."
@@ -26,6 +26,12 @@ pub struct Args {
     /// The law: its nominal model, gains and reference.
     #[command(flatten)]
     pub law: LawSetup,
+}
+
+impl crate::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut ConfigArgs {
+        &mut self.config
+    }
 }
 
 #[derive(Debug, clap::Args)]

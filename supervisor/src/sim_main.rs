@@ -29,6 +29,10 @@ enum Command {
         /// Only check each point's options (nothing runs); exit 2 at the first bad point, named in one line.
         #[arg(long)]
         check: bool,
+        /// Only turn each point's axes into options (unknown axes are refused), for a plant or controller of
+        /// the user's whose options armrt cannot check.
+        #[arg(long, conflicts_with = "check")]
+        resolve_only: bool,
     },
     /// The score of each recorded lockstep run, one JSON line per log.
     Score { logs: Vec<PathBuf> },
@@ -66,7 +70,10 @@ fn run(args: Args) -> Result<(), Failure> {
                 )?;
             }
         }
-        Command::Run { check } => {
+        Command::Run {
+            check,
+            resolve_only,
+        } => {
             for (n, line) in std::io::stdin().lock().lines().enumerate() {
                 let line = line.map_err(|e| Failure::io(format!("reading stdin: {e}")))?;
                 if line.trim().is_empty() {
@@ -75,8 +82,8 @@ fn run(args: Args) -> Result<(), Failure> {
                 let spec: PointSpec = serde_json::from_str(&line).map_err(|e| {
                     Failure::bad_input(format!("line {} of stdin is not a point: {e}", n + 1))
                 })?;
-                let answer = run_point(&spec, check);
-                if check {
+                let answer = run_point(&spec, check, resolve_only);
+                if check || resolve_only {
                     if let Some(error) = answer.get("error").and_then(|e| e.as_str()) {
                         return Err(Failure::bad_input(format!("point {}: {error}", spec.index)));
                     }
@@ -89,11 +96,14 @@ fn run(args: Args) -> Result<(), Failure> {
 }
 
 /// One point's line: its options and score, or the reason it failed (a failed row, not the end of the sweep).
-fn run_point(spec: &PointSpec, check: bool) -> serde_json::Value {
+fn run_point(spec: &PointSpec, check: bool, resolve_only: bool) -> serde_json::Value {
     let point = match spec.resolve() {
         Ok(point) => point,
         Err(f) => return serde_json::json!({"index": spec.index, "error": f.message}),
     };
+    if resolve_only {
+        return serde_json::json!({"index": spec.index, "point": point});
+    }
     let began = std::time::Instant::now();
     let result = point.prepare().and_then(|prepared| {
         if check {

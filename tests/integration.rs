@@ -26,5 +26,6 @@ mod replay;
 mod rust_kit;
 mod safety_net;
 mod swap;
+mod sweep;
 mod timing;
 mod urdf;

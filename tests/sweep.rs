@@ -60,7 +60,11 @@ fn rows(csv: &str) -> Vec<std::collections::BTreeMap<String, String>> {
         .records()
         .map(|r| {
             let r = r.expect("row");
-            header.iter().cloned().zip(r.iter().map(String::from)).collect()
+            header
+                .iter()
+                .cloned()
+                .zip(r.iter().map(String::from))
+                .collect()
         })
         .collect()
 }
@@ -79,18 +83,18 @@ fn a_sweeps_rows_are_the_scores_of_their_reproduce_commands_run_as_processes() {
     // Four rows spread over the table, each run as a normal lockstep run from its command.
     for row in [&rows[0], &rows[21], &rows[42], &rows[63]] {
         let logs = dir.join(format!("repro-{}", row["index"]));
-        let command = format!(
-            "{} --no-build --out {}",
-            row["command"],
-            logs.display()
-        );
+        let command = format!("{} --no-build --out {}", row["command"], logs.display());
         let run = Command::new("bash")
             .current_dir(repo_root())
             .args(["-c", &command])
             .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target"))
             .output()
             .expect("run the reproduce command");
-        assert!(run.status.success(), "{command}: {}", String::from_utf8_lossy(&run.stderr));
+        assert!(
+            run.status.success(),
+            "{command}: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
         let log = std::fs::read_dir(&logs)
             .expect("logs")
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -101,20 +105,39 @@ fn a_sweeps_rows_are_the_scores_of_their_reproduce_commands_run_as_processes() {
             .arg(&log)
             .output()
             .expect("armrt-sim score");
-        let line: serde_json::Value =
-            serde_json::from_slice(&score.stdout).expect("a score line");
+        let line: serde_json::Value = serde_json::from_slice(&score.stdout).expect("a score line");
         let scored = &line["score"];
-        for metric in ["rms_error", "max_error", "final_error", "overshoot_pct", "peak_tau"] {
+        for metric in [
+            "rms_error",
+            "max_error",
+            "final_error",
+            "overshoot_pct",
+            "peak_tau",
+        ] {
             let logged = scored[metric].as_f64().expect(metric);
             let tabled: f64 = row[metric].parse().expect(metric);
-            assert_eq!(logged.to_bits(), tabled.to_bits(), "row {} {metric}", row["index"]);
+            assert_eq!(
+                logged.to_bits(),
+                tabled.to_bits(),
+                "row {} {metric}",
+                row["index"]
+            );
         }
         for metric in ["ticks", "misses", "safe_mode_ticks"] {
-            assert_eq!(scored[metric].to_string(), row[metric], "row {} {metric}", row["index"]);
+            assert_eq!(
+                scored[metric].to_string(),
+                row[metric],
+                "row {} {metric}",
+                row["index"]
+            );
         }
         let settled = scored["settling_time"].as_f64().map(f64::to_bits);
-        let tabled = (!row["settling_time"].is_empty())
-            .then(|| row["settling_time"].parse::<f64>().expect("settling time").to_bits());
+        let tabled = (!row["settling_time"].is_empty()).then(|| {
+            row["settling_time"]
+                .parse::<f64>()
+                .expect("settling time")
+                .to_bits()
+        });
         assert_eq!(settled, tabled, "row {} settling_time", row["index"]);
     }
     // The misses do something: more of them, fewer on-time torques.
@@ -126,7 +149,11 @@ fn a_sweep_run_as_processes_gives_the_table_of_the_in_process_sweep() {
     let body = "duration = 1\n[grid]\npayload = [0.0, 0.4]\nmiss_rate = [0.0, 0.08]\nmiss_kind = [\"missing\", \"late\"]\n";
     let (file, dir, name) = sweep_file("sweep-procs", body);
     ran(sweep(&file, &dir.join("in-process"), &[]));
-    ran(sweep(&file, &dir.join("processes"), &["--processes", "--jobs", "2"]));
+    ran(sweep(
+        &file,
+        &dir.join("processes"),
+        &["--processes", "--jobs", "2"],
+    ));
     let in_process = table(&dir.join("in-process"), &name);
     assert_eq!(rows(&in_process).len(), 8);
     assert_eq!(in_process, table(&dir.join("processes"), &name));
@@ -149,7 +176,10 @@ fn a_sweep_started_again_runs_only_the_points_it_has_no_row_for() {
     std::fs::write(&store, format!("{}\n{cut}", kept[..20].join("\n"))).expect("cut the rows");
     let again = ran(sweep(&file, &dir, &[]));
     let said = String::from_utf8_lossy(&again.stderr);
-    assert!(said.contains("20 rows from an earlier start kept, 44 points to run"), "{said}");
+    assert!(
+        said.contains("20 rows from an earlier start kept, 44 points to run"),
+        "{said}"
+    );
     assert_eq!(table(&dir, &name), whole);
 }
 
@@ -207,7 +237,10 @@ fn a_seeded_random_sweep_draws_the_same_points_and_another_seed_others() {
     std::fs::write(&file, format!("name = \"{name}\"\n{}", body(6))).expect("rewrite");
     ran(sweep(&file, &dir.join("c"), &["--quiet"]));
     let payloads = |d: &str| -> Vec<String> {
-        rows(&table(&dir.join(d), &name)).into_iter().map(|r| r["payload"].clone()).collect()
+        rows(&table(&dir.join(d), &name))
+            .into_iter()
+            .map(|r| r["payload"].clone())
+            .collect()
     };
     assert_ne!(payloads("a"), payloads("c"));
 }
@@ -246,4 +279,65 @@ fn a_sweep_draws_its_figures() {
         assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{png} is a PNG");
         assert!(bytes.len() > 10_000, "{png} has a picture in it");
     }
+}
+
+/// A one-machine Ray cluster (`ray start --head`) for one test, stopped at the end however the test ends.
+struct RayCluster {
+    address: String,
+    temp: PathBuf,
+}
+
+impl RayCluster {
+    fn start() -> Self {
+        let ray = venv_python().with_file_name("ray");
+        let port = 20_000 + std::process::id() % 20_000;
+        let temp = PathBuf::from(format!("/tmp/armrt-ray-{}", std::process::id()));
+        let started = Command::new(&ray)
+            .args([
+                "start",
+                "--head",
+                "--node-ip-address",
+                "127.0.0.1",
+                "--num-cpus",
+                "2",
+            ])
+            .args(["--include-dashboard", "false", "--disable-usage-stats"])
+            .arg(format!("--port={port}"))
+            .arg(format!("--temp-dir={}", temp.display()))
+            .output()
+            .expect("run ray start");
+        assert!(
+            started.status.success(),
+            "ray start: {}",
+            String::from_utf8_lossy(&started.stderr)
+        );
+        Self {
+            address: format!("127.0.0.1:{port}"),
+            temp,
+        }
+    }
+}
+
+impl Drop for RayCluster {
+    fn drop(&mut self) {
+        let ray = venv_python().with_file_name("ray");
+        let _ = Command::new(ray).args(["stop", "--force"]).output();
+        let _ = std::fs::remove_dir_all(&self.temp);
+    }
+}
+
+#[test]
+fn the_same_sweep_on_a_ray_cluster_gives_the_table_of_the_local_pool() {
+    let (file, dir, name) = sweep_file("sweep-ray", SIXTY_FOUR);
+    ran(sweep(&file, &dir.join("pool"), &["--quiet"]));
+    let cluster = RayCluster::start();
+    ran(sweep(
+        &file,
+        &dir.join("ray"),
+        &["--quiet", "--ray", &cluster.address],
+    ));
+    drop(cluster);
+    let pool = table(&dir.join("pool"), &name);
+    assert_eq!(rows(&pool).len(), 64);
+    assert_eq!(pool, table(&dir.join("ray"), &name));
 }

@@ -443,6 +443,7 @@ def run_processes(sim: str, sweep: Sweep, points: dict, todo: list[int], out: Pa
 
 def run_on_ray(address: str, sim: str, specs: list[dict], size: int, keep) -> None:
     """Each batch of points is a Ray task; the workers run armrt-sim at the same path (docs/robustness.md)."""
+    os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
     try:
         import ray
     except ModuleNotFoundError:

@@ -294,6 +294,53 @@ def replay_rate(ticks, repeats):
             "replay_median": rates[len(rates) // 2], "compared": lines}
 
 
+def sweep_throughput(scale):
+    """The sweep's pace (python -m armrt.sweep, whole commands): in-process on 1 and 2 jobs, as processes, and on a
+    one-machine Ray cluster of 2 workers; beside the in-process reference loop measured in the same run."""
+    python = ROOT / ".venv" / "bin" / "python"
+    work = OUT / f"sweep-{os.getpid()}"
+    work.mkdir(parents=True, exist_ok=True)
+    ref = json.loads(subprocess.run([str(BIN / "examples" / "reference_rate")], capture_output=True, text=True,
+                                    check=True).stdout)
+    result = {"reference_ticks_per_s": ref["ticks_per_s"], "rows": []}
+
+    def one(tag, points, duration, extra):
+        name = f"bench-{tag}-{os.getpid()}"
+        side = int(points ** 0.5)
+        file = work / f"{name}.toml"
+        file.write_text(f'name = "{name}"\nduration = {duration}\n[grid]\n'
+                        f"payload = {{from = 0.0, to = 0.5, steps = {side}}}\n"
+                        f"miss_rate = {{from = 0.0, to = 0.1, steps = {points // side}}}\n")
+        began = time.monotonic()
+        subprocess.run([str(python), "-m", "armrt.sweep", str(file), "--out", str(work / name), "--quiet", "--fresh",
+                        "--sim", str(BIN / "armrt-sim"), *extra], cwd=ROOT, check=True, capture_output=True)
+        wall = time.monotonic() - began
+        ticks = points * round(duration * 1000)
+        r = {"tag": tag, "points": points, "ticks": ticks, "wall_s": wall, "runs_per_s": points / wall,
+             "ticks_per_s": ticks / wall}
+        result["rows"].append(r)
+        return r
+
+    n = max(16, int(256 * scale))
+    one("in-process-1-job", n, 20, ["--jobs", "1"])
+    one("in-process-2-jobs", n, 20, ["--jobs", "2"])
+    one("processes-1-job", max(4, int(16 * scale)), 2, ["--processes", "--jobs", "1"])
+    ray = ROOT / ".venv" / "bin" / "ray"
+    if ray.exists():
+        port = 20000 + os.getpid() % 20000
+        subprocess.run([str(ray), "start", "--head", "--node-ip-address", "127.0.0.1", "--num-cpus", "2",
+                        "--include-dashboard", "false", "--disable-usage-stats", f"--port={port}",
+                        f"--temp-dir=/tmp/armrt-ray-bench-{os.getpid()}"], check=True, capture_output=True)
+        try:
+            one("ray-2-workers", n, 20, ["--ray", f"127.0.0.1:{port}"])
+        finally:
+            subprocess.run([str(ray), "stop", "--force"], capture_output=True)
+    for f in work.rglob("*"):
+        if f.is_file():
+            f.unlink()
+    return result
+
+
 def rss_kb(pid):
     try:
         for line in open(f"/proc/{pid}/status"):
@@ -603,6 +650,8 @@ def main():
                     help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
     ap.add_argument("--replay-only", action="store_true",
                     help="only armrt-replay's pace on a 100 000-tick lockstep log against the run that wrote it")
+    ap.add_argument("--sweep-only", action="store_true",
+                    help="only the sweep's pace: in-process (1 and 2 jobs), as processes, on Ray (2 workers)")
     ap.add_argument("--realtime-only", action="store_true",
                     help="only the baselines and the short realtime rows (1/5/10 kHz, block/spin, idle/stress-ng)")
     ap.add_argument("--plant", metavar="CMD", help="this plant command in place of armrt-plant in armrt's rows")
@@ -631,13 +680,22 @@ def main():
         rows.append([name, fmt(wake, "p50"), fmt(wake, "p99"), fmt(wake, "max"), fmt(s2a, "p50"), fmt(s2a, "p99"),
                      fmt(s2a, "max"), misses, cpu, rate, note])
 
-    only = args.live_only or args.across_only or args.log_only or args.replay_only or args.realtime_only
+    only = (args.live_only or args.across_only or args.log_only or args.replay_only or args.realtime_only
+            or args.sweep_only)
     if args.log_only:
         log_sections(data, row, scale)
     elif args.realtime_only:
         run_sections(args, data, row, scale, rt_seconds, long_seconds, realtime_only=True)
     elif not only:
         run_sections(args, data, row, scale, rt_seconds, long_seconds)
+
+    if args.sweep_only or not only:
+        sw = sweep_throughput(scale)
+        data["sweep"] = sw
+        row("baseline: in-process reference loop (sweep rows)", rate=f"{sw['reference_ticks_per_s']:.0f} ticks/s")
+        for r in sw["rows"]:
+            row(f"sweep, {r['tag']} ({r['points']} points, whole command)",
+                rate=f"{r['runs_per_s']:.1f} runs/s, {r['ticks_per_s']:.0f} ticks/s", note=f"{r['wall_s']:.2f} s")
 
     if args.replay_only or not only:
         rp = replay_rate(int(100_000 * scale), 3)
@@ -749,6 +807,12 @@ def targets(d):
             out.append({"target": f"lockstep {wait}, full logging ≥ 0.5 × logging off (medians, alternated runs)",
                         "measured": f"{on:.0f} ticks/s ({on / off:.2f} ×)", "limit": f"{0.5 * off:.0f}",
                         "met": on >= 0.5 * off})
+    if d.get("sweep"):
+        one = next(r for r in d["sweep"]["rows"] if r["tag"] == "in-process-1-job")
+        limit = 0.5 * d["sweep"]["reference_ticks_per_s"]
+        out.append({"target": "sweep in-process, 1 job ≥ 0.5 × the in-process reference loop's ticks/s",
+                    "measured": f"{one['ticks_per_s']:.0f} ticks/s", "limit": f"{limit:.0f}",
+                    "met": one["ticks_per_s"] >= limit})
     if d.get("recorder"):
         default_chunk = 4 * 1024 * 1024
         for r in d["recorder"]["rows"]:

@@ -65,6 +65,7 @@ pub const AXES: &[(&str, &str)] = &[
     ("law", "controller --law one-step|constrained"),
     ("horizon", "controller --horizon (constrained law)"),
     ("trajectory", "controller --trajectory step|min-jerk|sine"),
+    ("fallback", "plant --fallback hold|zero: the torque a miss gets"),
     ("miss_rate", "plant --miss-rate"),
     ("miss_seed", "plant --miss-seed"),
     ("miss_kind", "plant --miss-kind missing|late"),
@@ -183,6 +184,7 @@ impl PointSpec {
                 "noise" => Some((true, opt("--noise", pair(axis, value)?))),
                 "torque_limit" => Some((true, opt("--torque-limit", pair(axis, value)?))),
                 "noise_seed" => Some((true, opt("--noise-seed", text(axis, value)?))),
+                "fallback" => Some((true, opt("--fallback", text(axis, value)?))),
                 "miss_rate" => Some((
                     true,
                     opt("--miss-rate", format!("{}", number(axis, value)?)),

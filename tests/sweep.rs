@@ -146,7 +146,7 @@ fn a_sweeps_rows_are_the_scores_of_their_reproduce_commands_run_as_processes() {
 
 #[test]
 fn a_sweep_run_as_processes_gives_the_table_of_the_in_process_sweep() {
-    let body = "duration = 1\n[grid]\npayload = [0.0, 0.4]\nmiss_rate = [0.0, 0.08]\nmiss_kind = [\"missing\", \"late\"]\n";
+    let body = "duration = 1\n[grid]\npayload = [0.0, 0.4]\nmiss_rate = [0.0, 0.08]\nmiss_kind = [\"missing\", \"late\"]\nfallback = [\"hold\", \"zero\"]\n";
     let (file, dir, name) = sweep_file("sweep-procs", body);
     ran(sweep(&file, &dir.join("in-process"), &[]));
     ran(sweep(
@@ -155,7 +155,7 @@ fn a_sweep_run_as_processes_gives_the_table_of_the_in_process_sweep() {
         &["--processes", "--jobs", "2"],
     ));
     let in_process = table(&dir.join("in-process"), &name);
-    assert_eq!(rows(&in_process).len(), 8);
+    assert_eq!(rows(&in_process).len(), 16);
     assert_eq!(in_process, table(&dir.join("processes"), &name));
 }
 

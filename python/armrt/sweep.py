@@ -24,7 +24,6 @@ import os
 import random
 import shlex
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -159,7 +158,11 @@ class Sweep:
             need = {"heatmap": ["x", "y"], "line": ["x"]}.get(kind)
             if need is None:
                 raise BadSweep(f"[[figure]] {n + 1}: kind = {kind!r}, expected \"heatmap\" or \"line\"")
-            for key in need + (["lines"] if "lines" in fig else []):
+            for key in need + (["lines"] if "lines" in fig else []) + [f"where.{k}" for k in fig.get("where", {})]:
+                if key.startswith("where."):
+                    if key[6:] not in self.axes:
+                        raise BadSweep(f"[[figure]] {n + 1}: {key} is not an axis of this sweep ({', '.join(self.axes)})")
+                    continue
                 if fig.get(key) not in self.axes:
                     raise BadSweep(f"[[figure]] {n + 1}: {key} = {fig.get(key)!r} is not an axis of this sweep ({', '.join(self.axes)})")
             if fig.get("metric", "rms_error") not in METRICS:
@@ -213,7 +216,8 @@ def sim_lines(sim: str, specs: list[dict], check: str | None = None):
         yield json.loads(line)
     err = proc.stderr.read() if proc.stderr else ""
     if proc.wait() != 0:
-        raise BadSweep(err.strip().splitlines()[-1] if err.strip() else f"armrt-sim exited with {proc.returncode}")
+        said = err.strip().splitlines()[-1] if err.strip() else f"armrt-sim exited with {proc.returncode}"
+        raise BadSweep(said.removeprefix("armrt-sim: error: "))
 
 
 def _feed(proc, specs):
@@ -223,11 +227,6 @@ def _feed(proc, specs):
         proc.stdin.close()
     except BrokenPipeError:
         pass
-
-
-def run_batch(sim: str, specs: list[dict]) -> list[dict]:
-    """One task of the pool or of Ray: a batch of points in-process."""
-    return list(sim_lines(sim, specs))
 
 
 def run_as_processes(sim: str, root: str, out: str, argv: list[str], index: int, keep: bool) -> dict:
@@ -449,7 +448,20 @@ def run_on_ray(address: str, sim: str, specs: list[dict], size: int, keep) -> No
     except ModuleNotFoundError:
         raise BadSweep("--ray needs Ray: pip install 'ray[default]'") from None
     ray.init(address=address, log_to_driver=False, logging_level="ERROR")
-    task = ray.remote(run_batch)
+
+    # Defined here, so that Ray ships it by value: a worker needs Ray and armrt-sim, not this package.
+    def batch(sim: str, specs: list[dict]) -> list[dict]:
+        import json
+        import os
+        import subprocess
+
+        lines = "".join(json.dumps(s) + "\n" for s in specs)
+        done = subprocess.run([sim, "run"], input=lines, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"armrt-sim on {os.uname().nodename}: {done.stderr.strip()}")
+        return [json.loads(line) for line in done.stdout.splitlines()]
+
+    task = ray.remote(batch)
     pending = [task.remote(sim, specs[i : i + size]) for i in range(0, len(specs), size)]
     try:
         while pending:
@@ -473,9 +485,11 @@ def draw_figures(sweep: Sweep, rows: list[dict], out: Path) -> list[Path]:
     except ModuleNotFoundError:
         print("sweep: matplotlib is not installed: no figures (pip install matplotlib)", file=sys.stderr)
         return []
-    good = [r for r in rows if not r.get("error")]
     written = []
     for n, fig in enumerate(sweep.figures):
+        # `where`: only the rows with these axis values (e.g. one fallback of two).
+        where = fig.get("where", {})
+        good = [r for r in rows if not r.get("error") and all(r.get(k) == v for k, v in where.items())]
         kind, metric = fig.get("kind"), fig.get("metric", "rms_error")
         path = out / fig.get("file", f"{sweep.name}-{n}-{kind}.png")
         title = fig.get("title", f"{sweep.name}: {metric}")
@@ -533,5 +547,4 @@ def mean(values):
 
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     sys.exit(main())

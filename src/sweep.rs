@@ -65,7 +65,10 @@ pub const AXES: &[(&str, &str)] = &[
     ("law", "controller --law one-step|constrained"),
     ("horizon", "controller --horizon (constrained law)"),
     ("trajectory", "controller --trajectory step|min-jerk|sine"),
-    ("fallback", "plant --fallback hold|zero: the torque a miss gets"),
+    (
+        "fallback",
+        "plant --fallback hold|zero: the torque a miss gets",
+    ),
     ("miss_rate", "plant --miss-rate"),
     ("miss_seed", "plant --miss-seed"),
     ("miss_kind", "plant --miss-kind missing|late"),

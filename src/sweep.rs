@@ -333,3 +333,61 @@ impl Prepared {
         Ok(score(&scored, period_s))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(axes: serde_json::Value, controller: &[&str]) -> PointSpec {
+        serde_json::from_value(serde_json::json!({
+            "index": 3,
+            "controller": controller,
+            "axes": axes,
+        }))
+        .expect("a point")
+    }
+
+    #[test]
+    fn a_mass_error_scales_the_controllers_nominal_masses_into_the_plants() {
+        let point = spec(serde_json::json!({"mass_error": 0.25}), &["--m1", "2"])
+            .resolve()
+            .expect("resolves");
+        assert_eq!(point.plant, ["--m1", "2.5", "--m2", "1.25"]);
+        assert_eq!(point.controller, ["--m1", "2"]);
+    }
+
+    #[test]
+    fn pair_axes_take_one_number_for_both_joints_or_two() {
+        let point = spec(
+            serde_json::json!({"friction": 0.5, "torque_limit": [40, 30.5], "zeta": 0.9, "rate": 500}),
+            &[],
+        )
+        .resolve()
+        .expect("resolves");
+        assert_eq!(
+            point.plant,
+            ["--friction", "0.5,0.5", "--torque-limit", "40,30.5"]
+        );
+        assert_eq!(point.controller, ["--zeta", "0.9"]);
+        assert_eq!(point.rate, 500.0);
+    }
+
+    #[test]
+    fn an_unknown_axis_or_a_value_of_the_wrong_kind_is_refused() {
+        let unknown = spec(serde_json::json!({"paylod": 1}), &[]).resolve();
+        assert!(unknown.is_err_and(|f| f.message.contains("unknown axis \"paylod\"")));
+        let text = spec(serde_json::json!({"payload": "heavy"}), &[]).resolve();
+        assert!(text.is_err_and(|f| f.message.contains("not a finite number")));
+    }
+
+    #[test]
+    fn a_point_runs_with_the_ticks_the_supervisor_would_count() {
+        let mut point = spec(serde_json::json!({"duration": 0.0105}), &[])
+            .resolve()
+            .expect("resolves");
+        let score = point.prepare().expect("prepares").run().expect("runs");
+        assert_eq!(score.ticks, 11);
+        point.duration = 0.0001;
+        assert!(point.prepare().is_err());
+    }
+}

@@ -61,57 +61,115 @@ pub struct Score {
 
 /// Scores ticks 0, 1, … of one run, in order, at period `period_s`.
 pub fn score(ticks: &[ScoredTick], period_s: f64) -> Score {
-    let mut theta_d = ticks.iter().find_map(|t| t.theta_d).unwrap_or([0.0; 2]);
-    let mut sum_sq = 0.0;
-    let mut max_error: f64 = 0.0;
-    let mut peak_tau: f64 = 0.0;
-    let mut misses = 0;
-    let mut safe_mode_ticks = 0;
-    let mut finite = true;
-    let mut first_error = None;
-    let mut errors = Vec::with_capacity(ticks.len());
-    let mut times = Vec::with_capacity(ticks.len());
-    let mut overshoot: f64 = 0.0;
+    let mut scorer = Scorer::new(period_s);
     for tick in ticks {
-        theta_d = tick.theta_d.unwrap_or(theta_d);
+        scorer.add(tick);
+    }
+    scorer.finish()
+}
+
+/// [`score`] one tick at a time, so that a long in-process run keeps no trajectory.
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    period_s: f64,
+    ticks: u64,
+    theta_d: Option<[f64; 2]>,
+    first_error: Option<[f64; 2]>,
+    initial: f64,
+    band: f64,
+    sum_sq: f64,
+    max_error: f64,
+    final_error: f64,
+    overshoot: f64,
+    peak_tau: f64,
+    misses: u64,
+    safe_mode_ticks: u64,
+    finite: bool,
+    /// The time of the first tick of the current stretch inside the 2 % band (None while outside).
+    settled_at: Option<f64>,
+}
+
+impl Scorer {
+    pub fn new(period_s: f64) -> Self {
+        Self {
+            period_s,
+            ticks: 0,
+            theta_d: None,
+            first_error: None,
+            initial: 0.0,
+            band: 0.0,
+            sum_sq: 0.0,
+            max_error: 0.0,
+            final_error: 0.0,
+            overshoot: 0.0,
+            peak_tau: 0.0,
+            misses: 0,
+            safe_mode_ticks: 0,
+            finite: true,
+            settled_at: None,
+        }
+    }
+
+    pub fn add(&mut self, tick: &ScoredTick) {
+        // A state no torque answered keeps the reference before it (armrt's lockstep answers state 0).
+        let theta_d = tick.theta_d.or(self.theta_d).unwrap_or([0.0; 2]);
+        self.theta_d = Some(theta_d);
         let e = [theta_d[0] - tick.theta[0], theta_d[1] - tick.theta[1]];
         let norm = e[0].hypot(e[1]);
-        let e0 = *first_error.get_or_insert(e);
+        let e0 = match self.first_error {
+            Some(e0) => e0,
+            None => {
+                self.first_error = Some(e);
+                self.initial = norm;
+                self.band = 0.02 * norm.abs();
+                e
+            }
+        };
         for j in 0..2 {
             // Past the reference: the error has the other sign than at the start.
             if e0[j] != 0.0 {
-                overshoot = overshoot.max(-e[j] * e0[j].signum() / e0[j].abs() * 100.0);
+                self.overshoot = self
+                    .overshoot
+                    .max(-e[j] * e0[j].signum() / e0[j].abs() * 100.0);
             }
         }
-        finite &= tick.theta.iter().chain(&tick.omega).all(|x| x.is_finite());
-        sum_sq += norm * norm;
-        max_error = max_error.max(norm);
-        peak_tau = tick
+        self.finite &= tick.theta.iter().chain(&tick.omega).all(|x| x.is_finite());
+        self.sum_sq += norm * norm;
+        self.max_error = self.max_error.max(norm);
+        self.final_error = norm;
+        self.peak_tau = tick
             .tau_applied
             .iter()
-            .fold(peak_tau, |p, t| p.max(t.abs()));
-        misses += u64::from(matches!(
+            .fold(self.peak_tau, |p, t| p.max(t.abs()));
+        self.misses += u64::from(matches!(
             tick.outcome,
             Some(TorqueOutcome::Late | TorqueOutcome::Missing | TorqueOutcome::PlantLate)
         ));
-        safe_mode_ticks += u64::from(tick.safe_mode);
-        errors.push(norm);
-        times.push(crate::timing::tick_time(tick.seq, period_s));
+        self.safe_mode_ticks += u64::from(tick.safe_mode);
+        let t = crate::timing::tick_time(tick.seq, self.period_s);
+        if norm.abs() > self.band {
+            self.settled_at = None;
+        } else if self.settled_at.is_none() {
+            self.settled_at = Some(t);
+        }
+        self.ticks += 1;
     }
-    let n = ticks.len().max(1) as f64;
-    let initial = errors.first().copied().unwrap_or(0.0);
-    let final_error = errors.last().copied().unwrap_or(0.0);
-    Score {
-        ticks: ticks.len() as u64,
-        rms_error: (sum_sq / n).sqrt(),
-        max_error,
-        final_error,
-        settling_time: crate::sim::settling_time(&times, &errors, 0.02),
-        overshoot_pct: overshoot.max(0.0),
-        peak_tau,
-        misses,
-        safe_mode_ticks,
-        diverged: !finite || final_error.is_nan() || final_error > initial,
+
+    pub fn finish(self) -> Score {
+        let n = self.ticks.max(1) as f64;
+        let last_inside = self.ticks > 0 && self.settled_at.is_some();
+        Score {
+            ticks: self.ticks,
+            rms_error: (self.sum_sq / n).sqrt(),
+            max_error: self.max_error,
+            final_error: self.final_error,
+            settling_time: if last_inside { self.settled_at } else { None },
+            overshoot_pct: self.overshoot.max(0.0),
+            peak_tau: self.peak_tau,
+            misses: self.misses,
+            safe_mode_ticks: self.safe_mode_ticks,
+            diverged: !self.finite || self.final_error.is_nan() || self.final_error > self.initial,
+        }
     }
 }
 

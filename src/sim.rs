@@ -208,7 +208,7 @@ pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
 }
 
 /// [`run_in_memory_with_misses`] under any lockstep timing (fallback, watchdog) that armrt-plant's options
-/// give: what a sweep point runs.
+/// give.
 pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
     plant: P,
     controller: C,
@@ -218,6 +218,32 @@ pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
     ticks: u64,
     misses: MissSchedule,
 ) -> Result<Vec<PipelineTick>, Failure> {
+    let mut out = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    run_in_memory_each(
+        plant,
+        controller,
+        reference,
+        initial,
+        timing,
+        ticks,
+        misses,
+        |tick| out.push(*tick),
+    )?;
+    Ok(out)
+}
+
+/// [`run_in_memory_timed`] handing each tick to `each` as it is made, keeping none: what a sweep point runs.
+#[allow(clippy::too_many_arguments)]
+pub fn run_in_memory_each<P: PlantStep, C: ControllerStep>(
+    plant: P,
+    controller: C,
+    reference: crate::trajectory::Trajectory,
+    initial: JointState,
+    timing: Timing,
+    ticks: u64,
+    misses: MissSchedule,
+    mut each: impl FnMut(&PipelineTick),
+) -> Result<(), Failure> {
     let bus = Memory::new();
     let wire = |e| Failure::transport(format!("in-memory transport: {e}"));
     let plant_ports = PlantPorts::open(&bus, &timing).map_err(wire)?;
@@ -232,9 +258,8 @@ pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
     let mut master = ClockMaster::new(plant, initial, timing).with_misses(misses);
     let mut responder = Responder::new(controller, reference, Vec::new());
     let mut answer = Answer::INITIAL;
-    let mut out = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
     for k in 0..ticks {
-        let now = crate::timing::monotonic_ns();
+        let now = Memory::now_ns();
         master.tick(&plant_ports, k, 0, now, &answer, k + 1 == ticks)?;
         responder.answer_newest(&controller_ports)?;
         answer = master.collect_answer(&plant_ports, k, None, 0)?;
@@ -251,11 +276,11 @@ pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
             .receive()
             .map_err(wire)?
             .ok_or_else(|| Failure::transport(format!("tick report {k} was not published")))?;
-        out.push(PipelineTick {
+        each(&PipelineTick {
             state,
             torque,
             report,
         });
     }
-    Ok(out)
+    Ok(())
 }

@@ -3,7 +3,7 @@
 //! point's reproduce command: `scripts/run.sh --mode lockstep` with them gives the same bits.
 
 use crate::cli::Failure;
-use crate::metrics::{score, Score, ScoredTick};
+use crate::metrics::{Score, ScoredTick, Scorer};
 use crate::node::plant::Mode;
 use crate::setup::law::LawSetup;
 use crate::setup::plant::ArmPlant;
@@ -314,10 +314,10 @@ impl Point {
 }
 
 impl Prepared {
-    /// The point's lockstep run in-process, scored.
+    /// The point's lockstep run in-process, scored as it runs.
     pub fn run(self) -> Result<Score, Failure> {
-        let period_s = self.timing.period_ns as f64 * 1e-9;
-        let ticks = crate::sim::run_in_memory_timed(
+        let mut scorer = Scorer::new(self.timing.period_ns as f64 * 1e-9);
+        crate::sim::run_in_memory_each(
             self.plant,
             self.law,
             self.reference,
@@ -325,12 +325,15 @@ impl Prepared {
             self.timing,
             self.ticks,
             self.misses,
+            |t| {
+                scorer.add(&ScoredTick::new(
+                    &t.state,
+                    t.torque.map(|t| t.theta_d),
+                    t.report.outcome,
+                ))
+            },
         )?;
-        let scored: Vec<ScoredTick> = ticks
-            .iter()
-            .map(|t| ScoredTick::new(&t.state, t.torque.map(|t| t.theta_d), t.report.outcome))
-            .collect();
-        Ok(score(&scored, period_s))
+        Ok(scorer.finish())
     }
 }
 

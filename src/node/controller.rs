@@ -321,7 +321,7 @@ impl<S: ControllerStep> Responder<S> {
         ports: &ControllerPorts<T>,
         state: &StateSample,
     ) -> Result<(), Failure> {
-        let receive_ns = monotonic_ns();
+        let receive_ns = T::now_ns();
         let x = JointState::new(Joint::from(state.theta), Joint::from(state.omega));
         if !x.is_finite() || !state.sim_time.is_finite() {
             self.rejected_states += 1;
@@ -352,7 +352,7 @@ impl<S: ControllerStep> Responder<S> {
             seq: state.seq,
             state_stamp_ns: state.stamp_ns,
             receive_ns,
-            stamp_ns: monotonic_ns(),
+            stamp_ns: T::now_ns(),
             tau: cmd.tau.into(),
             v: cmd.v.into(),
             theta_d: self.reference.at(state.sim_time).theta.into(),

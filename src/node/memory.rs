@@ -1,7 +1,9 @@
 //! The in-memory transport: a run's topics as queues inside one process, one thread. Same ordering as
 //! iceoryx2 with the run's QoS (no history: a sample sent before a subscriber exists is not delivered to
 //! it; a full subscriber loses its oldest sample), no shared memory, no processes. Doorbells ring nobody
-//! and waits return at once: whoever drives the nodes decides who runs next.
+//! and waits return at once: whoever drives the nodes decides who runs next. Its clock counts instead of
+//! reading CLOCK_MONOTONIC: in-process runs are lockstep, where no decision reads the clock, so the stamps
+//! keep their order and lose their meaning, and a sweep point runs without a clock_gettime per stamp.
 
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Payload, Transport};
 use crate::protocol::Error;
@@ -81,6 +83,16 @@ impl Transport for Memory {
     }
     fn listener(&self, _event: &str) -> Result<Self::Wait, Error> {
         Ok(Silent)
+    }
+    fn now_ns() -> u64 {
+        thread_local! {
+            static CLOCK: std::cell::Cell<u64> = const { std::cell::Cell::new(1) };
+        }
+        CLOCK.with(|c| {
+            let now = c.get();
+            c.set(now + 1);
+            now
+        })
     }
 }
 

@@ -501,7 +501,7 @@ impl<S: PlantStep> ClockMaster<S> {
                 found = Some(torque);
             }
         }
-        let mut receive_ns = if found.is_some() { monotonic_ns() } else { 0 };
+        let mut receive_ns = if found.is_some() { T::now_ns() } else { 0 };
         let arrived = self.arrived.take().filter(|(t, _)| t.seq == want);
         let mut outcome = match (self.timing.torque_clock, deadline_ns) {
             // Realtime on arrival: on time if it came while the plant waited for it, late if only now.
@@ -625,7 +625,7 @@ impl<S: PlantStep> ClockMaster<S> {
         let flags = if last { FLAG_LAST } else { 0 } | if self.safe { FLAG_SAFE_MODE } else { 0 };
         let on_arrival = self.timing.torque_clock == TorqueClock::Arrival;
         let measured = self.step.measure(&self.state);
-        let stamp = monotonic_ns();
+        let stamp = T::now_ns();
         let state = StateSample {
             seq: k,
             stamp_ns: stamp,

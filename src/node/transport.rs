@@ -50,6 +50,13 @@ pub trait Transport {
     fn subscriber<P: Payload>(&self, topic: &str, buffer: usize) -> Result<Self::In<P>, Error>;
     fn notifier(&self, event: &str) -> Result<Self::Ring, Error>;
     fn listener(&self, event: &str) -> Result<Self::Wait, Error>;
+    /// The clock of the samples' stamps: CLOCK_MONOTONIC, except in-process (the in-memory transport).
+    fn now_ns() -> u64
+    where
+        Self: Sized,
+    {
+        crate::timing::monotonic_ns()
+    }
 }
 
 /// Establishes a port's connections now, outside the tick loop.

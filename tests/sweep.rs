@@ -341,3 +341,41 @@ fn the_same_sweep_on_a_ray_cluster_gives_the_table_of_the_local_pool() {
     assert_eq!(rows(&pool).len(), 64);
     assert_eq!(pool, table(&dir.join("ray"), &name));
 }
+
+#[test]
+fn armrt_sim_refuses_a_line_that_is_no_point_and_a_file_that_is_no_log_in_one_line() {
+    use std::io::Write;
+    let mut child = Command::new(bin("armrt-sim"))
+        .arg("run")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start armrt-sim");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(b"{\"index\": 0, \"duration\": 0.01}\nnot a point\n")
+        .expect("write");
+    let output = child.wait_with_output().expect("armrt-sim");
+    let said = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{said}");
+    assert!(said.contains("line 2 of stdin is not a point"), "{said}");
+    assert_eq!(
+        String::from_utf8_lossy(&output.stdout).lines().count(),
+        1,
+        "the good point ran"
+    );
+    let dir = out_dir(&unique_run("sim-not-a-log"));
+    let text = dir.join("notes.mcap");
+    std::fs::write(&text, "not a log").expect("write");
+    let output = Command::new(bin("armrt-sim"))
+        .arg("score")
+        .arg(&text)
+        .output()
+        .expect("armrt-sim");
+    let said = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(4), "{said}");
+    assert_eq!(said.trim().lines().count(), 1, "{said}");
+}

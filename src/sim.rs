@@ -196,43 +196,17 @@ pub fn run_in_memory_with_misses<P: PlantStep, C: ControllerStep>(
     ticks: u64,
     misses: MissSchedule,
 ) -> Result<Vec<PipelineTick>, Failure> {
-    run_in_memory_timed(
-        plant,
-        controller,
-        reference,
-        initial,
-        Timing::lockstep(period_ns),
-        ticks,
-        misses,
-    )
-}
-
-/// [`run_in_memory_with_misses`] under any lockstep timing (fallback, watchdog) that armrt-plant's options
-/// give.
-pub fn run_in_memory_timed<P: PlantStep, C: ControllerStep>(
-    plant: P,
-    controller: C,
-    reference: crate::trajectory::Trajectory,
-    initial: JointState,
-    timing: Timing,
-    ticks: u64,
-    misses: MissSchedule,
-) -> Result<Vec<PipelineTick>, Failure> {
     let mut out = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    let timing = Timing::lockstep(period_ns);
+    let keep = |tick: &PipelineTick| out.push(*tick);
     run_in_memory_each(
-        plant,
-        controller,
-        reference,
-        initial,
-        timing,
-        ticks,
-        misses,
-        |tick| out.push(*tick),
+        plant, controller, reference, initial, timing, ticks, misses, keep,
     )?;
     Ok(out)
 }
 
-/// [`run_in_memory_timed`] handing each tick to `each` as it is made, keeping none: what a sweep point runs.
+/// The lockstep pipeline in-process under any lockstep timing (fallback, watchdog) that armrt-plant's options
+/// give, handing each tick to `each` as it is made and keeping none: what a sweep point runs.
 #[allow(clippy::too_many_arguments)]
 pub fn run_in_memory_each<P: PlantStep, C: ControllerStep>(
     plant: P,

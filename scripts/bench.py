@@ -322,8 +322,8 @@ def sweep_throughput(scale):
         return r
 
     n = max(16, int(256 * scale))
-    one("in-process-1-job", n, 20, ["--jobs", "1"])
-    one("in-process-2-jobs", n, 20, ["--jobs", "2"])
+    one("in-process-1-job", n, 60, ["--jobs", "1"])
+    one("in-process-2-jobs", n, 60, ["--jobs", "2"])
     one("processes-1-job", max(4, int(16 * scale)), 2, ["--processes", "--jobs", "1"])
     ray = ROOT / ".venv" / "bin" / "ray"
     if ray.exists():
@@ -332,7 +332,7 @@ def sweep_throughput(scale):
                         "--include-dashboard", "false", "--disable-usage-stats", f"--port={port}",
                         f"--temp-dir=/tmp/armrt-ray-bench-{os.getpid()}"], check=True, capture_output=True)
         try:
-            one("ray-2-workers", n, 20, ["--ray", f"127.0.0.1:{port}"])
+            one("ray-2-workers", n, 60, ["--ray", f"127.0.0.1:{port}"])
         finally:
             subprocess.run([str(ray), "stop", "--force"], capture_output=True)
     for f in work.rglob("*"):

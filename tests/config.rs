@@ -225,9 +225,11 @@ fn an_unknown_key_or_a_key_outside_a_section_is_refused() {
 
 #[test]
 fn the_shipped_configs_are_valid_for_all_three_processes() {
+    // configs/sweeps/ holds sweep files (python -m armrt.sweep), not process configs.
     let mut files: Vec<_> = std::fs::read_dir(common::repo_root().join("configs"))
         .expect("configs/")
         .map(|e| e.expect("entry").path())
+        .filter(|p| p.is_file())
         .collect();
     files.sort();
     assert!(files.len() >= 5, "{files:?}");

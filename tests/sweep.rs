@@ -47,26 +47,22 @@ fn table(dir: &Path, name: &str) -> String {
     std::fs::read_to_string(dir.join(format!("{name}.csv"))).expect("read the table")
 }
 
-/// The rows of a table as (header → value) maps.
+/// The rows of a table as (header → value) maps, read by Python's csv module.
 fn rows(csv: &str) -> Vec<std::collections::BTreeMap<String, String>> {
-    let mut reader = csv::Reader::from_reader(csv.as_bytes());
-    let header: Vec<String> = reader
-        .headers()
-        .expect("header")
-        .iter()
-        .map(String::from)
-        .collect();
-    reader
-        .records()
-        .map(|r| {
-            let r = r.expect("row");
-            header
-                .iter()
-                .cloned()
-                .zip(r.iter().map(String::from))
-                .collect()
-        })
-        .collect()
+    let mut python = Command::new(venv_python())
+        .args([
+            "-c",
+            "import csv, json, sys; print(json.dumps(list(csv.DictReader(sys.stdin))))",
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("start python");
+    std::io::Write::write_all(&mut python.stdin.take().expect("stdin"), csv.as_bytes())
+        .expect("write the table");
+    let output = python.wait_with_output().expect("python");
+    assert!(output.status.success(), "the table is CSV");
+    serde_json::from_slice(&output.stdout).expect("rows")
 }
 
 /// 64 points: payload × miss rate × seed, two seconds each.

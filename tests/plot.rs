@@ -63,13 +63,26 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
             .map(|(t, s)| (seconds(*t), f(s)))
             .collect()
     };
+    // θd (and so e) is known from the first torque or the setpoint on: a loaded machine can leave the first
+    // states of a realtime run unanswered (the controller skips to the newest), and then they have none.
+    let first_reference = log.torques.first().map_or(at, |(t, _)| (*t).min(at));
+    let per_referenced_state = |f: &dyn Fn(&armrt::cdr::JointStateMsg) -> f64| -> Vec<(f64, f64)> {
+        log.states
+            .iter()
+            .filter(|(t, _)| *t >= first_reference)
+            .map(|(t, s)| (seconds(*t), f(s)))
+            .collect()
+    };
     let mut expected: Vec<(&str, Vec<Line>)> = Vec::new();
     for (file, j) in [("theta1.png", 0), ("theta2.png", 1)] {
         expected.push((
             file,
             vec![
                 (format!("θ{}", j + 1), per_state(&|s| s.position[j])),
-                (format!("θ{}d", j + 1), per_state(&|_| theta_d[j])),
+                (
+                    format!("θ{}d", j + 1),
+                    per_referenced_state(&|_| theta_d[j]),
+                ),
             ],
         ));
     }
@@ -92,7 +105,7 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
             .map(|j| {
                 (
                     format!("e{}", j + 1),
-                    per_state(&|s| theta_d[j] - s.position[j]),
+                    per_referenced_state(&|s| theta_d[j] - s.position[j]),
                 )
             })
             .collect(),

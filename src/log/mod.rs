@@ -1,7 +1,8 @@
 //! The log format: which message goes on which MCAP channel ([`format`]), its CDR encoding ([`cdr`]), and
-//! writing it ([`write`]) and reading it back ([`read`]).
+//! writing it ([`write`], through [`mcap_writer`]) and reading it back ([`read`]).
 
 pub mod cdr;
 pub mod format;
+pub mod mcap_writer;
 pub mod read;
 pub mod write;

@@ -7,9 +7,9 @@ use super::cdr::{
     TimingSummary,
 };
 use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
+use super::mcap_writer::McapWriter;
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 use crate::urdf::{self, ArmGeometry};
-use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -29,7 +29,7 @@ pub enum Codec {
 }
 
 impl Codec {
-    /// The mcap crate's setting for it (None: uncompressed chunks).
+    /// The mcap crate's setting for it (None: uncompressed chunks), for the benchmark's raw writer.
     pub fn mcap(self) -> Option<mcap::Compression> {
         match self {
             Codec::None => None,
@@ -111,7 +111,7 @@ impl Tap for NoTap {
 
 pub struct Recorder<L: Tap = NoTap> {
     /// None when recording is off (`--no-record`, for benchmarks): every write is then a no-op.
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<McapWriter<BufWriter<File>>>,
     /// The file being written.
     path: PathBuf,
     /// `<out>/<run>`: files are `<run>.mcap`, or `<run>_0.mcap`, `<run>_1.mcap`, … when split.
@@ -149,11 +149,11 @@ pub struct Recorder<L: Tap = NoTap> {
 
 /// A ros2msg schema and its CDR channel; returns the channel id.
 fn add_channel(
-    writer: &mut mcap::Writer<BufWriter<File>>,
+    writer: &mut McapWriter<BufWriter<File>>,
     channel: &Channel,
-) -> Result<u16, mcap::McapError> {
+) -> std::io::Result<u16> {
     let schema_id = writer.add_schema(channel.schema_name, "ros2msg", channel.schema.as_bytes())?;
-    writer.add_channel(schema_id, channel.topic, "cdr", &BTreeMap::new())
+    writer.add_channel(schema_id, channel.topic, "cdr")
 }
 
 fn io_err(path: &Path, what: &str, e: impl std::fmt::Display) -> String {
@@ -191,17 +191,14 @@ impl<L: Tap> Recorder<L> {
     /// Begins a file: its channels and the run's metadata (with the file's index when split).
     fn open(&mut self, path: PathBuf) -> Result<(), String> {
         let file = File::create(&path).map_err(|e| io_err(&path, "cannot create", e))?;
-        let options = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library("armrt")
-            .compression(self.chunking.codec.mcap())
-            .chunk_size(Some(self.chunking.max_bytes))
-            // zstd on the supervisor's own thread: its worker threads cost a lock per message written
-            // (1.2 against 1.6 M messages/s, examples/recorder_rate.rs), and no helper thread runs.
-            .compression_threads(0);
-        let mut writer = options
-            .create(BufWriter::with_capacity(WRITE_BUFFER, file))
-            .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
+        let mut writer = McapWriter::new(
+            BufWriter::with_capacity(WRITE_BUFFER, file),
+            "ros2",
+            "armrt",
+            self.chunking.codec,
+            self.chunking.max_bytes,
+        )
+        .map_err(|e| io_err(&path, "cannot start MCAP file", e))?;
         self.channel_ids = [None; CHANNELS.len()];
         for channel in &ALWAYS {
             let id = add_channel(&mut writer, channel)
@@ -213,11 +210,12 @@ impl<L: Tap> Recorder<L> {
             metadata.insert("file_index".into(), self.files.len().to_string());
         }
         writer
-            .write_metadata(&mcap::records::Metadata {
-                name: super::read::RUN_METADATA.into(),
-                metadata,
-            })
+            .write_metadata(super::read::RUN_METADATA, &metadata)
             .map_err(|e| io_err(&path, "cannot write metadata to", e))?;
+        // On disk now, channels and metadata: a file that cannot be written is refused before the run.
+        writer
+            .flush()
+            .map_err(|e| io_err(&path, "cannot write to", e))?;
         self.writer = Some(writer);
         self.files.push(path.clone());
         self.path = path;
@@ -234,15 +232,15 @@ impl<L: Tap> Recorder<L> {
         };
         let next = self.file_path(self.files.len());
         let closing = writer
-            .write_metadata(&mcap::records::Metadata {
-                name: "armrt.split".into(),
-                metadata: BTreeMap::from([(
+            .write_metadata(
+                "armrt.split",
+                &BTreeMap::from([(
                     "next_file".to_owned(),
                     next.file_name()
                         .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
                 )]),
-            })
-            .and_then(|_| writer.finish().map(|_| ()));
+            )
+            .and_then(|_| writer.finish());
         if let Err(e) = closing {
             let message = io_err(&self.path, "cannot finish", e);
             self.fail(message);
@@ -375,16 +373,12 @@ impl<L: Tap> Recorder<L> {
         self.file_first_log_ns.get_or_insert(log_time);
         self.last_log_ns = self.last_log_ns.max(log_time);
         self.last_log_ns_of[index] = Some(log_time);
-        let header = MessageHeader {
-            channel_id,
-            sequence: self.sequence[index],
-            log_time,
-            publish_time: publish_ns,
-        };
-        self.sequence[index] = self.sequence[index].wrapping_add(1);
+        let sequence = self.sequence[index];
+        self.sequence[index] = sequence.wrapping_add(1);
         // A message record: opcode, length, channel, sequence, two times, then the data.
         self.file_bytes += 1 + 8 + 2 + 4 + 8 + 8 + self.buf.len() as u64;
-        if let Err(e) = writer.write_to_known_channel(&header, &self.buf) {
+        if let Err(e) = writer.write_message(channel_id, sequence, log_time, publish_ns, &self.buf)
+        {
             let message = io_err(&self.path, "cannot write to", e);
             self.fail(message);
         }
@@ -489,10 +483,7 @@ impl<L: Tap> Recorder<L> {
             return Ok(self.path);
         };
         writer
-            .write_metadata(&mcap::records::Metadata {
-                name: "armrt.report".into(),
-                metadata,
-            })
+            .write_metadata("armrt.report", &metadata)
             .map_err(|e| io_err(&self.path, "cannot write metadata to", e))?;
         writer
             .finish()

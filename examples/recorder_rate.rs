@@ -5,7 +5,13 @@
 //! file), so the table says where the time goes. Prints one JSON document.
 //!
 //!   recorder_rate [--ticks N] [--out DIR]
+//!   recorder_rate --count-allocations [--ticks N] [--out DIR]
+//!
+//! With `--count-allocations` it only records the mix once per codec with the default chunking and prints
+//! how many heap allocations the recorder made after its first two chunks (its buffers grown), up to the
+//! summary: the recorder's claim that a long run's log allocates nothing per message or per chunk.
 
+use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cdr::{ArmFrames, JointError, TickTiming};
 use armrt::log::format::{Channel, Logged, ALWAYS, JOINT_STATE, TF};
 use armrt::log::write::{Chunking, Codec, Recorder, Split, WRITE_BUFFER};
@@ -22,6 +28,10 @@ const PERIOD_NS: u64 = 1_000_000;
 const PER_TICK: u64 = 5;
 /// The supervisor calls `flush_if_due` once per drain; a drain takes about this many ticks at speed.
 const TICKS_PER_DRAIN: usize = 64;
+
+/// Counts allocations between [`alloc_count::open_realtime_window`] and its close (this program has one thread).
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// One tick's messages, as the supervisor receives them.
 struct Tick {
@@ -85,11 +95,26 @@ fn mix(ticks: u64) -> Vec<Tick> {
 
 /// armrt's recorder, as the supervisor drives it.
 fn recorder(ticks: &[Tick], base: &Path, chunking: Chunking) -> Result<f64, String> {
+    recorder_counting(ticks, base, chunking, None).map(|(seconds, _)| seconds)
+}
+
+/// The recorder; with `count_from` also the allocations it makes from that tick on until the summary
+/// (allocator calls, heap or the counting allocator's pool).
+fn recorder_counting(
+    ticks: &[Tick],
+    base: &Path,
+    chunking: Chunking,
+    count_from: Option<usize>,
+) -> Result<(f64, u64), String> {
     let began = Instant::now();
     let mut recorder: Recorder =
         Recorder::create(base, PERIOD_NS, BTreeMap::new(), Split::default(), chunking)?;
     recorder.describe_arm(ArmGeometry::seed());
-    for drain in ticks.chunks(TICKS_PER_DRAIN) {
+    let mut window = None;
+    for (i, drain) in ticks.chunks(TICKS_PER_DRAIN).enumerate() {
+        if count_from.is_some_and(|from| i * TICKS_PER_DRAIN >= from) && window.is_none() {
+            window = Some(alloc_count::open_realtime_window());
+        }
         for t in drain {
             recorder.tick(&t.report)?;
             recorder.state(&t.state)?;
@@ -98,8 +123,41 @@ fn recorder(ticks: &[Tick], base: &Path, chunking: Chunking) -> Result<f64, Stri
         }
         recorder.flush_if_due()?;
     }
+    let allocations = window.map_or(0, |w| {
+        let counts = w.close();
+        counts.heap + counts.pool
+    });
     recorder.finish(BTreeMap::new())?;
-    Ok(began.elapsed().as_secs_f64())
+    Ok((began.elapsed().as_secs_f64(), allocations))
+}
+
+/// `--count-allocations`: each codec once, default chunking, counting after the first two chunks.
+fn count_allocations(ticks: &[Tick], out: &Path) -> Result<serde_json::Value, String> {
+    let defaults = Chunking::default();
+    let record_bytes_per_tick = 760;
+    let from = (2 * defaults.max_bytes as usize).div_ceil(record_bytes_per_tick);
+    if ticks.len() < from * 2 {
+        return Err(format!(
+            "--count-allocations needs at least {} ticks",
+            from * 2
+        ));
+    }
+    let mut rows = Vec::new();
+    for codec in [Codec::None, Codec::Lz4, Codec::Zstd] {
+        let base = out.join(format!("allocations-{}", codec.name()));
+        let chunking = Chunking { codec, ..defaults };
+        let (_, allocations) = recorder_counting(ticks, &base, chunking, Some(from))?;
+        let log = armrt::log::read::read(&base.with_extension("mcap"))?;
+        let _ = std::fs::remove_file(base.with_extension("mcap"));
+        rows.push(serde_json::json!({
+            "codec": codec.name(),
+            "counted_from_tick": from,
+            "ticks": ticks.len(),
+            "allocations": allocations,
+            "states_read_back": log.states.len(),
+        }));
+    }
+    Ok(serde_json::json!({ "rows": rows }))
 }
 
 /// The same messages, encoded beforehand into one buffer: (channel index, log time, publish time, range).
@@ -247,8 +305,13 @@ fn main() {
 fn run() -> Result<(), String> {
     let mut ticks_n: u64 = 100_000;
     let mut out = PathBuf::from("target/bench/recorder");
+    let mut allocations_only = false;
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
+        if arg == "--count-allocations" {
+            allocations_only = true;
+            continue;
+        }
         let value = args.next().ok_or_else(|| format!("{arg} needs a value"))?;
         match arg.as_str() {
             "--ticks" => ticks_n = value.parse().map_err(|e| format!("--ticks {value}: {e}"))?,
@@ -258,6 +321,11 @@ fn run() -> Result<(), String> {
     }
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     let ticks = mix(ticks_n);
+    if allocations_only {
+        let json = count_allocations(&ticks, &out)?;
+        println!("{json}");
+        return Ok(());
+    }
     let encoded = encode_all(&ticks);
     let messages = encoded.messages.len() as f64;
     // Message records as written: opcode, length, channel, sequence, two times, then the data.

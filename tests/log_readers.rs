@@ -1,4 +1,5 @@
-//! The MCAP log decodes with the official Python readers (mcap + mcap-ros2-support), not only ours.
+//! The MCAP log decodes with the official Python readers (mcap + mcap-ros2-support) and Foxglove's own
+//! (@mcap/core, tests/live_client/read_mcap.mjs), not only ours.
 
 use crate::common;
 
@@ -97,6 +98,80 @@ fn every_log_compression_decodes_with_the_python_reader_and_ours() {
             Some(log.states[0].1.position[0]),
             "{codec}"
         );
+    }
+}
+
+/// What Foxglove's MCAP readers make of a file (tests/live_client/read_mcap.mjs).
+fn foxglove_read(log: &std::path::Path) -> serde_json::Value {
+    let out = std::process::Command::new("node")
+        .arg(common::repo_root().join("tests/live_client/read_mcap.mjs"))
+        .arg(log)
+        .output()
+        .expect("node runs (scripts/setup-node.sh)");
+    assert!(
+        out.status.success(),
+        "Foxglove's readers refused {}: {}",
+        log.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("read_mcap.mjs prints JSON")
+}
+
+/// Foxglove opens a local file with @mcap/core's indexed reader: footer, summary, chunk indexes, then each
+/// chunk's message indexes. For every codec it finds every message through them, with the chunk CRCs checked,
+/// and decodes each against its schema; its stream reader, checking CRCs front to back, finds the same.
+#[test]
+fn foxglove_readers_find_every_message_through_the_indexes_with_crcs_checked() {
+    for codec in ["none", "lz4", "zstd"] {
+        let mut spec = RunSpec::new(&format!("fox-{codec}"), "i", "lockstep", 0.3);
+        spec.supervisor
+            .extend(["--log-compression", codec].map(String::from));
+        spec.run_all().assert_success();
+        let read = foxglove_read(&spec.mcap());
+        let log = read_log(&spec.mcap());
+        let topics = read["topics"].as_object().expect("topics");
+        for topic in [
+            "/joint_state",
+            "/armrt/torque",
+            "/armrt/tick",
+            "/armrt/error",
+            "/tf",
+        ] {
+            let t = &topics[topic];
+            assert_eq!(t["indexed"], 300, "{codec} {topic}");
+            assert_eq!(t["stream"], 300, "{codec} {topic}");
+            assert_eq!(t["first"]["log_time"], 0, "{codec} {topic}");
+            assert_eq!(t["last"]["log_time"], 299_000_000u64, "{codec} {topic}");
+        }
+        let indexed: u64 = topics
+            .values()
+            .map(|t| t["indexed"].as_u64().unwrap_or(0))
+            .sum();
+        let streamed: u64 = topics
+            .values()
+            .map(|t| t["stream"].as_u64().unwrap_or(0))
+            .sum();
+        assert_eq!(read["statistics"]["messageCount"], indexed, "{codec}");
+        assert_eq!(indexed, streamed, "{codec}");
+        assert_eq!(read["statistics"]["chunkCount"], read["chunks"], "{codec}");
+        let state = &topics["/joint_state"]["last"]["msg"];
+        let ours = &log.states.last().expect("a state").1;
+        for j in 0..2 {
+            assert_eq!(
+                state["position"][j.to_string()].as_f64(),
+                Some(ours.position[j]),
+                "{codec}"
+            );
+            assert_eq!(
+                state["velocity"][j.to_string()].as_f64(),
+                Some(ours.velocity[j]),
+                "{codec}"
+            );
+        }
+        let metadata = read["metadata"].as_array().expect("metadata names");
+        for name in [armrt::log::read::RUN_METADATA, "armrt.report"] {
+            assert!(metadata.iter().any(|m| m == name), "{codec}: {metadata:?}");
+        }
     }
 }
 

@@ -198,3 +198,31 @@ fn a_realtime_log_closes_a_chunk_once_it_is_as_old_as_asked() {
     // drains: about 8, fewer only if the supervisor stood still for more than a second.
     assert!(chunks.len() >= 3, "{} chunks", chunks.len());
 }
+
+/// After its first two chunks the recorder allocates nothing until the summary, with no compression and
+/// with zstd (the defaults of lockstep and realtime): no heap churn from chunk to chunk for a long run's
+/// memory to grow by (docs/log.md, "Memory"). The lz4 codec allocates its frame context per chunk.
+#[test]
+fn the_recorder_allocates_nothing_from_chunk_to_chunk_once_its_buffers_have_grown() {
+    let run = common::unique_run("rec-alloc");
+    let out = common::out_dir(&run);
+    let printed = std::process::Command::new(common::bin_dir().join("examples/recorder_rate"))
+        .args(["--count-allocations", "--ticks", "40000", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run examples/recorder_rate");
+    assert!(
+        printed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&printed.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&printed.stdout).expect("JSON");
+    let rows = json["rows"].as_array().expect("rows");
+    for row in rows {
+        assert_eq!(row["states_read_back"], 40000, "{row}");
+        if row["codec"] != "lz4" {
+            assert_eq!(row["allocations"], 0, "{row}");
+        }
+    }
+    assert_eq!(rows.len(), 3);
+}

@@ -46,6 +46,11 @@ pub const MAX_CHANNELS: usize = 16;
 /// vector is its own mapping, resident page by page as it fills: 5.7 h of 5 s chunks before it first grows).
 const CHUNK_INDEX_RESERVE: usize = 4096;
 
+/// Message index entries reserved per channel: 8 192 × 16 B, 128 KiB, mapped too (a 5 s chunk at 1 kHz holds
+/// 5 000 per channel, a 4 MiB chunk at 10 kHz about 5 500), so that even a split run's every new file grows
+/// none of them through the heap.
+const MESSAGE_INDEX_RESERVE: usize = 8192;
+
 /// One chunk's entry of the summary's chunk index. The message index records follow the chunk in channel
 /// order, so their offsets are kept as lengths.
 #[derive(Clone, Copy)]
@@ -255,6 +260,7 @@ impl<W: Write> McapWriter<W> {
             )));
         }
         let id = self.channels.len() as u16 + 1;
+        self.message_index[self.channels.len()].reserve(MESSAGE_INDEX_RESERVE);
         let start = self.chunk.begin_record(op::CHANNEL);
         self.chunk.u16(id);
         self.chunk.u16(schema_id);
@@ -342,7 +348,9 @@ impl<W: Write> McapWriter<W> {
         let records: &[u8] = match self.codec {
             Codec::None => &self.chunk,
             Codec::Zstd => {
-                let bound = zstd::zstd_safe::compress_bound(self.chunk.len());
+                // The bound of a full buffer, not of this chunk: chunks differ by a message's bytes, and a
+                // bound that grew with each would reallocate.
+                let bound = zstd::zstd_safe::compress_bound(self.chunk.capacity());
                 self.compressed.clear();
                 self.compressed.reserve(bound);
                 let zstd = self

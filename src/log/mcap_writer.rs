@@ -1,6 +1,6 @@
 //! A chunked MCAP writer whose memory stays put over a long run.
 //!
-//! The `mcap` crate's writer (which armrt used until 2026-12-24 and still reads with) allocates each chunk's
+//! The `mcap` crate's writer (which armrt wrote with until 2026-12-23 and still reads with) allocates each chunk's
 //! message indexes afresh, growing them by doubling through the 16–128 KiB sizes, and frees them when the
 //! chunk closes; the chunk index it keeps for the summary is a heap entry and a map per chunk. Over an hour
 //! those left the supervisor's glibc heap growing by about 11 kB/min where its live bytes grew by 3.4 (issue
@@ -11,8 +11,8 @@
 //! leaves holes in the heap. It is also the faster writer: a message is one copy into a buffer and one index
 //! entry (no map lookups, no compressor call, no CRC per record). The records go to the compressor 64 KiB at a
 //! time, so that compressing a chunk is spread over the run as the messages come, not a burst of a whole 4 MiB
-//! at its close (one such burst every 0.36 s of a 10 kHz run came with clusters of plant misses on the other
-//! CPU, docs/benchmarks.md).
+//! at its close (in one 10 kHz run such bursts, every 0.36 s, came with clusters of plant misses on the other
+//! CPU; docs/benchmarks.md).
 //!
 //! The file is plain MCAP (<https://mcap.dev/spec>): schemas and channels inside the chunks before the
 //! messages that need them, message indexes after each chunk, metadata records between chunks, and a summary

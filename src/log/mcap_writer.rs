@@ -4,15 +4,15 @@
 //! message indexes afresh, growing them by doubling through the 16–128 KiB sizes, and frees them when the
 //! chunk closes; the chunk index it keeps for the summary is a heap entry and a map per chunk. Over an hour
 //! those left the supervisor's glibc heap growing by about 11 kB/min where its live bytes grew by 3.4 (issue
-//! 26, docs/benchmarks.md). This writer keeps every buffer from chunk to chunk (the records not yet
-//! compressed, the compressed chunk, one message index per channel, the compressor's context), so after the
-//! first chunk nothing is allocated or freed; the chunk index is a fixed-size entry per chunk in one vector
-//! reserved up front, above glibc's mmap threshold, so it is resident only as far as it is filled and never
-//! leaves holes in the heap. It is also the faster writer: a message is one copy into a buffer and one index
-//! entry (no map lookups, no compressor call, no CRC per record). The records go to the compressor 64 KiB at a
-//! time, so that compressing a chunk is spread over the run as the messages come, not a burst of a whole 4 MiB
-//! at its close (in one 10 kHz run such bursts, every 0.36 s, came with clusters of plant misses on the other
-//! CPU; docs/benchmarks.md).
+//! 26, docs/benchmarks.md). This writer keeps every buffer from chunk to chunk (the chunk's records, the
+//! compressed copy, one message index per channel), so after the first chunk nothing is allocated or freed;
+//! the chunk index is a fixed-size entry per chunk in one vector reserved up front, above glibc's mmap
+//! threshold, so it is resident only as far as it is filled and never leaves holes in the heap. It is also
+//! the faster writer: a message is one copy into the chunk buffer and one index entry (no map lookups, no
+//! streaming compressor call, no CRC per record); the chunk is compressed and checksummed once, whole. (A
+//! version that handed the records to zstd's streaming context 64 KiB at a time, to spread the compression
+//! over the chunk, cost twice the supervisor's recording CPU at 10 kHz and did not change the plant's misses:
+//! docs/benchmarks.md, 2026-12-24.)
 //!
 //! The file is plain MCAP (<https://mcap.dev/spec>): schemas and channels inside the chunks before the
 //! messages that need them, message indexes after each chunk, metadata records between chunks, and a summary
@@ -41,9 +41,6 @@ mod op {
     pub const SUMMARY_OFFSET: u8 = 0x0E;
     pub const DATA_END: u8 = 0x0F;
 }
-
-/// Records are handed to the compressor once this many have gathered (uncompressed chunks are kept whole).
-const FEED_BYTES: usize = 64 << 10;
 
 /// Channel ids are 1..=MAX_CHANNELS, so that a chunk index entry is a fixed-size value.
 pub const MAX_CHANNELS: usize = 16;
@@ -166,23 +163,17 @@ pub struct McapWriter<W: Write> {
     codec: Codec,
     /// A chunk is closed once its records add up to this many bytes.
     chunk_bytes: usize,
-    /// The open chunk's records not yet given to the compressor (uncompressed: all of them); kept.
+    /// The open chunk's records, uncompressed; kept from chunk to chunk.
     chunk: Vec<u8>,
-    /// Bytes of the open chunk's records already given to the compressor, and their CRC.
-    fed: u64,
-    fed_crc: crc32fast::Hasher,
     /// Log times of the open chunk's first and last message.
     chunk_bounds: Option<(u64, u64)>,
     /// (log time, offset in the chunk) of each message of the open chunk, by channel id − 1.
     message_index: [Vec<(u64, u64)>; MAX_CHANNELS],
-    /// The open chunk compressed so far; kept from chunk to chunk.
+    /// The compressed chunk; kept from chunk to chunk.
     compressed: Vec<u8>,
     /// A message index record being encoded; kept.
     record: Vec<u8>,
-    /// zstd's streaming context, one frame per chunk, reset between them.
-    zstd: Option<zstd::stream::raw::Encoder<'static>>,
-    /// The open chunk's LZ4 frame, writing into `compressed` (taken in and handed back at the chunk's close).
-    lz4: Option<lz4::Encoder<Vec<u8>>>,
+    zstd: Option<zstd::bulk::Compressor<'static>>,
     schemas: Vec<Schema>,
     channels: Vec<ChannelInfo>,
     chunk_index: Vec<ChunkEntry>,
@@ -204,19 +195,8 @@ impl<W: Write> McapWriter<W> {
         let chunk_bytes = usize::try_from(chunk_bytes)
             .map_err(|_| invalid(format!("chunk size {chunk_bytes} B is too large")))?;
         let zstd = match codec {
-            Codec::Zstd => Some(zstd::stream::raw::Encoder::new(0)?),
+            Codec::Zstd => Some(zstd::bulk::Compressor::new(0)?),
             Codec::None | Codec::Lz4 => None,
-        };
-        // A chunk holds up to chunk_bytes and one more message; room for its records as they are gathered
-        // (all of them uncompressed, FEED_BYTES otherwise) and, compressed, for all of it. Reserved once,
-        // touched as far as used.
-        let slack = 64 << 10;
-        let (gathered, compressed) = match codec {
-            Codec::None => (chunk_bytes.saturating_add(slack), 0),
-            Codec::Zstd | Codec::Lz4 => (
-                FEED_BYTES + slack,
-                zstd::zstd_safe::compress_bound(chunk_bytes.saturating_add(FEED_BYTES + slack)),
-            ),
         };
         let mut writer = Self {
             out: Counted {
@@ -226,15 +206,13 @@ impl<W: Write> McapWriter<W> {
             },
             codec,
             chunk_bytes,
-            chunk: Vec::with_capacity(gathered),
-            fed: 0,
-            fed_crc: crc32fast::Hasher::new(),
+            // A message may take the chunk past its size before it is closed.
+            chunk: Vec::with_capacity(chunk_bytes.saturating_add(64 << 10)),
             chunk_bounds: None,
             message_index: std::array::from_fn(|_| Vec::new()),
-            compressed: Vec::with_capacity(compressed),
+            compressed: Vec::new(),
             record: Vec::new(),
             zstd,
-            lz4: None,
             schemas: Vec::new(),
             channels: Vec::new(),
             chunk_index: Vec::with_capacity(CHUNK_INDEX_RESERVE),
@@ -315,7 +293,7 @@ impl<W: Write> McapWriter<W> {
         if index >= self.channels.len() {
             return Err(invalid(format!("message on unknown channel {channel_id}")));
         }
-        let offset = self.fed + self.chunk.len() as u64;
+        let offset = self.chunk.len() as u64;
         self.chunk.u8(op::MESSAGE);
         self.chunk.u64(2 + 4 + 8 + 8 + data.len() as u64);
         self.chunk.u16(channel_id);
@@ -329,55 +307,9 @@ impl<W: Write> McapWriter<W> {
             None => (log_time, log_time),
             Some((first, last)) => (first.min(log_time), last.max(log_time)),
         });
-        if self.fed as usize + self.chunk.len() >= self.chunk_bytes {
+        if self.chunk.len() >= self.chunk_bytes {
             self.close_chunk()?;
-        } else if self.codec != Codec::None && self.chunk.len() >= FEED_BYTES {
-            self.feed()?;
         }
-        Ok(())
-    }
-
-    /// Hands the gathered records to the compressor.
-    fn feed(&mut self) -> io::Result<()> {
-        if self.chunk.is_empty() {
-            return Ok(());
-        }
-        match self.codec {
-            Codec::None => return Ok(()),
-            Codec::Zstd => {
-                use zstd::stream::raw::{InBuffer, Operation, OutBuffer};
-                let zstd = self
-                    .zstd
-                    .as_mut()
-                    .ok_or_else(|| invalid("zstd compressor missing".into()))?;
-                let mut input = InBuffer::around(&self.chunk);
-                while input.pos() < self.chunk.len() {
-                    // Only a chunk that compresses worse than its bound says (never seen) grows it.
-                    if self.compressed.capacity() - self.compressed.len() < FEED_BYTES {
-                        self.compressed.reserve(FEED_BYTES);
-                    }
-                    let at = self.compressed.len();
-                    let mut output = OutBuffer::around_pos(&mut self.compressed, at);
-                    zstd.run(&mut input, &mut output)?;
-                }
-            }
-            Codec::Lz4 => {
-                let encoder = match self.lz4.as_mut() {
-                    Some(encoder) => encoder,
-                    // An LZ4 frame, as the mcap crate writes it (no block checksums: MCAP has the chunk's
-                    // CRC). The lz4 crate allocates its context per frame: lz4 is never a default here.
-                    None => self.lz4.insert(
-                        lz4::EncoderBuilder::new()
-                            .block_checksum(lz4::liblz4::BlockChecksum::NoBlockChecksum)
-                            .build(std::mem::take(&mut self.compressed))?,
-                    ),
-                };
-                encoder.write_all(&self.chunk)?;
-            }
-        }
-        self.fed_crc.update(&self.chunk);
-        self.fed += self.chunk.len() as u64;
-        self.chunk.clear();
         Ok(())
     }
 
@@ -410,42 +342,38 @@ impl<W: Write> McapWriter<W> {
         self.out.inner.flush()
     }
 
-    /// The open chunk (the rest of it compressed now), then its message indexes; nothing if it is empty.
+    /// The open chunk, compressed whole, then its message indexes; nothing if it is empty.
     fn close_chunk(&mut self) -> io::Result<()> {
-        if self.chunk.is_empty() && self.fed == 0 {
+        if self.chunk.is_empty() {
             return Ok(());
         }
-        let uncompressed_size = self.fed + self.chunk.len() as u64;
-        let (records, uncompressed_crc): (&[u8], u32) = match self.codec {
-            Codec::None => (&self.chunk, crc32fast::hash(&self.chunk)),
+        let uncompressed_crc = crc32fast::hash(&self.chunk);
+        let records: &[u8] = match self.codec {
+            Codec::None => &self.chunk,
             Codec::Zstd => {
-                use zstd::stream::raw::{Operation, OutBuffer};
-                self.feed()?;
+                // The bound of a full buffer, not of this chunk: chunks differ by a message's bytes, and a
+                // bound that grew with each would reallocate.
+                let bound = zstd::zstd_safe::compress_bound(self.chunk.capacity());
+                self.compressed.clear();
+                self.compressed.reserve(bound);
                 let zstd = self
                     .zstd
                     .as_mut()
                     .ok_or_else(|| invalid("zstd compressor missing".into()))?;
-                loop {
-                    if self.compressed.capacity() - self.compressed.len() < FEED_BYTES {
-                        self.compressed.reserve(FEED_BYTES);
-                    }
-                    let at = self.compressed.len();
-                    let mut output = OutBuffer::around_pos(&mut self.compressed, at);
-                    if zstd.finish(&mut output, false)? == 0 {
-                        break;
-                    }
-                }
-                zstd.reinit()?;
-                (&self.compressed, self.fed_crc.clone().finalize())
+                zstd.compress_to_buffer(&self.chunk, &mut self.compressed)?;
+                &self.compressed
             }
             Codec::Lz4 => {
-                self.feed()?;
-                if let Some(encoder) = self.lz4.take() {
-                    let (compressed, result) = encoder.finish();
-                    self.compressed = compressed;
-                    result?;
-                }
-                (&self.compressed, self.fed_crc.clone().finalize())
+                // An LZ4 frame, as the mcap crate writes it (no block checksums; MCAP has the chunk's CRC).
+                // The lz4 crate allocates its context per frame: lz4 is never a default here.
+                self.compressed.clear();
+                let mut encoder = lz4::EncoderBuilder::new()
+                    .block_checksum(lz4::liblz4::BlockChecksum::NoBlockChecksum)
+                    .build(&mut self.compressed)?;
+                encoder.write_all(&self.chunk)?;
+                let (_, result) = encoder.finish();
+                result?;
+                &self.compressed
             }
         };
         let (message_start_time, message_end_time) = self.chunk_bounds.unwrap_or((0, 0));
@@ -462,14 +390,14 @@ impl<W: Write> McapWriter<W> {
         put(&content.to_le_bytes());
         put(&message_start_time.to_le_bytes());
         put(&message_end_time.to_le_bytes());
-        put(&uncompressed_size.to_le_bytes());
+        put(&(self.chunk.len() as u64).to_le_bytes());
         put(&uncompressed_crc.to_le_bytes());
         put(&(compression.len() as u32).to_le_bytes());
         put(compression.as_bytes());
         put(&(records.len() as u64).to_le_bytes());
         self.out.write_all(&head[..at])?;
         self.out.write_all(records)?;
-        let entry_sizes = (records.len() as u64, uncompressed_size);
+        let entry_sizes = (records.len() as u64, self.chunk.len() as u64);
         let mut entry = ChunkEntry {
             message_start_time,
             message_end_time,
@@ -504,9 +432,6 @@ impl<W: Write> McapWriter<W> {
             });
         }
         self.chunk.clear();
-        self.compressed.clear();
-        self.fed = 0;
-        self.fed_crc.reset();
         self.chunk_bounds = None;
         Ok(())
     }
@@ -707,8 +632,8 @@ mod tests {
     }
 
     #[test]
-    fn a_chunk_compressed_in_many_pieces_reads_back_whole_with_its_crc_checked() {
-        // 20 000 messages of 120 B: 1 MiB chunks, each handed to the compressor 64 KiB at a time.
+    fn chunks_of_many_messages_read_back_whole_with_their_crcs_checked() {
+        // 20 000 messages of 120 B in 1 MiB chunks.
         for codec in [Codec::Lz4, Codec::Zstd] {
             let mut out = Vec::new();
             {

@@ -8,8 +8,8 @@ Every armrt and ping-pong row runs with mlockall and the real-time CPU kept out 
 (--cpu-resume-latency 0 on that CPU only); cyclictest runs with its defaults (-m, and /dev/cpu_dma_latency held at
 0, which makes every CPU poll).
 Placement on a 2-CPU machine (the recommended configuration, see docs/timing.md, "The recommended configuration"):
-  plant   CPU 1, SCHED_FIFO 80          controller (block) CPU 1, SCHED_FIFO 81 (above the plant, so
-                                        a state is answered the moment it is published)
+  plant   CPU 1, SCHED_FIFO 81          controller (block) CPU 1, SCHED_FIFO 80 (below the plant, the
+                                        clock master: an overrunning controller cannot delay its wake-up)
   supervisor CPU 0, normal priority     controller (spin)  CPU 0, normal priority (a FIFO spinner would
                                                             starve the logger on a 2-CPU machine)
 """
@@ -34,7 +34,7 @@ OUT = ROOT / "target" / "bench"
 PLANT_CPU, OTHER_CPU = 1, 0
 # Lockstep rows: this many runs with logging on and off each, alternated.
 LOCK_REPEATS = 3
-PLANT_PRIO, CTRL_PRIO = 80, 81
+PLANT_PRIO, CTRL_PRIO = 81, 80
 # --plant CMD / --controller CMD: a process of the user's in place of armrt's (split with shlex). It gets the
 # run's options and is placed by taskset and chrt from outside, the way armrt's own processes place
 # themselves, so it needs no real-time options of its own (it is not mlocked unless it does so itself).

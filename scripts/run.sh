@@ -41,7 +41,7 @@ usage: scripts/run.sh [options]
                          as options, and --run/--scenario/--theta0/--theta-d)
   --controller-args "ARGS"  more options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50"
   --rt                   the recommended real-time configuration, and fail if it is not permitted: plant and
-                         controller on the last CPU under SCHED_FIFO 80 (plant) and 81 (controller) with mlock
+                         controller on the last CPU under SCHED_FIFO 81 (plant, the clock master) and 80 (controller) with mlock
                          and that CPU kept out of idle states beyond polling, supervisor on CPU 0. The default when the user may use
                          SCHED_FIFO and mlock (root, or CAP_SYS_NICE + CAP_IPC_LOCK) and there are 2+ CPUs
   --no-rt                a plain run: normal priority, no pinning, no mlock
@@ -125,7 +125,7 @@ if [ "$join" = 0 ] && ! { is_here plant && is_here controller && is_here supervi
   [ -n "$link_listen$link_connect" ] || { echo "run.sh: --here needs --link-listen or --link-connect (docs/distributed.md)" >&2; exit 2; }
 fi
 
-# May this user run the recommended configuration? SCHED_FIFO at the controller's priority, enough lockable
+# May this user run the recommended configuration? SCHED_FIFO at the plant's priority, enough lockable
 # memory for mlockall (a process locks about 14 MB), and a CPU for the supervisor besides the real-time one.
 rt_permitted() {
   [ "$(nproc)" -ge 2 ] || { why="one CPU only"; return 1; }
@@ -146,7 +146,7 @@ elif [ "$rt" = 1 ] && ! rt_permitted; then
   echo "run.sh: --rt is not permitted here ($why); run as root, or use --no-rt" >&2; exit 2
 fi
 if [ "$rt" = 1 ]; then
-  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 80/81 with mlock and idle polling on that CPU, supervisor on CPU 0 (--no-rt for a plain run; a --plant or --controller command gets none of it unless given in --plant-args/--controller-args)" >&2
+  echo "run.sh: real-time configuration: plant and controller on CPU $(( $(nproc) - 1 )) under SCHED_FIFO 81 (plant) / 80 (controller) with mlock and idle polling on that CPU, supervisor on CPU 0 (--no-rt for a plain run; a --plant or --controller command gets none of it unless given in --plant-args/--controller-args)" >&2
 elif [ -z "$why" ]; then
   echo "run.sh: plain run (--no-rt): normal priority, no pinning, no mlock" >&2
 fi
@@ -181,8 +181,10 @@ if [ "$rt" = 1 ]; then
   # Only the real-time CPU polls when idle (the plant holds its resume latency at 0; the controller shares
   # the CPU): a global cpu_dma_latency 0 made both vCPUs poll, and this VM's host then stalled it for
   # 5-20 ms at every 100 ms CPU-quota period (docs/timing.md).
-  controller_rt=(--cpu "$last_cpu" --priority 81 --mlock)
-  plant_rt=(--cpu "$last_cpu" --priority 80 --mlock --cpu-resume-latency 0)
+  # The plant, the clock master that applies the fallback and runs the watchdog, above the controller: a
+  # controller that overruns is preempted at the next tick instead of keeping the plant from waking.
+  controller_rt=(--cpu "$last_cpu" --priority 80 --mlock)
+  plant_rt=(--cpu "$last_cpu" --priority 81 --mlock --cpu-resume-latency 0)
   # The plant writes the old value back when it exits; if it is killed, this does.
   resume_file=/sys/devices/system/cpu/cpu$last_cpu/power/pm_qos_resume_latency_us
   resume_before=""

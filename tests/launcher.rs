@@ -320,3 +320,76 @@ fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
         "{stderr}"
     );
 }
+
+/// Assertions that need the real-time CPU to themselves: they run alone (scripts/test.sh).
+mod timing_sensitive {
+    use super::*;
+
+    /// The torque outcome "missing" in a logged tick report.
+    const MISSING: u8 = 3;
+
+    #[test]
+    fn under_the_real_time_configuration_a_controller_overrun_is_the_controllers_miss_and_the_plant_applies_the_fallback_on_time(
+    ) {
+        // 3 ms of computation for state 1000 and 1.5 ms for state 2000 at 1 kHz: the controller, busy on the
+        // plant's CPU, must not keep the plant (the clock master) from waking.
+        let launch = Launch::start(
+            "rt-overrun",
+            &[
+                "--rt",
+                "--fallback",
+                "hold",
+                "--controller-args",
+                "--inject-delay 1000:3000 --inject-delay 2000:1500",
+            ],
+        );
+        let out = launch.out.clone();
+        let run = launch.run.clone();
+        let (code, _, stderr, report) = launch.finish();
+        assert_eq!(code, Some(0), "{stderr}");
+        assert!(
+            stderr.contains("SCHED_FIFO 81 (plant) / 80 (controller)"),
+            "{stderr}"
+        );
+        let causes = &report.misses_by_cause;
+        assert_eq!(causes.plant_woke_late, 0, "{stderr}");
+        assert_eq!(
+            causes.torque_late + causes.torque_missing,
+            report.deadline_misses,
+            "{stderr}"
+        );
+        // Every miss answers a state the delayed computations held up, and both delays missed.
+        let held_up = |k: u64| (1000..=1003).contains(&k) || (2000..=2001).contains(&k);
+        assert!(
+            report.missed_ticks.iter().all(|&k| held_up(k)),
+            "{:?}",
+            report.missed_ticks
+        );
+        assert!(report.missed_ticks.contains(&1000), "{stderr}");
+        assert!(report.missed_ticks.contains(&2000), "{stderr}");
+
+        // Tick 1001 (the step from state 1000) is where the fallback was due: the plant woke on time,
+        // found no torque and held the last one.
+        let log = common::read_log(&out.join(format!("{run}.mcap")));
+        let tick = |seq: u64| {
+            log.ticks
+                .iter()
+                .map(|(_, t)| t)
+                .find(|t| t.seq == seq)
+                .unwrap_or_else(|| panic!("tick report {seq}"))
+        };
+        for due in [1001, 2001] {
+            let (before, at) = (tick(due - 1), tick(due));
+            assert_eq!(at.outcome, MISSING, "tick {due}: {at:?}");
+            assert!(
+                at.wake_latency_ns < 500_000,
+                "the plant woke {} µs late for tick {due}",
+                at.wake_latency_ns / 1000
+            );
+            assert_eq!(
+                at.tau_applied, before.tau_applied,
+                "tick {due} held the torque"
+            );
+        }
+    }
+}

@@ -526,13 +526,17 @@ impl<S: PlantStep> ClockMaster<S> {
         // Blame the OS, not the pipeline, when the plant itself was late by more than half the budget:
         // it published state k−1 that late (the controller had less than half its budget), or it woke
         // for tick k that late (the CPU was not running it; in the recommended placement the controller
-        // shares that CPU at a lower priority, so it was not running either).
+        // shares that CPU below the plant's priority, so a busy controller cannot be the reason). A torque
+        // whose own computation (its receive → publish stamps, on the controller's clock) took more than
+        // half the budget stays the controller's miss whatever the plant's lateness.
         if outcome.is_miss() && deadline_ns.is_some() {
             let budget = self.timing.deadline_ns / 2;
             let state_lateness = self
                 .last_state_stamp_ns
                 .saturating_sub(self.last_nominal_ns);
-            if state_lateness > budget || wake_lateness_ns > budget {
+            let controller_overran =
+                found.is_some_and(|t| t.stamp_ns.saturating_sub(t.receive_ns) > budget);
+            if !controller_overran && (state_lateness > budget || wake_lateness_ns > budget) {
                 outcome = TorqueOutcome::PlantLate;
             }
         }

@@ -269,7 +269,7 @@ def armrt(tag, mode, rate, wait, seconds, record=True, load=False, plant_extra=(
 
 
 def replay_rate(ticks, repeats):
-    """armrt-replay's pace on the log of a lockstep run of `ticks` ticks (block, full logging), against that
+    """armrt replay's pace on the log of a lockstep run of `ticks` ticks (block, full logging), against that
     run's own: the replayer in the plant's place (CPU 1, SCHED_FIFO 80) and armrt-controller as in the run."""
     r = armrt("replay-source", "lockstep", 1000, "block", ticks / 1000, keep_log=True)
     log = Path(r["kept_log"])
@@ -278,11 +278,11 @@ def replay_rate(ticks, repeats):
     rates, lines = [], []
     for i in range(repeats):
         out = subprocess.run(["taskset", "-c", str(PLANT_CPU), "chrt", "-f", str(PLANT_PRIO),
-                              str(BIN / "armrt-replay"), str(log), "--controller", controller,
+                              str(BIN / "armrt"), "replay", str(log), "--controller", controller,
                               "--run", f"bench-replay-{os.getpid()}-{i}", "--out", str(OUT / "runs")],
                              capture_output=True, text=True, timeout=600)
         if out.returncode != 0:
-            raise RuntimeError(f"armrt-replay exited {out.returncode}: {out.stdout}{out.stderr}")
+            raise RuntimeError(f"armrt replay exited {out.returncode}: {out.stdout}{out.stderr}")
         line = next(l for l in out.stdout.splitlines() if l.startswith("replayed "))
         rates.append(float(line.split(": ")[1].split()[0]))
         lines.append(next(l for l in out.stdout.splitlines() if l.startswith("compared ")))
@@ -313,7 +313,7 @@ def sweep_throughput(scale):
                         f"miss_rate = {{from = 0.0, to = 0.1, steps = {points // side}}}\n")
         began = time.monotonic()
         subprocess.run([str(python), "-m", "armrt.sweep", str(file), "--out", str(work / name), "--quiet", "--fresh",
-                        "--sim", str(BIN / "armrt-sim"), *extra], cwd=ROOT, check=True, capture_output=True)
+                        "--armrt", str(BIN / "armrt"), *extra], cwd=ROOT, check=True, capture_output=True)
         wall = time.monotonic() - began
         ticks = points * round(duration * 1000)
         r = {"tag": tag, "points": points, "ticks": ticks, "wall_s": wall, "runs_per_s": points / wall,
@@ -574,7 +574,7 @@ def run_sections(args, data, row, scale, rt_seconds, long_seconds, realtime_only
 
 def across_hosts(seconds, samples):
     """Two hosts (network namespaces, scripts/two-hosts.sh) joined by a veth pair: raw Zenoh's round trip
-    (armrt-zenoh-pingpong, Zenoh's own z_ping/z_pong) and a 1 kHz armrt run with the controller on host b
+    (armrt-link pingpong, Zenoh's own z_ping/z_pong) and a 1 kHz armrt run with the controller on host b
     over armrt-link, one after the other in the same run. No RT priorities: both as they come. The two hosts
     share one CLOCK_MONOTONIC here (ARMRT_SAME_CLOCK=1), so the log also splits the round trip into its legs."""
     hosts, name = ROOT / "scripts/two-hosts.sh", f"bench{os.getpid() % 10000}"
@@ -589,8 +589,8 @@ def across_hosts(seconds, samples):
 
     out = {}
     try:
-        pong = on("b", BIN / "armrt-zenoh-pingpong", "pong", "--connect", endpoint)
-        ping = on("a", BIN / "armrt-zenoh-pingpong", "ping", "--listen", endpoint, "--samples", samples,
+        pong = on("b", BIN / "armrt-link", "pingpong", "pong", "--connect", endpoint)
+        ping = on("a", BIN / "armrt-link", "pingpong", "ping", "--listen", endpoint, "--samples", samples,
                   stdout=subprocess.PIPE, text=True)
         line = ping.communicate(timeout=120)[0]
         pong.send_signal(signal.SIGINT)
@@ -649,7 +649,7 @@ def main():
     ap.add_argument("--across-only", action="store_true",
                     help="only the across-hosts rows: raw Zenoh's round trip and armrt's over armrt-link, in one run")
     ap.add_argument("--replay-only", action="store_true",
-                    help="only armrt-replay's pace on a 100 000-tick lockstep log against the run that wrote it")
+                    help="only armrt replay's pace on a 100 000-tick lockstep log against the run that wrote it")
     ap.add_argument("--sweep-only", action="store_true",
                     help="only the sweep's pace: in-process (1 and 2 jobs), as processes, on Ray (2 workers)")
     ap.add_argument("--realtime-only", action="store_true",
@@ -702,7 +702,7 @@ def main():
         data["replay"] = rp
         row("lockstep 1 kHz, block, full logging: the run that wrote the log", rate=f"{rp['lockstep_ticks_per_s']:.0f} ticks/s",
             note=f"{rp['ticks']} ticks")
-        row("  armrt-replay of that log with armrt-controller (3 runs: median, range)",
+        row("  armrt replay of that log with armrt-controller (3 runs: median, range)",
             rate=f"{rp['replay_median']:.0f} ticks/s ({rp['replay_ticks_per_s'][0]:.0f}–{rp['replay_ticks_per_s'][-1]:.0f})",
             note=rp["compared"][0])
 

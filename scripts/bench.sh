@@ -7,7 +7,7 @@
 #   scripts/bench.sh --log-only   only the logger's rows: lockstep logging on/off, the recorder vs raw mcap, 10 kHz CPU
 #   scripts/bench.sh --live-only  only the live-view rows: off, on without a client, on with a stalled client
 #   scripts/bench.sh --across-only  only the across-hosts rows: raw Zenoh round trip vs armrt over armrt-link
-#   scripts/bench.sh --replay-only  only armrt-replay's pace on a 100 000-tick lockstep log vs the run that wrote it
+#   scripts/bench.sh --replay-only  only armrt replay's pace on a 100 000-tick lockstep log vs the run that wrote it
 #   scripts/bench.sh --sweep-only   only the sweep's pace: in-process, as processes, on Ray with 2 workers
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -9,7 +9,7 @@
 # controller in place of yours, the in-process reference's bits (tests/pipeline.rs shows that run equals
 # armrt::sim::run bit for bit), which yours must match within --tolerance (default 0: bit for bit).
 # --plant-args/--controller-args go to your process only (the reference runs armrt's with the other options).
-# armrt-diff prints where the logs part. Exit status: 0 deterministic and agreeing, 1 not, 2 bad options,
+# armrt diff prints where the logs part. Exit status: 0 deterministic and agreeing, 1 not, 2 bad options,
 # 3 a run or a comparison failed (its output is printed).
 set -uo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -29,7 +29,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 if [ "$build" = 1 ]; then
-  (cd "$here" && cargo build --release --quiet -p armrt-plant -p armrt-controller -p armrt-supervisor) || exit 3
+  (cd "$here" && cargo build --release --quiet -p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-cli) || exit 3
 fi
 bin="${CARGO_TARGET_DIR:-$here/target}/release"
 out=$(mktemp -d "${TMPDIR:-/tmp}/armrt-determinism.XXXXXX")
@@ -49,14 +49,14 @@ run first "${args[@]}"
 run second "${args[@]}"
 run reference "${reference_args[@]}"
 echo "two lockstep runs, bit for bit:"
-"$bin/armrt-diff" "$out/$name-first.mcap" "$out/$name-second.mcap" | sed 's/^/  /'
+"$bin/armrt" diff "$out/$name-first.mcap" "$out/$name-second.mcap" | sed 's/^/  /'
 deterministic=${PIPESTATUS[0]}
-[ "$deterministic" -le 1 ] || { echo "determinism.sh: armrt-diff could not compare the logs" >&2; exit 3; }
+[ "$deterministic" -le 1 ] || { echo "determinism.sh: armrt diff could not compare the logs" >&2; exit 3; }
 echo "against the reference (armrt's plant and controller), tolerance $tolerance:"
-"$bin/armrt-diff" --tolerance "$tolerance" "$out/$name-first.mcap" "$out/$name-reference.mcap" | sed 's/^/  /'
+"$bin/armrt" diff --tolerance "$tolerance" "$out/$name-first.mcap" "$out/$name-reference.mcap" | sed 's/^/  /'
 agrees=${PIPESTATUS[0]}
 [ "$agrees" -eq 2 ] && exit 2
-[ "$agrees" -le 1 ] || { echo "determinism.sh: armrt-diff could not compare the logs" >&2; exit 3; }
+[ "$agrees" -le 1 ] || { echo "determinism.sh: armrt diff could not compare the logs" >&2; exit 3; }
 said() { [ "$1" -eq 0 ] && echo "$2" || echo "$3"; }
 echo "determinism.sh: $(said "$deterministic" deterministic "NOT deterministic"), \
 $(said "$agrees" "agrees with the reference" "differs from the reference") (logs in $out)"

@@ -56,7 +56,7 @@ usage: scripts/run.sh [options]
   --link-mode MODE       peer (default; two hosts), router (the host the others connect to, three or more hosts)
                          or client (the others)
   --no-build             do not run cargo build first
-  --no-plot              do not render the figures (armrt-plot) after the run
+  --no-plot              do not render the figures (armrt plot) after the run
   -h, --help             this text
 EOF
 }
@@ -153,7 +153,7 @@ fi
 
 if [ "$build" = 1 ]; then
   # The link (Zenoh) only for a run across hosts: it is most of a first build.
-  packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor)
+  packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-cli)
   [ "$across" = 1 ] && packages+=(-p armrt-link)
   # The live view (Foxglove's server) only for a run that serves it.
   [ -n "$live" ] && packages+=(--features armrt-supervisor/live)
@@ -400,7 +400,7 @@ for i in "${!pids[@]}"; do
 done
 
 if [ "$plot" = 1 ] && [ -f "$out/$run.mcap" ]; then
-  "$bin/armrt-plot" "$out/$run.mcap" --out "$out/$run-figures" || echo "run.sh: figures could not be rendered" >&2
+  "$bin/armrt" plot "$out/$run.mcap" --out "$out/$run-figures" || echo "run.sh: figures could not be rendered" >&2
 fi
 if [ "$status" -ne 0 ]; then
   echo "run.sh: run $run failed: $failed" >&2

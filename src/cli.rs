@@ -72,7 +72,7 @@ impl fmt::Display for Failure {
     }
 }
 
-/// A tool whose output goes into a pipe that closes early (`armrt-diff A B | head -1`) ends quietly, as a Unix
+/// A tool whose output goes into a pipe that closes early (`armrt diff A B | head -1`) ends quietly, as a Unix
 /// filter does, instead of panicking in `println!` (Rust ignores SIGPIPE, so the write fails instead).
 pub fn end_quietly_on_a_closed_pipe() {
     // SAFETY: restores one signal's default disposition; the tools call it first thing in main, before any

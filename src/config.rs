@@ -147,7 +147,12 @@ fn mentions(text: &str, name: &str) -> bool {
 /// Help and version print and exit 0; any other problem prints one message and exits 2.
 pub fn parse<T: CommandFactory + FromArgMatches>(section: &str) -> (T, Origin) {
     let cli: Vec<OsString> = std::env::args_os().collect();
-    match parse_from::<T>(section, &cli) {
+    parse_args(section, &cli)
+}
+
+/// `parse` of these arguments (the first names the program): a subcommand's.
+pub fn parse_args<T: CommandFactory + FromArgMatches>(section: &str, cli: &[OsString]) -> (T, Origin) {
+    match parse_from::<T>(section, cli) {
         Ok(parsed) => parsed,
         Err(ParseError::Clap(e)) => e.exit(),
         Err(ParseError::Config(message)) => {

@@ -373,17 +373,17 @@ fn a_config_with_a_misspelt_section_is_refused() {
     );
 }
 
-/// armrt-recover on `bytes`: exit 4, a line saying it is no MCAP file, and no output file left behind.
+/// armrt recover on `bytes`: exit 4, a line saying it is no MCAP file, and no output file left behind.
 fn recover_refuses(tag: &str, bytes: &[u8], needle: &str) {
     let dir = common::out_dir(&common::unique_run(tag));
     let (input, output) = (dir.join("in.mcap"), dir.join("out.mcap"));
     std::fs::write(&input, bytes).expect("write input");
-    let out = std::process::Command::new(common::bin("armrt-recover"))
+    let out = crate::common::program("armrt recover")
         .arg(&input)
         .arg("--out")
         .arg(&output)
         .output()
-        .expect("run armrt-recover");
+        .expect("run armrt recover");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(4), "{stderr}");
     assert!(stderr.contains("is not an MCAP file"), "{stderr}");
@@ -410,12 +410,12 @@ fn armrt_recover_refuses_to_overwrite_its_input_under_another_spelling() {
     let input = dir.join("in.mcap");
     std::fs::write(&input, b"not a log").expect("write input");
     let other_spelling = dir.join(".").join("in.mcap");
-    let out = std::process::Command::new(common::bin("armrt-recover"))
+    let out = crate::common::program("armrt recover")
         .arg(&input)
         .arg("--out")
         .arg(&other_spelling)
         .output()
-        .expect("run armrt-recover");
+        .expect("run armrt recover");
     assert_eq!(
         out.status.code(),
         Some(2),
@@ -431,7 +431,7 @@ fn armrt_recover_refuses_to_overwrite_its_input_under_another_spelling() {
 
 /// One line on stderr from `tool args…`: its exit status must be 4 (a malformed log), with no panic.
 fn log_refused(tool: &str, args: &[&Path]) -> String {
-    let out = std::process::Command::new(common::bin(tool))
+    let out = common::program(tool)
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("run {tool}: {e}"));
@@ -481,15 +481,15 @@ fn a_log_cut_short_is_refused_with_how_many_messages_and_ticks_were_read_before_
     let figures = spec.out.join("figures");
     for (tool, args) in [
         (
-            "armrt-plot",
+            "armrt plot",
             vec![file.as_path(), Path::new("--out"), &figures],
         ),
-        ("armrt-diff", vec![file.as_path(), &file]),
+        ("armrt diff", vec![file.as_path(), &file]),
     ] {
         let stderr = log_refused(tool, &args);
         assert!(stderr.contains(&kept), "{tool}: {stderr}");
         assert!(
-            stderr.contains("armrt-recover --out FILE copies them into a complete log"),
+            stderr.contains("armrt recover --out FILE copies them into a complete log"),
             "{tool}: {stderr}"
         );
     }
@@ -528,10 +528,10 @@ fn a_record_that_panics_the_mcap_parser_is_refused_in_one_line_by_armrt_plot_and
     let figures = spec.out.join("figures");
     for (tool, args) in [
         (
-            "armrt-plot",
+            "armrt plot",
             vec![file.as_path(), Path::new("--out"), &figures],
         ),
-        ("armrt-diff", vec![file.as_path(), &file]),
+        ("armrt diff", vec![file.as_path(), &file]),
     ] {
         let stderr = log_refused(tool, &args);
         assert!(
@@ -551,12 +551,12 @@ fn armrt_recover_keeps_the_messages_before_a_record_that_panics_the_mcap_parser(
         spec.out.join("recovered.mcap"),
     );
     std::fs::write(&input, crafted).expect("write");
-    let out = std::process::Command::new(common::bin("armrt-recover"))
+    let out = crate::common::program("armrt recover")
         .arg(&input)
         .arg("--out")
         .arg(&output)
         .output()
-        .expect("run armrt-recover");
+        .expect("run armrt recover");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -565,7 +565,7 @@ fn armrt_recover_keeps_the_messages_before_a_record_that_panics_the_mcap_parser(
     );
     assert!(
         stdout.starts_with(&format!(
-            "armrt-recover: {before} messages and metadata armrt.run recovered"
+            "armrt recover: {before} messages and metadata armrt.run recovered"
         )) && stdout
             .contains("unreadable record: an attachment record shorter than its fields say"),
         "{stdout}"
@@ -604,23 +604,23 @@ fn armrt_replay_refuses_bad_options_before_it_reads_the_log_or_starts_a_controll
         v
     };
     refused(
-        "armrt-replay",
+        "armrt replay",
         &args(&["--tolerance", "-1"]),
         "--tolerance -1 must be a finite number ≥ 0",
     );
     refused(
-        "armrt-replay",
+        "armrt replay",
         &args(&["--gains", "10:1,2"]),
         "is not three numbers K1,K2,K3",
     );
     refused(
-        "armrt-replay",
+        "armrt replay",
         &args(&["--gains", "10:1,-2,3"]),
         "must be finite and above 0",
     );
-    refused("armrt-replay", &args(&["--run", "a/b"]), "--run");
+    refused("armrt replay", &args(&["--run", "a/b"]), "--run");
     refused(
-        "armrt-replay",
+        "armrt replay",
         &args(&["--peer-timeout", "nan"]),
         "--peer-timeout",
     );

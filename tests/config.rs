@@ -14,7 +14,7 @@ fn write_config(tag: &str, text: &str) -> PathBuf {
 }
 
 fn run(binary: &str, args: &[&str]) -> Output {
-    Command::new(common::bin(binary))
+    common::program(binary)
         .args(args)
         .output()
         .expect("run binary")
@@ -247,7 +247,7 @@ fn help_of_each_binary_exits_0_with_an_example() {
         "armrt-plant",
         "armrt-controller",
         "armrt-supervisor",
-        "armrt-plot",
+        "armrt plot",
     ] {
         let out = run(binary, &["--help"]);
         assert!(out.status.success(), "{binary}");

@@ -356,11 +356,11 @@ fn local_lockstep(tag: &str, scenario: &str) -> PathBuf {
 }
 
 fn assert_same_bits(a: &Path, b: &Path) {
-    let out = Command::new(bin("armrt-diff"))
+    let out = crate::common::program("armrt diff")
         .arg(a)
         .arg(b)
         .output()
-        .expect("armrt-diff");
+        .expect("armrt diff");
     assert!(
         out.status.success(),
         "the runs differ:\n{}",
@@ -901,14 +901,14 @@ mod timing_sensitive {
             .filter(|(_, t)| t.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0)
             .count();
         assert_eq!(on_arrival, 3000);
-        // armrt-plot's sense-to-actuate figure is the plant's too: host b's clock is 1000 s ahead.
+        // armrt plot's sense-to-actuate figure is the plant's too: host b's clock is 1000 s ahead.
         let figures = across.out.join("figures");
-        let plot = Command::new(common::bin("armrt-plot"))
+        let plot = crate::common::program("armrt plot")
             .arg(across.mcap())
             .arg("--out")
             .arg(&figures)
             .output()
-            .expect("armrt-plot");
+            .expect("armrt plot");
         assert!(plot.status.success(), "{plot:?}");
         let index: serde_json::Value = serde_json::from_slice(
             &std::fs::read(figures.join("figures.json")).expect("figures.json"),

@@ -381,15 +381,15 @@ fn supervisor_killed_mid_run(tag: &str) -> (RunSpec, u64) {
     (spec, kill_ns)
 }
 
-/// `armrt-recover` of the run's log into recovered.mcap beside it, which must succeed.
+/// `armrt recover` of the run's log into recovered.mcap beside it, which must succeed.
 fn recover(spec: &RunSpec) -> std::path::PathBuf {
     let recovered = spec.out.join("recovered.mcap");
-    let out = std::process::Command::new(common::bin("armrt-recover"))
+    let out = crate::common::program("armrt recover")
         .arg(spec.mcap())
         .arg("--out")
         .arg(&recovered)
         .output()
-        .expect("run armrt-recover");
+        .expect("run armrt recover");
     assert!(
         out.status.success(),
         "{}",
@@ -454,11 +454,11 @@ fn a_log_recovered_after_sigkill_of_the_supervisor_keeps_the_run_metadata_for_ar
     );
     assert_eq!(metadata_records(&recovered), written, "the same metadata");
 
-    let diff = std::process::Command::new(common::bin("armrt-diff"))
+    let diff = crate::common::program("armrt diff")
         .arg(&recovered)
         .arg(&recovered)
         .output()
-        .expect("run armrt-diff");
+        .expect("run armrt diff");
     assert_eq!(
         diff.status.code(),
         Some(0),
@@ -467,12 +467,12 @@ fn a_log_recovered_after_sigkill_of_the_supervisor_keeps_the_run_metadata_for_ar
         String::from_utf8_lossy(&diff.stderr)
     );
     let figures = spec.out.join("figures");
-    let plot = std::process::Command::new(common::bin("armrt-plot"))
+    let plot = crate::common::program("armrt plot")
         .arg(&recovered)
         .arg("--out")
         .arg(&figures)
         .output()
-        .expect("run armrt-plot");
+        .expect("run armrt plot");
     assert!(
         plot.status.success(),
         "{}",

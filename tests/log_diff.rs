@@ -1,4 +1,4 @@
-//! armrt-diff and scripts/determinism.sh, the determinism tests as tools: on real logs of real runs.
+//! armrt diff and scripts/determinism.sh, the determinism tests as tools: on real logs of real runs.
 
 use crate::common;
 
@@ -7,12 +7,12 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn diff(a: &Path, b: &Path, options: &[&str]) -> Output {
-    Command::new(bin("armrt-diff"))
+    crate::common::program("armrt diff")
         .arg(a)
         .arg(b)
         .args(options)
         .output()
-        .expect("run armrt-diff")
+        .expect("run armrt diff")
 }
 
 fn stdout(out: &Output) -> String {
@@ -185,7 +185,7 @@ fn armrt_diff_refuses_a_log_whose_tick_period_is_0_in_one_line() {
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(
         stderr.contains(&format!(
-            "armrt-diff: error: {} is not a valid armrt MCAP log: its run metadata (armrt.run) gives \
+            "armrt diff: error: {} is not a valid armrt MCAP log: its run metadata (armrt.run) gives \
              period_ns \"0\": a tick period is a whole number of ns above 0",
             a.display()
         )),
@@ -237,14 +237,14 @@ fn determinism_sh_finds_armrt_plant_deterministic_and_equal_to_the_reference() {
 #[test]
 fn armrt_diff_into_a_pipe_closed_early_ends_without_a_panic() {
     let (a, b) = (lockstep("diff-pipe-a", 0.2), lockstep("diff-pipe-b", 0.2));
-    let mut child = Command::new(bin("armrt-diff"))
+    let mut child = crate::common::program("armrt diff")
         .arg(a.mcap())
         .arg(b.mcap())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .expect("run armrt-diff");
-    // The reader goes away before anything is read: every line armrt-diff writes meets a closed pipe.
+        .expect("run armrt diff");
+    // The reader goes away before anything is read: every line armrt diff writes meets a closed pipe.
     drop(child.stdout.take());
     let out = child.wait_with_output().expect("wait");
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -35,16 +35,16 @@ fn missed(log: &Log) -> Vec<u64> {
 }
 
 fn same_bits(a: &std::path::Path, b: &std::path::Path) -> bool {
-    let diff = Command::new(bin("armrt-diff"))
+    let diff = crate::common::program("armrt diff")
         .arg(a)
         .arg(b)
         .output()
-        .expect("run armrt-diff");
+        .expect("run armrt diff");
     match diff.status.code() {
         Some(0) => true,
         Some(1) => false,
         other => panic!(
-            "armrt-diff: {other:?}\n{}",
+            "armrt diff: {other:?}\n{}",
             String::from_utf8_lossy(&diff.stderr)
         ),
     }

@@ -1,4 +1,4 @@
-//! Figures from a log: armrt-plot renders valid PNGs whose plotted series are the logged ones.
+//! Figures from a log: armrt plot renders valid PNGs whose plotted series are the logged ones.
 
 use crate::common;
 
@@ -18,12 +18,12 @@ fn plot_renders_the_seed_figures_from_a_real_run() {
     let spec = RunSpec::new("plot", "ii", "realtime", 1.0);
     spec.run_all().assert_success();
     let out = spec.out.join("figures");
-    let status = Command::new(common::bin("armrt-plot"))
+    let status = crate::common::program("armrt plot")
         .arg(spec.mcap())
         .arg("--out")
         .arg(&out)
         .output()
-        .expect("run armrt-plot");
+        .expect("run armrt plot");
     assert!(
         status.status.success(),
         "{}",
@@ -240,16 +240,16 @@ fn plot_of_a_truncated_log_is_an_error_not_a_panic() {
     evil.extend(std::iter::repeat_n(0xff, 4096));
     std::fs::write(&crafted, evil).expect("write");
     for file in [&cut, &crafted] {
-        let out = Command::new(common::bin("armrt-plot"))
+        let out = crate::common::program("armrt plot")
             .arg(file)
             .arg("--out")
             .arg(spec.out.join("nofig"))
             .output()
-            .expect("run armrt-plot");
+            .expect("run armrt plot");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(4), "{}: {stderr}", file.display());
         assert!(
-            stderr.contains("armrt-plot: error:") && !stderr.contains("panicked"),
+            stderr.contains("armrt plot: error:") && !stderr.contains("panicked"),
             "{stderr}"
         );
     }
@@ -303,7 +303,7 @@ fn animate_writes_one_frame_per_frame_period_of_the_run_at_the_size_asked() {
     let spec = RunSpec::new("animate", "ii", "lockstep", 2.0);
     spec.run_all().assert_success();
     let gif = spec.out.join("arm.gif");
-    let out = Command::new(common::bin("armrt-plot"))
+    let out = crate::common::program("armrt plot")
         .arg(spec.mcap())
         .args([
             "--animate",
@@ -314,7 +314,7 @@ fn animate_writes_one_frame_per_frame_period_of_the_run_at_the_size_asked() {
             "320",
         ])
         .output()
-        .expect("run armrt-plot");
+        .expect("run armrt plot");
     assert!(
         out.status.success(),
         "{}",
@@ -331,12 +331,12 @@ fn animate_caps_a_long_run_at_max_frames_and_refuses_a_bad_rate() {
     spec.run_all().assert_success();
     let gif = spec.out.join("arm.gif");
     let plot = |extra: &[&str]| {
-        Command::new(common::bin("armrt-plot"))
+        crate::common::program("armrt plot")
             .arg(spec.mcap())
             .args(["--animate", gif.to_str().expect("utf-8"), "--size", "128"])
             .args(extra)
             .output()
-            .expect("run armrt-plot")
+            .expect("run armrt plot")
     };
     let out = plot(&["--max-frames", "12"]);
     assert!(

@@ -1,4 +1,4 @@
-//! armrt-replay: a controller regression-tested on recorded runs, with real processes over iceoryx2 and
+//! armrt replay: a controller regression-tested on recorded runs, with real processes over iceoryx2 and
 //! real logs read back.
 
 use crate::common;
@@ -7,7 +7,7 @@ use common::{bin, bin_dir, read_log, RunSpec};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// armrt-replay of `log` into `controller` (a command line).
+/// armrt replay of `log` into `controller` (a command line).
 fn replay(log: &Path, controller: &str, options: &[&str]) -> (Output, PathBuf) {
     common::replay(log, Some(controller), options)
 }
@@ -52,11 +52,11 @@ fn a_lockstep_log_replays_bit_for_bit_and_armrt_diff_finds_the_replay_log_the_sa
             "{text}"
         );
     }
-    let diff = Command::new(bin("armrt-diff"))
+    let diff = crate::common::program("armrt diff")
         .arg(recorded.mcap())
         .arg(&replay_log)
         .output()
-        .expect("run armrt-diff");
+        .expect("run armrt diff");
     assert_eq!(diff.status.code(), Some(0), "{}", stdout(&diff));
 }
 
@@ -198,7 +198,7 @@ fn another_law_is_refused_unless_allow_different_and_then_differs_from_the_first
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(
-        err.contains("armrt-replay: error: the controller differs from the recorded one"),
+        err.contains("armrt replay: error: the controller differs from the recorded one"),
         "{err}"
     );
     let (out, _) = replay(&recorded.mcap(), &pd, &["--allow-different"]);
@@ -290,7 +290,7 @@ fn a_controller_that_cannot_start_and_a_file_that_is_no_log_are_named_as_such() 
     assert_eq!(
         err.trim().lines().last(),
         Some(
-            "armrt-replay: error: the controller exited with status 127 before it said hello: it refused \
+            "armrt replay: error: the controller exited with status 127 before it said hello: it refused \
              its arguments or could not be started"
         ),
         "{err}"

@@ -24,13 +24,13 @@ fn succeeded(out: &Output, who: &str) {
     );
 }
 
-/// `armrt-diff A B` exits 0: the two logs are the same bits on every compared channel.
+/// `armrt diff A B` exits 0: the two logs are the same bits on every compared channel.
 fn assert_same_bits(a: &std::path::Path, b: &std::path::Path) {
-    let diff = Command::new(bin("armrt-diff"))
+    let diff = crate::common::program("armrt diff")
         .arg(a)
         .arg(b)
         .output()
-        .expect("run armrt-diff");
+        .expect("run armrt diff");
     assert_eq!(
         diff.status.code(),
         Some(0),

@@ -1,11 +1,11 @@
-//! Sweeps (docs/robustness.md, "Sweeps"): `python -m armrt.sweep` over armrt-sim. A table row is the score of a
+//! Sweeps (docs/robustness.md, "Sweeps"): `python -m armrt.sweep` over armrt sim. A table row is the score of a
 //! lockstep run; run in-process, as processes, or from its reproduce command, it has the same bits.
 
 use crate::common::{bin, bin_dir, out_dir, repo_root, unique_run, venv_python};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// `python -m armrt.sweep FILE --out OUT ARGS`, with this build's armrt-sim and run.sh's binaries.
+/// `python -m armrt.sweep FILE --out OUT ARGS`, with this build's armrt sim and run.sh's binaries.
 fn sweep(file: &Path, out: &Path, args: &[&str]) -> Command {
     let mut command = Command::new(venv_python());
     command
@@ -14,8 +14,8 @@ fn sweep(file: &Path, out: &Path, args: &[&str]) -> Command {
         .arg(file)
         .arg("--out")
         .arg(out)
-        .arg("--sim")
-        .arg(bin("armrt-sim"))
+        .arg("--armrt")
+        .arg(bin("armrt"))
         .args(args)
         .env(
             "CARGO_TARGET_DIR",
@@ -96,11 +96,11 @@ fn a_sweeps_rows_are_the_scores_of_their_reproduce_commands_run_as_processes() {
             .filter_map(|e| e.ok().map(|e| e.path()))
             .find(|p| p.extension().is_some_and(|x| x == "mcap"))
             .expect("the run's log");
-        let score = Command::new(bin("armrt-sim"))
+        let score = crate::common::program("armrt sim")
             .arg("score")
             .arg(&log)
             .output()
-            .expect("armrt-sim score");
+            .expect("armrt sim score");
         let line: serde_json::Value = serde_json::from_slice(&score.stdout).expect("a score line");
         let scored = &line["score"];
         for metric in [
@@ -192,7 +192,7 @@ fn an_interrupted_sweep_keeps_every_finished_row() {
         assert!(began.elapsed().as_secs() < 60, "no row within a minute");
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    // SIGINT to the sweep and its armrt-sim, as Ctrl-C in a terminal gives it.
+    // SIGINT to the sweep and its armrt sim, as Ctrl-C in a terminal gives it.
     let group = child.id() as i32;
     unsafe { libc::kill(-group, libc::SIGINT) };
     let status = child.wait().expect("wait");
@@ -341,20 +341,20 @@ fn the_same_sweep_on_a_ray_cluster_gives_the_table_of_the_local_pool() {
 #[test]
 fn armrt_sim_refuses_a_line_that_is_no_point_and_a_file_that_is_no_log_in_one_line() {
     use std::io::Write;
-    let mut child = Command::new(bin("armrt-sim"))
+    let mut child = crate::common::program("armrt sim")
         .arg("run")
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .expect("start armrt-sim");
+        .expect("start armrt sim");
     child
         .stdin
         .take()
         .expect("stdin")
         .write_all(b"{\"index\": 0, \"duration\": 0.01}\nnot a point\n")
         .expect("write");
-    let output = child.wait_with_output().expect("armrt-sim");
+    let output = child.wait_with_output().expect("armrt sim");
     let said = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{said}");
     assert!(said.contains("line 2 of stdin is not a point"), "{said}");
@@ -366,11 +366,11 @@ fn armrt_sim_refuses_a_line_that_is_no_point_and_a_file_that_is_no_log_in_one_li
     let dir = out_dir(&unique_run("sim-not-a-log"));
     let text = dir.join("notes.mcap");
     std::fs::write(&text, "not a log").expect("write");
-    let output = Command::new(bin("armrt-sim"))
+    let output = crate::common::program("armrt sim")
         .arg("score")
         .arg(&text)
         .output()
-        .expect("armrt-sim");
+        .expect("armrt sim");
     let said = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(4), "{said}");
     assert_eq!(said.trim().lines().count(), 1, "{said}");

@@ -8,6 +8,7 @@
 //! else of the host's iceoryx2. The armrt processes stay unchanged; a local plant/controller pair stays
 //! pure shared memory and never waits on the network.
 
+mod pingpong;
 mod routes;
 mod wire;
 
@@ -26,7 +27,8 @@ use zenoh::Wait;
 #[derive(Debug, Parser)]
 #[command(
     name = "armrt-link",
-    about = "Carries one armrt run between hosts over Zenoh"
+    about = "Carries one armrt run between hosts over Zenoh",
+    after_help = "armrt-link pingpong ping|pong [--listen EP] [--connect EP]: raw Zenoh's round trip, the baseline"
 )]
 struct Args {
     #[command(flatten)]
@@ -78,6 +80,10 @@ impl Mode {
 }
 
 fn main() -> ExitCode {
+    // `armrt-link pingpong …`: the baseline Zenoh round trip, without armrt on the path.
+    if std::env::args_os().nth(1).is_some_and(|a| a == "pingpong") {
+        return pingpong::main(std::env::args_os().skip(1));
+    }
     let args = Args::parse();
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,4 +1,4 @@
-//! armrt-zenoh-pingpong: raw Zenoh's round trip, the baseline armrt's sense-to-actuate across hosts is
+//! `armrt-link pingpong`: raw Zenoh's round trip, the baseline armrt's sense-to-actuate across hosts is
 //! measured against. It is Zenoh's own z_ping/z_pong (zenoh/examples) with armrt's sample size and
 //! express publishers: `pong` answers every ping from its subscriber callback, `ping` sends one sample,
 //! waits for its echo and records the round trip; no armrt code on the path.
@@ -11,7 +11,7 @@ use zenoh::Wait;
 
 #[derive(Debug, Parser)]
 #[command(
-    name = "armrt-zenoh-pingpong",
+    name = "armrt-link pingpong",
     about = "Raw Zenoh ping/pong round trip (the baseline)"
 )]
 struct Args {
@@ -72,12 +72,13 @@ fn session(args: &Args) -> Result<zenoh::Session, String> {
         .map_err(|e| format!("cannot open the Zenoh session: {e}"))
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
+/// `armrt-link pingpong ARGS…` (`argv` from the word `pingpong` on).
+pub fn main(argv: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
+    let args = Args::parse_from(argv);
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("armrt-zenoh-pingpong: error: {e}");
+            eprintln!("armrt-link pingpong: error: {e}");
             ExitCode::from(armrt::cli::exit::TRANSPORT)
         }
     }

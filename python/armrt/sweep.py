@@ -3,7 +3,7 @@
     python -m armrt.sweep SWEEP.toml [--out DIR] [--jobs N] [--processes] [--ray ADDRESS]
 
 A sweep is a grid or a seeded random sample over axes (plant variants, gains, law, rate, scenario, miss model).
-Each point is one lockstep run: by default in-process through armrt-sim (the node runtime's in-memory transport,
+Each point is one lockstep run: by default in-process through armrt sim (the node runtime's in-memory transport,
 armrt's own plant and law), with --processes as three real processes through scripts/run.sh (also with a
 plant or controller command of your own). Every row of the table carries the scripts/run.sh command that
 reproduces it as a normal lockstep run, with the same bits.
@@ -55,15 +55,15 @@ class BadSweep(Exception):
     """A sweep file or option that cannot run: named in one line, before any point runs."""
 
 
-def find_sim(given: str | None) -> str:
-    """armrt-sim: --sim, $ARMRT_SIM, or this checkout's release build."""
-    for candidate in (given, os.environ.get("ARMRT_SIM"), str(ROOT / "target" / "release" / "armrt-sim")):
+def find_armrt(given: str | None) -> str:
+    """The armrt front door, whose `armrt sim` runs the points: --armrt, $ARMRT, or this checkout's release build."""
+    for candidate in (given, os.environ.get("ARMRT"), str(ROOT / "target" / "release" / "armrt")):
         if candidate and Path(candidate).is_file():
             return candidate
-    found = shutil.which("armrt-sim")
+    found = shutil.which("armrt")
     if found:
         return found
-    raise BadSweep("armrt-sim not found: build it (cargo build --release) or give --sim PATH")
+    raise BadSweep("armrt not found: build it (cargo build --release -p armrt-cli) or give --armrt PATH")
 
 
 def axis_values(axis: str, spec) -> list:
@@ -206,8 +206,8 @@ def fmt(x) -> str:
 
 
 def sim_lines(sim: str, specs: list[dict], check: str | None = None):
-    """Runs armrt-sim on a batch of points; yields each point's line as it finishes."""
-    argv = [sim, "run"] + ([check] if check else [])
+    """Runs `armrt sim` on a batch of points; yields each point's line as it finishes."""
+    argv = [sim, "sim", "run"] + ([check] if check else [])
     proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     feeder = threading.Thread(target=_feed, args=(proc, specs), daemon=True)
     feeder.start()
@@ -216,8 +216,8 @@ def sim_lines(sim: str, specs: list[dict], check: str | None = None):
         yield json.loads(line)
     err = proc.stderr.read() if proc.stderr else ""
     if proc.wait() != 0:
-        said = err.strip().splitlines()[-1] if err.strip() else f"armrt-sim exited with {proc.returncode}"
-        raise BadSweep(said.removeprefix("armrt-sim: error: "))
+        said = err.strip().splitlines()[-1] if err.strip() else f"armrt sim exited with {proc.returncode}"
+        raise BadSweep(said.removeprefix("armrt sim: error: "))
 
 
 def _feed(proc, specs):
@@ -238,7 +238,7 @@ def run_as_processes(sim: str, root: str, out: str, argv: list[str], index: int,
     if done.returncode != 0 or not log.exists():
         tail = (done.stderr or done.stdout).strip().splitlines()
         return {"index": index, "error": f"scripts/run.sh exited {done.returncode}: {tail[-1] if tail else ''}"}
-    scored = subprocess.run([sim, "score", str(log)], capture_output=True, text=True)
+    scored = subprocess.run([sim, "sim", "score", str(log)], capture_output=True, text=True)
     if not keep:
         for f in Path(out).glob(f"{run}.*"):
             f.unlink()
@@ -339,7 +339,7 @@ def main(argv=None) -> int:
     p.add_argument("--processes", action="store_true", help="run each point as three processes (scripts/run.sh)")
     p.add_argument("--ray", metavar="ADDRESS", help="run the points as Ray tasks on this cluster (or 'auto')")
     p.add_argument("--batch", type=int, default=0, help="points per in-process task (default: the sweep split evenly)")
-    p.add_argument("--sim", help="the armrt-sim binary (default: this checkout's target/release/armrt-sim)")
+    p.add_argument("--armrt", help="the armrt executable (default: this checkout's target/release/armrt)")
     p.add_argument("--keep-logs", action="store_true", help="--processes: keep each run's log and report")
     p.add_argument("--fresh", action="store_true", help="forget the rows of an earlier start")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -360,7 +360,7 @@ def run(args) -> int:
         raise BadSweep(f"--jobs {args.jobs} must be at least 1")
     if args.processes and args.ray:
         raise BadSweep("--ray runs points in-process; --processes runs them here")
-    sim = find_sim(args.sim)
+    sim = find_armrt(args.armrt)
     out = args.out or ROOT / "runs" / "sweeps" / sweep.name
     out.mkdir(parents=True, exist_ok=True)
     # Every point's options checked before any runs: an unknown axis or a value a process would refuse.
@@ -404,7 +404,7 @@ def run(args) -> int:
 
 
 def run_pool(sim: str, specs: list[dict], jobs: int, batch: int, keep) -> None:
-    """In-process points on this machine: `jobs` armrt-sim processes at a time, rows kept as each point ends."""
+    """In-process points on this machine: `jobs` armrt sim processes at a time, rows kept as each point ends."""
     size = batch or max(1, -(-len(specs) // (jobs * 4)))
     batches = [specs[i : i + size] for i in range(0, len(specs), size)]
     lock = threading.Lock()
@@ -441,7 +441,7 @@ def run_processes(sim: str, sweep: Sweep, points: dict, todo: list[int], out: Pa
 
 
 def run_on_ray(address: str, sim: str, specs: list[dict], size: int, keep) -> None:
-    """Each batch of points is a Ray task; the workers run armrt-sim at the same path (docs/robustness.md)."""
+    """Each batch of points is a Ray task; the workers run `armrt sim` at the same path (docs/robustness.md)."""
     os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
     try:
         import ray
@@ -449,16 +449,16 @@ def run_on_ray(address: str, sim: str, specs: list[dict], size: int, keep) -> No
         raise BadSweep("--ray needs Ray: pip install 'ray[default]'") from None
     ray.init(address=address, log_to_driver=False, logging_level="ERROR")
 
-    # Defined here, so that Ray ships it by value: a worker needs Ray and armrt-sim, not this package.
+    # Defined here, so that Ray ships it by value: a worker needs Ray and armrt, not this package.
     def batch(sim: str, specs: list[dict]) -> list[dict]:
         import json
         import os
         import subprocess
 
         lines = "".join(json.dumps(s) + "\n" for s in specs)
-        done = subprocess.run([sim, "run"], input=lines, capture_output=True, text=True)
+        done = subprocess.run([sim, "sim", "run"], input=lines, capture_output=True, text=True)
         if done.returncode != 0:
-            raise RuntimeError(f"armrt-sim on {os.uname().nodename}: {done.stderr.strip()}")
+            raise RuntimeError(f"armrt sim on {os.uname().nodename}: {done.stderr.strip()}")
         return [json.loads(line) for line in done.stdout.splitlines()]
 
     task = ray.remote(batch)

@@ -1,6 +1,6 @@
 //! The log format in one place: for every message the supervisor logs, its topic, ros2msg schema name
-//! and text, how it is encoded and how it is read back. The recorder, the readers (armrt-plot, armrt-diff)
-//! and the tests all go through this table; armrt-recover copies every channel as it is.
+//! and text, how it is encoded and how it is read back. The recorder, the readers (armrt plot, armrt diff)
+//! and the tests all go through this table; armrt recover copies every channel as it is.
 
 use super::cdr::{
     self, ArmFrames, CdrError, JointError, JointStateMsg, MpcTick, PeerEvent, RobotDescription,

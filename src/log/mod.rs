@@ -4,5 +4,6 @@
 pub mod cdr;
 pub mod format;
 pub mod mcap_writer;
+pub mod pairing;
 pub mod read;
 pub mod write;

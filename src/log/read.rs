@@ -1,5 +1,5 @@
-//! Reads an armrt MCAP log back, through the format table: as series (armrt-plot) or as the values two
-//! runs are compared by (armrt-diff); [`scan`] is the one pass over a file they and armrt-recover share.
+//! Reads an armrt MCAP log back, through the format table: as series (armrt plot) or as the values two
+//! runs are compared by (armrt diff); [`scan`] is the one pass over a file they and armrt recover share.
 //! Any malformed input is an error, never a panic: the scan drives mcap's sans-io reader itself and parses
 //! only the records it needs, each checked first where mcap's parser would panic (an attachment's
 //! lengths), so no crafted file reaches a panicking path and nothing process-wide is touched.
@@ -279,10 +279,10 @@ fn read_with<T>(path: &Path, parse: fn(&[u8]) -> Result<T, String>) -> Result<T,
 fn cut_short(cut: Cut<String>) -> String {
     let kept = cut.progress.kept();
     let (cause, advice) = match cut.stop {
-        // armrt-recover copies what was read into a complete file.
+        // armrt recover copies what was read into a complete file.
         Stop::Unreadable(e) if !kept.is_empty() => (
             e,
-            "; armrt-recover --out FILE copies them into a complete log",
+            "; armrt recover --out FILE copies them into a complete log",
         ),
         Stop::Unreadable(e) | Stop::Visitor(e) => (e, ""),
     };
@@ -498,7 +498,7 @@ fn parse(bytes: &[u8]) -> Result<RunLog, String> {
 }
 
 /// What a controller was given and what it answered in a recorded run: the input of a replay
-/// (armrt-replay). States are rebuilt as the plant published them (θ, ω, τ applied, stamp, and the tick's
+/// (armrt replay). States are rebuilt as the plant published them (θ, ω, τ applied, stamp, and the tick's
 /// flags), with the simulated time k·T armrt's plants give it.
 #[derive(Debug, Default)]
 pub struct Recorded {

@@ -1,6 +1,6 @@
 //! armrt-plant's physics options: the arm, where it starts, and its robustness variants (what the real arm has
 //! that the controller's nominal model does not); the plant step, and the one-line description the report
-//! shows. In the library so that the sweep's in-process runs (armrt-sim) read a point's options as armrt-plant does.
+//! shows. In the library so that the sweep's in-process runs (armrt sim) read a point's options as armrt-plant does.
 
 use crate::cli::{self, ArmArgs, Failure, ScenarioArgs};
 use crate::config::ConfigArgs;

@@ -10,7 +10,6 @@ mod live;
 mod live_timing;
 mod memory;
 mod outcome;
-mod pairing;
 mod recorder {
     //! The log writer is the library's ([`armrt::log::write`]), with the live view as its tap.
     pub use armrt::log::write::Split;

@@ -3,7 +3,7 @@
 use crate::handover::Controllers;
 use crate::live::{Live, STEER_TOPIC};
 use crate::live_timing::LiveTiming;
-use crate::pairing::Pairing;
+use armrt::log::pairing::Pairing;
 use crate::recorder::Recorder;
 use crate::report::{
     EndedBy, Peer, PeerDeath, RefusedHello, Report, ReportHead, RunStats, REFUSALS_LISTED,

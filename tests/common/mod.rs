@@ -76,6 +76,15 @@ pub fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
 }
 
+/// A command of this build: "armrt-plant" (an executable), or "armrt plot" (the front door and its
+/// subcommand).
+pub fn program(name: &str) -> Command {
+    let mut words = name.split_whitespace();
+    let mut command = Command::new(bin(words.next().expect("a program name")));
+    command.args(words);
+    command
+}
+
 /// A run name no other test (or test process) uses.
 pub fn unique_run(tag: &str) -> String {
     static COUNTER: AtomicU32 = AtomicU32::new(0);
@@ -459,13 +468,13 @@ pub fn read_log(path: &Path) -> Log {
     log
 }
 
-/// armrt-replay of `log` into `controller` (a command line; None: armrt's own), its replay log in a fresh
+/// armrt replay of `log` into `controller` (a command line; None: armrt's own), its replay log in a fresh
 /// folder: the output, and the replay log's path.
 pub fn replay(log: &Path, controller: Option<&str>, options: &[&str]) -> (Output, PathBuf) {
     let run = unique_run("replay");
     let out = out_dir(&run);
     let armrt_controller = bin("armrt-controller").display().to_string();
-    let output = Command::new(bin("armrt-replay"))
+    let output = crate::common::program("armrt replay")
         .arg(log)
         .args([
             "--controller",
@@ -477,11 +486,11 @@ pub fn replay(log: &Path, controller: Option<&str>, options: &[&str]) -> (Output
         .arg(&out)
         .args(options)
         .output()
-        .expect("run armrt-replay");
+        .expect("run armrt replay");
     (output, out.join(format!("{run}.mcap")))
 }
 
-/// armrt-replay of `log` into armrt's own controller gives every one of its `answered` torques again, bit
+/// armrt replay of `log` into armrt's own controller gives every one of its `answered` torques again, bit
 /// for bit (exit 0).
 pub fn assert_replays_bit_for_bit(log: &Path, answered: usize) {
     let (out, _) = replay(log, None, &[]);
@@ -511,7 +520,7 @@ pub fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
 /// Runs a binary that must refuse its arguments before starting anything: exit status 2, a message that
 /// names the problem (`needle`), no panic.
 pub fn refused(binary: &str, args: &[&str], needle: &str) {
-    let out = Command::new(bin(binary))
+    let out = program(binary)
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("run {binary}: {e}"));

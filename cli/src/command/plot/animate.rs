@@ -1,4 +1,4 @@
-//! `armrt-plot --animate`: the arm moving, as an animated GIF, from any log, with the reference θd drawn
+//! `armrt plot --animate`: the arm moving, as an animated GIF, from any log, with the reference θd drawn
 //! as a ghost arm, so a reader sees what a run did without Foxglove. Frames are evenly spaced in
 //! simulated time and play at the run's own speed.
 
@@ -70,7 +70,7 @@ pub fn write(log: &RunLog, path: &Path, options: &Animation) -> Result<usize, Fa
         .map_err(|e| draw_err(&e))?;
     let reach = (arm.l1 + arm.l2) * 1.1;
     let radius = |m: f64| (f64::from(options.size) * 0.025 * m.cbrt()).round() as i32;
-    let mut rgb = crate::canvas(size);
+    let mut rgb = super::canvas(size);
     for &t in &times {
         let at = log.states.partition_point(|s| s.t <= t).saturating_sub(1);
         let state = &log.states[at];

@@ -1,4 +1,4 @@
-//! armrt-plot: the seed report's figures (θ with θd, τ, e) and the latency histograms, from an MCAP log
+//! armrt plot: the seed report's figures (θ with θd, τ, e) and the latency histograms, from an MCAP log
 //! alone, and the arm moving as an animated GIF (`--animate`). Pure-Rust rendering with an embedded font:
 //! no system font or library is needed.
 
@@ -10,14 +10,15 @@ use plotters::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 pub const SIZE: (u32, u32) = (1000, 600);
 
 /// Renders PNG figures from an armrt MCAP log.
 #[derive(Debug, Parser)]
 #[command(
+    name = "armrt plot",
     version,
-    after_help = "Example:\n  armrt-plot runs/demo.mcap --out runs/demo-figures\n  armrt-plot runs/demo.mcap --animate runs/demo.gif"
+    after_help = "Example:\n  armrt plot runs/demo.mcap --out runs/demo-figures\n  armrt plot runs/demo.mcap --animate runs/demo.gif"
 )]
 #[command(group(clap::ArgGroup::new("what").required(true).multiple(true).args(["out", "animate"])))]
 struct Args {
@@ -84,9 +85,8 @@ impl SeriesInfo {
     }
 }
 
-fn main() -> std::process::ExitCode {
-    cli::end_quietly_on_a_closed_pipe();
-    cli::report_failure("armrt-plot", run(Args::parse()))
+pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
+    cli::report_failure("armrt plot", run(Args::parse_from(argv)))
 }
 
 fn run(args: Args) -> Result<(), Failure> {
@@ -101,7 +101,7 @@ fn run(args: Args) -> Result<(), Failure> {
         };
         let frames = animate::write(&log, gif, &options)?;
         println!(
-            "armrt-plot: {frames} frames ({} × {} px, {} fps) in {}",
+            "armrt plot: {frames} frames ({} × {} px, {} fps) in {}",
             args.size,
             args.size,
             args.fps,
@@ -112,6 +112,16 @@ fn run(args: Args) -> Result<(), Failure> {
         Some(out) => figures(&log, out),
         None => Ok(()),
     }
+}
+
+/// `armrt plot LOG --out OUT`: what `armrt run` renders after a run.
+pub fn figures_of(log: &Path, out: &Path) -> Result<(), Failure> {
+    run(Args::parse_from([
+        "armrt plot".as_ref(),
+        log.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]))
 }
 
 /// The PNG figures and figures.json in `out`.
@@ -203,7 +213,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
     let index = out.join("figures.json");
     std::fs::write(&index, json + "\n")
         .map_err(|e| Failure::io(format!("cannot write {}: {e}", index.display())))?;
-    println!("armrt-plot: {} figures in {}", figures.len(), out.display());
+    println!("armrt plot: {} figures in {}", figures.len(), out.display());
     Ok(())
 }
 

@@ -1,9 +1,9 @@
-//! armrt-replay: a controller driven by a recorded run. It plays the plant's and the supervisor's part over
+//! armrt replay: a controller driven by a recorded run. It plays the plant's and the supervisor's part over
 //! the run protocol (the controller cannot tell it from a run), feeds exactly the states the recorded
 //! controller answered, in lockstep, with every setpoint and gain change at its recorded tick, and compares
 //! each torque with the recorded one: a regression test of a controller on yesterday's run.
 
-mod pairing;
+use armrt::log::pairing;
 
 use armrt::cli::{report_failure, Failure};
 use armrt::log::read::{self as logread, Recorded};
@@ -30,9 +30,10 @@ use std::time::{Duration, Instant};
 /// that is not an armrt log).
 #[derive(Debug, Parser)]
 #[command(
+    name = "armrt replay",
     version,
-    after_help = "Examples:\n  armrt-replay runs/demo.mcap --controller target/release/armrt-controller\n  \
-                  armrt-replay runs/demo.mcap --controller \"python3 my_controller.py --gain 3\" --tolerance 1e-9\n\n\
+    after_help = "Examples:\n  armrt replay runs/demo.mcap --controller target/release/armrt-controller\n  \
+                  armrt replay runs/demo.mcap --controller \"python3 my_controller.py --gain 3\" --tolerance 1e-9\n\n\
                   CMD gets --run NAME --scenario i --theta0 A,B [--theta-d C,D] appended, as scripts/run.sh \
                   gives a --controller command (A,B: the recorded first state; C,D: the recorded first reference, \
                   left out for a moving reference, which CMD must then give itself)."
@@ -65,13 +66,12 @@ struct Args {
     peer_timeout: f64,
 }
 
-fn main() -> std::process::ExitCode {
-    armrt::cli::end_quietly_on_a_closed_pipe();
-    let (args, _) = armrt::config::parse::<Args>("replay");
+pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
+    let (args, _) = armrt::config::parse_args::<Args>("replay", &argv);
     match replay(&args) {
         Ok(Verdict::Agree) => std::process::ExitCode::SUCCESS,
         Ok(Verdict::Differ) => std::process::ExitCode::from(1),
-        Err(failure) => report_failure("armrt-replay", Err(failure)),
+        Err(failure) => report_failure("armrt replay", Err(failure)),
     }
 }
 
@@ -195,7 +195,7 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
     );
     println!("replay log: {}", path.display());
     if let Some(status) = exited.filter(|s| !s.success()) {
-        eprintln!("armrt-replay: the controller exited with {status} after the replay");
+        eprintln!("armrt replay: the controller exited with {status} after the replay");
     }
     Ok(if comparison.agree() {
         Verdict::Agree
@@ -393,7 +393,7 @@ impl Controller {
                 }
                 if h.protocol_version != PROTOCOL_VERSION {
                     return Err(Failure::peer(format!(
-                        "the controller (pid {}) speaks armrt protocol version {}, armrt-replay version \
+                        "the controller (pid {}) speaks armrt protocol version {}, armrt replay version \
                          {PROTOCOL_VERSION}",
                         h.pid, h.protocol_version
                     )));
@@ -483,7 +483,7 @@ fn check_description(recorded: &Recorded, described: &Described, allow: bool) ->
         .unwrap_or(NOT_DESCRIBED);
     if before.starts_with("(not described") {
         eprintln!(
-            "armrt-replay: note: the recorded controller did not describe itself: whether this one has its law \
+            "armrt replay: note: the recorded controller did not describe itself: whether this one has its law \
              and nominal model is not checked"
         );
         return None;
@@ -498,12 +498,12 @@ fn check_description(recorded: &Recorded, described: &Described, allow: bool) ->
         format!("nominal model {n0:?} vs {n1:?}")
     } else {
         if before != described.text {
-            eprintln!("armrt-replay: note: the controller describes itself as\n  {}\nthe recorded one as\n  {before}", described.text);
+            eprintln!("armrt replay: note: the controller describes itself as\n  {}\nthe recorded one as\n  {before}", described.text);
         }
         return None;
     };
     if allow {
-        eprintln!("armrt-replay: note: the controller differs from the recorded one ({what}); comparing anyway (--allow-different)");
+        eprintln!("armrt replay: note: the controller differs from the recorded one ({what}); comparing anyway (--allow-different)");
         return None;
     }
     Some(format!(
@@ -585,7 +585,7 @@ fn feed<T: Transport>(
 }
 
 /// The replay's own log: the plant's part as recorded (states, tick reports, accepted changes) and the
-/// replayed controller's torques, so that `armrt-diff RECORDED REPLAY` shows where they part.
+/// replayed controller's torques, so that `armrt diff RECORDED REPLAY` shows where they part.
 struct ReplayLog {
     recorder: Recorder<NoTap>,
     /// The run's rule for `/armrt/error` and `/armrt/setpoint`, on the replayed torques.
@@ -754,7 +754,7 @@ impl Comparison {
         let mode = recorded.metadata.get("mode").map_or("?", String::as_str);
         let _ = writeln!(
             out,
-            "armrt-replay: {} ({mode}, {:.0} Hz): {} torques replayed{}{}{}",
+            "armrt replay: {} ({mode}, {:.0} Hz): {} torques replayed{}{}{}",
             path.display(),
             1.0 / period,
             plan.fed.len(),

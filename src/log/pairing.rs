@@ -1,9 +1,9 @@
 //! Pairs each state with the torque that answered it (they arrive on two queues, in either order), for the
 //! error e = θd − θ and the reference changes worth a `/armrt/setpoint` record: one rule for a run's log
-//! (the session) and a replay's (armrt-replay).
+//! (the session) and a replay's (`armrt replay`).
 
-use armrt::cdr::{JointError, Setpoint};
-use armrt::protocol::{StateSample, TorqueSample, LOGGER_BUFFER};
+use crate::log::cdr::{JointError, Setpoint};
+use crate::protocol::{StateSample, TorqueSample, LOGGER_BUFFER};
 
 /// (seq, θ) of a state seen.
 type Seen = (u64, [f64; 2]);

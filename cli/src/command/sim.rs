@@ -1,4 +1,4 @@
-//! armrt-sim: the engine under the sweep (`python -m armrt.sweep`, docs/robustness.md). It runs sweep points as
+//! armrt sim: the engine under the sweep (`python -m armrt.sweep`, docs/robustness.md). It runs sweep points as
 //! the lockstep pipeline in-process (the node runtime's in-memory transport, armrt's own plant and law) and
 //! scores recorded runs, with one definition of the score for both, so a point run in-process and the same
 //! point run as processes give the same bits.
@@ -13,8 +13,9 @@ use std::path::PathBuf;
 /// 4: a file that is not an armrt log).
 #[derive(Debug, Parser)]
 #[command(
+    name = "armrt sim",
     version,
-    after_help = "Example:\n  echo '{\"index\":0,\"axes\":{\"payload\":0.5,\"miss_rate\":0.05}}' | armrt-sim run\n  armrt-sim score runs/demo.mcap"
+    after_help = "Example:\n  echo '{\"index\":0,\"axes\":{\"payload\":0.5,\"miss_rate\":0.05}}' | armrt sim run\n  armrt sim score runs/demo.mcap"
 )]
 struct Args {
     #[command(subcommand)]
@@ -40,10 +41,9 @@ enum Command {
     Axes,
 }
 
-fn main() -> std::process::ExitCode {
-    armrt::cli::end_quietly_on_a_closed_pipe();
-    let args = Args::parse();
-    report_failure("armrt-sim", run(args))
+pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
+    let args = Args::parse_from(argv);
+    report_failure("armrt sim", run(args))
 }
 
 fn run(args: Args) -> Result<(), Failure> {

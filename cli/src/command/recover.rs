@@ -1,8 +1,8 @@
-//! armrt-recover: rewrites a log cut short (a SIGKILLed supervisor, a crash) into a complete MCAP file.
+//! armrt recover: rewrites a log cut short (a SIGKILLed supervisor, a crash) into a complete MCAP file.
 //!
 //! Every message read before the cut is copied, with its channel and schema, and so is every metadata
-//! record (the run's configuration, which the supervisor writes at the start of each file: armrt-diff
-//! and armrt-plot need its tick period, deadline and arm); the new file gets its summary. What was lost
+//! record (the run's configuration, which the supervisor writes at the start of each file: armrt diff
+//! and armrt plot need its tick period, deadline and arm); the new file gets its summary. What was lost
 //! is counted by sequence numbers, not guessed.
 
 use armrt::cli::{self, Failure};
@@ -15,8 +15,9 @@ use std::path::{Path, PathBuf};
 /// Recovers the readable part of a truncated armrt MCAP log.
 #[derive(Debug, Parser)]
 #[command(
+    name = "armrt recover",
     version,
-    after_help = "Example:\n  armrt-recover runs/demo.mcap --out runs/demo.recovered.mcap"
+    after_help = "Example:\n  armrt recover runs/demo.mcap --out runs/demo.recovered.mcap"
 )]
 struct Args {
     /// The damaged MCAP file.
@@ -26,9 +27,8 @@ struct Args {
     out: PathBuf,
 }
 
-fn main() -> std::process::ExitCode {
-    cli::end_quietly_on_a_closed_pipe();
-    cli::report_failure("armrt-recover", recover(Args::parse()))
+pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
+    cli::report_failure("armrt recover", recover(Args::parse_from(argv)))
 }
 
 fn recover(args: Args) -> Result<(), Failure> {
@@ -59,7 +59,7 @@ fn recover(args: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
     let mut writer = mcap::WriteOptions::new()
         .profile("ros2")
-        .library("armrt-recover")
+        .library("armrt recover")
         .create(BufWriter::new(file))
         .map_err(|e| Failure::io(format!("cannot start {}: {e}", args.out.display())))?;
     let copied = copy(&bytes, &mut writer).and_then(|copied| {
@@ -73,7 +73,7 @@ fn recover(args: Args) -> Result<(), Failure> {
         Ok(copied) => {
             remove_partial(&args.out);
             return Err(Failure::io(format!(
-                "{} holds no message armrt-recover can read ({}): nothing to recover",
+                "{} holds no message armrt recover can read ({}): nothing to recover",
                 args.log.display(),
                 copied.stopped_by.as_deref().unwrap_or("it has no messages")
             )));
@@ -85,7 +85,7 @@ fn recover(args: Args) -> Result<(), Failure> {
     };
 
     println!(
-        "armrt-recover: {} messages and {} recovered into {} ({})",
+        "armrt recover: {} messages and {} recovered into {} ({})",
         copied.messages(),
         match copied.metadata.as_slice() {
             [] => "no metadata".to_owned(),
@@ -110,7 +110,7 @@ fn recover(args: Args) -> Result<(), Failure> {
 fn remove_partial(path: &Path) {
     if let Err(e) = std::fs::remove_file(path) {
         eprintln!(
-            "armrt-recover: warning: cannot remove {}: {e}",
+            "armrt recover: warning: cannot remove {}: {e}",
             path.display()
         );
     }

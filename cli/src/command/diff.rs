@@ -1,4 +1,4 @@
-//! armrt-diff: where two armrt logs part. For each channel, the first tick at which the logged values
+//! armrt diff: where two armrt logs part. For each channel, the first tick at which the logged values
 //! differ, bit for bit or beyond a tolerance, and whether that tick follows a deadline miss (then a
 //! difference is expected: the plant applied its fallback instead of the controller's torque).
 //! Wall-clock stamps are not compared: two runs never share them.
@@ -13,8 +13,9 @@ use std::path::PathBuf;
 /// 2: bad options, 4: a file that is not an armrt log).
 #[derive(Debug, Parser)]
 #[command(
+    name = "armrt diff",
     version,
-    after_help = "Example:\n  armrt-diff runs/a.mcap runs/b.mcap\n  armrt-diff runs/rust.mcap runs/mujoco.mcap --tolerance 1e-6"
+    after_help = "Example:\n  armrt diff runs/a.mcap runs/b.mcap\n  armrt diff runs/rust.mcap runs/mujoco.mcap --tolerance 1e-6"
 )]
 struct Args {
     a: PathBuf,
@@ -27,13 +28,12 @@ struct Args {
     channels: Vec<String>,
 }
 
-fn main() -> std::process::ExitCode {
-    armrt::cli::end_quietly_on_a_closed_pipe();
-    let (args, _) = armrt::config::parse::<Args>("diff");
+pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
+    let (args, _) = armrt::config::parse_args::<Args>("diff", &argv);
     match run(&args) {
         Ok(true) => std::process::ExitCode::SUCCESS,
         Ok(false) => std::process::ExitCode::from(1),
-        Err(failure) => report_failure("armrt-diff", Err(failure)),
+        Err(failure) => report_failure("armrt diff", Err(failure)),
     }
 }
 
@@ -73,7 +73,7 @@ fn run(args: &Args) -> Result<bool, Failure> {
         (None, None) => {
             return Err(Failure::io(format!(
                 "neither {} nor {} says its tick period (no {} metadata record: a file armrt-supervisor \
-                 did not write, or one an older armrt-recover made, which dropped it: recover the \
+                 did not write, or one an older armrt recover made, which dropped it: recover the \
                  supervisor's file again)",
                 args.a.display(),
                 args.b.display(),

@@ -25,14 +25,6 @@ pub enum Ended {
 }
 
 impl Ended {
-    /// The shell's number for it: the exit status, or 128 + the signal.
-    pub fn code(self) -> i32 {
-        match self {
-            Self::Exit(code) => code,
-            Self::Signal(signal) => 128 + signal,
-        }
-    }
-
     /// "exit 3" or "killed by SIGKILL".
     pub fn describe(self) -> String {
         match self {

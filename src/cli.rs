@@ -35,6 +35,13 @@ impl Failure {
             message: message.into(),
         }
     }
+    /// Not an error: told to stop (SIGINT, SIGTERM) before there was a run to end; exit status 0.
+    pub fn stopped(message: impl Into<String>) -> Self {
+        Self {
+            code: 0,
+            message: message.into(),
+        }
+    }
     pub fn peer(message: impl Into<String>) -> Self {
         Self {
             code: exit::PEER,
@@ -52,6 +59,8 @@ impl Failure {
     pub fn open_ports(e: crate::protocol::Error) -> Self {
         if e.downcast_ref::<crate::protocol::TypeMismatch>().is_some() {
             Self::peer(e.to_string())
+        } else if e.downcast_ref::<crate::protocol::Interrupted>().is_some() {
+            Self::stopped(e.to_string())
         } else if e.downcast_ref::<crate::protocol::RoleTaken>().is_some() {
             Self::bad_input(e.to_string())
         } else {
@@ -86,6 +95,10 @@ pub fn end_quietly_on_a_closed_pipe() {
 pub fn report_failure(process: &str, result: Result<(), Failure>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(f) if f.code == 0 => {
+            eprintln!("{process}: {f}");
+            std::process::ExitCode::SUCCESS
+        }
         Err(f) => {
             eprintln!("{process}: error: {f}");
             std::process::ExitCode::from(f.code)
@@ -126,6 +139,10 @@ pub struct RunArgs {
     /// Run name: scopes every shared-memory service (armrt/<run>/...).
     #[arg(long, value_parser = parse_run)]
     pub run: String,
+    /// Check every option, then exit without touching shared memory: `armrt run` checks what it hands
+    /// on this way, so that a bad value is refused once, before anything starts.
+    #[arg(long, hide = true)]
+    pub check: bool,
 }
 
 /// Physical parameters of an arm (the plant's true arm or the controller's nominal model).

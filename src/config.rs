@@ -151,7 +151,10 @@ pub fn parse<T: CommandFactory + FromArgMatches>(section: &str) -> (T, Origin) {
 }
 
 /// `parse` of these arguments (the first names the program): a subcommand's.
-pub fn parse_args<T: CommandFactory + FromArgMatches>(section: &str, cli: &[OsString]) -> (T, Origin) {
+pub fn parse_args<T: CommandFactory + FromArgMatches>(
+    section: &str,
+    cli: &[OsString],
+) -> (T, Origin) {
     match parse_from::<T>(section, cli) {
         Ok(parsed) => parsed,
         Err(ParseError::Clap(e)) => e.exit(),

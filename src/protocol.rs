@@ -428,16 +428,25 @@ pub fn open_topic<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'stat
         .max_nodes(8)
         .open_or_create()
         .map_err(|e| {
+            use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
             use iceoryx2::service::builder::publish_subscribe::{
                 PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
             };
-            if let PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-                PublishSubscribeOpenError::IncompatibleTypes,
-            ) = e
-            {
-                let mismatch: Error =
-                    Box::new(TypeMismatch(type_mismatch::<T>(&name, &service_name)));
-                return mismatch;
+            match e {
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes,
+                ) => {
+                    let mismatch: Error =
+                        Box::new(TypeMismatch(type_mismatch::<T>(&name, &service_name)));
+                    return mismatch;
+                }
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::Interrupt,
+                )
+                | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                    PublishSubscribeCreateError::Interrupt,
+                ) => return Box::new(Interrupted),
+                _ => {}
             }
             format!(
                 "cannot open service {name:?} for {}: {e:?}",
@@ -446,6 +455,14 @@ pub fn open_topic<S: iceoryx2::service::Service, T: Debug + ZeroCopySend + 'stat
             .into()
         })
 }
+
+/// SIGINT or SIGTERM came while the service was being opened: the process was told to stop before its
+/// run started, which is no error of its own.
+#[derive(Debug, Clone, Copy, thiserror::Error)]
+#[error(
+    "stopped by SIGINT or SIGTERM while opening its shared-memory services, before the run started"
+)]
+pub struct Interrupted;
 
 /// A service exists with another payload type: a peer of another protocol version or layout.
 #[derive(Debug, Clone, thiserror::Error)]

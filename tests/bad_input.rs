@@ -328,9 +328,11 @@ fn run_script_refuses_an_unknown_option_and_passes_bad_values_on_to_be_refused()
     common::bin_dir();
     let began = std::time::Instant::now();
     for (args, needle) in [
-        (&["--speed", "3"][..], "unknown option --speed"),
+        (&["--speed", "3"][..], "unexpected argument '--speed'"),
         (&["--rate", "0", "--no-plot"][..], "--rate 0"),
         (&["--scenario", "iii", "--no-plot"][..], "unknown scenario"),
+        (&["--duration", "-1", "--no-plot"][..], "--duration -1"),
+        (&["--controller-args", "--zeta 0.1"][..], "damping ratio"),
     ] {
         let out = common::run_script(args).output().expect("run.sh");
         let stderr = String::from_utf8_lossy(&out.stderr);

@@ -151,11 +151,11 @@ fn under_run_sh_a_killed_controller_leaves_the_plant_braking_and_the_supervisor_
     );
     assert!(stdout.contains("SAFE MODE from tick"), "{stdout}");
     assert!(
-        stderr.contains("run.sh: the controller ended: killed by SIGKILL"),
+        stderr.contains("armrt run: the controller ended: killed by SIGKILL"),
         "{stderr}"
     );
     assert!(
-        !stderr.contains("run.sh: the plant"),
+        !stderr.contains("armrt run: the plant"),
         "the plant ended by itself, with status 0:\n{stderr}"
     );
     assert!(is_gone(plant));
@@ -202,10 +202,87 @@ fn under_run_sh_a_killed_supervisor_stops_the_plant_and_the_controller_at_once()
         "{stderr}"
     );
     assert!(
+        stderr.contains("the supervisor did not close the log: `armrt recover "),
+        "the launcher says how to recover the log: {stderr}"
+    );
+    assert!(
         stopped_after < Duration::from_secs(5),
         "run.sh took {stopped_after:?} to stop the 30 s run"
     );
     assert!(is_gone(plant) && is_gone(controller));
+}
+
+#[test]
+fn a_bad_option_value_is_refused_once_before_any_process_starts() {
+    let run = common::unique_run("refused-once");
+    let out = common::out_dir(&run);
+    // Two bad values, each of which every process that takes it would refuse on its own.
+    let output = common::run_script(&[
+        "--run",
+        &run,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--scenario",
+        "iii",
+        "--rate",
+        "0",
+    ])
+    .output()
+    .expect("run.sh");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one refusal, nothing interleaved: {stderr}");
+    assert!(
+        lines[0].starts_with("armrt run: armrt-")
+            && lines[0].contains("unknown scenario \"iii\"")
+            && lines[0].ends_with("nothing was started (armrt run --help lists the options)"),
+        "{stderr}"
+    );
+    assert!(
+        !out.join(format!("{run}.mcap")).exists() && !out.join(format!("{run}.launch")).exists(),
+        "nothing was started, nothing written"
+    );
+}
+
+#[test]
+fn a_plant_that_dies_before_it_connects_ends_the_run_at_once_with_its_cause() {
+    let run = common::unique_run("plant-dies-early");
+    let out = common::out_dir(&run);
+    // A plant command whose interpreter is missing, as with the Python kit's plant outside its venv.
+    let output = common::run_script(&[
+        "--run",
+        &run,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--no-plot",
+        "--plant",
+        "/nonexistent/python3 examples/python/arm_plant.py",
+    ])
+    .output()
+    .expect("run.sh");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "a plant that cannot start: {stderr}"
+    );
+    assert!(
+        stderr.contains("/nonexistent/python3"),
+        "the shell's cause: {stderr}"
+    );
+    assert!(
+        stderr.contains(&format!(
+            "the plant failed before run {run} started: stopping the run"
+        )),
+        "{stderr}"
+    );
+    // The supervisor's peer timeout (10 s) never came, and the supervisor, stopped, blames nobody.
+    assert!(
+        !stderr.contains("appeared") && !stderr.contains("is armrt-supervisor running"),
+        "no timeout waited out: {stderr}"
+    );
+    assert!(!stderr.contains("armrt-supervisor: error"), "{stderr}");
 }
 
 /// The tests that change CPU 1's idle setting (the plant restores what it found, so two at once could
@@ -284,31 +361,44 @@ fn run_sh_says_on_its_first_line_which_configuration_it_runs_and_uses_the_real_t
         && std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2
     {
         assert!(
-            first.starts_with("run.sh: real-time configuration: plant and controller on CPU"),
+            first.starts_with("armrt run: real-time configuration: plant and controller on CPU"),
             "{stderr}"
         );
         // mlock was applied: the plant's memory is locked.
         assert!(plant_locked_kb > 0, "{memory:?}");
     } else {
-        assert!(first.starts_with("run.sh: unprivileged run"), "{stderr}");
+        assert!(first.starts_with("armrt run: unprivileged run"), "{stderr}");
         assert_eq!(plant_locked_kb, 0, "{memory:?}");
     }
 }
 
 #[test]
 fn run_sh_refuses_rt_for_a_user_who_may_not_use_sched_fifo() {
-    // A copy nobody can read (the checkout may be in a private folder); run.sh stops at the check.
+    // A copy of run.sh and armrt that nobody can read (the checkout may be in a private folder); armrt run
+    // stops at the check, before it looks for the pipeline's programs.
     use std::os::unix::fs::PermissionsExt;
     let dir = std::env::temp_dir().join(format!("armrt-nobody-{}", std::process::id()));
     let script = dir.join("scripts/run.sh");
-    std::fs::create_dir_all(script.parent().expect("folder")).expect("create");
+    let armrt = dir.join("target/release/armrt");
+    for file in [&script, &armrt] {
+        std::fs::create_dir_all(file.parent().expect("folder")).expect("create");
+    }
     std::fs::copy(common::repo_root().join("scripts/run.sh"), &script).expect("copy run.sh");
-    for path in [&dir, &dir.join("scripts"), &script] {
+    std::fs::copy(common::bin("armrt"), &armrt).expect("copy armrt");
+    for path in [
+        &dir,
+        &dir.join("scripts"),
+        &script,
+        &dir.join("target"),
+        &dir.join("target/release"),
+        &armrt,
+    ] {
         std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     }
     let out = common::as_nobody("bash")
         .arg(&script)
         .args(["--no-build", "--rt"])
+        .env_remove("CARGO_TARGET_DIR")
         .current_dir(&dir)
         .output()
         .expect("setpriv (util-linux)");

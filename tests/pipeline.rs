@@ -237,7 +237,10 @@ fn pids_of_run(run: &str) -> Vec<u32> {
             continue;
         };
         let cmdline = String::from_utf8_lossy(&cmdline);
-        if cmdline.contains("armrt-") && cmdline.contains(run) && !cmdline.contains("run.sh") {
+        // armrt-plant, armrt-controller, armrt-supervisor: not the launcher (armrt) nor run.sh's shell.
+        let program = cmdline.split('\0').next().unwrap_or_default();
+        let name = program.rsplit('/').next().unwrap_or_default();
+        if name.starts_with("armrt-") && cmdline.contains(run) {
             pids.push(pid);
         }
     }

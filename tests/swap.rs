@@ -219,7 +219,7 @@ fn run_sh_join_starts_a_controller_with_the_runs_own_options_into_the_running_ru
         .spawn()
         .expect("run.sh");
     let mut lines = common::Lines::of(swapped.stderr.take().expect("stderr"));
-    let started = lines.wait_for("run.sh's pids", |l| l.starts_with("run.sh: run "));
+    let started = lines.wait_for("armrt run's pids", |l| l.starts_with("armrt run: run "));
     lines.wait_for_progress();
     // SAFETY: kill(2) on a process of this test's run.
     unsafe { libc::kill(controller_pid(&started), libc::SIGKILL) };

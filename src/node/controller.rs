@@ -508,6 +508,9 @@ pub fn run<S: ControllerStep>(
     // Idempotent: armrt's mains have done it already in config::main; a kit user's main may not have.
     super::rt::one_malloc_arena();
     let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
+    if options.run.check {
+        return Ok(());
+    }
     let stop = handshake::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.
     let _rt = options.rt.apply()?;

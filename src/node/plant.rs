@@ -873,6 +873,9 @@ pub fn run<S: PlantStep>(
     let timing = options.timing()?;
     let misses = options.misses.schedule(timing.mode)?;
     let peer_timeout = cli::timeout("--peer-timeout", options.peer_timeout)?;
+    if options.run.check {
+        return Ok(());
+    }
     let stop = handshake::install_stop_flag()?;
     // Real-time set-up first: a refused request stops the process before it touches shared memory.
     let _rt = options.rt.apply()?;

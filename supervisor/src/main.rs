@@ -236,6 +236,9 @@ fn run(args: Args) -> Result<(), Failure> {
     cli::timeout("--remote-timeout", args.remote_timeout)?;
     args.split()?;
     args.chunking(false)?;
+    if args.run.check {
+        return Ok(());
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| {
         Failure::bad_input(format!(
             "--out: cannot create output folder {}: {e}",

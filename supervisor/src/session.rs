@@ -3,7 +3,6 @@
 use crate::handover::Controllers;
 use crate::live::{Live, STEER_TOPIC};
 use crate::live_timing::LiveTiming;
-use armrt::log::pairing::Pairing;
 use crate::recorder::Recorder;
 use crate::report::{
     EndedBy, Peer, PeerDeath, RefusedHello, Report, ReportHead, RunStats, REFUSALS_LISTED,
@@ -13,6 +12,7 @@ use crate::Args;
 use armrt::cdr::PeerEvent;
 use armrt::cdr::TickTiming;
 use armrt::cli::Failure;
+use armrt::log::pairing::Pairing;
 use armrt::protocol::{
     self, ControlCommand, ControllerStats, Hello, LoggerProgress, PeerInfo, StateSample,
     TickReport, TorqueSample, CAN_RETUNE, CONTROL_RESUME, CONTROL_SETPOINT, CONTROL_START,

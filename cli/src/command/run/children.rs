@@ -186,7 +186,16 @@ pub fn watch(
             if ended != Ended::Exit(0) {
                 say(&format!("the {} ended: {}", child.name, ended.describe()));
             }
-            if ended.refused() {
+            let early = !started.load(Ordering::SeqCst)
+                && matches!(child.name, "plant" | "controller")
+                && ended != Ended::Exit(0);
+            if early {
+                say(&format!(
+                    "the {} failed before run {run} started: stopping the run",
+                    child.name
+                ));
+                stop = true;
+            } else if ended.refused() {
                 stop = true;
             } else if child.name == "supervisor" {
                 // It sends Stop when it ends a run (0) and after a dead peer (3), a full disk (4) or a blown
@@ -199,15 +208,6 @@ pub fn watch(
                     ));
                     stop = true;
                 }
-            } else if matches!(ended, Ended::Exit(code) if code != 0)
-                && !started.load(Ordering::SeqCst)
-                && matches!(child.name, "plant" | "controller")
-            {
-                say(&format!(
-                    "the {} failed before run {run} started: stopping the run",
-                    child.name
-                ));
-                stop = true;
             }
         }
         if stop {
@@ -316,7 +316,10 @@ mod tests {
         ];
         let (code, failed) = status(&children);
         assert_eq!(code, 6);
-        assert_eq!(failed, ["supervisor (exit 6)", "controller (killed by SIGKILL)"]);
+        assert_eq!(
+            failed,
+            ["supervisor (exit 6)", "controller (killed by SIGKILL)"]
+        );
         let killed = [ended("supervisor", Ended::Signal(libc::SIGKILL))];
         assert_eq!(status(&killed).0, 3);
         assert_eq!(status(&[ended("plant", Ended::Exit(0))]).0, 0);

@@ -63,7 +63,6 @@ struct Start {
 fn launch(args: &Args) -> Result<u8, Failure> {
     let plan = options::plan(args)?;
     let placement = Placement::choose(plan.rt)?;
-    say(&placement.describe());
     let chosen = chosen_options(args, &plan);
     let bin = pipeline_folder()?;
     let start = Start {
@@ -73,6 +72,7 @@ fn launch(args: &Args) -> Result<u8, Failure> {
         bin,
     };
     check_options(args, &start)?;
+    say(&start.placement.describe());
     let resume = start.placement.resume_latency();
     let code = run_processes(args, &start);
     if let Some(resume) = &resume {
@@ -132,7 +132,7 @@ fn check_options(args: &Args, start: &Start) -> Result<(), Failure> {
     for (role, options) in checks {
         let out = Command::new(start.bin.join(role.program()))
             .args(&options)
-            .arg("--dump-args")
+            .arg("--check")
             .stdin(Stdio::null())
             .output()
             .map_err(|e| Failure::bad_input(format!("cannot run {}: {e}", role.program())))?;
@@ -140,10 +140,9 @@ fn check_options(args: &Args, start: &Start) -> Result<(), Failure> {
             let said = String::from_utf8_lossy(&out.stderr);
             let said = said
                 .lines()
-                .find(|l| l.contains("error"))
+                .find_map(|l| l.split_once("error: ").map(|(_, why)| why))
                 .unwrap_or("refused its options")
-                .trim()
-                .trim_start_matches("error: ");
+                .trim();
             return Err(Failure::bad_input(format!(
                 "{}: {said}; nothing was started (armrt run --help lists the options)",
                 role.program()
@@ -160,11 +159,19 @@ fn supervisor_args(args: &Args, start: &Start) -> Vec<String> {
         "--out".to_owned(),
         path_text(&args.out),
     ];
-    push(&mut list, "--config", start.chosen.config.as_deref().map(path_text));
+    push(
+        &mut list,
+        "--config",
+        start.chosen.config.as_deref().map(path_text),
+    );
     push(&mut list, "--duration", args.duration.clone());
     push(&mut list, "--max-misses", args.max_misses.clone());
     push(&mut list, "--live", args.live.clone());
-    push(&mut list, "--steer-from", args.steer_from.as_deref().map(path_text));
+    push(
+        &mut list,
+        "--steer-from",
+        args.steer_from.as_deref().map(path_text),
+    );
     if start.plan.across {
         // A peer elsewhere lives while its samples come (docs/distributed.md).
         for role in [Role::Plant, Role::Controller] {
@@ -179,7 +186,11 @@ fn supervisor_args(args: &Args, start: &Start) -> Vec<String> {
 /// --run, --config, --scenario, --theta0, --theta-d as given (the built-in processes' defaults otherwise).
 fn common_args(start: &Start) -> Vec<String> {
     let mut list = vec!["--run".to_owned(), start.plan.run.clone()];
-    push(&mut list, "--config", start.chosen.config.as_deref().map(path_text));
+    push(
+        &mut list,
+        "--config",
+        start.chosen.config.as_deref().map(path_text),
+    );
     push(&mut list, "--scenario", start.chosen.scenario.clone());
     push(&mut list, "--theta0", start.chosen.theta0.clone());
     push(&mut list, "--theta-d", start.chosen.theta_d.clone());
@@ -240,7 +251,11 @@ fn spelled_out(args: &Args, start: &Start, role: Role) -> Result<Vec<String>, Fa
                 String::from_utf8_lossy(&out.stderr).trim()
             )));
         }
-        list.extend(String::from_utf8_lossy(&out.stdout).lines().map(str::to_owned));
+        list.extend(
+            String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .map(str::to_owned),
+        );
     }
     push(&mut list, "--scenario", start.chosen.scenario.clone());
     push(&mut list, "--theta0", start.chosen.theta0.clone());
@@ -291,13 +306,7 @@ fn run_processes(args: &Args, start: &Start) -> Result<u8, Failure> {
         pids.push(format!("link pid {}", link.pid()));
     }
     say(&format!("run {}: {}", start.plan.run, pids.join(", ")));
-    let watched = children::watch(
-        &mut children,
-        &start.plan.run,
-        &started,
-        &interrupted,
-        &say,
-    );
+    let watched = children::watch(&mut children, &start.plan.run, &started, &interrupted, &say);
     stop_link(&mut link);
     let (code, failed) = children::status(&children);
     let log = args.out.join(format!("{}.mcap", start.plan.run));
@@ -328,9 +337,8 @@ fn start_roles(
 ) -> Result<Arc<AtomicBool>, Failure> {
     let mut started = Arc::new(AtomicBool::new(false));
     if start.plan.is_here(Role::Supervisor) {
-        let launched = std::fs::create_dir_all(&args.out).and_then(|()| {
-            std::fs::write(launch_file(args, &start.plan), start.chosen.to_text())
-        });
+        let launched = std::fs::create_dir_all(&args.out)
+            .and_then(|()| std::fs::write(launch_file(args, &start.plan), start.chosen.to_text()));
         if let Err(e) = launched {
             say(&format!(
                 "cannot write {} ({e}): a later --join gets only the options given to it",
@@ -350,14 +358,23 @@ fn start_roles(
     }
     if start.plan.is_here(Role::Controller) {
         let command = match &args.controller {
-            Some(line) => user_command(line, Role::Controller, &spelled_out(args, start, Role::Controller)?),
+            Some(line) => user_command(
+                line,
+                Role::Controller,
+                &spelled_out(args, start, Role::Controller)?,
+            ),
             None => {
                 let mut command = Command::new(start.bin.join(Role::Controller.program()));
                 command.args(builtin_controller_args(args, start));
                 command
             }
         };
-        children.push(children::spawn("controller", command, None, Stdio::inherit())?);
+        children.push(children::spawn(
+            "controller",
+            command,
+            None,
+            Stdio::inherit(),
+        )?);
     }
     if start.plan.is_here(Role::Plant) {
         let command = match &args.plant {
@@ -380,14 +397,26 @@ fn start_link(args: &Args, start: &Start) -> Result<Option<Process>, Failure> {
     }
     let here: Vec<&str> = start.plan.here.iter().map(|r| r.name()).collect();
     let mut command = Command::new(start.bin.join("armrt-link"));
-    command.args(["--run", &start.plan.run, "--here", &here.join(","), "--mode", &args.link_mode]);
+    command.args([
+        "--run",
+        &start.plan.run,
+        "--here",
+        &here.join(","),
+        "--mode",
+        &args.link_mode,
+    ]);
     if let Some(endpoint) = &args.link_listen {
         command.args(["--listen", endpoint]);
     }
     if let Some(endpoint) = &args.link_connect {
         command.args(["--connect", endpoint]);
     }
-    Ok(Some(children::spawn("link", command, None, Stdio::inherit())?))
+    Ok(Some(children::spawn(
+        "link",
+        command,
+        None,
+        Stdio::inherit(),
+    )?))
 }
 
 /// SIGINT, then SIGKILL after 2 s.
@@ -412,7 +441,8 @@ fn after_the_run(args: &Args, start: &Start, children: &[Process], log: &Path) {
                 .display()
         ));
     }
-    if !args.no_plot && log.exists() {
+    // A killed supervisor's log has no summary yet: its figures come from the recovered copy.
+    if !args.no_plot && !supervisor_killed && log.exists() {
         let figures = args.out.join(format!("{}-figures", start.plan.run));
         if let Err(failure) = super::plot::figures_of(log, &figures) {
             let _ = writeln!(std::io::stderr(), "armrt plot: error: {failure}");

@@ -34,22 +34,22 @@ pub struct Args {
     #[arg(long = "theta-d", value_name = "A,B", allow_negative_numbers = true)]
     pub theta_d: Option<String>,
     /// Simulated seconds (default 3).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<String>,
     /// Tick rate, Hz (default 1000).
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub rate: Option<String>,
     /// realtime or lockstep (default realtime).
     #[arg(long)]
     pub mode: Option<String>,
     /// Torque deadline after its state, µs (default: one period).
-    #[arg(long = "deadline-us", value_name = "US")]
+    #[arg(long = "deadline-us", value_name = "US", allow_negative_numbers = true)]
     pub deadline_us: Option<String>,
     /// Torque when the answer is late or missing: hold or zero (default hold).
     #[arg(long)]
     pub fallback: Option<String>,
     /// Exit 6 if the run has more than N deadline misses.
-    #[arg(long = "max-misses", value_name = "N")]
+    #[arg(long = "max-misses", value_name = "N", allow_negative_numbers = true)]
     pub max_misses: Option<String>,
     /// Serve the run live to Foxglove (WebSocket) and take setpoints and gains from it (default
     /// 127.0.0.1:8765, this host only; docs/live.md).
@@ -79,7 +79,11 @@ pub struct Args {
     #[arg(long, value_name = "CMD")]
     pub controller: Option<String>,
     /// More options for the controller, e.g. "--law constrained --horizon 20 --torque-limit 50,50".
-    #[arg(long = "controller-args", value_name = "ARGS", allow_hyphen_values = true)]
+    #[arg(
+        long = "controller-args",
+        value_name = "ARGS",
+        allow_hyphen_values = true
+    )]
     pub controller_args: Option<String>,
     /// The recommended real-time configuration, and fail if it is not permitted: plant and controller on
     /// the last CPU under SCHED_FIFO 81 (plant, the clock master) and 80 (controller) with mlock and that
@@ -274,10 +278,7 @@ impl Launched {
             line("scenario", self.scenario.as_deref()),
             line("theta0", self.theta0.as_deref()),
             line("theta_d", self.theta_d.as_deref()),
-            line(
-                "config",
-                self.config.as_ref().and_then(|p| p.to_str()),
-            ),
+            line("config", self.config.as_ref().and_then(|p| p.to_str())),
         ]
         .concat()
     }
@@ -366,7 +367,11 @@ mod tests {
         let name = fresh_run_name();
         let parts: Vec<&str> = name.split('-').collect();
         assert_eq!(parts.len(), 4, "{name}");
-        assert_eq!((parts[0], parts[1].len(), parts[2].len()), ("run", 8, 6), "{name}");
+        assert_eq!(
+            (parts[0], parts[1].len(), parts[2].len()),
+            ("run", 8, 6),
+            "{name}"
+        );
         assert_eq!(parts[3], std::process::id().to_string());
     }
 }

@@ -70,9 +70,9 @@ impl Placement {
     /// The built-in controller's real-time options.
     pub fn controller_options(&self) -> Vec<String> {
         match self {
-            Self::RealTime { cpu } => {
-                words(&format!("--cpu {cpu} --priority {CONTROLLER_PRIORITY} --mlock"))
-            }
+            Self::RealTime { cpu } => words(&format!(
+                "--cpu {cpu} --priority {CONTROLLER_PRIORITY} --mlock"
+            )),
             Self::Plain { .. } => Vec::new(),
         }
     }
@@ -178,12 +178,17 @@ mod tests {
         let plant = placement.plant_options();
         let controller = placement.controller_options();
         let priority = |options: &[String]| {
-            let at = options.iter().position(|o| o == "--priority").expect("--priority");
+            let at = options
+                .iter()
+                .position(|o| o == "--priority")
+                .expect("--priority");
             options[at + 1].parse::<u8>().expect("a number")
         };
         assert!(priority(&plant) > priority(&controller));
         assert_eq!(plant[..2], controller[..2], "the same --cpu");
-        assert!(placement.describe().contains("SCHED_FIFO 81 (plant) / 80 (controller)"));
+        assert!(placement
+            .describe()
+            .contains("SCHED_FIFO 81 (plant) / 80 (controller)"));
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use crate::common;
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn write_config(tag: &str, text: &str) -> PathBuf {
     let dir = common::out_dir(&common::unique_run(tag));

@@ -4,10 +4,9 @@
 use crate::common;
 
 use common::{
-    bin, expected_lockstep_safe_mode, logged_safe_mode, read_log, refused, set_arg, Log, RunSpec,
+    expected_lockstep_safe_mode, logged_safe_mode, read_log, refused, set_arg, Log, RunSpec,
 };
 use std::collections::BTreeMap;
-use std::process::Command;
 
 const ON_TIME: u8 = 1;
 const LATE: u8 = 2;

@@ -3,7 +3,6 @@
 use crate::common;
 
 use common::{read_log, RunSpec};
-use std::process::Command;
 
 /// Width and height from a PNG's IHDR chunk, after checking the signature.
 fn png_size(bytes: &[u8]) -> (u32, u32) {

@@ -5,7 +5,7 @@ use crate::common;
 
 use common::{bin, bin_dir, read_log, RunSpec};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 /// armrt replay of `log` into `controller` (a command line).
 fn replay(log: &Path, controller: &str, options: &[&str]) -> (Output, PathBuf) {

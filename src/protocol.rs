@@ -633,7 +633,30 @@ pub fn node_of<S: iceoryx2::service::Service>(role: &str, run: &str) -> Result<N
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<S>()
-        .map_err(|e| format!("cannot create iceoryx2 node {name:?}: {e:?}").into())
+        .map_err(|e| {
+            let why = unusable_iceoryx2_folder().unwrap_or_default();
+            format!("cannot create iceoryx2 node {name:?}: {e:?}{why}").into()
+        })
+}
+
+/// iceoryx2's folder in /tmp is made by the first user to run (mode 0750): after a run as root, another user
+/// cannot create a node, and iceoryx2 says only `InternalError`. What to do, when that is the cause.
+fn unusable_iceoryx2_folder() -> Option<String> {
+    use std::os::unix::fs::MetadataExt as _;
+    const FOLDER: &str = "/tmp/iceoryx2";
+    let meta = std::fs::metadata(FOLDER).ok()?;
+    let path = std::ffi::CString::new(FOLDER).ok()?;
+    // SAFETY: access(2) reads a NUL-terminated path and nothing else.
+    if unsafe { libc::access(path.as_ptr(), libc::W_OK | libc::X_OK) } == 0 {
+        return None;
+    }
+    Some(format!(
+        ": iceoryx2's folder {FOLDER} (owner uid {}, mode {:o}) is not writable by this user, so an earlier run \
+         as another user made it; run as that user, or remove the folder while no run is going on \
+         (sudo rm -rf {FOLDER})",
+        meta.uid(),
+        meta.mode() & 0o7777
+    ))
 }
 
 /// The roles a run has exactly one process of: a second plant or controller would publish a second

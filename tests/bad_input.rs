@@ -627,3 +627,44 @@ fn armrt_replay_refuses_bad_options_before_it_reads_the_log_or_starts_a_controll
         "--peer-timeout",
     );
 }
+
+#[test]
+fn a_user_after_a_run_as_root_is_told_how_to_free_iceoryx2s_folder() {
+    use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
+    let run = common::unique_run("iox-folder");
+    // A process as root makes iceoryx2's folder if no run has yet (it waits 0.2 s for a supervisor, exit 3).
+    let as_root = std::process::Command::new(common::bin("armrt-plant"))
+        .args(["--run", &run, "--peer-timeout", "0.2"])
+        .output()
+        .expect("armrt-plant");
+    assert_eq!(as_root.status.code(), Some(3), "{as_root:?}");
+    let mode = std::fs::metadata("/tmp/iceoryx2")
+        .expect("iceoryx2's folder")
+        .mode();
+    assert_eq!(
+        mode & 0o002,
+        0,
+        "iceoryx2 made its folder writable by all: {mode:o}"
+    );
+    // The plant copied where nobody may run it (the checkout may be in a private folder).
+    let dir = std::env::temp_dir().join(format!("armrt-iox-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("create");
+    let plant = dir.join("armrt-plant");
+    std::fs::copy(common::bin("armrt-plant"), &plant).expect("copy armrt-plant");
+    for path in [&dir, &plant] {
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    }
+    let out = common::as_nobody(&plant)
+        .args(["--run", &run, "--peer-timeout", "0.2"])
+        .output()
+        .expect("setpriv (util-linux)");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(5), "a transport failure: {stderr}");
+    assert!(
+        stderr.contains("/tmp/iceoryx2 (owner uid 0, mode ")
+            && stderr.contains("is not writable by this user")
+            && stderr.contains("sudo rm -rf /tmp/iceoryx2"),
+        "{stderr}"
+    );
+}

@@ -249,7 +249,19 @@ fn pids_of_run(run: &str) -> Vec<u32> {
 
 #[test]
 fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
-    let run = common::unique_run("sigint");
+    sigint_stops_the_run("sigint", libc::SIG_DFL);
+}
+
+/// A launcher started in the background of a non-interactive shell (`(scripts/run.sh &)`) inherits SIGINT
+/// ignored; a bash launcher could not trap it (POSIX), armrt run installs its own handler.
+#[test]
+fn sigint_stops_a_run_whose_launcher_was_started_with_sigint_ignored() {
+    sigint_stops_the_run("sigint-ign", libc::SIG_IGN);
+}
+
+/// SIGINT to the launcher, started with SIGINT's disposition `inherited`, 1 s or so into a 30 s run.
+fn sigint_stops_the_run(tag: &str, inherited: libc::sighandler_t) {
+    let run = common::unique_run(tag);
     let out = common::out_dir(&run);
     let mut command =
         common::run_script(&["--mode", "realtime", "--duration", "30", "--run", &run]);
@@ -259,13 +271,11 @@ fn sigint_to_run_script_stops_all_processes_and_leaves_a_valid_log() {
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    // A shell started with SIGINT ignored cannot trap it (POSIX), and a suite launched in the background of
-    // a non-interactive shell (`(cmd &)`) inherits it ignored: run.sh would run its 30 s to the end.
     // SAFETY: signal(2) is async-signal-safe, as pre_exec requires.
     unsafe {
         use std::os::unix::process::CommandExt as _;
-        command.pre_exec(|| {
-            libc::signal(libc::SIGINT, libc::SIG_DFL);
+        command.pre_exec(move || {
+            libc::signal(libc::SIGINT, inherited);
             Ok(())
         });
     }

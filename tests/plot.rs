@@ -352,3 +352,50 @@ fn animate_caps_a_long_run_at_max_frames_and_refuses_a_bad_rate() {
     );
     assert!(String::from_utf8_lossy(&refused.stderr).contains("--fps"));
 }
+
+#[test]
+fn theta_stays_visible_on_top_of_theta_d_once_it_has_converged() {
+    let run = common::unique_run("plot-converged");
+    let out = common::out_dir(&run);
+    // Scenario (i) has converged to 1e-4 rad well before 3 s.
+    let status = common::run_script(&["--mode", "lockstep", "--duration", "3", "--run", &run])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run.sh");
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let path = out.join(format!("{run}-figures/theta1.png"));
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(&path).expect("theta1.png"),
+    ));
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut rgb = vec![0; reader.output_buffer_size()];
+    let frame = reader.next_frame(&mut rgb).expect("a frame");
+    let (width, height) = (frame.width as usize, frame.height as usize);
+    let pixel = |x: usize, y: usize| {
+        let at = (y * width + x) * 3;
+        [rgb[at], rgb[at + 1], rgb[at + 2]]
+    };
+    const THETA: [u8; 3] = [0, 0, 255];
+    const THETA_D: [u8; 3] = [255, 190, 120];
+    // In the last fifth of the time axis, θ (blue, 2 px) runs inside θd's wide pale band: the band shows
+    // above and below it, and θ is not hidden under it.
+    let sandwiched = (width * 4 / 5..width)
+        .filter(|&x| {
+            (5..height - 6).any(|y| {
+                pixel(x, y) == THETA
+                    && (1..=4).any(|d| pixel(x, y - d) == THETA_D)
+                    && (1..=5).any(|d| pixel(x, y + d) == THETA_D)
+            })
+        })
+        .count();
+    assert!(
+        sandwiched >= width / 10,
+        "θ1 over θ1d in only {sandwiched} of the last {} columns",
+        width / 5
+    );
+}

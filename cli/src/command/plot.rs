@@ -144,6 +144,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
             &format!("θ{n} and θ{n}d"),
             "rad",
             &[(format!("θ{n}"), theta), (format!("θ{n}d"), theta_d)],
+            1,
         )?);
     }
     let tau: Vec<(String, Vec<(f64, f64)>)> = (0..2)
@@ -160,6 +161,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         "commanded torques τ1, τ2",
         "N·m",
         &tau,
+        0,
     )?);
     let errors: Vec<(String, Vec<(f64, f64)>)> = (0..2)
         .map(|j| {
@@ -177,6 +179,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         "joint errors e = θd − θ",
         "rad",
         &errors,
+        0,
     )?);
 
     let deadline_us = log.deadline_ns().map(|d| d as f64 / 1e3);
@@ -191,7 +194,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         "wake_latency.png",
         "plant wake-up latency",
         &wake,
-        None,
+        deadline_us,
     )?);
     // The tick channel's figure: on one clock even across hosts (the plant's, flag bit 2), absent (−1)
     // where it would take two.
@@ -278,13 +281,18 @@ where
 }
 
 const COLORS: [RGBColor; 4] = [BLUE, RED, GREEN, MAGENTA];
+/// A reference's colour: light orange, under the measured series' blue.
+pub const REFERENCE_COLOR: RGBColor = RGBColor(255, 190, 120);
 
+/// Line plots of `series`, of which the last `references` are references (θd): drawn first, wide and pale,
+/// so that the series that converges onto one stays visible on top of it.
 fn lines(
     dir: &Path,
     file: &str,
     title: &str,
     unit: &str,
     series: &[(String, Vec<(f64, f64)>)],
+    references: usize,
 ) -> Result<FigureInfo, Failure> {
     let path = dir.join(file);
     let (x0, x1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
@@ -310,18 +318,22 @@ fn lines(
         file: file.to_owned(),
         series: Vec::new(),
     };
-    for (i, (name, points)) in series.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+    let measured = series.len().saturating_sub(references);
+    let drawn = (measured..series.len()).chain(0..measured);
+    for i in drawn {
+        let (name, points) = &series[i];
+        let style = if i >= measured {
+            REFERENCE_COLOR.stroke_width(7)
+        } else {
+            COLORS[i % COLORS.len()].stroke_width(2)
+        };
         chart
-            .draw_series(LineSeries::new(
-                points.iter().copied(),
-                color.stroke_width(2),
-            ))
+            .draw_series(LineSeries::new(points.iter().copied(), style))
             .map_err(|e| draw_err(&path, e))?
             .label(name.as_str())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    }
+    for (name, points) in series {
         info.series.push(SeriesInfo::of_points(name, points));
     }
     draw_legend(&mut chart, &path)?;

@@ -676,22 +676,7 @@ pub fn claim_role<S: iceoryx2::service::Service>(
     role: &str,
     run: &str,
 ) -> Result<(), Error> {
-    let own = node.id().value();
-    let mut holder: Option<Option<i32>> = None;
-    let _ = Node::<S>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = &state {
-            let same_name = view
-                .details()
-                .as_ref()
-                .is_some_and(|d| d.name() == node.name());
-            if same_name && view.id().value() != own {
-                holder = Some(view.id().pid::<S>().ok().map(|pid| pid.value()));
-                return CallbackProgression::Stop;
-            }
-        }
-        CallbackProgression::Continue
-    });
-    match holder {
+    match live_holder::<S>(&node.name().to_string(), Some(node.id().value())) {
         None => Ok(()),
         Some(pid) => Err(Box::new(RoleTaken(format!(
             "another {role} is already in run {run} ({}): a run has one {role}; end that process first, or \
@@ -699,6 +684,35 @@ pub fn claim_role<S: iceoryx2::service::Service>(
             pid.map_or("pid unknown".to_owned(), |pid| format!("pid {pid}"))
         )))),
     }
+}
+
+/// The live process that holds `role` in `run`, if any (Some(its pid, when iceoryx2 knows it)): the
+/// launcher's `--join` waits for a leaving controller with it.
+pub fn role_holder(role: &str, run: &str) -> Option<Option<i32>> {
+    set_log_level(LogLevel::Error);
+    live_holder::<ipc::Service>(&format!("armrt-{role}-{run}"), None)
+}
+
+/// A live node named `name` other than `except`. A node list that cannot be read finds none.
+fn live_holder<S: iceoryx2::service::Service>(
+    name: &str,
+    except: Option<u128>,
+) -> Option<Option<i32>> {
+    let mut holder: Option<Option<i32>> = None;
+    let _ = Node::<S>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            let same_name = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().to_string() == name);
+            if same_name && Some(view.id().value()) != except {
+                holder = Some(view.id().pid::<S>().ok().map(|pid| pid.value()));
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    holder
 }
 
 /// Where iceoryx2 0.10 keeps its shared memory on Linux.

@@ -417,16 +417,28 @@ impl Report {
         );
         let _ = writeln!(out, "  plant: {}", h.plant);
         let _ = writeln!(out, "  controller: {}", h.controller);
+        // A controller that died and was replaced by one that stayed to the end is a handover, not the run's
+        // failure (exit 0): its own headline.
+        let handed_over =
+            h.controllers.len() > 1 && h.controllers.last().is_some_and(|c| c.left.is_none());
         for death in &h.dead_peers {
-            let _ = writeln!(
-                out,
-                "  DEAD PEER: the {} died {:.3} s into the run, after tick {}",
-                death.peer,
-                death.detected_after_s,
-                death
-                    .last_tick_seen
-                    .map_or("none".into(), |k| k.to_string())
-            );
+            let after_tick = death
+                .last_tick_seen
+                .map_or("none".into(), |k| k.to_string());
+            let _ = if handed_over && death.peer == "controller" {
+                writeln!(
+                    out,
+                    "  HANDED OVER: a controller died {:.3} s into the run, after tick {after_tick}, and the next \
+                     took its place (the CONTROLLER lines)",
+                    death.detected_after_s
+                )
+            } else {
+                writeln!(
+                    out,
+                    "  DEAD PEER: the {} died {:.3} s into the run, after tick {after_tick}",
+                    death.peer, death.detected_after_s
+                )
+            };
         }
         if h.controllers.len() > 1 {
             for (i, c) in h.controllers.iter().enumerate() {

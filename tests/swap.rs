@@ -127,10 +127,11 @@ fn a_join_and_a_leave_are_logged_on_armrt_peers_with_their_ticks() {
         "{:?}",
         log.peers[1]
     );
+    let text = report.text();
+    assert!(text.contains("CONTROLLER 2 (pid"), "{text}");
     assert!(
-        report.text().contains("CONTROLLER 2 (pid"),
-        "{}",
-        report.text()
+        text.contains("HANDED OVER: a controller died") && !text.contains("DEAD PEER"),
+        "a handover is not headlined as a dead peer: {text}"
     );
     // The official Python reader (mcap-ros2-support) decodes the channel from its embedded schema.
     let decoded = common::python_decode(&spec.mcap());
@@ -175,7 +176,7 @@ fn a_python_kit_plant_publishes_its_state_again_for_the_replacement_and_keeps_th
     assert_eq!(swapped.report().head.controllers.len(), 2);
 }
 
-/// The line `run.sh: run R: supervisor pid …, controller pid N, plant pid …`: N.
+/// The line `armrt run: run R: supervisor pid …, controller pid N, plant pid …`: N.
 fn controller_pid(line: &str) -> i32 {
     line.split("controller pid ")
         .nth(1)
@@ -247,6 +248,58 @@ fn run_sh_join_starts_a_controller_with_the_runs_own_options_into_the_running_ru
         &out_dir.join(format!("{whole_run}.mcap")),
         &out_dir.join(format!("{run}.mcap")),
     );
+}
+
+#[test]
+fn run_sh_join_right_after_a_sigterm_waits_for_the_old_controller_to_leave() {
+    let run = common::unique_run("swap-join-wait");
+    let out_dir = common::out_dir(&run);
+    let out = out_dir.to_str().expect("utf-8 path");
+    let mut first =
+        common::run_script(&["--duration", "6", "--run", &run, "--out", out, "--no-plot"]);
+    let mut first = first
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run.sh");
+    let mut lines = common::Lines::of(first.stderr.take().expect("stderr"));
+    let started = lines.wait_for("armrt run's pids", |l| l.starts_with("armrt run: run "));
+    lines.wait_for_progress();
+    // SIGTERM: the old controller finishes its answer and lingers up to 1 s; the join comes at once.
+    signal_pid(controller_pid(&started), libc::SIGTERM);
+    let join = common::run_script(&["--join", &run, "--out", out])
+        .output()
+        .expect("run.sh --join");
+    let said = String::from_utf8_lossy(&join.stderr);
+    assert!(join.status.success(), "{said}");
+    assert!(
+        said.contains("'s controller (pid ")
+            && said.contains("is still there: waiting up to 3 s for it to leave"),
+        "{said}"
+    );
+    assert!(
+        said.contains("it has left: starting the new controller"),
+        "{said}"
+    );
+    assert!(!said.contains("end that process first"), "{said}");
+    let first = wait_with_timeout(first, Duration::from_secs(30));
+    assert!(
+        first.status.success(),
+        "a SIGTERMed controller exits 0: {}",
+        lines.all()
+    );
+    let report = common::read_report(&out_dir, &run);
+    assert_eq!(
+        report.head.controllers.len(),
+        2,
+        "{:?}",
+        report.head.controllers
+    );
+}
+
+fn signal_pid(pid: i32, signal: i32) {
+    // SAFETY: kill(2) on a process of this test's run.
+    unsafe { libc::kill(pid, signal) };
 }
 
 /// Realtime swaps need the CPU headroom to recover: run alone (scripts/test.sh).

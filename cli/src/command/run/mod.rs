@@ -288,6 +288,9 @@ fn run_processes(args: &Args, start: &Start) -> Result<u8, Failure> {
         signal_hook::flag::register(signal, Arc::clone(&interrupted))
             .map_err(|e| Failure::bad_input(format!("cannot handle signal {signal}: {e}")))?;
     }
+    if start.plan.join {
+        await_leaving_controller(&start.plan.run, &interrupted);
+    }
     let mut link = start_link(args, start)?;
     let mut children: Vec<Process> = Vec::new();
     let started = match start_roles(args, start, &mut children) {
@@ -326,6 +329,31 @@ fn run_processes(args: &Args, start: &Start) -> Result<u8, Failure> {
         ));
     }
     Ok(code)
+}
+
+/// How long `--join` waits for the run's controller to leave: a SIGTERMed controller waits up to 1 s for a
+/// Stop before it exits.
+const JOIN_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
+
+/// `--join` right after the old controller was killed or told to stop: wait for it to leave (saying so);
+/// one that stays is refused by the new controller itself ("another controller is already in run …").
+fn await_leaving_controller(run: &str, interrupted: &AtomicBool) {
+    let Some(pid) = armrt::protocol::role_holder("controller", run) else {
+        return;
+    };
+    let pid = pid.map_or("pid unknown".to_owned(), |pid| format!("pid {pid}"));
+    say(&format!(
+        "run {run}'s controller ({pid}) is still there: waiting up to {} s for it to leave",
+        JOIN_WAIT.as_secs()
+    ));
+    let began = std::time::Instant::now();
+    while began.elapsed() < JOIN_WAIT && !interrupted.load(std::sync::atomic::Ordering::SeqCst) {
+        if armrt::protocol::role_holder("controller", run).is_none() {
+            say("it has left: starting the new controller");
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
 }
 
 /// The supervisor, the controller and the plant that run here, in that order; returns the flag that

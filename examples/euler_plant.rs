@@ -58,7 +58,7 @@ impl PlantStep for EulerArm {
 
 fn main() -> std::process::ExitCode {
     // As armrt's own processes parse: a repeated option counts once, the last one.
-    let (args, _) = armrt::config::parse::<Args>("plant");
+    let (args, _) = armrt::cli::config::parse::<Args>("plant");
     report_failure("euler_plant", run(args))
 }
 

@@ -61,7 +61,7 @@ impl ControllerStep for PdGravity {
 
 fn main() -> std::process::ExitCode {
     // As armrt's own processes parse: a repeated option counts once, the last one.
-    let (args, _) = armrt::config::parse::<Args>("controller");
+    let (args, _) = armrt::cli::config::parse::<Args>("controller");
     report_failure("pd_controller", run(args))
 }
 

@@ -10,7 +10,8 @@
 use armrt::cli::{self, Failure};
 use armrt::protocol::{self, StateSample, TorqueSample};
 use armrt::rt::RtArgs;
-use armrt::timing::{monotonic_ns, sleep_until_ns, LatencyHistogram};
+use armrt::node::clock::{monotonic_ns, sleep_until_ns};
+use armrt::report::timing::LatencyHistogram;
 use clap::{Parser, ValueEnum};
 use std::time::{Duration, Instant};
 

@@ -16,7 +16,7 @@ use armrt::cdr::{ArmFrames, JointError, TickTiming};
 use armrt::log::format::{Channel, Logged, ALWAYS, JOINT_STATE, TF};
 use armrt::log::write::{Chunking, Codec, Recorder, Split, WRITE_BUFFER};
 use armrt::protocol::{StateSample, TorqueSample};
-use armrt::urdf::{self, ArmGeometry};
+use armrt::math::urdf::{self, ArmGeometry};
 use armrt::{Scenario, SimConfig};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -45,7 +45,7 @@ fn mix(ticks: u64) -> Vec<Tick> {
     let scenario = Scenario::preset("i").unwrap_or_else(|| std::process::exit(2));
     let cfg = SimConfig::seed(&scenario, PERIOD_NS as f64 * 1e-9, ticks);
     let t0 = 1_000_000_000_000u64;
-    armrt::sim::run(&cfg)
+    armrt::study::sim::run(&cfg)
         .iter()
         .map(|r| {
             let k = r.tick;

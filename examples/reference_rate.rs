@@ -11,7 +11,7 @@ fn main() {
     };
     let cfg = SimConfig::seed(&scenario, 1e-3, ticks);
     let began = Instant::now();
-    let traj = armrt::sim::run(&cfg);
+    let traj = armrt::study::sim::run(&cfg);
     let elapsed = began.elapsed().as_secs_f64();
     let last = traj.last().map_or(f64::NAN, |r| r.theta[0]);
     println!(

@@ -3,7 +3,7 @@
 //!
 //! cargo run --release --example seed_figures
 
-use armrt::sim::{ideal_error_fraction, run, settling_time};
+use armrt::study::sim::{ideal_error_fraction, run, settling_time};
 use armrt::{ArmParams, Joint, JointState, Scenario, SimConfig};
 use std::f64::consts::{FRAC_1_SQRT_2, FRAC_PI_2};
 

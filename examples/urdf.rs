@@ -1,6 +1,6 @@
-//! Prints the arm's URDF (src/urdf.rs): the seed arm by default, or `l1 l2 m1 m2`.
+//! Prints the arm's URDF (src/math/urdf.rs): the seed arm by default, or `l1 l2 m1 m2`.
 //!   cargo run --release --example urdf > docs/two_link_arm.urdf
-use armrt::urdf::{urdf, ArmGeometry};
+use armrt::math::urdf::{urdf, ArmGeometry};
 
 fn main() -> std::process::ExitCode {
     let values: Vec<f64> = match std::env::args().skip(1).map(|a| a.parse()).collect() {

@@ -7,7 +7,7 @@
 # Runs the pipeline in lockstep three times through scripts/run.sh with the options given (any run.sh option;
 # --mode lockstep is added): twice as given, which must agree bit for bit, and once with armrt's own plant and
 # controller in place of yours, the in-process reference's bits (tests/pipeline.rs shows that run equals
-# armrt::sim::run bit for bit), which yours must match within --tolerance (default 0: bit for bit).
+# armrt::study::sim::run bit for bit), which yours must match within --tolerance (default 0: bit for bit).
 # --plant-args/--controller-args go to your process only (the reference runs armrt's with the other options).
 # armrt diff prints where the logs part. Exit status: 0 deterministic and agreeing, 1 not, 2 bad options,
 # 3 a run or a comparison failed (its output is printed).

@@ -2,7 +2,7 @@
 # Mutation testing of the math and timing modules (cargo-mutants): how many deliberate bugs the suite catches.
 #
 #   scripts/mutants.sh                       every file below (long: one to two hours on 2 cores)
-#   scripts/mutants.sh src/timing.rs         one file
+#   scripts/mutants.sh src/report/timing.rs         one file
 #   scripts/mutants.sh --iterate             only the mutants the last run missed, against the newest commit
 #
 # Not part of CI; mutates a clone of the last commit. Results per file in target/mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt,
@@ -17,7 +17,7 @@ command -v cargo-mutants >/dev/null || cargo install cargo-mutants --locked
 iterate=()
 if [ "${1:-}" = --iterate ]; then iterate=(--iterate); shift; fi
 files=("$@")
-[ ${#files[@]} -gt 0 ] || files=(src/timing.rs src/math/control.rs src/math/trajectory.rs src/math/box_qp.rs src/math/model.rs src/math/mpc.rs)
+[ ${#files[@]} -gt 0 ] || files=(src/report/timing.rs src/math/control.rs src/math/trajectory.rs src/math/box_qp.rs src/math/model.rs src/math/mpc.rs)
 # A clone of the committed tree, mutated in place: one build cache for all files, and the work tree here is
 # never touched.
 out=$PWD/target/mutants

@@ -1,13 +1,13 @@
 //! Beyond the seed: moving references with feedforward, torque limits, and the constrained N-step MPC,
-//! in the in-process loop (src/sim.rs run_law) and through the real processes.
+//! in the in-process loop (src/study/sim.rs run_law) and through the real processes.
 
 mod common;
 
-use armrt::compare::figures;
+use armrt::study::compare::figures;
 use armrt::law::Law;
 use armrt::mpc::Solve;
 use armrt::plant_model::PlantModel;
-use armrt::sim::{run_law, LawTick};
+use armrt::study::sim::{run_law, LawTick};
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Joint, Scenario};
 use common::{read_log, refused, set_arg, Role, RunSpec};

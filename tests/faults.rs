@@ -132,7 +132,7 @@ fn clean_run_under(run: &str) {
     spec.run_all().assert_success();
     let log = read_log(&spec.mcap());
     let scenario = armrt::Scenario::preset("i").expect("preset");
-    let reference = armrt::sim::run(&armrt::SimConfig::seed(&scenario, 1e-3, 300));
+    let reference = armrt::study::sim::run(&armrt::SimConfig::seed(&scenario, 1e-3, 300));
     assert_eq!(log.states.len(), 300);
     for (k, r) in reference.iter().enumerate() {
         assert_eq!(
@@ -369,7 +369,7 @@ fn supervisor_killed_mid_run(tag: &str) -> (RunSpec, u64) {
     let controller = spec.spawn(Role::Controller);
     let plant = spec.spawn(Role::Plant);
     lines.wait_for_progress();
-    let kill_ns = armrt::timing::monotonic_ns();
+    let kill_ns = armrt::node::clock::monotonic_ns();
     kill9(&supervisor);
     let _ = common::wait_with_timeout(supervisor, Duration::from_secs(5));
     for child in [&controller, &plant] {

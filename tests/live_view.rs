@@ -645,7 +645,7 @@ fn a_client_that_subscribes_late_gets_the_arms_urdf_at_once() {
     assert_eq!(urdf.len(), 1);
     assert_eq!(
         urdf[0]["msg"]["data"].as_str(),
-        Some(armrt::urdf::urdf(&armrt::urdf::ArmGeometry::seed()).as_str())
+        Some(armrt::math::urdf::urdf(&armrt::math::urdf::ArmGeometry::seed()).as_str())
     );
     // Once in the log, at the start.
     assert_eq!(log.robot_description.len(), 1);

@@ -32,7 +32,7 @@ fn python_mcap_ros2_reader_decodes_every_channel() {
     assert_eq!(topics["/robot_description"]["count"], 1);
     assert_eq!(
         topics["/robot_description"]["first"]["data"],
-        armrt::urdf::urdf(&armrt::urdf::ArmGeometry::seed())
+        armrt::math::urdf::urdf(&armrt::math::urdf::ArmGeometry::seed())
     );
 
     // Python and Rust decode the same values.

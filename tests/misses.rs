@@ -266,7 +266,7 @@ fn an_in_memory_run_with_forced_misses_gives_the_bits_of_the_process_run() {
     use armrt::node::misses::MissSchedule;
     use armrt::plant_model::PlantModel;
     use armrt::protocol::TorqueOutcome;
-    use armrt::sim::run_in_memory_with_misses;
+    use armrt::study::sim::run_in_memory_with_misses;
     use armrt::trajectory::Trajectory;
     use armrt::{ArmParams, Controller, Scenario};
 

@@ -5,7 +5,7 @@
 
 use crate::common;
 
-use armrt::sim::settling_time;
+use armrt::study::sim::settling_time;
 use common::{read_log, repo_root, venv_python, wait_with_timeout, Log, Role, RunSpec};
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;

@@ -6,7 +6,7 @@ use armrt::node::controller::ControllerStep;
 use armrt::node::plant::PlantStep;
 use armrt::plant_model::PlantModel;
 use armrt::protocol::{ControllerStats, FLAG_SAFE_MODE};
-use armrt::sim::{run, run_in_memory, run_law, PipelineTick};
+use armrt::study::sim::{run, run_in_memory, run_law, PipelineTick};
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Joint, JointState, Scenario, SimConfig};
 use std::time::Duration;

@@ -60,7 +60,7 @@ proptest! {
         std::fs::write(&path, &text).expect("write");
         let argv: Vec<std::ffi::OsString> = vec!["toy".into(), "--config".into(), path.into_os_string()];
         // Any outcome is fine except a panic: Ok, a config error, or a clap error.
-        let _ = armrt::config::parse_from::<ToyArgs>("plant", &argv);
+        let _ = armrt::cli::config::parse_from::<ToyArgs>("plant", &argv);
     }
 
     #[test]
@@ -70,7 +70,7 @@ proptest! {
         let path = dir.join("cfg.toml");
         std::fs::write(&path, format!("[plant]\nrate = {rate:?}\ntheta0 = [{a:?}, {b:?}]\nmlock = true\n")).expect("write");
         let argv: Vec<std::ffi::OsString> = vec!["toy".into(), "--config".into(), path.into_os_string()];
-        let Ok((parsed, _)) = armrt::config::parse_from::<ToyArgs>("plant", &argv) else {
+        let Ok((parsed, _)) = armrt::cli::config::parse_from::<ToyArgs>("plant", &argv) else {
             return Err(TestCaseError::fail("a valid config was refused"));
         };
         prop_assert_eq!(parsed.rate, rate);

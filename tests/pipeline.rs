@@ -1,6 +1,6 @@
 //! The three real processes over real iceoryx2 shared memory, checked against the in-process reference.
 //!
-//! What the bit-for-bit comparisons prove: transport, ordering and determinism. The reference (src/sim.rs)
+//! What the bit-for-bit comparisons prove: transport, ordering and determinism. The reference (src/study/sim.rs)
 //! calls the same `ArmParams::step` and `Controller::command` as the processes, so a wrong equation would be
 //! wrong in both; the physics and the law are checked independently by tests/model.rs, tests/control.rs,
 //! tests/reference.rs (against the ideal second-order response), tests/mpc_prediction.rs and the MuJoCo
@@ -11,7 +11,7 @@ use crate::common;
 use armrt::law::Law;
 use armrt::plant_model::PlantModel;
 use armrt::protocol::{TorqueSample, LOGGER_BUFFER};
-use armrt::sim::{run as reference_run, run_in_memory};
+use armrt::study::sim::{run as reference_run, run_in_memory};
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Scenario, SimConfig, TickRecord};
 use common::{read_log, Log, Role, RunSpec};

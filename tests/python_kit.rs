@@ -9,7 +9,7 @@ use crate::common;
 use armrt::protocol::LOCKSTEP_LOGGER_LEAD;
 use armrt::report::Peer;
 
-use armrt::sim::settling_time;
+use armrt::study::sim::settling_time;
 use common::{
     expected_safe_mode_with, logged_safe_mode, read_log, repo_root, set_arg, venv_python,
     wait_with_timeout, Lines, Log, Role, RunSpec,

@@ -1,6 +1,6 @@
 //! The in-process reference loop on the seed's two scenarios.
 
-use armrt::sim::{ideal_error_fraction, run, settling_time, tick_time};
+use armrt::study::sim::{ideal_error_fraction, run, settling_time, tick_time};
 use armrt::{Scenario, SimConfig, TickRecord};
 use std::f64::consts::FRAC_1_SQRT_2;
 

@@ -26,7 +26,7 @@ type Sub<T> = Subscriber<ipc::Service, T, ()>;
 const PERIOD_NS: u64 = 1_000_000;
 
 fn now_ns() -> u64 {
-    armrt::timing::monotonic_ns()
+    armrt::node::clock::monotonic_ns()
 }
 
 fn send<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(port: &Pub<T>, value: T) {

@@ -5,7 +5,7 @@ use crate::common;
 
 use armrt::report::Report;
 
-use armrt::sim::run as reference_run;
+use armrt::study::sim::run as reference_run;
 use armrt::{Scenario, SimConfig};
 use common::{read_log, refused, set_arg, Role, RunSpec};
 

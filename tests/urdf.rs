@@ -1,10 +1,10 @@
-//! The arm's URDF and `/tf` frames (src/urdf.rs), checked with a real URDF parser (urdf-rs) against
+//! The arm's URDF and `/tf` frames (src/math/urdf.rs), checked with a real URDF parser (urdf-rs) against
 //! docs/model.md's tip position x = L1 sin θ1 + L2 sin(θ1+θ2), y = L1 cos θ1 + L2 cos(θ1+θ2), which the
 //! 3D view shows in its x–z plane (z up).
 
 use crate::common;
 
-use armrt::urdf::{frames, urdf, ArmGeometry};
+use armrt::math::urdf::{frames, urdf, ArmGeometry};
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 

@@ -6,13 +6,13 @@
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
 use armrt::node::controller;
-use armrt::setup::law::Args;
+use armrt::cli::setup::law::Args;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 fn main() -> std::process::ExitCode {
-    armrt::config::main::<Args>("controller", "armrt-controller", run)
+    armrt::cli::config::main::<Args>("controller", "armrt-controller", run)
 }
 
 fn run(args: Args) -> Result<(), Failure> {

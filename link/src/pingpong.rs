@@ -86,114 +86,133 @@ pub fn main(argv: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let session = session(args)?;
-    fn fail(what: &str) -> impl Fn(zenoh::Error) -> String + '_ {
-        move |e| format!("{what}: {e}")
-    }
     match args.role {
-        Role::Pong => {
-            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-            for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))
-                    .map_err(|e| format!("signal handler: {e}"))?;
-            }
-            let publisher = session
-                .declare_publisher("armrt-pingpong/pong")
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .wait()
-                .map_err(fail("declaring the pong publisher"))?;
-            let _subscriber = session
-                .declare_subscriber("armrt-pingpong/ping")
-                .callback(move |sample| {
-                    let _ = publisher.put(sample.payload().clone()).wait();
-                })
-                .wait()
-                .map_err(fail("declaring the ping subscriber"))?;
-            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            Ok(())
-        }
+        Role::Pong => pong(&session),
         Role::Ping {
             samples,
             warmup,
             size,
             interval_us,
-        } => {
-            let subscriber = session
-                .declare_subscriber("armrt-pingpong/pong")
-                .wait()
-                .map_err(fail("declaring the pong subscriber"))?;
-            let publisher = session
-                .declare_publisher("armrt-pingpong/ping")
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .wait()
-                .map_err(fail("declaring the ping publisher"))?;
-            // Each ping carries its number in its first 8 bytes, and only its own echo ends its round trip:
-            // an echo left over from the start-up pings must not end the next one early.
-            let size = size.max(8);
-            let ping = |n: u64| {
-                let mut payload = vec![0u8; size];
-                payload[..8].copy_from_slice(&n.to_le_bytes());
-                payload
-            };
-            let number = |sample: &zenoh::sample::Sample| {
-                let bytes = sample.payload().to_bytes();
-                bytes
-                    .get(..8)
-                    .and_then(|b| b.try_into().ok())
-                    .map(u64::from_le_bytes)
-            };
-            // Until pong answers: a ping sent before its subscriber matches is lost.
-            let waited = Instant::now();
-            loop {
-                publisher.put(ping(u64::MAX)).wait().map_err(fail("ping"))?;
-                if subscriber
-                    .recv_timeout(Duration::from_millis(100))
-                    .map_err(fail("pong"))?
-                    .is_some()
-                {
-                    break;
-                }
-                if waited.elapsed() > Duration::from_secs(20) {
-                    return Err("no pong answered within 20 s".into());
-                }
-            }
-            let mut rtt = hdrhistogram::Histogram::<u64>::new(3).map_err(|e| e.to_string())?;
-            for i in 0..warmup + samples {
-                let payload = ping(i);
-                let sent = Instant::now();
-                publisher.put(payload).wait().map_err(fail("ping"))?;
-                loop {
-                    match subscriber
-                        .recv_timeout(Duration::from_secs(1))
-                        .map_err(fail("pong"))?
-                    {
-                        Some(echo) if number(&echo) == Some(i) => break,
-                        Some(_) => {}
-                        None => return Err(format!("round trip {i}: no pong within 1 s")),
-                    }
-                }
-                let ns = sent.elapsed().as_nanos() as u64;
-                if i >= warmup {
-                    rtt.record(ns).map_err(|e| e.to_string())?;
-                }
-                let next = sent + Duration::from_micros(interval_us);
-                let now = Instant::now();
-                if next > now {
-                    std::thread::sleep(next - now);
-                }
-            }
-            let us = |q: f64| rtt.value_at_quantile(q) as f64 / 1000.0;
-            println!(
-                "zenoh round trip ({size} B, {samples} samples): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, max {:.1} us",
-                us(0.5),
-                us(0.9),
-                us(0.99),
-                rtt.max() as f64 / 1000.0
-            );
-            Ok(())
+        } => ping(&session, samples, warmup, size.max(8), interval_us),
+    }
+}
+
+fn fail(what: &str) -> impl Fn(zenoh::Error) -> String + '_ {
+    move |e| format!("{what}: {e}")
+}
+
+/// Echoes every ping until SIGINT or SIGTERM.
+fn pong(session: &zenoh::Session) -> Result<(), String> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))
+            .map_err(|e| format!("signal handler: {e}"))?;
+    }
+    let publisher = session
+        .declare_publisher("armrt-pingpong/pong")
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(fail("declaring the pong publisher"))?;
+    let _subscriber = session
+        .declare_subscriber("armrt-pingpong/ping")
+        .callback(move |sample| {
+            let _ = publisher.put(sample.payload().clone()).wait();
+        })
+        .wait()
+        .map_err(fail("declaring the ping subscriber"))?;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
+}
+
+/// A ping of `size` bytes carrying its number in its first 8: only its own echo ends its round trip, so an
+/// echo left over from the start-up pings must not end the next one early.
+fn numbered(n: u64, size: usize) -> Vec<u8> {
+    let mut payload = vec![0u8; size];
+    payload[..8].copy_from_slice(&n.to_le_bytes());
+    payload
+}
+
+fn number_of(sample: &zenoh::sample::Sample) -> Option<u64> {
+    let bytes = sample.payload().to_bytes();
+    bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .map(u64::from_le_bytes)
+}
+
+/// `warmup + samples` round trips, one every `interval_us`; prints the percentiles of the last `samples`.
+fn ping(
+    session: &zenoh::Session,
+    samples: u64,
+    warmup: u64,
+    size: usize,
+    interval_us: u64,
+) -> Result<(), String> {
+    let subscriber = session
+        .declare_subscriber("armrt-pingpong/pong")
+        .wait()
+        .map_err(fail("declaring the pong subscriber"))?;
+    let publisher = session
+        .declare_publisher("armrt-pingpong/ping")
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(fail("declaring the ping publisher"))?;
+    // Until pong answers: a ping sent before its subscriber matches is lost.
+    let waited = Instant::now();
+    loop {
+        publisher
+            .put(numbered(u64::MAX, size))
+            .wait()
+            .map_err(fail("ping"))?;
+        if subscriber
+            .recv_timeout(Duration::from_millis(100))
+            .map_err(fail("pong"))?
+            .is_some()
+        {
+            break;
+        }
+        if waited.elapsed() > Duration::from_secs(20) {
+            return Err("no pong answered within 20 s".into());
         }
     }
+    let mut rtt = hdrhistogram::Histogram::<u64>::new(3).map_err(|e| e.to_string())?;
+    for i in 0..warmup + samples {
+        let sent = Instant::now();
+        publisher
+            .put(numbered(i, size))
+            .wait()
+            .map_err(fail("ping"))?;
+        loop {
+            match subscriber
+                .recv_timeout(Duration::from_secs(1))
+                .map_err(fail("pong"))?
+            {
+                Some(echo) if number_of(&echo) == Some(i) => break,
+                Some(_) => {}
+                None => return Err(format!("round trip {i}: no pong within 1 s")),
+            }
+        }
+        let ns = sent.elapsed().as_nanos() as u64;
+        if i >= warmup {
+            rtt.record(ns).map_err(|e| e.to_string())?;
+        }
+        let next = sent + Duration::from_micros(interval_us);
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+    let us = |q: f64| rtt.value_at_quantile(q) as f64 / 1000.0;
+    println!(
+        "zenoh round trip ({size} B, {samples} samples): p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, max {:.1} us",
+        us(0.5),
+        us(0.9),
+        us(0.99),
+        rtt.max() as f64 / 1000.0
+    );
+    Ok(())
 }

@@ -7,13 +7,13 @@
 use armrt::alloc_count::CountingAllocator;
 use armrt::cli::Failure;
 use armrt::node::plant;
-use armrt::setup::plant::{Args, ArmPlant, Physics};
+use armrt::cli::setup::plant::{Args, ArmPlant, Physics};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 fn main() -> std::process::ExitCode {
-    armrt::config::main::<Args>("plant", "armrt-plant", run)
+    armrt::cli::config::main::<Args>("plant", "armrt-plant", run)
 }
 
 fn run(args: Args) -> Result<(), Failure> {

@@ -436,7 +436,7 @@ def stop_requested(control, stop):
 
 def named_constants():
     """{name: value} of every role, mode, command kind (and CONTROL_BUFFER), flag and outcome above, for
-    tests/protocol.rs to compare by name with src/protocol.rs: a renamed or renumbered constant fails it."""
+    tests/protocol.rs to compare by name with src/protocol/mod.rs: a renamed or renumbered constant fails it."""
     prefixes = ("ROLE_", "MODE_", "CONTROL_", "FLAG_", "OUTCOME_")
     return {name: value for name, value in globals().items() if name.startswith(prefixes)}
 

@@ -413,7 +413,7 @@ struct TfRef<'a> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmFrames {
     pub log_time_ns: u64,
-    pub frames: [crate::urdf::Frame; 3],
+    pub frames: [crate::math::urdf::Frame; 3],
 }
 
 /// `tf2_msgs/msg/TFMessage`'s layout: transforms[] of (stamp, frame_id, child_frame_id, 7 × f64).
@@ -473,7 +473,7 @@ impl ArmFrames {
     #[cfg(test)]
     fn encode_serde(&self, buf: &mut Vec<u8>) {
         let (sec, nanosec) = ros_time(self.log_time_ns);
-        let transform = |f: &crate::urdf::Frame| TransformRef {
+        let transform = |f: &crate::math::urdf::Frame| TransformRef {
             sec,
             nanosec,
             frame_id: f.parent,
@@ -608,7 +608,7 @@ mod tests {
     /// stamps across their range (alignment depends on nothing else: the strings are fixed).
     #[test]
     fn the_per_tick_messages_encode_as_serde_does() {
-        let arm = crate::urdf::ArmGeometry::seed();
+        let arm = crate::math::urdf::ArmGeometry::seed();
         let (mut hand, mut serde) = (Vec::new(), Vec::new());
         for (k, stamp) in [
             0u64,
@@ -629,7 +629,7 @@ mod tests {
             assert_eq!(hand, serde, "joint state at stamp {stamp}");
             let frames = ArmFrames {
                 log_time_ns: stamp,
-                frames: crate::urdf::frames(&arm, &theta),
+                frames: crate::math::urdf::frames(&arm, &theta),
             };
             frames.encode(&mut hand);
             frames.encode_serde(&mut serde);

@@ -91,7 +91,7 @@ pub const TF: Channel = Channel {
     index: 6,
 };
 
-/// The arm's URDF (src/urdf.rs) at the start of the run and of every file of a split log.
+/// The arm's URDF (src/math/urdf.rs) at the start of the run and of every file of a split log.
 pub const ROBOT_DESCRIPTION: Channel = Channel {
     topic: "/robot_description",
     schema_name: "std_msgs/msg/String",
@@ -278,7 +278,7 @@ logged_as_itself!(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::urdf::{frames, ArmGeometry};
+    use crate::math::urdf::{frames, ArmGeometry};
 
     /// Every 4-byte window of a valid message set to u32::MAX, and every cut: an error or a message, never a
     /// 4 GiB allocation (which would abort the test process) or a panic.
@@ -333,7 +333,7 @@ mod tests {
         );
         corrupt_lengths_are_refused(
             &RobotDescription {
-                data: crate::urdf::urdf(&ArmGeometry::seed()),
+                data: crate::math::urdf::urdf(&ArmGeometry::seed()),
             },
             cdr::ROBOT_DESCRIPTION_FIELDS,
             &[4],

@@ -55,7 +55,7 @@ impl RunLog {
     }
 
     /// The plant's arm (l1, l2, m1, m2) as the run's metadata records it ("arm"), if the plant said.
-    pub fn arm(&self) -> Option<crate::urdf::ArmGeometry> {
+    pub fn arm(&self) -> Option<crate::math::urdf::ArmGeometry> {
         arm_of(&self.metadata)
     }
 
@@ -69,7 +69,7 @@ impl RunLog {
 }
 
 /// The plant's arm (l1, l2, m1, m2) as a run's metadata records it ("arm"), if the plant said.
-pub fn arm_of(metadata: &BTreeMap<String, String>) -> Option<crate::urdf::ArmGeometry> {
+pub fn arm_of(metadata: &BTreeMap<String, String>) -> Option<crate::math::urdf::ArmGeometry> {
     let values: Vec<f64> = metadata
         .get("arm")?
         .split(',')
@@ -78,7 +78,7 @@ pub fn arm_of(metadata: &BTreeMap<String, String>) -> Option<crate::urdf::ArmGeo
     let arm: [f64; 4] = values.try_into().ok()?;
     arm.iter()
         .all(|v| v.is_finite() && *v > 0.0)
-        .then(|| crate::urdf::ArmGeometry::from_array(arm))
+        .then(|| crate::math::urdf::ArmGeometry::from_array(arm))
 }
 
 pub fn read(path: &Path) -> Result<RunLog, String> {
@@ -564,7 +564,7 @@ fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
                     stamp_ns: u64::try_from(js.sec).unwrap_or(0) * 1_000_000_000
                         + u64::from(js.nanosec),
                     nominal_ns: 0,
-                    sim_time: crate::timing::tick_time(seq, crate::timing::period_s(period)),
+                    sim_time: crate::node::clock::tick_time(seq, crate::node::clock::period_s(period)),
                     theta: two(&js.position, "position")?,
                     omega: two(&js.velocity, "velocity")?,
                     tau_applied: two(&js.effort, "effort")?,

@@ -9,7 +9,7 @@ use super::cdr::{
 use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
 use super::mcap_writer::McapWriter;
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
-use crate::urdf::{self, ArmGeometry};
+use crate::math::urdf::{self, ArmGeometry};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;

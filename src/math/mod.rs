@@ -10,3 +10,4 @@ pub mod mpc;
 pub mod plant_model;
 pub mod scenario;
 pub mod trajectory;
+pub mod urdf;

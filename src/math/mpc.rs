@@ -29,7 +29,7 @@
 use crate::box_qp::{Bound, BoxQp, BoxQpError};
 use crate::control::{feedback_linearize, Command, Gains};
 use crate::model::{saturate, solve_spd, ArmParams, Joint, JointState};
-use crate::timing::monotonic_ns;
+use crate::node::clock::monotonic_ns;
 use crate::trajectory::Trajectory;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{

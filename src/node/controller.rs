@@ -16,7 +16,7 @@ use crate::protocol::{
     SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
     TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
-use crate::timing::monotonic_ns;
+use crate::node::clock::monotonic_ns;
 use crate::trajectory::Trajectory;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;

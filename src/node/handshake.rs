@@ -105,7 +105,7 @@ pub fn await_start(
             match sample.kind {
                 CONTROL_START => {
                     let (ticks, mut start_at_ns) = (sample.ticks, sample.start_at_ns);
-                    let now = crate::timing::monotonic_ns();
+                    let now = crate::node::clock::monotonic_ns();
                     if start_at_ns == 0 {
                         // A supervisor on another host: its clock means nothing here.
                         start_at_ns = now + u64::from(sample.start_delay_us) * 1000;

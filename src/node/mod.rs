@@ -5,6 +5,7 @@
 //! [`transport::Transport`]: iceoryx2 between processes, [`memory`] inside one.
 
 pub mod alloc_count;
+pub mod clock;
 pub mod controller;
 pub mod handshake;
 pub mod memory;

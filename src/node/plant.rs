@@ -15,7 +15,7 @@ use crate::protocol::{
     PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO,
     TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
-use crate::timing::{monotonic_ns, period_s, sleep_until_ns, tick_time};
+use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 

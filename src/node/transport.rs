@@ -55,7 +55,7 @@ pub trait Transport {
     where
         Self: Sized,
     {
-        crate::timing::monotonic_ns()
+        crate::node::clock::monotonic_ns()
     }
 }
 

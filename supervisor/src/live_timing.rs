@@ -4,7 +4,7 @@
 use crate::report::RunStats;
 use armrt::cdr::{TickTiming, TimingSummary};
 use armrt::protocol::TorqueSample;
-use armrt::timing::LatencyHistogram;
+use armrt::report::timing::LatencyHistogram;
 use std::time::{Duration, Instant};
 
 /// How often a summary is written.

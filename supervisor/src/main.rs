@@ -15,7 +15,7 @@ mod recorder {
     pub use armrt::log::write::Split;
     pub type Recorder = armrt::log::write::Recorder<crate::live::Live>;
 }
-mod report;
+use armrt::report;
 mod session;
 mod steering;
 
@@ -35,7 +35,7 @@ pub struct Args {
     #[command(flatten)]
     run: RunArgs,
     #[command(flatten)]
-    config: armrt::config::ConfigArgs,
+    config: armrt::cli::config::ConfigArgs,
     /// Length of the run in simulated seconds (ticks = duration × the plant's rate).
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     duration: f64,
@@ -202,16 +202,45 @@ fn parse_setpoint(s: &str) -> Result<(f64, [f64; 2]), String> {
 }
 
 fn main() -> std::process::ExitCode {
-    armrt::config::main::<Args>("supervisor", "armrt-supervisor", run)
+    armrt::cli::config::main::<Args>("supervisor", "armrt-supervisor", run)
 }
 
-impl armrt::config::WithConfig for Args {
-    fn config_args(&mut self) -> &mut armrt::config::ConfigArgs {
+impl armrt::cli::config::WithConfig for Args {
+    fn config_args(&mut self) -> &mut armrt::cli::config::ConfigArgs {
         &mut self.config
     }
 }
 
 fn run(args: Args) -> Result<(), Failure> {
+    let peer_timeout = check(&args)?;
+    if args.run.check {
+        return Ok(());
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        Failure::bad_input(format!(
+            "--out: cannot create output folder {}: {e}",
+            args.out.display()
+        ))
+    })?;
+    let stop = armrt::node::handshake::install_stop_flag()?;
+    // Before the peers: a viewer may connect while the run is still being set up.
+    let live = match &args.live {
+        Some((host, port)) => Some(start_live(host, *port)?),
+        None => None,
+    };
+
+    let mut session = session::Session::open(&args.run.run).map_err(Failure::open_ports)?;
+    let peers = session.await_peers(peer_timeout, &stop)?;
+    let Some(peers) = peers else {
+        return Ok(());
+    };
+    let recorded = session.record(&args, &peers, live, &stop)?;
+    let failures = publish(&args, recorded);
+    outcome::first_of(failures)
+}
+
+/// Every option that can be wrong, before anything is opened; the peer timeout.
+fn check(args: &Args) -> Result<std::time::Duration, Failure> {
     // The upper bound keeps every tick's nominal time t_0 + k·T within a u64 of nanoseconds.
     if !(args.duration > 0.0 && args.duration <= MAX_DURATION_S) {
         return Err(Failure::bad_input(format!(
@@ -236,46 +265,31 @@ fn run(args: Args) -> Result<(), Failure> {
     cli::timeout("--remote-timeout", args.remote_timeout)?;
     args.split()?;
     args.chunking(false)?;
-    if args.run.check {
-        return Ok(());
-    }
-    std::fs::create_dir_all(&args.out).map_err(|e| {
-        Failure::bad_input(format!(
-            "--out: cannot create output folder {}: {e}",
-            args.out.display()
-        ))
-    })?;
-    let stop = armrt::node::handshake::install_stop_flag()?;
-    // Before the peers: a viewer may connect while the run is still being set up.
-    let live = match &args.live {
-        Some((host, port)) => {
-            let live = live::Live::start(host, *port).map_err(Failure::bad_input)?;
-            let host = if host.contains(':') {
-                format!("[{host}]")
-            } else {
-                host.clone()
-            };
-            eprintln!(
-                "armrt-supervisor: live view on ws://{host}:{} (open it in Foxglove)",
-                live.port()
-            );
-            Some(live)
-        }
-        None => None,
-    };
+    Ok(peer_timeout)
+}
 
-    let mut session = session::Session::open(&args.run.run).map_err(Failure::open_ports)?;
-    let peers = session.await_peers(peer_timeout, &stop)?;
-    let Some(peers) = peers else {
-        return Ok(());
+fn start_live(host: &str, port: u16) -> Result<live::Live, Failure> {
+    let live = live::Live::start(host, port).map_err(Failure::bad_input)?;
+    let host = if host.contains(':') {
+        format!("[{host}]")
+    } else {
+        host.to_owned()
     };
+    eprintln!(
+        "armrt-supervisor: live view on ws://{host}:{} (open it in Foxglove)",
+        live.port()
+    );
+    Ok(live)
+}
+
+/// The text report on stdout, then the JSON beside the log; every failure of the run, in order.
+fn publish(args: &Args, recorded: session::Recorded) -> Vec<Failure> {
     let session::Recorded {
         report,
         log_failure,
         live,
         failures: run_failures,
-    } = session.record(&args, &peers, live, &stop)?;
-
+    } = recorded;
     let json_path = args.out.join(format!("{}.report.json", args.run.run));
     // The text report first: it must reach the user even when the output folder cannot take the JSON.
     // A closed stdout (a pager quit early) must not turn a finished run into a failure.
@@ -303,5 +317,5 @@ fn run(args: Args) -> Result<(), Failure> {
     }
     // After the report: closing the viewers' connections waits a moment for each.
     drop(live);
-    outcome::first_of(failures)
+    failures
 }

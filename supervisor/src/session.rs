@@ -352,7 +352,7 @@ impl Session {
             recorder.attach_live(live);
         }
         if let Some(arm) = peers.plant_arm {
-            recorder.describe_arm(armrt::urdf::ArmGeometry::from_array(arm));
+            recorder.describe_arm(armrt::math::urdf::ArmGeometry::from_array(arm));
         }
         let replayed = self.replayed_changes(args, peers, &plan)?;
         let start_at_ns = self.start(args, peers, &plan, &replayed)?;
@@ -582,7 +582,7 @@ impl Session {
             self.send_control(change.command(*from_seq))
                 .inspect_err(|_| self.release_peers())?;
         }
-        let start_at_ns = armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64;
+        let start_at_ns = armrt::node::clock::monotonic_ns() + START_LEAD.as_nanos() as u64;
         // A peer on another host has a clock of its own: it starts the lead after Start arrives (a tick-0
         // time on this host's clock could be hours away on its).
         let remote = !args.remote.is_empty();
@@ -622,7 +622,7 @@ impl Session {
             self.steer(args, peers, plan, recorder, run)?;
             if let Some(summary) = run.live_timing.due(&run.stats, run.started) {
                 recorder
-                    .timing(&summary, armrt::timing::monotonic_ns())
+                    .timing(&summary, armrt::node::clock::monotonic_ns())
                     .map_err(Failure::io)?;
             }
             if last_liveness.elapsed() >= LIVENESS_EVERY {
@@ -779,7 +779,7 @@ impl Session {
                     reason: format!("it {how}"),
                 };
                 recorder
-                    .peer_event(&event, armrt::timing::monotonic_ns())
+                    .peer_event(&event, armrt::node::clock::monotonic_ns())
                     .map_err(Failure::io)?;
             }
         }
@@ -853,7 +853,7 @@ impl Session {
                     reason,
                 };
                 recorder
-                    .peer_event(&event, armrt::timing::monotonic_ns())
+                    .peer_event(&event, armrt::node::clock::monotonic_ns())
                     .map_err(Failure::io)?;
             }
         }
@@ -884,7 +884,7 @@ impl Session {
         self.send_control(ControlCommand {
             kind: CONTROL_START,
             ticks: run.ticks,
-            start_at_ns: armrt::timing::monotonic_ns() + START_LEAD.as_nanos() as u64,
+            start_at_ns: armrt::node::clock::monotonic_ns() + START_LEAD.as_nanos() as u64,
             start_delay_us: START_LEAD.as_micros() as u32,
             ..Default::default()
         })?;
@@ -922,7 +922,7 @@ impl Session {
             reason: note,
         };
         recorder
-            .peer_event(&event, armrt::timing::monotonic_ns())
+            .peer_event(&event, armrt::node::clock::monotonic_ns())
             .map_err(Failure::io)
     }
 
@@ -1047,7 +1047,7 @@ impl Session {
                 Err(reason) => {
                     let record = steering::refused_message(&reason, &source);
                     recorder
-                        .steering(&record, newest, armrt::timing::monotonic_ns())
+                        .steering(&record, newest, armrt::node::clock::monotonic_ns())
                         .map_err(Failure::io)?;
                     self.say(args, &format!("{source}: refused: {reason}"));
                     request.answer(false, &format!("refused: {reason}"));
@@ -1076,7 +1076,7 @@ impl Session {
                 }
             }
             recorder
-                .steering(&record, newest, armrt::timing::monotonic_ns())
+                .steering(&record, newest, armrt::node::clock::monotonic_ns())
                 .map_err(Failure::io)?;
         }
         Ok(())
@@ -1104,7 +1104,7 @@ impl Session {
             run.progress_sent.saturating_add(LOCKSTEP_LOGGER_LEAD)
         } else {
             let due =
-                armrt::timing::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
+                armrt::node::clock::monotonic_ns().saturating_sub(run.start_at_ns) / plan.period_ns;
             due + (STEER_LEAD.as_nanos() as u64)
                 .div_ceil(plan.period_ns)
                 .max(1)
@@ -1186,7 +1186,7 @@ impl Session {
         let rx = |what: &str, e: iceoryx2::port::ReceiveError| {
             Failure::transport(format!("receiving {what}: {e:?}"))
         };
-        let now = armrt::timing::monotonic_ns;
+        let now = armrt::node::clock::monotonic_ns;
         while let Some(sample) = self
             .controller_stats
             .receive()

@@ -29,7 +29,7 @@ struct Args {
 }
 
 pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
-    let (args, _) = armrt::config::parse_args::<Args>("diff", &argv);
+    let (args, _) = armrt::cli::config::parse_args::<Args>("diff", &argv);
     match run(&args) {
         Ok(true) => std::process::ExitCode::SUCCESS,
         Ok(false) => std::process::ExitCode::from(1),

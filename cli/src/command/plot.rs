@@ -129,6 +129,18 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
     std::fs::create_dir_all(out)
         .map_err(|e| Failure::io(format!("cannot create {}: {e}", out.display())))?;
 
+    let mut figures = line_figures(log, out)?;
+    figures.extend(latency_figures(log, out)?);
+    let json = serde_json::to_string_pretty(&figures).map_err(|e| Failure::io(e.to_string()))?;
+    let index = out.join("figures.json");
+    std::fs::write(&index, json + "\n")
+        .map_err(|e| Failure::io(format!("cannot write {}: {e}", index.display())))?;
+    println!("armrt plot: {} figures in {}", figures.len(), out.display());
+    Ok(())
+}
+
+/// θ with θd per joint, τ, and e: the seed report's figures.
+fn line_figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<Vec<FigureInfo>, Failure> {
     let mut figures = Vec::new();
     for joint in 0..2 {
         let n = joint + 1;
@@ -182,6 +194,12 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         0,
     )?);
 
+    Ok(figures)
+}
+
+/// The wake-up and sense-to-actuate histograms, with the deadline.
+fn latency_figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<Vec<FigureInfo>, Failure> {
+    let mut figures = Vec::new();
     let deadline_us = log.deadline_ns().map(|d| d as f64 / 1e3);
     let wake: Vec<f64> = log
         .ticks
@@ -212,12 +230,7 @@ fn figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<(), Failure> {
         deadline_us,
     )?);
 
-    let json = serde_json::to_string_pretty(&figures).map_err(|e| Failure::io(e.to_string()))?;
-    let index = out.join("figures.json");
-    std::fs::write(&index, json + "\n")
-        .map_err(|e| Failure::io(format!("cannot write {}: {e}", index.display())))?;
-    println!("armrt plot: {} figures in {}", figures.len(), out.display());
-    Ok(())
+    Ok(figures)
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {

@@ -17,7 +17,7 @@ use armrt::protocol::{
     PROTOCOL_VERSION, ROLE_CONTROLLER, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO,
     TOPIC_INFO,
 };
-use armrt::timing::monotonic_ns;
+use armrt::node::clock::monotonic_ns;
 use clap::Parser;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -67,7 +67,7 @@ struct Args {
 }
 
 pub fn main(argv: Vec<std::ffi::OsString>) -> std::process::ExitCode {
-    let (args, _) = armrt::config::parse_args::<Args>("replay", &argv);
+    let (args, _) = armrt::cli::config::parse_args::<Args>("replay", &argv);
     match replay(&args) {
         Ok(Verdict::Agree) => std::process::ExitCode::SUCCESS,
         Ok(Verdict::Differ) => std::process::ExitCode::from(1),
@@ -163,7 +163,7 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
             ..Default::default()
         })
         .map_err(Failure::transport)?;
-    armrt::timing::sleep_until_ns(start_at_ns);
+    armrt::node::clock::sleep_until_ns(start_at_ns);
 
     let fed_from = Instant::now();
     let answers = feed(
@@ -750,7 +750,7 @@ impl Comparison {
     ) -> String {
         use std::fmt::Write;
         let mut out = String::new();
-        let period = armrt::timing::period_s(recorded.period_ns);
+        let period = armrt::node::clock::period_s(recorded.period_ns);
         let mode = recorded.metadata.get("mode").map_or("?", String::as_str);
         let _ = writeln!(
             out,
@@ -789,7 +789,7 @@ impl Comparison {
                     let _ = writeln!(
                         out,
                         "{name:<8} differs from tick {seq} (t = {:.3} s): {field} {a:e} recorded vs {b:e} replayed (Δ {:e})",
-                        armrt::timing::tick_time(*seq, period),
+                        armrt::node::clock::tick_time(*seq, period),
                         b - a
                     );
                 }

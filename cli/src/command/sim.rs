@@ -4,7 +4,7 @@
 //! point run as processes give the same bits.
 
 use armrt::cli::{report_failure, Failure};
-use armrt::sweep::{PointSpec, AXES};
+use armrt::study::sweep::{PointSpec, AXES};
 use clap::{Parser, Subcommand};
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -62,7 +62,7 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         Command::Score { logs } => {
             for log in logs {
-                let score = armrt::metrics::score_log(&log)
+                let score = armrt::study::metrics::score_log(&log)
                     .map_err(|e| Failure::io(format!("{}: {e}", log.display())))?;
                 write(
                     &mut out,

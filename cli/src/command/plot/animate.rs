@@ -4,7 +4,7 @@
 
 use armrt::cli::Failure;
 use armrt::log::read::RunLog;
-use armrt::urdf::ArmGeometry;
+use armrt::math::urdf::ArmGeometry;
 use plotters::prelude::*;
 use std::path::Path;
 

@@ -146,7 +146,7 @@ impl Scorer {
             Some(TorqueOutcome::Late | TorqueOutcome::Missing | TorqueOutcome::PlantLate)
         ));
         self.safe_mode_ticks += u64::from(tick.safe_mode);
-        let t = crate::timing::tick_time(tick.seq, self.period_s);
+        let t = crate::node::clock::tick_time(tick.seq, self.period_s);
         if norm.abs() > self.band {
             self.settled_at = None;
         } else if self.settled_at.is_none() {

@@ -48,14 +48,14 @@ pub trait WithConfig {
 #[macro_export]
 macro_rules! process_main {
     ($args:ty, $section:literal, $process:literal, $run:path) => {
-        impl $crate::config::WithConfig for $args {
-            fn config_args(&mut self) -> &mut $crate::config::ConfigArgs {
+        impl $crate::cli::config::WithConfig for $args {
+            fn config_args(&mut self) -> &mut $crate::cli::config::ConfigArgs {
                 &mut self.config
             }
         }
 
         fn main() -> std::process::ExitCode {
-            $crate::config::main::<$args>($section, $process, $run)
+            $crate::cli::config::main::<$args>($section, $process, $run)
         }
     };
 }
@@ -257,6 +257,42 @@ fn load(
     section: &str,
     command: &clap::Command,
 ) -> Result<(Vec<String>, Entries), String> {
+    let (text, table) = read_sections(path)?;
+    let Some(entries) = table.get(section).and_then(toml::Value::as_table) else {
+        return Ok((Vec::new(), Vec::new()));
+    };
+    let mut args = Vec::new();
+    let mut used = Vec::new();
+    for (raw_key, value) in entries {
+        let key = raw_key.replace('_', "-");
+        let line = line_of(&text, section, raw_key);
+        let at = || format!("config {} line {line}", path.display());
+        if key == "config" {
+            return Err(format!(
+                "{}: a config file cannot name another config file",
+                at()
+            ));
+        }
+        let Some(option) = command
+            .get_arguments()
+            .find(|a| a.get_long() == Some(key.as_str()))
+        else {
+            return Err(format!(
+                "{}: [{section}] has no option {raw_key:?}; known: {}",
+                at(),
+                known_options(command).join(", ")
+            ));
+        };
+        let takes_value = option.get_action().takes_values();
+        push_option(&mut args, &format!("--{key}"), value, takes_value)
+            .map_err(|why| format!("{}: {raw_key} {why}", at()).replace("KEY", raw_key))?;
+        used.push((key, line));
+    }
+    Ok((args, used))
+}
+
+/// The file's text and its table, whose top level holds only the three sections.
+fn read_sections(path: &Path) -> Result<(String, toml::Table), String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read config {}: {e}", path.display()))?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
@@ -282,80 +318,53 @@ fn load(
             ));
         }
     }
-    let Some(entries) = table.get(section).and_then(toml::Value::as_table) else {
-        return Ok((Vec::new(), Vec::new()));
-    };
-    let mut args = Vec::new();
-    let mut used = Vec::new();
-    for (raw_key, value) in entries {
-        let key = raw_key.replace('_', "-");
-        let line = line_of(&text, section, raw_key);
-        let at = || format!("config {} line {line}", path.display());
-        if key == "config" {
-            return Err(format!(
-                "{}: a config file cannot name another config file",
-                at()
-            ));
-        }
-        let Some(option) = command
-            .get_arguments()
-            .find(|a| a.get_long() == Some(key.as_str()))
-        else {
-            let mut known: Vec<&str> = command
-                .get_arguments()
-                .filter_map(|a| a.get_long())
-                .filter(|l| {
-                    !matches!(
-                        *l,
-                        "config" | "help" | "version" | "dump-args" | "config-as-args"
-                    )
-                })
-                .collect();
-            known.sort_unstable();
-            return Err(format!(
-                "{}: [{section}] has no option {raw_key:?}; known: {}",
-                at(),
-                known.join(", ")
-            ));
-        };
-        let takes_value = option.get_action().takes_values();
-        let flag = format!("--{key}");
-        match value {
-            toml::Value::Boolean(true) if !takes_value => args.push(flag),
-            toml::Value::Boolean(false) if !takes_value => {}
-            toml::Value::Array(items) if items.iter().all(|v| v.is_str()) && !items.is_empty() => {
-                for item in items {
-                    args.push(flag.clone());
-                    args.push(
-                        scalar(item)
-                            .ok_or_else(|| format!("{}: {raw_key} has an unusable value", at()))?,
-                    );
-                }
-            }
-            toml::Value::Array(items) => {
-                let parts: Option<Vec<String>> = items.iter().map(scalar).collect();
-                let parts = parts
-                    .ok_or_else(|| format!("{}: {raw_key} must be a list of numbers", at()))?;
-                args.push(flag);
-                args.push(parts.join(","));
-            }
-            other => {
-                if !takes_value {
-                    return Err(format!(
-                        "{}: {raw_key} is a switch: write {raw_key} = true or false",
-                        at()
-                    ));
-                }
-                args.push(flag);
-                args.push(
-                    scalar(other)
-                        .ok_or_else(|| format!("{}: {raw_key} has an unusable value", at()))?,
-                );
+    Ok((text, table))
+}
+
+/// The options a config section may set, sorted (not the hidden ones nor the config file's own).
+fn known_options(command: &clap::Command) -> Vec<&str> {
+    let mut known: Vec<&str> = command
+        .get_arguments()
+        .filter(|a| !a.is_hide_set())
+        .filter_map(|a| a.get_long())
+        .filter(|l| !matches!(*l, "config" | "help" | "version"))
+        .collect();
+    known.sort_unstable();
+    known
+}
+
+/// `flag` and its value as command-line words; the error completes "KEY …" (and names KEY again).
+fn push_option(
+    args: &mut Vec<String>,
+    flag: &str,
+    value: &toml::Value,
+    takes_value: bool,
+) -> Result<(), &'static str> {
+    const UNUSABLE: &str = "has an unusable value";
+    match value {
+        toml::Value::Boolean(true) if !takes_value => args.push(flag.to_owned()),
+        toml::Value::Boolean(false) if !takes_value => {}
+        toml::Value::Array(items) if items.iter().all(|v| v.is_str()) && !items.is_empty() => {
+            for item in items {
+                args.push(flag.to_owned());
+                args.push(scalar(item).ok_or(UNUSABLE)?);
             }
         }
-        used.push((key, line));
+        toml::Value::Array(items) => {
+            let parts: Option<Vec<String>> = items.iter().map(scalar).collect();
+            let parts = parts.ok_or("must be a list of numbers")?;
+            args.push(flag.to_owned());
+            args.push(parts.join(","));
+        }
+        other => {
+            if !takes_value {
+                return Err("is a switch: write KEY = true or false");
+            }
+            args.push(flag.to_owned());
+            args.push(scalar(other).ok_or(UNUSABLE)?);
+        }
     }
-    Ok((args, used))
+    Ok(())
 }
 
 fn scalar(v: &toml::Value) -> Option<String> {

@@ -2,7 +2,7 @@
 //! the library so that the sweep's in-process runs (armrt sim) read a point's options as armrt-controller does.
 
 use crate::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
-use crate::config::ConfigArgs;
+use crate::cli::config::ConfigArgs;
 use crate::law::Law;
 use crate::node::controller::ControllerOptions;
 use crate::trajectory::Trajectory;
@@ -28,7 +28,7 @@ pub struct Args {
     pub law: LawSetup,
 }
 
-impl crate::config::WithConfig for Args {
+impl crate::cli::config::WithConfig for Args {
     fn config_args(&mut self) -> &mut ConfigArgs {
         &mut self.config
     }

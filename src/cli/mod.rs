@@ -1,4 +1,8 @@
-//! Command-line pieces shared by the three processes, so that an option means the same everywhere.
+//! Command-line pieces shared by the three processes, so that an option means the same everywhere; their
+//! config files (config) and the built-in plant's and controller's own options (setup).
+
+pub mod config;
+pub mod setup;
 
 use crate::control::{Controller, Gains};
 use crate::model::{ArmParams, Joint, JointState};

@@ -1,9 +1,9 @@
-//! Figures of one law on one scenario, from the ticks of [`crate::sim::run_law`]: what the comparison
+//! Figures of one law on one scenario, from the ticks of [`crate::study::sim::run_law`]: what the comparison
 //! command prints side by side and what the tests compare.
 
 use crate::model::Joint;
-use crate::sim::{settling_time, LawTick};
-use crate::timing::{LatencyHistogram, Percentiles};
+use crate::study::sim::{settling_time, LawTick};
+use crate::report::timing::{LatencyHistogram, Percentiles};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LawFigures {

@@ -1,12 +1,13 @@
-//! The run's figures: every sample the logger saw goes through here once.
+//! The per-tick accumulator: every sample the supervisor's logger saw goes through here once, and the
+//! report is made from what it gathered.
 
-use armrt::cdr::TickTiming;
-use armrt::protocol::{
+use crate::cdr::TickTiming;
+use crate::protocol::{
     ControllerStats, StateSample, TickReport, TorqueOutcome, TorqueSample, SOLVE_FALLBACK,
     SOLVE_UNCONSTRAINED,
 };
-pub use armrt::report::*;
-use armrt::timing::{LatencyHistogram, Percentiles};
+use super::*;
+use super::timing::{LatencyHistogram, Percentiles};
 
 /// Running figures of the tracking error (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
 #[derive(Default)]
@@ -303,7 +304,7 @@ impl RunStats {
     /// Cross-host: the plant's own sense-to-actuate (state k−1 published → its torque arrived, one clock)
     /// and what the link took of it.
     fn on_arrival(&mut self, r: &TickReport) {
-        let arrival = r.flags & armrt::protocol::FLAG_TORQUE_ARRIVAL != 0;
+        let arrival = r.flags & crate::protocol::FLAG_TORQUE_ARRIVAL != 0;
         if !arrival || r.torque_receive_ns == 0 || r.prev_state_stamp_ns == 0 {
             return;
         }
@@ -355,7 +356,7 @@ impl RunStats {
                 *peak = peak.max(tau.abs());
             }
         }
-        let safe = flags & armrt::protocol::FLAG_SAFE_MODE != 0;
+        let safe = flags & crate::protocol::FLAG_SAFE_MODE != 0;
         if safe && self.safe_mode_from.is_none() {
             self.safe_mode_from = Some(t.seq);
         }
@@ -489,7 +490,7 @@ impl RunStats {
         })
     }
 
-    pub fn report(&self, head: ReportHead, memory: crate::memory::MemoryReport) -> Report {
+    pub fn report(&self, head: ReportHead, memory: MemoryReport) -> Report {
         // The plant publishes a state and a tick report per tick: whichever stream got further, both had that many.
         let published = self.state.next().max(self.tick.next());
         let (state, tick) = (

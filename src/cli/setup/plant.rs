@@ -3,7 +3,7 @@
 //! shows. In the library so that the sweep's in-process runs (armrt sim) read a point's options as armrt-plant does.
 
 use crate::cli::{self, ArmArgs, Failure, ScenarioArgs};
-use crate::config::ConfigArgs;
+use crate::cli::config::ConfigArgs;
 use crate::node::plant::PlantOptions;
 use crate::node::plant::{Mode, PlantStep};
 use crate::plant_model::{PlantModel, SensorNoise};
@@ -27,7 +27,7 @@ pub struct Args {
     pub physics: Physics,
 }
 
-impl crate::config::WithConfig for Args {
+impl crate::cli::config::WithConfig for Args {
     fn config_args(&mut self) -> &mut ConfigArgs {
         &mut self.config
     }

@@ -17,7 +17,7 @@ use crate::protocol::{
     StateSample, TickReport, TorqueSample, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 pub use crate::scenario::Scenario;
-pub use crate::timing::tick_time;
+pub use crate::node::clock::tick_time;
 
 /// Everything a reference run needs.
 #[derive(Debug, Clone, Copy, PartialEq)]

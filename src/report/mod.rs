@@ -1,7 +1,12 @@
 //! The run's report: what armrt-supervisor writes as `<run>.report.json` and prints as text, as types a
 //! reader (the tests, a user's tool) can load back with serde.
 
-use crate::timing::Percentiles;
+pub mod stats;
+pub mod timing;
+
+pub use stats::{Remote, RunStats};
+
+use timing::Percentiles;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
@@ -398,9 +403,22 @@ fn row(out: &mut String, name: &str, p: &Percentiles) {
 }
 
 impl Report {
+    /// The report as the supervisor prints it: one function per section, in this order.
     pub fn text(&self) -> String {
-        let h = &self.head;
         let mut out = String::new();
+        self.headline(&mut out);
+        self.peers(&mut out);
+        self.controllers(&mut out);
+        self.refusals_and_violations(&mut out);
+        self.control(&mut out);
+        self.latency(&mut out);
+        self.resources(&mut out);
+        out
+    }
+
+    /// What ran, how far, its misses and its two peers.
+    fn headline(&self, out: &mut String) {
+        let h = &self.head;
         let _ = writeln!(
             out,
             "armrt run {}: {} at {} Hz, {} of {} ticks recorded ({})",
@@ -417,6 +435,11 @@ impl Report {
         );
         let _ = writeln!(out, "  plant: {}", h.plant);
         let _ = writeln!(out, "  controller: {}", h.controller);
+    }
+
+    /// The peers that died, or handed over.
+    fn peers(&self, out: &mut String) {
+        let h = &self.head;
         // A controller that died and was replaced by one that stayed to the end is a handover, not the run's
         // failure (exit 0): its own headline.
         let handed_over =
@@ -425,7 +448,7 @@ impl Report {
             let after_tick = death
                 .last_tick_seen
                 .map_or("none".into(), |k| k.to_string());
-            let _ = if handed_over && death.peer == "controller" {
+            let _ = if handed_over && death.peer == Peer::Controller {
                 writeln!(
                     out,
                     "  HANDED OVER: a controller died {:.3} s into the run, after tick {after_tick}, and the next \
@@ -440,6 +463,11 @@ impl Report {
                 )
             };
         }
+    }
+
+    /// One line per controller, when another took over.
+    fn controllers(&self, out: &mut String) {
+        let h = &self.head;
         if h.controllers.len() > 1 {
             for (i, c) in h.controllers.iter().enumerate() {
                 let ticks = match (c.first_tick, c.last_tick) {
@@ -476,6 +504,11 @@ impl Report {
                 );
             }
         }
+    }
+
+    /// Hellos refused, and broken contracts.
+    fn refusals_and_violations(&self, out: &mut String) {
+        let h = &self.head;
         for refused in &h.refused_hellos {
             let _ = writeln!(
                 out,
@@ -491,6 +524,10 @@ impl Report {
                 let _ = writeln!(out, "  {who} CONTRACT VIOLATED: {}", c.summary());
             }
         }
+    }
+
+    /// How well it tracked, what the constrained MPC did, and safe mode.
+    fn control(&self, out: &mut String) {
         if let Some(t) = &self.tracking {
             let _ = writeln!(
                 out,
@@ -534,29 +571,38 @@ impl Report {
                 ),
             };
         }
+    }
+
+    /// The latency table.
+    fn latency(&self, out: &mut String) {
         let _ = writeln!(
             out,
             "  {:<22} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "latency (µs)", "min", "p50", "p90", "p99", "p99.9", "max", "count"
         );
-        row(&mut out, "wake-up (vs t_k)", &self.wake_latency_ns);
-        row(&mut out, "period deviation", &self.period_deviation_ns);
+        row(out, "wake-up (vs t_k)", &self.wake_latency_ns);
+        row(out, "period deviation", &self.period_deviation_ns);
         match self.clocks {
             Clocks::OneHost => {
-                row(&mut out, "state transport", &self.transport_ns);
-                row(&mut out, "controller compute", &self.compute_ns);
-                row(&mut out, "sense-to-actuate", &self.sense_to_actuate_ns);
+                row(out, "state transport", &self.transport_ns);
+                row(out, "controller compute", &self.compute_ns);
+                row(out, "sense-to-actuate", &self.sense_to_actuate_ns);
             }
             Clocks::CrossHost => {
                 let _ = writeln!(
                     out,
                     "  cross-host: each figure on one clock (state transport needs two: not measured)"
                 );
-                row(&mut out, "s2a (plant clock)", &self.sense_to_actuate_ns);
-                row(&mut out, "compute (ctrl clock)", &self.compute_ns);
-                row(&mut out, "link (s2a − compute)", &self.link_ns);
+                row(out, "s2a (plant clock)", &self.sense_to_actuate_ns);
+                row(out, "compute (ctrl clock)", &self.compute_ns);
+                row(out, "link (s2a − compute)", &self.link_ns);
             }
         }
+    }
+
+    /// The logger, memory, wall time and the log's files.
+    fn resources(&self, out: &mut String) {
+        let h = &self.head;
         let _ = writeln!(
             out,
             "  logger: {} states, {} torques, {} tick reports, {} samples lost",
@@ -599,7 +645,6 @@ impl Report {
                 );
             }
         }
-        out
     }
 }
 

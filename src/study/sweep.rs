@@ -3,10 +3,10 @@
 //! point's reproduce command: `scripts/run.sh --mode lockstep` with them gives the same bits.
 
 use crate::cli::Failure;
-use crate::metrics::{Score, ScoredTick, Scorer};
+use crate::study::metrics::{Score, ScoredTick, Scorer};
 use crate::node::plant::Mode;
-use crate::setup::law::LawSetup;
-use crate::setup::plant::ArmPlant;
+use crate::cli::setup::law::LawSetup;
+use crate::cli::setup::plant::ArmPlant;
 use clap::Parser;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -263,7 +263,7 @@ impl Point {
 
     /// Parses and builds everything the run needs; any option the processes would refuse is refused here.
     pub fn prepare(&self) -> Result<Prepared, Failure> {
-        let plant_args = crate::setup::plant::Args::try_parse_from(self.plant_argv())
+        let plant_args = crate::cli::setup::plant::Args::try_parse_from(self.plant_argv())
             .map_err(|e| clap_failure("the plant's options", e))?;
         let law_args = LawOnly::try_parse_from(
             ["armrt-controller", "--scenario", &self.scenario]
@@ -317,7 +317,7 @@ impl Prepared {
     /// The point's lockstep run in-process, scored as it runs.
     pub fn run(self) -> Result<Score, Failure> {
         let mut scorer = Scorer::new(self.timing.period_ns as f64 * 1e-9);
-        crate::sim::run_in_memory_each(
+        crate::study::sim::run_in_memory_each(
             self.plant,
             self.law,
             self.reference,

@@ -425,7 +425,7 @@ impl Report {
             let after_tick = death
                 .last_tick_seen
                 .map_or("none".into(), |k| k.to_string());
-            let _ = if handed_over && death.peer == "controller" {
+            let _ = if handed_over && death.peer == Peer::Controller {
                 writeln!(
                     out,
                     "  HANDED OVER: a controller died {:.3} s into the run, after tick {after_tick}, and the next \

@@ -8,6 +8,8 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Parser)]
 #[command(
     name = "armrt run",
+    // As the bash launcher did: an option given again overrides (a script adds to a default line).
+    args_override_self = true,
     version,
     after_help = "Examples:\n  \
   armrt run                                     scenario (i), 1 kHz, realtime, 3 s\n  \

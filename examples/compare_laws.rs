@@ -3,9 +3,9 @@
 //!
 //!     cargo run --release --example compare_laws -- --scenario ii --limit 50,50 --horizons 1,10,20 --cold
 
-use armrt::study::compare::{figures, LawFigures};
 use armrt::law::Law;
 use armrt::plant_model::PlantModel;
+use armrt::study::compare::{figures, LawFigures};
 use armrt::study::sim::run_law;
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Joint, Scenario};

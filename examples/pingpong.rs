@@ -8,10 +8,10 @@
 //! sides), round-trip latency, and round trips per second.
 
 use armrt::cli::{self, Failure};
-use armrt::protocol::{self, StateSample, TorqueSample};
-use armrt::rt::RtArgs;
 use armrt::node::clock::{monotonic_ns, sleep_until_ns};
+use armrt::protocol::{self, StateSample, TorqueSample};
 use armrt::report::timing::LatencyHistogram;
+use armrt::rt::RtArgs;
 use clap::{Parser, ValueEnum};
 use std::time::{Duration, Instant};
 

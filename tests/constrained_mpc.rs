@@ -3,10 +3,10 @@
 
 mod common;
 
-use armrt::study::compare::figures;
 use armrt::law::Law;
 use armrt::mpc::Solve;
 use armrt::plant_model::PlantModel;
+use armrt::study::compare::figures;
 use armrt::study::sim::{run_law, LawTick};
 use armrt::trajectory::Trajectory;
 use armrt::{ArmParams, Controller, Joint, Scenario};

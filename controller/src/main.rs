@@ -4,9 +4,9 @@
 //! waiting for states, the newest-state rule, setpoint changes, publishing, the handshake.
 
 use armrt::alloc_count::CountingAllocator;
+use armrt::cli::setup::law::Args;
 use armrt::cli::Failure;
 use armrt::node::controller;
-use armrt::cli::setup::law::Args;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;

@@ -5,9 +5,9 @@
 //! samples and the handshake.
 
 use armrt::alloc_count::CountingAllocator;
+use armrt::cli::setup::plant::{Args, ArmPlant, Physics};
 use armrt::cli::Failure;
 use armrt::node::plant;
-use armrt::cli::setup::plant::{Args, ArmPlant, Physics};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;

@@ -564,7 +564,10 @@ fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
                     stamp_ns: u64::try_from(js.sec).unwrap_or(0) * 1_000_000_000
                         + u64::from(js.nanosec),
                     nominal_ns: 0,
-                    sim_time: crate::node::clock::tick_time(seq, crate::node::clock::period_s(period)),
+                    sim_time: crate::node::clock::tick_time(
+                        seq,
+                        crate::node::clock::period_s(period),
+                    ),
                     theta: two(&js.position, "position")?,
                     omega: two(&js.velocity, "velocity")?,
                     tau_applied: two(&js.effort, "effort")?,

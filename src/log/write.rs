@@ -8,8 +8,8 @@ use super::cdr::{
 };
 use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
 use super::mcap_writer::McapWriter;
-use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 use crate::math::urdf::{self, ArmGeometry};
+use crate::protocol::{ControllerStats, StateSample, TorqueSample};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;

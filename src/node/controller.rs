@@ -9,6 +9,7 @@ use crate::control::{Command, Gains};
 use crate::law::Law;
 use crate::model::{Joint, JointState};
 use crate::mpc::Solve;
+use crate::node::clock::monotonic_ns;
 use crate::protocol::{
     ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CAN_RETUNE,
     CONTROL_BUFFER, CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE,
@@ -16,7 +17,6 @@ use crate::protocol::{
     SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
     TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
 };
-use crate::node::clock::monotonic_ns;
 use crate::trajectory::Trajectory;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;

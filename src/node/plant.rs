@@ -8,6 +8,7 @@ use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
 use crate::cli::{self, Failure, RunArgs};
 use crate::model::{Joint, JointState};
+use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use crate::protocol::{
     ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
     TorqueSample, CONTROL_BUFFER, CONTROL_RESUME, EVENT_STATE, EVENT_TORQUE, FLAG_LAST,
@@ -15,7 +16,6 @@ use crate::protocol::{
     PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO,
     TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
-use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 

@@ -704,7 +704,7 @@ fn live_holder<S: iceoryx2::service::Service>(
             let same_name = view
                 .details()
                 .as_ref()
-                .is_some_and(|d| d.name().to_string() == name);
+                .is_some_and(|d| d.name().as_str() == name);
             if same_name && Some(view.id().value()) != except {
                 holder = Some(view.id().pid::<S>().ok().map(|pid| pid.value()));
                 return CallbackProgression::Stop;

@@ -6,9 +6,9 @@ pub mod timing;
 
 pub use stats::{Remote, RunStats};
 
-use timing::Percentiles;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
+use timing::Percentiles;
 
 /// Tick lists in the report (missed ticks, solver fallbacks) keep the first this many; the counts are complete.
 pub const TICKS_LISTED: usize = 10_000;

@@ -1,13 +1,13 @@
 //! The per-tick accumulator: every sample the supervisor's logger saw goes through here once, and the
 //! report is made from what it gathered.
 
+use super::timing::{LatencyHistogram, Percentiles};
+use super::*;
 use crate::cdr::TickTiming;
 use crate::protocol::{
     ControllerStats, StateSample, TickReport, TorqueOutcome, TorqueSample, SOLVE_FALLBACK,
     SOLVE_UNCONSTRAINED,
 };
-use super::*;
-use super::timing::{LatencyHistogram, Percentiles};
 
 /// Running figures of the tracking error (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
 #[derive(Default)]

@@ -2,8 +2,8 @@
 //! command prints side by side and what the tests compare.
 
 use crate::model::Joint;
-use crate::study::sim::{settling_time, LawTick};
 use crate::report::timing::{LatencyHistogram, Percentiles};
+use crate::study::sim::{settling_time, LawTick};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LawFigures {

@@ -7,6 +7,7 @@
 use crate::cli::Failure;
 use crate::control::Controller;
 use crate::model::{ArmParams, Joint, JointState};
+pub use crate::node::clock::tick_time;
 use crate::node::controller::{ControllerPorts, ControllerStep, Responder};
 use crate::node::memory::Memory;
 use crate::node::misses::MissSchedule;
@@ -17,7 +18,6 @@ use crate::protocol::{
     StateSample, TickReport, TorqueSample, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 pub use crate::scenario::Scenario;
-pub use crate::node::clock::tick_time;
 
 /// Everything a reference run needs.
 #[derive(Debug, Clone, Copy, PartialEq)]

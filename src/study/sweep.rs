@@ -2,11 +2,11 @@
 //! and armrt-controller's own options, run in-process as the lockstep pipeline, and scored. The options are the
 //! point's reproduce command: `scripts/run.sh --mode lockstep` with them gives the same bits.
 
-use crate::cli::Failure;
-use crate::study::metrics::{Score, ScoredTick, Scorer};
-use crate::node::plant::Mode;
 use crate::cli::setup::law::LawSetup;
 use crate::cli::setup::plant::ArmPlant;
+use crate::cli::Failure;
+use crate::node::plant::Mode;
+use crate::study::metrics::{Score, ScoredTick, Scorer};
 use clap::Parser;
 use serde_json::Value;
 use std::collections::BTreeMap;

@@ -4,8 +4,8 @@
 use armrt::cdr::{self, JointError, JointStateMsg, Setpoint, TickTiming};
 use armrt::log::format::{self, Logged};
 use armrt::protocol::{ControllerStats, StateSample, TorqueSample};
-use armrt::report::Report;
 use armrt::report::timing::Percentiles;
+use armrt::report::Report;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};

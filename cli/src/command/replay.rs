@@ -8,6 +8,7 @@ use armrt::log::pairing;
 use armrt::cli::{report_failure, Failure};
 use armrt::log::read::{self as logread, Recorded};
 use armrt::log::write::{Chunking, Codec, NoTap, Recorder, Split};
+use armrt::node::clock::monotonic_ns;
 use armrt::node::handshake;
 use armrt::node::plant::{PlantPorts, Timing};
 use armrt::node::transport::{Bell, Doorbell, Iceoryx2, Inbox, Outbox, Transport};
@@ -17,7 +18,6 @@ use armrt::protocol::{
     PROTOCOL_VERSION, ROLE_CONTROLLER, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO,
     TOPIC_INFO,
 };
-use armrt::node::clock::monotonic_ns;
 use clap::Parser;
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -1,8 +1,8 @@
 //! armrt-controller's law options: the nominal model, gains, the choice of law and the reference trajectory. In
 //! the library so that the sweep's in-process runs (armrt sim) read a point's options as armrt-controller does.
 
-use crate::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
 use crate::cli::config::ConfigArgs;
+use crate::cli::{self, ArmArgs, Failure, GainArgs, ScenarioArgs};
 use crate::law::Law;
 use crate::node::controller::ControllerOptions;
 use crate::trajectory::Trajectory;

@@ -2,8 +2,8 @@
 //! that the controller's nominal model does not); the plant step, and the one-line description the report
 //! shows. In the library so that the sweep's in-process runs (armrt sim) read a point's options as armrt-plant does.
 
-use crate::cli::{self, ArmArgs, Failure, ScenarioArgs};
 use crate::cli::config::ConfigArgs;
+use crate::cli::{self, ArmArgs, Failure, ScenarioArgs};
 use crate::node::plant::PlantOptions;
 use crate::node::plant::{Mode, PlantStep};
 use crate::plant_model::{PlantModel, SensorNoise};

@@ -342,14 +342,10 @@ impl<W: Write> McapWriter<W> {
         self.out.inner.flush()
     }
 
-    /// The open chunk, compressed whole, then its message indexes; nothing if it is empty.
-    fn close_chunk(&mut self) -> io::Result<()> {
-        if self.chunk.is_empty() {
-            return Ok(());
-        }
-        let uncompressed_crc = crc32fast::hash(&self.chunk);
-        let records: &[u8] = match self.codec {
-            Codec::None => &self.chunk,
+    /// The open chunk compressed into `self.compressed` (true), or left as it is (false: no compression).
+    fn compress_chunk(&mut self) -> io::Result<bool> {
+        match self.codec {
+            Codec::None => Ok(false),
             Codec::Zstd => {
                 // The bound of a full buffer, not of this chunk: chunks differ by a message's bytes, and a
                 // bound that grew with each would reallocate.
@@ -361,7 +357,7 @@ impl<W: Write> McapWriter<W> {
                     .as_mut()
                     .ok_or_else(|| invalid("zstd compressor missing".into()))?;
                 zstd.compress_to_buffer(&self.chunk, &mut self.compressed)?;
-                &self.compressed
+                Ok(true)
             }
             Codec::Lz4 => {
                 // An LZ4 frame, as the mcap crate writes it (no block checksums; MCAP has the chunk's CRC).
@@ -373,8 +369,43 @@ impl<W: Write> McapWriter<W> {
                 encoder.write_all(&self.chunk)?;
                 let (_, result) = encoder.finish();
                 result?;
-                &self.compressed
+                Ok(true)
             }
+        }
+    }
+
+    /// The open chunk's message indexes after it, their lengths into its chunk index entry; emptied.
+    fn write_message_indexes(&mut self, entry: &mut ChunkEntry) -> io::Result<()> {
+        for (i, index) in self.message_index.iter_mut().enumerate() {
+            if index.is_empty() {
+                continue;
+            }
+            self.record.clear();
+            let start = self.record.begin_record(op::MESSAGE_INDEX);
+            self.record.u16(i as u16 + 1);
+            self.record.u32((index.len() * 16) as u32);
+            for &(log_time, offset) in index.iter() {
+                self.record.u64(log_time);
+                self.record.u64(offset);
+            }
+            self.record.end_record(start);
+            self.out.write_all(&self.record)?;
+            entry.message_index_lengths[i] = self.record.len() as u32;
+            index.clear();
+        }
+        Ok(())
+    }
+
+    /// The open chunk, compressed whole, then its message indexes; nothing if it is empty.
+    fn close_chunk(&mut self) -> io::Result<()> {
+        if self.chunk.is_empty() {
+            return Ok(());
+        }
+        let uncompressed_crc = crc32fast::hash(&self.chunk);
+        let records: &[u8] = if self.compress_chunk()? {
+            &self.compressed
+        } else {
+            &self.chunk
         };
         let (message_start_time, message_end_time) = self.chunk_bounds.unwrap_or((0, 0));
         let compression = self.codec_name();
@@ -407,23 +438,7 @@ impl<W: Write> McapWriter<W> {
             uncompressed_size: entry_sizes.1,
             message_index_lengths: [0; MAX_CHANNELS],
         };
-        for (i, index) in self.message_index.iter_mut().enumerate() {
-            if index.is_empty() {
-                continue;
-            }
-            self.record.clear();
-            let start = self.record.begin_record(op::MESSAGE_INDEX);
-            self.record.u16(i as u16 + 1);
-            self.record.u32((index.len() * 16) as u32);
-            for &(log_time, offset) in index.iter() {
-                self.record.u64(log_time);
-                self.record.u64(offset);
-            }
-            self.record.end_record(start);
-            self.out.write_all(&self.record)?;
-            entry.message_index_lengths[i] = self.record.len() as u32;
-            index.clear();
-        }
+        self.write_message_indexes(&mut entry)?;
         self.chunk_index.push(entry);
         if let Some((start, end)) = self.chunk_bounds {
             self.bounds = Some(match self.bounds {
@@ -444,33 +459,8 @@ impl<W: Write> McapWriter<W> {
         }
     }
 
-    /// The data end, the summary and the footer: the file is complete after this. Later calls do nothing.
-    pub fn finish(&mut self) -> io::Result<()> {
-        if self.finished {
-            return Ok(());
-        }
-        self.close_chunk()?;
-        self.finished = true;
-        let data_section_crc = self.out.crc.clone().finalize();
-        let mut data_end = Vec::with_capacity(13);
-        let start = data_end.begin_record(op::DATA_END);
-        data_end.u32(data_section_crc);
-        data_end.end_record(start);
-        self.out.write_all(&data_end)?;
-
-        let summary_start = self.out.position;
-        let mut summary = Vec::new();
-        let mut groups: Vec<(u8, u64, u64)> = Vec::new();
-        let mut group = |summary: &mut Vec<u8>, opcode: u8, from: usize| {
-            if summary.len() > from {
-                groups.push((
-                    opcode,
-                    summary_start + from as u64,
-                    (summary.len() - from) as u64,
-                ));
-            }
-        };
-        let from = summary.len();
+    /// The summary's schema records.
+    fn summarize_schemas(&self, summary: &mut Vec<u8>) {
         for (i, schema) in self.schemas.iter().enumerate() {
             let start = summary.begin_record(op::SCHEMA);
             summary.u16(i as u16 + 1);
@@ -480,8 +470,10 @@ impl<W: Write> McapWriter<W> {
             summary.extend_from_slice(&schema.data);
             summary.end_record(start);
         }
-        group(&mut summary, op::SCHEMA, from);
-        let from = summary.len();
+    }
+
+    /// The summary's channel records.
+    fn summarize_channels(&self, summary: &mut Vec<u8>) {
         for (i, channel) in self.channels.iter().enumerate() {
             let start = summary.begin_record(op::CHANNEL);
             summary.u16(i as u16 + 1);
@@ -491,8 +483,10 @@ impl<W: Write> McapWriter<W> {
             summary.u32(0);
             summary.end_record(start);
         }
-        group(&mut summary, op::CHANNEL, from);
-        let from = summary.len();
+    }
+
+    /// The summary's statistics record.
+    fn summarize_statistics(&self, summary: &mut Vec<u8>) {
         let (message_start_time, message_end_time) = self.bounds.unwrap_or((0, 0));
         let start = summary.begin_record(op::STATISTICS);
         summary.u64(self.message_counts.iter().sum());
@@ -512,8 +506,10 @@ impl<W: Write> McapWriter<W> {
             }
         }
         summary.end_record(start);
-        group(&mut summary, op::STATISTICS, from);
-        let from = summary.len();
+    }
+
+    /// The summary's chunk index records.
+    fn summarize_chunk_index(&self, summary: &mut Vec<u8>) {
         let compression = self.codec_name();
         for entry in &self.chunk_index {
             let start = summary.begin_record(op::CHUNK_INDEX);
@@ -541,8 +537,10 @@ impl<W: Write> McapWriter<W> {
             summary.u64(entry.uncompressed_size);
             summary.end_record(start);
         }
-        group(&mut summary, op::CHUNK_INDEX, from);
-        let from = summary.len();
+    }
+
+    /// The summary's metadata index records.
+    fn summarize_metadata_index(&self, summary: &mut Vec<u8>) {
         for entry in &self.metadata_index {
             let start = summary.begin_record(op::METADATA_INDEX);
             summary.u64(entry.offset);
@@ -550,7 +548,44 @@ impl<W: Write> McapWriter<W> {
             summary.str(&entry.name);
             summary.end_record(start);
         }
-        group(&mut summary, op::METADATA_INDEX, from);
+    }
+
+    /// The data end, the summary and the footer: the file is complete after this. Later calls do nothing.
+    pub fn finish(&mut self) -> io::Result<()> {
+        if self.finished {
+            return Ok(());
+        }
+        self.close_chunk()?;
+        self.finished = true;
+        let data_section_crc = self.out.crc.clone().finalize();
+        let mut data_end = Vec::with_capacity(13);
+        let start = data_end.begin_record(op::DATA_END);
+        data_end.u32(data_section_crc);
+        data_end.end_record(start);
+        self.out.write_all(&data_end)?;
+
+        let summary_start = self.out.position;
+        let mut summary = Vec::new();
+        // Each group's place in the summary, for the summary offsets; an empty group has none.
+        let mut groups: Vec<(u8, u64, u64)> = Vec::new();
+        let sections: [(u8, fn(&Self, &mut Vec<u8>)); 5] = [
+            (op::SCHEMA, Self::summarize_schemas),
+            (op::CHANNEL, Self::summarize_channels),
+            (op::STATISTICS, Self::summarize_statistics),
+            (op::CHUNK_INDEX, Self::summarize_chunk_index),
+            (op::METADATA_INDEX, Self::summarize_metadata_index),
+        ];
+        for (opcode, write) in sections {
+            let from = summary.len();
+            write(self, &mut summary);
+            if summary.len() > from {
+                groups.push((
+                    opcode,
+                    summary_start + from as u64,
+                    (summary.len() - from) as u64,
+                ));
+            }
+        }
         let summary_offset_start = summary_start + summary.len() as u64;
         for (opcode, group_start, group_length) in groups {
             let start = summary.begin_record(op::SUMMARY_OFFSET);

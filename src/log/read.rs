@@ -410,18 +410,7 @@ fn fields_of(
             let e = JointError::decode(data).map_err(bad)?;
             pair(["error1", "error2"], &e.error).collect()
         }
-        i if i == format::TF.index => {
-            let tf = ArmFrames::decode(data).map_err(bad)?;
-            tf.transforms
-                .iter()
-                .flat_map(|t| {
-                    pair(["x", "y"], &t.translation[..2])
-                        .chain([("z", t.translation[2])])
-                        .chain(pair(["qx", "qy"], &t.rotation[..2]))
-                        .chain(pair(["qz", "qw"], &t.rotation[2..]))
-                })
-                .collect()
-        }
+        i if i == format::TF.index => frame_fields(&ArmFrames::decode(data).map_err(bad)?),
         // The same URDF in both runs, the figures of two runs' wall clocks, or which processes came and
         // went (pids): nothing to compare.
         i if i == format::ROBOT_DESCRIPTION.index
@@ -443,17 +432,32 @@ fn fields_of(
                 .chain([("k3", s.gains[2])])
                 .collect()
         }
-        _ => {
-            let m = ControllerStats::decode(data).map_err(bad)?;
-            vec![
-                ("solve", f64::from(m.solve)),
-                ("iterations", f64::from(m.iterations)),
-                ("active_set", m.active_set as f64),
-                ("clarabel", m.clarabel as f64),
-                ("fallbacks", m.fallbacks as f64),
-            ]
-        }
+        _ => solver_fields(&ControllerStats::decode(data).map_err(bad)?),
     }))
+}
+
+/// Every link frame's translation and rotation.
+fn frame_fields(tf: &cdr::TfMessage) -> Fields {
+    tf.transforms
+        .iter()
+        .flat_map(|t| {
+            pair(["x", "y"], &t.translation[..2])
+                .chain([("z", t.translation[2])])
+                .chain(pair(["qx", "qy"], &t.rotation[..2]))
+                .chain(pair(["qz", "qw"], &t.rotation[2..]))
+        })
+        .collect()
+}
+
+/// What the constrained MPC's solver did on one tick.
+fn solver_fields(m: &cdr::MpcTick) -> Fields {
+    vec![
+        ("solve", f64::from(m.solve)),
+        ("iterations", f64::from(m.iterations)),
+        ("active_set", m.active_set as f64),
+        ("clarabel", m.clarabel as f64),
+        ("fallbacks", m.fallbacks as f64),
+    ]
 }
 
 fn parse(bytes: &[u8]) -> Result<RunLog, String> {
@@ -524,6 +528,43 @@ pub fn read_recorded(path: &Path) -> Result<Recorded, String> {
     read_with(path, parse_recorded)
 }
 
+/// Why a joint state was refused: its encoding, or what it says.
+enum Refused {
+    Cdr(cdr::CdrError),
+    Said(String),
+}
+
+/// The joint state logged at `log_time` (a whole tick of `period` ns) as the sample it was.
+fn joint_state_of(log_time: u64, data: &[u8], period: u64) -> Result<StateSample, Refused> {
+    if log_time % period != 0 {
+        return Err(Refused::Said(format!(
+            "a joint state at log time {} ns, not a whole tick of {period} ns",
+            log_time
+        )));
+    }
+    let js = StateSample::decode(data).map_err(Refused::Cdr)?;
+    let two = |v: &[f64], what: &str| -> Result<[f64; 2], Refused> {
+        v.try_into().map_err(|_| {
+            Refused::Said(format!(
+                "a joint state with {} {what} values, expected 2",
+                v.len()
+            ))
+        })
+    };
+    let seq = log_time / period;
+    Ok(StateSample {
+        seq,
+        stamp_ns: u64::try_from(js.sec).unwrap_or(0) * 1_000_000_000 + u64::from(js.nanosec),
+        nominal_ns: 0,
+        sim_time: crate::node::clock::tick_time(seq, crate::node::clock::period_s(period)),
+        theta: two(&js.position, "position")?,
+        omega: two(&js.velocity, "velocity")?,
+        tau_applied: two(&js.effort, "effort")?,
+        flags: 0,
+        reserved: 0,
+    })
+}
+
 fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
     let mut log = Recorded::default();
     let mut period_ns = None;
@@ -544,37 +585,11 @@ fn parse_recorded(bytes: &[u8]) -> Result<Recorded, String> {
         if topic == format::JOINT_STATE.topic {
             let period =
                 period_ns.ok_or("a joint state before the run's metadata (its tick period)")?;
-            if message.log_time % period != 0 {
-                return Err(format!(
-                    "a joint state at log time {} ns, not a whole tick of {period} ns",
-                    message.log_time
-                ));
-            }
-            let js = StateSample::decode(data).map_err(bad)?;
-            let two = |v: &[f64], what: &str| -> Result<[f64; 2], String> {
-                v.try_into().map_err(|_| {
-                    format!("a joint state with {} {what} values, expected 2", v.len())
-                })
-            };
-            let seq = message.log_time / period;
-            log.states.insert(
-                seq,
-                StateSample {
-                    seq,
-                    stamp_ns: u64::try_from(js.sec).unwrap_or(0) * 1_000_000_000
-                        + u64::from(js.nanosec),
-                    nominal_ns: 0,
-                    sim_time: crate::node::clock::tick_time(
-                        seq,
-                        crate::node::clock::period_s(period),
-                    ),
-                    theta: two(&js.position, "position")?,
-                    omega: two(&js.velocity, "velocity")?,
-                    tau_applied: two(&js.effort, "effort")?,
-                    flags: 0,
-                    reserved: 0,
-                },
-            );
+            let state = joint_state_of(message.log_time, data, period).map_err(|e| match e {
+                Refused::Cdr(e) => bad(e),
+                Refused::Said(e) => e,
+            })?;
+            log.states.insert(state.seq, state);
         } else if topic == format::TORQUE.topic {
             log.torques.push(TorqueSample::decode(data).map_err(bad)?);
         } else if topic == format::TICK.topic {

@@ -81,48 +81,14 @@ enum Verdict {
 }
 
 fn replay(args: &Args) -> Result<Verdict, Failure> {
-    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
-        return Err(Failure::bad_input(format!(
-            "--tolerance {} must be a finite number ≥ 0",
-            args.tolerance
-        )));
-    }
-    let peer_timeout = armrt::cli::timeout("--peer-timeout", args.peer_timeout)?;
-    let run = args
-        .run
-        .clone()
-        .unwrap_or_else(|| format!("replay-{}", std::process::id()));
-    validate_run_name(&run).map_err(|e| Failure::bad_input(format!("--run: {e}")))?;
-    let recorded = logread::read_recorded(&args.log).map_err(Failure::io)?;
-    let mut plan = Plan::of(&recorded, &args.log)?;
-    plan.changes
-        .extend(args.gains.iter().map(|&(seq, gains)| ControlCommand {
-            kind: CONTROL_GAINS,
-            gains,
-            apply_at_seq: seq,
-            ..Default::default()
-        }));
-    plan.changes.sort_by_key(|c| c.apply_at_seq);
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
+    let (run, peer_timeout, recorded, plan) = prepare(args)?;
     let stop = handshake::install_stop_flag()?;
 
     let plant = Iceoryx2::open("plant", &run).map_err(Failure::open_ports)?;
     let ports = PlantPorts::open(&plant, &Timing::lockstep(recorded.period_ns))
         .map_err(Failure::open_ports)?;
     let supervisor = Iceoryx2::open("supervisor", &run).map_err(Failure::open_ports)?;
-    let hello = supervisor
-        .subscriber::<Hello>(TOPIC_HELLO, 64)
-        .map_err(Failure::open_ports)?;
-    let info = supervisor
-        .subscriber::<PeerInfo>(TOPIC_INFO, 64)
-        .map_err(Failure::open_ports)?;
-    let control = supervisor
-        .publisher::<ControlCommand>(TOPIC_CONTROL)
-        .map_err(Failure::open_ports)?;
-    let stats = supervisor
-        .subscriber::<ControllerStats>(TOPIC_CONTROLLER_STATS, 4096)
-        .map_err(Failure::open_ports)?;
+    let (hello, info, control, stats) = supervisor_ports(&supervisor)?;
 
     let mut child = Controller::launch(&args.controller, &run, &plan)?;
     let described = match child.await_hello(&hello, &info, peer_timeout, &stop) {
@@ -186,22 +152,133 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
         "{}",
         comparison.report(&args.log, &recorded, &plan, &answers)
     );
-    // The replay's pace (the controller's loop and this process's, in lockstep): scripts/bench.py sets it
-    // beside the lockstep run's.
-    println!(
-        "replayed {} ticks in {fed_s:.3} s: {:.0} ticks/s",
-        answers.len(),
-        answers.len() as f64 / fed_s.max(1e-9)
-    );
-    println!("replay log: {}", path.display());
-    if let Some(status) = exited.filter(|s| !s.success()) {
-        eprintln!("armrt replay: the controller exited with {status} after the replay");
-    }
+    say_pace(answers.len(), fed_s, &path, exited);
     Ok(if comparison.agree() {
         Verdict::Agree
     } else {
         Verdict::Differ
     })
+}
+
+/// The replay's pace (the controller's loop and this process's, in lockstep: scripts/bench.py sets it beside
+/// the lockstep run's), its log, and a controller that failed after it.
+fn say_pace(
+    answers: usize,
+    fed_s: f64,
+    path: &std::path::Path,
+    exited: Option<ExitStatus>,
+) {
+    println!(
+        "replayed {answers} ticks in {fed_s:.3} s: {:.0} ticks/s",
+        answers as f64 / fed_s.max(1e-9)
+    );
+    println!("replay log: {}", path.display());
+    if let Some(status) = exited.filter(|s| !s.success()) {
+        eprintln!("armrt replay: the controller exited with {status} after the replay");
+    }
+}
+
+/// The options checked, the run's name, and what the log asks to be fed.
+fn prepare(args: &Args) -> Result<(String, Duration, logread::Recorded, Plan), Failure> {
+    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
+        return Err(Failure::bad_input(format!(
+            "--tolerance {} must be a finite number ≥ 0",
+            args.tolerance
+        )));
+    }
+    let peer_timeout = armrt::cli::timeout("--peer-timeout", args.peer_timeout)?;
+    let run = args
+        .run
+        .clone()
+        .unwrap_or_else(|| format!("replay-{}", std::process::id()));
+    validate_run_name(&run).map_err(|e| Failure::bad_input(format!("--run: {e}")))?;
+    let recorded = logread::read_recorded(&args.log).map_err(Failure::io)?;
+    let mut plan = Plan::of(&recorded, &args.log)?;
+    plan.changes
+        .extend(args.gains.iter().map(|&(seq, gains)| ControlCommand {
+            kind: CONTROL_GAINS,
+            gains,
+            apply_at_seq: seq,
+            ..Default::default()
+        }));
+    plan.changes.sort_by_key(|c| c.apply_at_seq);
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| Failure::io(format!("cannot create {}: {e}", args.out.display())))?;
+    Ok((run, peer_timeout, recorded, plan))
+}
+
+type SupervisorPorts = (
+    <Iceoryx2 as Transport>::In<Hello>,
+    <Iceoryx2 as Transport>::In<PeerInfo>,
+    <Iceoryx2 as Transport>::Out<ControlCommand>,
+    <Iceoryx2 as Transport>::In<ControllerStats>,
+);
+
+/// The supervisor's side of the run: the controller's hello and description, Start/Stop/changes, and its
+/// solver statistics.
+fn supervisor_ports(supervisor: &Iceoryx2) -> Result<SupervisorPorts, Failure> {
+    Ok((
+        supervisor
+            .subscriber::<Hello>(TOPIC_HELLO, 64)
+            .map_err(Failure::open_ports)?,
+        supervisor
+            .subscriber::<PeerInfo>(TOPIC_INFO, 64)
+            .map_err(Failure::open_ports)?,
+        supervisor
+            .publisher::<ControlCommand>(TOPIC_CONTROL)
+            .map_err(Failure::open_ports)?,
+        supervisor
+            .subscriber::<ControllerStats>(TOPIC_CONTROLLER_STATS, 4096)
+            .map_err(Failure::open_ports)?,
+    ))
+}
+
+/// "N torques replayed", and what was not.
+fn what_was_fed(recorded: &Recorded, plan: &Plan) -> String {
+    format!(
+        "{} torques replayed{}{}{}",
+        plan.fed.len(),
+        if plan.skipped > 0 {
+            format!(
+                ", the {} states the recorded controller skipped skipped again",
+                plan.skipped
+            )
+        } else {
+            String::new()
+        },
+        if plan.unfed > 0 {
+            format!(
+                ", {} torques not replayed (their state is not in the log)",
+                plan.unfed
+            )
+        } else {
+            String::new()
+        },
+        recorded
+            .cut
+            .as_ref()
+            .map_or(String::new(), |c| format!("; the log is cut short ({c})")),
+    )
+}
+
+/// A controller's compute time (answer stamp − state receipt) over `torques`: p50, p99, max.
+fn compute_time(torques: &mut dyn Iterator<Item = &TorqueSample>) -> String {
+    let mut ns: Vec<u64> = torques
+        .map(|t| t.stamp_ns.saturating_sub(t.receive_ns))
+        .collect();
+    ns.sort_unstable();
+    let at = |q: f64| ns[((ns.len().saturating_sub(1)) as f64 * q).round() as usize] as f64 / 1e3;
+    if ns.is_empty() {
+        "none".to_owned()
+    } else {
+        format!(
+            "p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} torques)",
+            at(0.5),
+            at(0.99),
+            at(1.0),
+            ns.len()
+        )
+    }
 }
 
 fn parse_gains(s: &str) -> Result<(u64, [f64; 3]), String> {
@@ -754,30 +831,10 @@ impl Comparison {
         let mode = recorded.metadata.get("mode").map_or("?", String::as_str);
         let _ = writeln!(
             out,
-            "armrt replay: {} ({mode}, {:.0} Hz): {} torques replayed{}{}{}",
+            "armrt replay: {} ({mode}, {:.0} Hz): {}",
             path.display(),
             1.0 / period,
-            plan.fed.len(),
-            if plan.skipped > 0 {
-                format!(
-                    ", the {} states the recorded controller skipped skipped again",
-                    plan.skipped
-                )
-            } else {
-                String::new()
-            },
-            if plan.unfed > 0 {
-                format!(
-                    ", {} torques not replayed (their state is not in the log)",
-                    plan.unfed
-                )
-            } else {
-                String::new()
-            },
-            recorded
-                .cut
-                .as_ref()
-                .map_or(String::new(), |c| format!("; the log is cut short ({c})")),
+            what_was_fed(recorded, plan)
         );
         for (q, first) in self.first.iter().enumerate() {
             let name = QUANTITIES[q].0;
@@ -811,35 +868,15 @@ impl Comparison {
                 (d, seq, field) => format!("{d:e} N·m (tick {seq}, {field})"),
             }
         );
-        let compute = |torques: &mut dyn Iterator<Item = &TorqueSample>| {
-            let mut ns: Vec<u64> = torques
-                .map(|t| t.stamp_ns.saturating_sub(t.receive_ns))
-                .collect();
-            ns.sort_unstable();
-            let at = |q: f64| {
-                ns[((ns.len().saturating_sub(1)) as f64 * q).round() as usize] as f64 / 1e3
-            };
-            if ns.is_empty() {
-                "none".to_owned()
-            } else {
-                format!(
-                    "p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} torques)",
-                    at(0.5),
-                    at(0.99),
-                    at(1.0),
-                    ns.len()
-                )
-            }
-        };
         let _ = writeln!(
             out,
             "compute (replay):   {}",
-            compute(&mut answers.iter().map(|a| &a.torque))
+            compute_time(&mut answers.iter().map(|a| &a.torque))
         );
         let _ = writeln!(
             out,
             "compute (recorded): {}",
-            compute(&mut plan.recorded.iter())
+            compute_time(&mut plan.recorded.iter())
         );
         out
     }

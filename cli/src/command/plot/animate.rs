@@ -68,70 +68,11 @@ pub fn write(log: &RunLog, path: &Path, options: &Animation) -> Result<usize, Fa
     encoder
         .set_repeat(gif::Repeat::Infinite)
         .map_err(|e| draw_err(&e))?;
-    let reach = (arm.l1 + arm.l2) * 1.1;
-    let radius = |m: f64| (f64::from(options.size) * 0.025 * m.cbrt()).round() as i32;
     let mut rgb = super::canvas(size);
     for &t in &times {
         let at = log.states.partition_point(|s| s.t <= t).saturating_sub(1);
         let state = &log.states[at];
-        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| draw_err(&e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .margin(10)
-            .caption(format!("t = {:.2} s", state.t), ("sans-serif", 20))
-            .build_cartesian_2d(-reach..reach, -reach..reach)
-            .map_err(|e| draw_err(&e))?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .draw()
-            .map_err(|e| draw_err(&e))?;
-        if let Some(theta_d) = log.theta_d_at(state.t) {
-            let ghost = RGBColor(190, 190, 190);
-            let points = joints(&arm, theta_d);
-            chart
-                .draw_series(LineSeries::new(points, ghost.stroke_width(3)))
-                .map_err(|e| draw_err(&e))?
-                .label("θd")
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], ghost.stroke_width(3))
-                });
-        }
-        let base = reach * 0.03;
-        chart
-            .draw_series([Rectangle::new(
-                [(-base, -base), (base, base)],
-                BLACK.filled(),
-            )])
-            .map_err(|e| draw_err(&e))?;
-        let points = joints(&arm, state.theta);
-        let rod = RGBColor(60, 60, 70);
-        chart
-            .draw_series(LineSeries::new(points, rod.stroke_width(4)))
-            .map_err(|e| draw_err(&e))?
-            .label("θ")
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], rod.stroke_width(4)));
-        let masses = [
-            (points[1], radius(arm.m1), RGBColor(217, 84, 26)),
-            (points[2], radius(arm.m2), RGBColor(26, 115, 217)),
-        ];
-        chart
-            .draw_series(
-                masses
-                    .iter()
-                    .map(|&(p, r, color)| Circle::new(p, r.max(2), color.filled())),
-            )
-            .map_err(|e| draw_err(&e))?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
-            .map_err(|e| draw_err(&e))?;
-        root.present().map_err(|e| draw_err(&e))?;
-        drop(chart);
-        drop(root);
+        draw_frame(&mut rgb, size, log, &arm, state, options.size).map_err(|e| draw_err(&e))?;
         let mut frame = gif::Frame::from_rgb_speed(side, side, &rgb, 10);
         frame.delay = delay_cs as u16;
         encoder.write_frame(&frame).map_err(|e| draw_err(&e))?;
@@ -140,6 +81,78 @@ pub fn write(log: &RunLog, path: &Path, options: &Animation) -> Result<usize, Fa
     std::fs::write(path, &bytes)
         .map_err(|e| Failure::io(format!("cannot write {}: {e}", path.display())))?;
     Ok(times.len())
+}
+
+/// One frame: the arm at `state` (links, point masses, the base), θd as a grey ghost arm.
+fn draw_frame(
+    rgb: &mut [u8],
+    size: (u32, u32),
+    log: &RunLog,
+    arm: &ArmGeometry,
+    state: &armrt::log::read::LoggedState,
+    pixels: u32,
+) -> Result<(), String> {
+    let reach = (arm.l1 + arm.l2) * 1.1;
+    let radius = |m: f64| (f64::from(pixels) * 0.025 * m.cbrt()).round() as i32;
+    let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(10)
+        .caption(format!("t = {:.2} s", state.t), ("sans-serif", 20))
+        .build_cartesian_2d(-reach..reach, -reach..reach)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .draw()
+        .map_err(|e| e.to_string())?;
+    if let Some(theta_d) = log.theta_d_at(state.t) {
+        let ghost = RGBColor(190, 190, 190);
+        let points = joints(&arm, theta_d);
+        chart
+            .draw_series(LineSeries::new(points, ghost.stroke_width(3)))
+            .map_err(|e| e.to_string())?
+            .label("θd")
+            .legend(move |(x, y)| {
+                PathElement::new([(x, y), (x + 20, y)], ghost.stroke_width(3))
+            });
+    }
+    let base = reach * 0.03;
+    chart
+        .draw_series([Rectangle::new(
+            [(-base, -base), (base, base)],
+            BLACK.filled(),
+        )])
+        .map_err(|e| e.to_string())?;
+    let points = joints(&arm, state.theta);
+    let rod = RGBColor(60, 60, 70);
+    chart
+        .draw_series(LineSeries::new(points, rod.stroke_width(4)))
+        .map_err(|e| e.to_string())?
+        .label("θ")
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], rod.stroke_width(4)));
+    let masses = [
+        (points[1], radius(arm.m1), RGBColor(217, 84, 26)),
+        (points[2], radius(arm.m2), RGBColor(26, 115, 217)),
+    ];
+    chart
+        .draw_series(
+            masses
+                .iter()
+                .map(|&(p, r, color)| Circle::new(p, r.max(2), color.filled())),
+        )
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())?;
+    drop(chart);
+    drop(root);
+    Ok(())
 }
 
 #[cfg(test)]

@@ -139,7 +139,8 @@ fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), Failure
         .map_err(|e| Failure::bad_input(format!("Zenoh config {key} = {value}: {e}")))
 }
 
-fn run(args: &Args) -> Result<(), Failure> {
+/// Where the other hosts are, and a poll interval the loop can keep.
+fn check(args: &Args) -> Result<(), Failure> {
     if args.listen.is_empty() && args.connect.is_empty() && args.zenoh_config.is_none() {
         return Err(Failure::bad_input(
             "give --listen or --connect (or a --zenoh-config): the link must know where the other hosts are",
@@ -151,6 +152,36 @@ fn run(args: &Args) -> Result<(), Failure> {
             args.poll_ms
         )));
     }
+    Ok(())
+}
+
+/// "run R, here: …; out: …; in: …": what this link carries each way.
+fn say_routes(run: &str, here: &[Role], exports: &[&Route], imports: &[&Route]) {
+    let names = |routes: &[&Route]| {
+        routes
+            .iter()
+            .map(|r| r.topic)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    eprintln!(
+        "armrt-link: run {run:?}, here: {}; out: {}; in: {}",
+        here.iter().map(|r| r.name()).collect::<Vec<_>>().join(", "),
+        if exports.is_empty() {
+            "-".into()
+        } else {
+            names(&exports)
+        },
+        if imports.is_empty() {
+            "-".into()
+        } else {
+            names(&imports)
+        },
+    );
+}
+
+fn run(args: &Args) -> Result<(), Failure> {
+    check(args)?;
     let here = &args.here;
     let exports: Vec<&'static Route> = ROUTES.iter().filter(|r| r.exported(here)).collect();
     let imports: Vec<&'static Route> = ROUTES.iter().filter(|r| r.imported(here)).collect();
@@ -174,27 +205,7 @@ fn run(args: &Args) -> Result<(), Failure> {
             .map_err(|e| Failure::transport(format!("cannot install the signal handler: {e}")))?;
     }
 
-    let names = |routes: &[&Route]| {
-        routes
-            .iter()
-            .map(|r| r.topic)
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    eprintln!(
-        "armrt-link: run {run:?}, here: {}; out: {}; in: {}",
-        here.iter().map(|r| r.name()).collect::<Vec<_>>().join(", "),
-        if exports.is_empty() {
-            "-".into()
-        } else {
-            names(&exports)
-        },
-        if imports.is_empty() {
-            "-".into()
-        } else {
-            names(&imports)
-        },
-    );
+    say_routes(&run, here, &exports, &imports);
     let poll = Duration::from_secs_f64(args.poll_ms / 1000.0);
     let fifo = args.fifo;
     std::thread::scope(|scope| -> Result<(), Failure> {

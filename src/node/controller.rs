@@ -497,6 +497,41 @@ fn parse_delay(s: &str) -> Result<(u64, u64), String> {
     Ok((seq, us * 1_000))
 }
 
+impl<S: ControllerStep> Responder<S> {
+    /// After the loop, on stderr: the law's summary and every input it refused or applied late.
+    fn say_what_it_refused(&self, process: &str) {
+        if let Some(summary) = self.step.summary() {
+            eprintln!("{process}: {summary}");
+        }
+        if self.rejected_states > 0 {
+            eprintln!(
+                "{process}: refused {} non-finite states (no torque was computed from them)",
+                self.rejected_states
+            );
+        }
+        if self.refused_gains > 0 {
+            eprintln!(
+                "{process}: refused {} gain changes (not finite and positive, beyond the {MAX_SETPOINTS} that can \
+                 be queued, or for a law that takes none)",
+                self.refused_gains
+            );
+        }
+        if self.late_changes > 0 {
+            eprintln!(
+                "{process}: {} setpoint or gain changes arrived after the state they were for and applied from \
+                 the next one",
+                self.late_changes
+            );
+        }
+        if self.refused_setpoints > 0 {
+            eprintln!(
+                "{process}: refused {} setpoint changes (not finite, or beyond the {MAX_SETPOINTS} that can be queued)",
+                self.refused_setpoints
+            );
+        }
+    }
+}
+
 /// Runs a controller process: real-time set-up, the handshake, the answer loop, linger. `process`
 /// names it in messages ("armrt-controller").
 pub fn run<S: ControllerStep>(
@@ -551,34 +586,6 @@ pub fn run<S: ControllerStep>(
         let sent = responder.published + responder.stats_published;
         super::report_allocations(process, "answer loop", allocations, sent);
     }
-    if let Some(summary) = responder.step.summary() {
-        eprintln!("{process}: {summary}");
-    }
-    if responder.rejected_states > 0 {
-        eprintln!(
-            "{process}: refused {} non-finite states (no torque was computed from them)",
-            responder.rejected_states
-        );
-    }
-    if responder.refused_gains > 0 {
-        eprintln!(
-            "{process}: refused {} gain changes (not finite and positive, beyond the {MAX_SETPOINTS} that can \
-             be queued, or for a law that takes none)",
-            responder.refused_gains
-        );
-    }
-    if responder.late_changes > 0 {
-        eprintln!(
-            "{process}: {} setpoint or gain changes arrived after the state they were for and applied from \
-             the next one",
-            responder.late_changes
-        );
-    }
-    if responder.refused_setpoints > 0 {
-        eprintln!(
-            "{process}: refused {} setpoint changes (not finite, or beyond the {MAX_SETPOINTS} that can be queued)",
-            responder.refused_setpoints
-        );
-    }
+    responder.say_what_it_refused(process);
     Ok(())
 }

@@ -153,63 +153,7 @@ impl PointSpec {
         .law
         .nominal;
         for (axis, value) in &self.axes {
-            let opt = |name: &str, v: String| [name.to_string(), v];
-            let option: Option<(bool, [String; 2])> = match axis.as_str() {
-                "rate" => {
-                    point.rate = number(axis, value)?;
-                    None
-                }
-                "duration" => {
-                    point.duration = number(axis, value)?;
-                    None
-                }
-                "scenario" => {
-                    point.scenario = text(axis, value)?;
-                    None
-                }
-                "mass_error" | "length_error" => {
-                    let e = number(axis, value)?;
-                    let (a, b, names) = if axis == "mass_error" {
-                        (nominal.m1, nominal.m2, ["--m1", "--m2"])
-                    } else {
-                        (nominal.l1, nominal.l2, ["--l1", "--l2"])
-                    };
-                    point
-                        .plant
-                        .extend(opt(names[0], format!("{}", a * (1.0 + e))));
-                    point
-                        .plant
-                        .extend(opt(names[1], format!("{}", b * (1.0 + e))));
-                    None
-                }
-                "payload" => Some((true, opt("--payload", format!("{}", number(axis, value)?)))),
-                "friction" => Some((true, opt("--friction", pair(axis, value)?))),
-                "noise" => Some((true, opt("--noise", pair(axis, value)?))),
-                "torque_limit" => Some((true, opt("--torque-limit", pair(axis, value)?))),
-                "noise_seed" => Some((true, opt("--noise-seed", text(axis, value)?))),
-                "fallback" => Some((true, opt("--fallback", text(axis, value)?))),
-                "miss_rate" => Some((
-                    true,
-                    opt("--miss-rate", format!("{}", number(axis, value)?)),
-                )),
-                "miss_seed" => Some((true, opt("--miss-seed", text(axis, value)?))),
-                "miss_kind" => Some((true, opt("--miss-kind", text(axis, value)?))),
-                "miss_ticks" => Some((true, opt("--miss-ticks", text(axis, value)?))),
-                "misses_like" => Some((true, opt("--misses-like", text(axis, value)?))),
-                "misses_from" => Some((true, opt("--misses-from", text(axis, value)?))),
-                "zeta" => Some((false, opt("--zeta", format!("{}", number(axis, value)?)))),
-                "omega0" => Some((false, opt("--omega0", format!("{}", number(axis, value)?)))),
-                "law" => Some((false, opt("--law", text(axis, value)?))),
-                "horizon" => Some((false, opt("--horizon", text(axis, value)?))),
-                "trajectory" => Some((false, opt("--trajectory", text(axis, value)?))),
-                _ => {
-                    let known: Vec<&str> = AXES.iter().map(|(name, _)| *name).collect();
-                    return Err(Failure::bad_input(format!(
-                        "unknown axis {axis:?} (the axes: {})",
-                        known.join(", ")
-                    )));
-                }
-            };
+            let option = axis_option(axis, value, &mut point, &nominal)?;
             match option {
                 Some((true, option)) => point.plant.extend(option),
                 Some((false, option)) => point.controller.extend(option),
@@ -218,6 +162,73 @@ impl PointSpec {
         }
         Ok(point)
     }
+}
+
+/// One axis's value: set on the point itself (rate, duration, scenario, the model errors on the plant), or
+/// an option for the plant (true) or the controller (false).
+fn axis_option(
+    axis: &str,
+    value: &Value,
+    point: &mut Point,
+    nominal: &crate::cli::ArmArgs,
+) -> Result<Option<(bool, [String; 2])>, Failure> {
+    let opt = |name: &str, v: String| [name.to_string(), v];
+    Ok(match axis {
+        "rate" => {
+            point.rate = number(axis, value)?;
+            None
+        }
+        "duration" => {
+            point.duration = number(axis, value)?;
+            None
+        }
+        "scenario" => {
+            point.scenario = text(axis, value)?;
+            None
+        }
+        "mass_error" | "length_error" => {
+            let e = number(axis, value)?;
+            let (a, b, names) = if axis == "mass_error" {
+                (nominal.m1, nominal.m2, ["--m1", "--m2"])
+            } else {
+                (nominal.l1, nominal.l2, ["--l1", "--l2"])
+            };
+            point
+                .plant
+                .extend(opt(names[0], format!("{}", a * (1.0 + e))));
+            point
+                .plant
+                .extend(opt(names[1], format!("{}", b * (1.0 + e))));
+            None
+        }
+        "payload" => Some((true, opt("--payload", format!("{}", number(axis, value)?)))),
+        "friction" => Some((true, opt("--friction", pair(axis, value)?))),
+        "noise" => Some((true, opt("--noise", pair(axis, value)?))),
+        "torque_limit" => Some((true, opt("--torque-limit", pair(axis, value)?))),
+        "noise_seed" => Some((true, opt("--noise-seed", text(axis, value)?))),
+        "fallback" => Some((true, opt("--fallback", text(axis, value)?))),
+        "miss_rate" => Some((
+            true,
+            opt("--miss-rate", format!("{}", number(axis, value)?)),
+        )),
+        "miss_seed" => Some((true, opt("--miss-seed", text(axis, value)?))),
+        "miss_kind" => Some((true, opt("--miss-kind", text(axis, value)?))),
+        "miss_ticks" => Some((true, opt("--miss-ticks", text(axis, value)?))),
+        "misses_like" => Some((true, opt("--misses-like", text(axis, value)?))),
+        "misses_from" => Some((true, opt("--misses-from", text(axis, value)?))),
+        "zeta" => Some((false, opt("--zeta", format!("{}", number(axis, value)?)))),
+        "omega0" => Some((false, opt("--omega0", format!("{}", number(axis, value)?)))),
+        "law" => Some((false, opt("--law", text(axis, value)?))),
+        "horizon" => Some((false, opt("--horizon", text(axis, value)?))),
+        "trajectory" => Some((false, opt("--trajectory", text(axis, value)?))),
+        _ => {
+            let known: Vec<&str> = AXES.iter().map(|(name, _)| *name).collect();
+            return Err(Failure::bad_input(format!(
+                "unknown axis {axis:?} (the axes: {})",
+                known.join(", ")
+            )));
+        }
+    })
 }
 
 fn clap_failure(what: &str, e: clap::Error) -> Failure {

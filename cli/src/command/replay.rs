@@ -162,12 +162,7 @@ fn replay(args: &Args) -> Result<Verdict, Failure> {
 
 /// The replay's pace (the controller's loop and this process's, in lockstep: scripts/bench.py sets it beside
 /// the lockstep run's), its log, and a controller that failed after it.
-fn say_pace(
-    answers: usize,
-    fed_s: f64,
-    path: &std::path::Path,
-    exited: Option<ExitStatus>,
-) {
+fn say_pace(answers: usize, fed_s: f64, path: &std::path::Path, exited: Option<ExitStatus>) {
     println!(
         "replayed {answers} ticks in {fed_s:.3} s: {:.0} ticks/s",
         answers as f64 / fed_s.max(1e-9)

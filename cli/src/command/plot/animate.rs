@@ -113,9 +113,7 @@ fn draw_frame(
             .draw_series(LineSeries::new(points, ghost.stroke_width(3)))
             .map_err(|e| e.to_string())?
             .label("θd")
-            .legend(move |(x, y)| {
-                PathElement::new([(x, y), (x + 20, y)], ghost.stroke_width(3))
-            });
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], ghost.stroke_width(3)));
     }
     let base = reach * 0.03;
     chart

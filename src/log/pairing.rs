@@ -101,6 +101,6 @@ impl Pairing {
 fn error(seq: u64, theta_d: &[f64; 2], theta: &[f64; 2]) -> JointError {
     JointError {
         seq,
-        error: [theta_d[0] - theta[0], theta_d[1] - theta[1]],
+        error: crate::report::tracking::error(*theta_d, *theta),
     }
 }

@@ -496,16 +496,7 @@ impl ConstrainedMpc {
                 .sum::<f64>();
         }
         if !self.warm_guess {
-            // The moves the unconstrained plan (still in `plan`) pushes past a limit.
-            for k in 0..size {
-                qp.active[k] = if self.plan[k] > qp.hi[k] {
-                    Bound::Upper
-                } else if self.plan[k] < qp.lo[k] {
-                    Bound::Lower
-                } else {
-                    Bound::Free
-                };
-            }
+            guess_active_set(qp, &self.plan[..size]);
         }
         let deadline = &self.deadline_ns;
         let result = qp.solve(MAX_ACTIVE_SET_ITERATIONS, || {
@@ -598,4 +589,17 @@ fn build_solver(
         monotonic_ns() > deadline.load(Ordering::Relaxed)
     });
     Ok(solver)
+}
+
+/// A cold start's active set: the moves the unconstrained plan (still in `plan`) pushes past a limit.
+fn guess_active_set(qp: &mut BoxQp, plan: &[f64]) {
+    for (k, &x) in plan.iter().enumerate() {
+        qp.active[k] = if x > qp.hi[k] {
+            Bound::Upper
+        } else if x < qp.lo[k] {
+            Bound::Lower
+        } else {
+            Bound::Free
+        };
+    }
 }

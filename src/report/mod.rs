@@ -3,6 +3,7 @@
 
 pub mod stats;
 pub mod timing;
+pub mod tracking;
 
 pub use stats::{Remote, RunStats};
 

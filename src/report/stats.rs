@@ -9,15 +9,6 @@ use crate::protocol::{
     SOLVE_UNCONSTRAINED,
 };
 
-/// Running figures of the tracking error (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
-#[derive(Default)]
-struct ErrorSums {
-    count: u64,
-    sum_sq: [f64; 2],
-    max_abs: [f64; 2],
-    last: [f64; 2],
-}
-
 /// Appends `k` while the list is shorter than [`TICKS_LISTED`].
 fn list_tick(list: &mut Vec<u64>, k: u64) {
     if list.len() < TICKS_LISTED {
@@ -65,7 +56,8 @@ pub struct RunStats {
     last_state_stamp_ns: u64,
     last_tick_nominal_ns: u64,
     /// Σe², max |e| and the newest e = θd − θ, in order of arrival: constant memory however long the run.
-    errors: ErrorSums,
+    /// The tracking error's running figures (a 24 h run at 1 kHz would otherwise keep 1.4 GB of samples).
+    errors: super::tracking::TrackingError,
     peak_tau_applied: [f64; 2],
     mpc: Option<MpcCounts>,
     /// From the torques' publication counter: what the controller published, seen or not.
@@ -197,13 +189,7 @@ impl RunStats {
     }
 
     pub fn on_error(&mut self, error: &[f64; 2]) {
-        let sums = &mut self.errors;
-        sums.count += 1;
-        for ((sum_sq, max_abs), e) in sums.sum_sq.iter_mut().zip(&mut sums.max_abs).zip(error) {
-            *sum_sq += e * e;
-            *max_abs = max_abs.max(e.abs());
-        }
-        sums.last = *error;
+        self.errors.add(*error);
     }
 
     pub fn new(period_ns: u64, deadline_ns: u64, ticks: u64, remote: Remote) -> Self {
@@ -477,15 +463,14 @@ impl RunStats {
     }
 
     fn tracking(&self) -> Option<Tracking> {
-        let sums = &self.errors;
-        if sums.count == 0 {
+        let errors = &self.errors;
+        if errors.count() == 0 {
             return None;
         }
-        let n = sums.count as f64;
         Some(Tracking {
-            rms_error: sums.sum_sq.map(|s| (s / n).sqrt()),
-            max_abs_error: sums.max_abs,
-            final_error: sums.last,
+            rms_error: errors.rms_per_joint(),
+            max_abs_error: errors.max_abs_per_joint(),
+            final_error: errors.final_per_joint(),
             peak_tau_applied: self.peak_tau_applied,
         })
     }

@@ -3,6 +3,7 @@
 
 use crate::model::Joint;
 use crate::report::timing::{LatencyHistogram, Percentiles};
+use crate::report::tracking::TrackingError;
 use crate::study::sim::{settling_time, LawTick};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -25,8 +26,7 @@ pub struct LawFigures {
 }
 
 pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
-    let mut sum_sq = Joint::zeros();
-    let mut max_abs = Joint::zeros();
+    let mut tracking = TrackingError::default();
     let mut peak_cmd = Joint::zeros();
     let mut peak_applied = Joint::zeros();
     let mut saturated = 0;
@@ -36,9 +36,8 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
     let times: Vec<f64> = ticks.iter().map(|t| t.record.time).collect();
     for t in ticks {
         let e = t.theta_d - t.record.theta;
+        tracking.add([e[0], e[1]]);
         for j in 0..2 {
-            sum_sq[j] += e[j] * e[j];
-            max_abs[j] = max_abs[j].max(e[j].abs());
             peak_cmd[j] = peak_cmd[j].max(t.record.tau[j].abs());
             peak_applied[j] = peak_applied[j].max(t.tau_applied[j].abs());
             errors[j].push(e[j]);
@@ -59,10 +58,9 @@ pub fn figures(ticks: &[LawTick], limit: Option<Joint>) -> LawFigures {
             _ => {}
         }
     }
-    let n = ticks.len().max(1) as f64;
     LawFigures {
-        rms_error: sum_sq.map(|s| (s / n).sqrt()),
-        max_abs_error: max_abs,
+        rms_error: Joint::from(tracking.rms_per_joint()),
+        max_abs_error: Joint::from(tracking.max_abs_per_joint()),
         peak_tau_commanded: peak_cmd,
         peak_tau_applied: peak_applied,
         saturated_ticks: saturated,

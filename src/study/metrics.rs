@@ -3,6 +3,7 @@
 //! the same bits (docs/robustness.md, "The sweep's metrics").
 
 use crate::protocol::{TorqueOutcome, FLAG_SAFE_MODE};
+use crate::report::tracking::{self, TrackingError};
 
 /// What the score needs of one tick k: the state the plant published, the reference the controller used for
 /// it (from its torque; `None` if no torque answered it), and the plant's tick report.
@@ -37,7 +38,8 @@ impl ScoredTick {
     }
 }
 
-/// The score of one run. Errors are the norm over both joints of e = θd − θ, rad.
+/// The score of one run. Errors are the norm |e| over both joints of e = θd − θ, rad
+/// ([`crate::report::tracking`]).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Score {
     pub ticks: u64,
@@ -77,9 +79,7 @@ pub struct Scorer {
     first_error: Option<[f64; 2]>,
     initial: f64,
     band: f64,
-    sum_sq: f64,
-    max_error: f64,
-    final_error: f64,
+    errors: TrackingError,
     overshoot: f64,
     peak_tau: f64,
     misses: u64,
@@ -98,9 +98,7 @@ impl Scorer {
             first_error: None,
             initial: 0.0,
             band: 0.0,
-            sum_sq: 0.0,
-            max_error: 0.0,
-            final_error: 0.0,
+            errors: TrackingError::default(),
             overshoot: 0.0,
             peak_tau: 0.0,
             misses: 0,
@@ -114,8 +112,8 @@ impl Scorer {
         // A state no torque answered keeps the reference before it (armrt's lockstep answers state 0).
         let theta_d = tick.theta_d.or(self.theta_d).unwrap_or([0.0; 2]);
         self.theta_d = Some(theta_d);
-        let e = [theta_d[0] - tick.theta[0], theta_d[1] - tick.theta[1]];
-        let norm = e[0].hypot(e[1]);
+        let e = tracking::error(theta_d, tick.theta);
+        let norm = tracking::norm(e);
         let e0 = match self.first_error {
             Some(e0) => e0,
             None => {
@@ -134,9 +132,7 @@ impl Scorer {
             }
         }
         self.finite &= tick.theta.iter().chain(&tick.omega).all(|x| x.is_finite());
-        self.sum_sq += norm * norm;
-        self.max_error = self.max_error.max(norm);
-        self.final_error = norm;
+        self.errors.add(e);
         self.peak_tau = tick
             .tau_applied
             .iter()
@@ -156,19 +152,19 @@ impl Scorer {
     }
 
     pub fn finish(self) -> Score {
-        let n = self.ticks.max(1) as f64;
         let last_inside = self.ticks > 0 && self.settled_at.is_some();
+        let final_error = self.errors.final_norm();
         Score {
             ticks: self.ticks,
-            rms_error: (self.sum_sq / n).sqrt(),
-            max_error: self.max_error,
-            final_error: self.final_error,
+            rms_error: self.errors.rms_norm(),
+            max_error: self.errors.max_norm(),
+            final_error,
             settling_time: if last_inside { self.settled_at } else { None },
             overshoot_pct: self.overshoot.max(0.0),
             peak_tau: self.peak_tau,
             misses: self.misses,
             safe_mode_ticks: self.safe_mode_ticks,
-            diverged: !self.finite || self.final_error.is_nan() || self.final_error > self.initial,
+            diverged: !self.finite || final_error.is_nan() || final_error > self.initial,
         }
     }
 }

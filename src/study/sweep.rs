@@ -304,7 +304,7 @@ impl Point {
                 self.duration
             )));
         }
-        // As the supervisor counts them (supervisor/src/session.rs).
+        // As the supervisor counts them (supervisor/src/session/start.rs).
         let ticks = (self.duration * 1e9 / timing.period_ns as f64).round();
         if ticks < 1.0 {
             return Err(Failure::bad_input(format!(

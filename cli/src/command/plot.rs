@@ -180,7 +180,10 @@ fn line_figures(log: &armrt::log::read::RunLog, out: &Path) -> Result<Vec<Figure
             let e = log
                 .states
                 .iter()
-                .filter_map(|s| log.theta_d_at(s.t).map(|d| (s.t, d[j] - s.theta[j])))
+                .filter_map(|s| {
+                    log.theta_d_at(s.t)
+                        .map(|d| (s.t, armrt::report::tracking::error(d, s.theta)[j]))
+                })
                 .collect();
             (format!("e{}", j + 1), e)
         })

@@ -316,6 +316,15 @@ const BAD_INPUTS: &[(&str, &[&str], &str)] = &[
 ];
 
 #[test]
+fn supervisor_refuses_itself_as_a_remote_peer() {
+    refused(
+        "armrt-supervisor",
+        &["--run", "bad", "--remote", "supervisor"],
+        "--remote supervisor: the supervisor is this process",
+    );
+}
+
+#[test]
 fn a_table_of_bad_inputs_is_refused_with_a_message_naming_the_problem() {
     assert!(BAD_INPUTS.len() >= 20);
     for (binary, args, needle) in BAD_INPUTS {

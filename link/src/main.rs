@@ -170,12 +170,12 @@ fn say_routes(run: &str, here: &[Role], exports: &[&Route], imports: &[&Route]) 
         if exports.is_empty() {
             "-".into()
         } else {
-            names(&exports)
+            names(exports)
         },
         if imports.is_empty() {
             "-".into()
         } else {
-            names(&imports)
+            names(imports)
         },
     );
 }

@@ -16,7 +16,7 @@ use zenoh::Wait;
 )]
 struct Args {
     #[command(subcommand)]
-    role: Role,
+    role: Side,
     /// Zenoh endpoint to listen on (e.g. tcp/10.0.0.1:7447).
     #[arg(long, global = true)]
     listen: Vec<String>,
@@ -26,7 +26,7 @@ struct Args {
 }
 
 #[derive(Debug, Subcommand)]
-enum Role {
+enum Side {
     /// Answers every ping until SIGINT/SIGTERM.
     Pong,
     /// Sends pings one at a time and prints the round-trip percentiles.
@@ -87,8 +87,8 @@ pub fn main(argv: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
 fn run(args: &Args) -> Result<(), String> {
     let session = session(args)?;
     match args.role {
-        Role::Pong => pong(&session),
-        Role::Ping {
+        Side::Pong => pong(&session),
+        Side::Ping {
             samples,
             warmup,
             size,

@@ -7,22 +7,7 @@ use armrt::protocol::{
     TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Role {
-    Plant,
-    Controller,
-    Supervisor,
-}
-
-impl Role {
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Plant => "plant",
-            Role::Controller => "controller",
-            Role::Supervisor => "supervisor",
-        }
-    }
-}
+pub use armrt::protocol::Role;
 
 #[derive(Debug)]
 pub struct Route {

@@ -568,7 +568,7 @@ impl<W: Write> McapWriter<W> {
         let mut summary = Vec::new();
         // Each group's place in the summary, for the summary offsets; an empty group has none.
         let mut groups: Vec<(u8, u64, u64)> = Vec::new();
-        let sections: [(u8, fn(&Self, &mut Vec<u8>)); 5] = [
+        let sections: [SummarySection<W>; 5] = [
             (op::SCHEMA, Self::summarize_schemas),
             (op::CHANNEL, Self::summarize_channels),
             (op::STATISTICS, Self::summarize_statistics),
@@ -606,6 +606,9 @@ impl<W: Write> McapWriter<W> {
         self.out.inner.flush()
     }
 }
+
+/// One group of the summary: its opcode, and what writes its records.
+type SummarySection<W> = (u8, fn(&McapWriter<W>, &mut Vec<u8>));
 
 impl<W: Write> Drop for McapWriter<W> {
     /// A writer dropped unfinished (an error on the supervisor's way out) still leaves a complete file, as the

@@ -536,7 +536,7 @@ enum Refused {
 
 /// The joint state logged at `log_time` (a whole tick of `period` ns) as the sample it was.
 fn joint_state_of(log_time: u64, data: &[u8], period: u64) -> Result<StateSample, Refused> {
-    if log_time % period != 0 {
+    if !log_time.is_multiple_of(period) {
         return Err(Refused::Said(format!(
             "a joint state at log time {} ns, not a whole tick of {period} ns",
             log_time

@@ -76,7 +76,7 @@ impl Iceoryx2 {
     /// port: it would not replace that one, only disturb its run.
     pub fn open(role: &str, run: &str) -> Result<Self, Error> {
         let node = protocol::node(role, run)?;
-        if protocol::EXCLUSIVE_ROLES.contains(&role) {
+        if protocol::Role::from_name(role).is_some() {
             protocol::claim_role(&node, role, run)?;
         }
         Ok(Self {

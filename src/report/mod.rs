@@ -218,22 +218,8 @@ pub enum Clocks {
     CrossHost,
 }
 
-/// A process of the run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Peer {
-    Plant,
-    Controller,
-}
-
-impl std::fmt::Display for Peer {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Plant => "plant",
-            Self::Controller => "controller",
-        })
-    }
-}
+/// A peer of the run: its plant or its controller (the supervisor writes the report).
+pub use crate::protocol::Role as Peer;
 
 /// A peer found dead during the run (its iceoryx2 node dead or gone before the supervisor's Stop).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

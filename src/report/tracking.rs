@@ -28,9 +28,9 @@ pub struct TrackingError {
 impl TrackingError {
     pub fn add(&mut self, e: [f64; 2]) {
         self.count += 1;
-        for j in 0..2 {
-            self.sum_sq[j] += e[j] * e[j];
-            self.max_abs[j] = self.max_abs[j].max(e[j].abs());
+        for ((sum_sq, max_abs), e) in self.sum_sq.iter_mut().zip(&mut self.max_abs).zip(e) {
+            *sum_sq += e * e;
+            *max_abs = max_abs.max(e.abs());
         }
         self.last = e;
         let norm = norm(e);

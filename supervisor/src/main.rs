@@ -241,6 +241,11 @@ fn run(args: Args) -> Result<(), Failure> {
 
 /// Every option that can be wrong, before anything is opened; the peer timeout.
 fn check(args: &Args) -> Result<std::time::Duration, Failure> {
+    if args.remote.contains(&armrt::report::Peer::Supervisor) {
+        return Err(Failure::bad_input(
+            "--remote supervisor: the supervisor is this process; --remote names the plant or the controller",
+        ));
+    }
     // The upper bound keeps every tick's nominal time t_0 + k·T within a u64 of nanoseconds.
     if !(args.duration > 0.0 && args.duration <= MAX_DURATION_S) {
         return Err(Failure::bad_input(format!(

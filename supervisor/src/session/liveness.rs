@@ -147,9 +147,9 @@ impl Run<'_> {
     fn note_gone(&mut self, peer: Peer, how: &str) -> Result<(), Failure> {
         let run = &mut self.recording;
         let noticed = match peer {
-            Peer::Plant => run.deaths.iter().any(|d| d.peer == peer),
             // A controller can leave more than once: each one that was answering.
             Peer::Controller => !run.controllers.present,
+            Peer::Plant | Peer::Supervisor => run.deaths.iter().any(|d| d.peer == peer),
         };
         if noticed {
             return Ok(());

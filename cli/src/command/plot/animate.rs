@@ -108,7 +108,7 @@ fn draw_frame(
         .map_err(|e| e.to_string())?;
     if let Some(theta_d) = log.theta_d_at(state.t) {
         let ghost = RGBColor(190, 190, 190);
-        let points = joints(&arm, theta_d);
+        let points = joints(arm, theta_d);
         chart
             .draw_series(LineSeries::new(points, ghost.stroke_width(3)))
             .map_err(|e| e.to_string())?
@@ -122,7 +122,7 @@ fn draw_frame(
             BLACK.filled(),
         )])
         .map_err(|e| e.to_string())?;
-    let points = joints(&arm, state.theta);
+    let points = joints(arm, state.theta);
     let rod = RGBColor(60, 60, 70);
     chart
         .draw_series(LineSeries::new(points, rod.stroke_width(4)))

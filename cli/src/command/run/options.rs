@@ -120,34 +120,7 @@ pub struct Args {
     pub no_plot: bool,
 }
 
-/// The three roles of a run, in the order the launcher starts them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Supervisor,
-    Controller,
-    Plant,
-}
-
-impl Role {
-    pub const ALL: [Role; 3] = [Role::Supervisor, Role::Controller, Role::Plant];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Supervisor => "supervisor",
-            Role::Controller => "controller",
-            Role::Plant => "plant",
-        }
-    }
-
-    /// The built-in program of this role.
-    pub fn program(self) -> &'static str {
-        match self {
-            Role::Supervisor => "armrt-supervisor",
-            Role::Controller => "armrt-controller",
-            Role::Plant => "armrt-plant",
-        }
-    }
-}
+pub use armrt::protocol::Role;
 
 /// Whether the real-time configuration is asked for, refused, or up to what this user may do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,8 +18,9 @@ for arg in "$@"; do
 done
 
 if [ "$build" = 1 ]; then
+  # armrt-unify: the features the test build turns on, so that the tests reuse this build (unify/Cargo.toml).
   # The link (Zenoh) only for a run across hosts: it is most of a first build.
-  packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-cli)
+  packages=(-p armrt-plant -p armrt-controller -p armrt-supervisor -p armrt-cli -p armrt-unify)
   [ "$across" = 1 ] && packages+=(-p armrt-link)
   # The live view (Foxglove's server) only for a run that serves it.
   [ "$live" = 1 ] && packages+=(--features armrt-supervisor/live)

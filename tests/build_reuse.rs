@@ -1,8 +1,8 @@
 //! The first `scripts/run.sh` builds what `scripts/test.sh` then reuses: every compilation unit of run.sh's
 //! build (each crate with its features and profile) is one of the test build's, so a newcomer's tests compile
 //! only what the run did not need (the link's Zenoh, the live view, the tests themselves). Cargo unifies a
-//! crate's features over the packages of one build; the unused dependencies at the end of armrt's
-//! `[dependencies]` and its `[build-dependencies]` turn on in the one-host build what the others turn on.
+//! crate's features over the packages of one build; run.sh builds `armrt-unify` (unify/Cargo.toml), whose
+//! only job is to turn on in the one-host build what the others turn on.
 
 use std::collections::BTreeSet;
 use std::process::Command;

@@ -268,3 +268,14 @@ pub fn timeout(name: &str, seconds: f64) -> Result<std::time::Duration, Failure>
     }
     Ok(std::time::Duration::from_secs_f64(seconds))
 }
+
+/// A log's chunk compression as an option value (the log itself knows no command line).
+impl clap::ValueEnum for crate::log::codec::Codec {
+    fn value_variants<'a>() -> &'a [Self] {
+        &Self::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
+    }
+}

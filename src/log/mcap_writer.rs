@@ -20,7 +20,7 @@
 //! summary CRCs. tests/log_readers.rs reads it with the `mcap` crate, the Python `mcap` and `mcap-ros2`
 //! readers and rosbags.
 
-use super::write::Codec;
+use super::codec::Codec;
 use std::collections::BTreeMap;
 use std::io::{self, Write};
 

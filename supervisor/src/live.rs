@@ -223,7 +223,7 @@ impl Drop for Live {
     }
 }
 
-impl armrt::log::write::Tap for Live {
+impl armrt::log::recorder::Tap for Live {
     fn log(&self, channel: &Channel, data: &[u8], log_time_ns: u64) {
         Live::log(self, channel, data, log_time_ns);
     }

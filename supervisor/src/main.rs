@@ -11,9 +11,9 @@ mod live_timing;
 mod memory;
 mod outcome;
 mod recorder {
-    //! The log writer is the library's ([`armrt::log::write`]), with the live view as its tap.
-    pub use armrt::log::write::Split;
-    pub type Recorder = armrt::log::write::Recorder<crate::live::Live>;
+    //! The log writer is the library's ([`armrt::log::recorder`]), with the live view as its tap.
+    pub use armrt::log::recorder::Split;
+    pub type Recorder = armrt::log::recorder::Recorder<crate::live::Live>;
 }
 use armrt::report;
 mod session;
@@ -68,11 +68,11 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = LogCompression::Auto)]
     log_compression: LogCompression,
     /// A log chunk is closed once it holds this many MB (before compression).
-    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_bytes as f64 / 1e6)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::recorder::Chunking::default().max_bytes as f64 / 1e6)]
     chunk_size_mb: f64,
     /// …and the open chunk is closed and written at least every this many seconds (wall time): a SIGKILLed
     /// supervisor loses at most that much. Each chunk keeps an index entry in memory until the file is finished.
-    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::write::Chunking::default().max_age.as_secs_f64())]
+    #[arg(long, allow_negative_numbers = true, default_value_t = armrt::log::recorder::Chunking::default().max_age.as_secs_f64())]
     chunk_max_age: f64,
     /// Print only the final report.
     #[arg(long)]
@@ -126,8 +126,8 @@ enum LogCompression {
 
 impl Args {
     /// How the log is chunked, checked: chunks of 4 kB to 1 GB, closed at least every hour.
-    pub fn chunking(&self, lockstep: bool) -> Result<armrt::log::write::Chunking, Failure> {
-        use armrt::log::write::Codec;
+    pub fn chunking(&self, lockstep: bool) -> Result<armrt::log::recorder::Chunking, Failure> {
+        use armrt::log::codec::Codec;
         let codec = match self.log_compression {
             LogCompression::Auto if lockstep => Codec::None,
             LogCompression::Auto | LogCompression::Zstd => Codec::Zstd,
@@ -146,7 +146,7 @@ impl Args {
                 "--chunk-max-age {age} must be a number of seconds from 0.001 to 3600"
             )));
         }
-        Ok(armrt::log::write::Chunking {
+        Ok(armrt::log::recorder::Chunking {
             codec,
             max_bytes: (mb * 1e6) as u64,
             max_age: Duration::from_secs_f64(age),

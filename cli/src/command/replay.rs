@@ -7,7 +7,8 @@ use armrt::log::pairing;
 
 use armrt::cli::{report_failure, Failure};
 use armrt::log::read::{self as logread, Recorded};
-use armrt::log::write::{Chunking, Codec, NoTap, Recorder, Split};
+use armrt::log::codec::Codec;
+use armrt::log::recorder::{Chunking, NoTap, Recorder, Split};
 use armrt::node::clock::monotonic_ns;
 use armrt::node::handshake;
 use armrt::node::plant::{PlantPorts, Timing};

@@ -7,6 +7,7 @@ use super::cdr::{
     TimingSummary,
 };
 use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
+use super::codec::Codec;
 use super::mcap_writer::McapWriter;
 use crate::math::urdf::{self, ArmGeometry};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};
@@ -19,33 +20,6 @@ use std::time::{Duration, Instant};
 /// The file's write buffer: one write syscall per this many bytes. With std's 8 KiB the raw mcap writer
 /// managed 2.7 against 3.6 M messages/s uncompressed (a variant of examples/recorder_rate.rs, 2026-12-22).
 pub const WRITE_BUFFER: usize = 1 << 20;
-
-/// How each chunk of the log is compressed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Codec {
-    None,
-    Lz4,
-    Zstd,
-}
-
-impl Codec {
-    /// The mcap crate's setting for it (None: uncompressed chunks), for the benchmark's raw writer.
-    pub fn mcap(self) -> Option<mcap::Compression> {
-        match self {
-            Codec::None => None,
-            Codec::Lz4 => Some(mcap::Compression::Lz4),
-            Codec::Zstd => Some(mcap::Compression::Zstd),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Codec::None => "none",
-            Codec::Lz4 => "lz4",
-            Codec::Zstd => "zstd",
-        }
-    }
-}
 
 /// How the log is cut into MCAP chunks: a chunk is what is compressed at once, one entry of the file's
 /// index (which the writer keeps in memory until the file is finished), and what a SIGKILLed supervisor

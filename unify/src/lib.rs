@@ -1,0 +1,1 @@
+//! Nothing: this package only turns features on (its Cargo.toml says why).

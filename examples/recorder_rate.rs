@@ -13,8 +13,8 @@
 
 use armrt::alloc_count::{self, CountingAllocator};
 use armrt::cdr::{ArmFrames, JointError, TickTiming};
-use armrt::log::format::{Channel, Logged, ALWAYS, JOINT_STATE, TF};
 use armrt::log::codec::Codec;
+use armrt::log::format::{Channel, Logged, ALWAYS, JOINT_STATE, TF};
 use armrt::log::recorder::{Chunking, Recorder, Split, WRITE_BUFFER};
 use armrt::math::urdf::{self, ArmGeometry};
 use armrt::protocol::{StateSample, TorqueSample};

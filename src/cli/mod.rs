@@ -2,6 +2,7 @@
 //! config files (config) and the built-in plant's and controller's own options (setup).
 
 pub mod config;
+pub mod node_args;
 pub mod setup;
 
 use crate::control::{Controller, Gains};

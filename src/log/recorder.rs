@@ -6,8 +6,8 @@ use super::cdr::{
     ArmFrames, JointError, PeerEvent, RobotDescription, Setpoint, Steering, TickTiming,
     TimingSummary,
 };
-use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
 use super::codec::Codec;
+use super::format::{Channel, Logged, ALWAYS, CHANNELS, JOINT_STATE};
 use super::mcap_writer::McapWriter;
 use crate::math::urdf::{self, ArmGeometry};
 use crate::protocol::{ControllerStats, StateSample, TorqueSample};

@@ -4,6 +4,7 @@
 
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
+pub use crate::cli::node_args::ControllerOptions;
 use crate::cli::{self, Failure, RunArgs};
 use crate::control::{Command, Gains};
 use crate::law::Law;
@@ -455,46 +456,6 @@ impl<T: Copy> Changes<T> {
         let &(from_seq, _) = self.queue.first()?;
         (from_seq <= seq).then(|| self.queue.remove(0))
     }
-}
-
-/// The options every controller process takes besides its law.
-#[derive(Debug, clap::Args)]
-pub struct ControllerOptions {
-    #[command(flatten)]
-    pub run: RunArgs,
-    #[command(flatten)]
-    pub rt: super::rt::RtArgs,
-    /// How to wait for the next state.
-    #[arg(long, value_enum, default_value_t = Wait::Block)]
-    pub wait: Wait,
-    /// Fault injection: hold the answer to state SEQ back by US microseconds ("SEQ:US", repeatable).
-    #[arg(long = "inject-delay", value_parser = parse_delay)]
-    pub inject_delays: Vec<(u64, u64)>,
-    /// Print the heap allocations made inside the answer loop at exit (expected: 0).
-    #[arg(long)]
-    pub report_allocations: bool,
-    /// How long to wait for the supervisor's Start, and the longest gap between states before the
-    /// plant is reported stale (exit status 3), s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
-    pub peer_timeout: f64,
-}
-
-fn parse_delay(s: &str) -> Result<(u64, u64), String> {
-    let (seq, us) = s
-        .split_once(':')
-        .ok_or_else(|| format!("expected SEQ:US, got {s:?}"))?;
-    let seq = seq
-        .trim()
-        .parse()
-        .map_err(|_| format!("{seq:?} is not a tick number"))?;
-    let us: u64 = us
-        .trim()
-        .parse()
-        .map_err(|_| format!("{us:?} is not a whole number of µs"))?;
-    if us > 10_000_000 {
-        return Err(format!("delay {us} µs is longer than 10 s"));
-    }
-    Ok((seq, us * 1_000))
 }
 
 impl<S: ControllerStep> Responder<S> {

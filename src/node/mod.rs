@@ -8,6 +8,7 @@ pub mod alloc_count;
 pub mod clock;
 pub mod controller;
 pub mod handshake;
+pub mod kinds;
 pub mod memory;
 pub mod misses;
 pub mod plant;
@@ -18,14 +19,7 @@ use crate::protocol::{ControlCommand, CONTROL_STOP};
 use std::sync::atomic::{AtomicBool, Ordering};
 use transport::Inbox;
 
-/// How a node waits for its peer's next sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Wait {
-    /// Sleep on the peer's ready event (no CPU use while idle).
-    Block,
-    /// Poll the queue in a tight loop: lowest latency, one CPU fully busy.
-    Spin,
-}
+pub use kinds::Wait;
 
 /// How a node's loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

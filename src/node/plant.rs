@@ -3,9 +3,11 @@
 //! reports the tick's timing. Everything inside a tick is allocation-free: copies of fixed-size samples,
 //! the plant's step, non-blocking receives and one absolute sleep.
 
+pub use super::kinds::{Clock, Fallback, MissKind, Mode, TorqueClock};
 use super::misses::MissSchedule;
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
+pub use crate::cli::node_args::{MissArgs, PlantOptions};
 use crate::cli::{self, Failure, RunArgs};
 use crate::model::{Joint, JointState};
 use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
@@ -70,33 +72,6 @@ impl PlantStep for crate::plant_model::PlantModel {
     }
 }
 
-/// What the plant applies when the torque for the last state missed its deadline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Fallback {
-    /// Keep the last applied torque.
-    Hold,
-    /// Apply zero torque.
-    Zero,
-}
-
-/// Realtime ticks on the clock, or lockstep on each torque.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// Absolute-deadline periodic ticks on CLOCK_MONOTONIC.
-    Realtime,
-    /// Wait for each torque instead of the clock: deterministic, as fast as the processes go.
-    Lockstep,
-}
-
-/// How the realtime plant waits for t_k.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Clock {
-    /// clock_nanosleep to t_k (absolute).
-    Sleep,
-    /// clock_nanosleep to t_k − spin margin, then spin on the clock to t_k: trades CPU for jitter.
-    Hybrid,
-}
-
 /// The plant's watchdog over the controller: after `safe_after` consecutive controller misses (late or
 /// missing torques while the plant itself was on time) it brakes the arm to rest; after `recover_after`
 /// consecutive on-time answers in safe mode it hands the arm back to the controller. A miss of the
@@ -115,17 +90,6 @@ pub struct Watchdog {
     pub recover_after: Option<u32>,
     /// Braking gain Kd of the safe-mode torque τ = G(θ) − Kd θ̇, N·m·s/rad.
     pub damping: f64,
-}
-
-/// Whose clock a torque's deadline is judged on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TorqueClock {
-    /// The controller's publish stamp: one host, one CLOCK_MONOTONIC. The plant looks at the torque
-    /// only when it wakes for the next tick.
-    Controller,
-    /// When the torque arrived here, on the plant's clock: the plant waits for each torque until its
-    /// deadline. For a controller on another host, whose clock means nothing here.
-    Arrival,
 }
 
 /// The clock master's timing: period, deadline, what to do about a miss, how to wait.
@@ -688,98 +652,6 @@ impl<S> ClockMaster<S> {
         self.published += 1;
         Ok(())
     }
-}
-
-/// The options every plant process takes besides its physics: what `scripts/run.sh` hands any plant.
-#[derive(Debug, clap::Args)]
-pub struct PlantOptions {
-    #[command(flatten)]
-    pub run: RunArgs,
-    /// Tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0, allow_negative_numbers = true)]
-    pub rate: f64,
-    /// Deadline for the torque after its state, µs (default: one period; must not exceed it).
-    #[arg(long, allow_negative_numbers = true)]
-    pub deadline_us: Option<f64>,
-    #[arg(long, value_enum, default_value_t = Mode::Realtime)]
-    pub mode: Mode,
-    /// Torque applied when the answer to the last state is late or missing.
-    #[arg(long, value_enum, default_value_t = Fallback::Hold)]
-    pub fallback: Fallback,
-    #[command(flatten)]
-    pub rt: super::rt::RtArgs,
-    /// Realtime: how to wait for each tick time.
-    #[arg(long, value_enum, default_value_t = Clock::Sleep)]
-    pub clock: Clock,
-    /// Hybrid clock: wake this many µs early and spin to the tick time.
-    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
-    pub spin_margin_us: f64,
-    /// Lockstep: how to wait for each torque.
-    #[arg(long, value_enum, default_value_t = Wait::Block)]
-    pub wait: Wait,
-    /// Enter safe mode after this many consecutive late or missing torques while the plant was on time (0: never).
-    #[arg(long, default_value_t = 20)]
-    pub safe_after: u32,
-    /// Enter safe mode when no torque has come for this long, s, however the plant's own lateness labelled
-    /// the ticks (default: as long as --safe-after ticks take; 0: never). In lockstep the time is k·T: only
-    /// forced missing torques (--miss-*) can trip it there.
-    #[arg(long, allow_negative_numbers = true)]
-    pub torque_timeout: Option<f64>,
-    /// Test fault: publish every realtime state this many µs after waking (a plant late on every tick).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub late_by_us: f64,
-    /// Leave safe mode after this many consecutive on-time torques (0: stay in safe mode to the end of the run).
-    #[arg(long, default_value_t = 100)]
-    pub recover_after: u32,
-    /// Safe mode's braking gain Kd in τ = G(θ) − Kd θ̇, N·m·s/rad.
-    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
-    pub safe_damping: f64,
-    /// Print the heap allocations made inside the tick loop at exit (expected: 0).
-    #[arg(long)]
-    pub report_allocations: bool,
-    /// Judge each torque's deadline by the controller's stamp (one host), or by its arrival on the plant's
-    /// clock, waiting for it (a controller on another host: docs/distributed.md).
-    #[arg(long, value_enum, default_value_t = TorqueClock::Controller)]
-    pub torque_clock: TorqueClock,
-    /// How long to wait for the supervisor's Start, and in lockstep for each torque, s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
-    pub peer_timeout: f64,
-    #[command(flatten)]
-    pub misses: MissArgs,
-}
-
-/// Lockstep only: torques that count as missed although they came (docs/robustness.md).
-#[derive(Debug, Default, clap::Args)]
-pub struct MissArgs {
-    /// The torques answering the states of these ticks count as missed: "100,200-209" (the plant applies
-    /// its fallback one tick later, as for a real miss; the report names the state's tick).
-    #[arg(long, value_name = "TICKS")]
-    pub miss_ticks: Option<String>,
-    /// Each tick's torque counts as missed with this probability (seeded by --miss-seed).
-    #[arg(long, value_name = "P", allow_negative_numbers = true)]
-    pub miss_rate: Option<f64>,
-    /// Each torque gets the outcome it had in this recorded run's log (/armrt/tick): its misses on the same ticks.
-    #[arg(long, value_name = "LOG")]
-    pub misses_from: Option<std::path::PathBuf>,
-    /// Outcomes drawn (seeded by --miss-seed) from a Markov chain fitted to this recorded run's: its miss
-    /// rate and burst lengths, on other ticks.
-    #[arg(long, value_name = "LOG")]
-    pub misses_like: Option<std::path::PathBuf>,
-    /// What a forced miss of --miss-ticks or --miss-rate is: a torque that came late, or none at all.
-    #[arg(long, value_enum, default_value_t = MissKind::Missing)]
-    pub miss_kind: MissKind,
-    /// Seed of --miss-rate and --misses-like (same seed, same misses).
-    #[arg(long, default_value_t = 1)]
-    pub miss_seed: u64,
-}
-
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum MissKind {
-    /// Nothing came: the fallback, and the watchdog's torque timeout runs on.
-    #[default]
-    Missing,
-    /// It came after the deadline: the fallback, but the torque timeout sees an answer.
-    Late,
 }
 
 impl MissArgs {

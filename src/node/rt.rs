@@ -3,6 +3,7 @@
 //! Every request either takes effect or is an error that says why: a silent downgrade would make a
 //! benchmark lie about the configuration it measured.
 
+pub use crate::cli::node_args::RtArgs;
 use crate::cli::Failure;
 
 fn os_error(what: &str) -> String {
@@ -81,30 +82,6 @@ pub fn lock_memory() -> Result<(), Failure> {
         )));
     }
     Ok(())
-}
-
-/// The real-time options every tick loop accepts.
-#[derive(Debug, Clone, Default, clap::Args)]
-pub struct RtArgs {
-    /// Run under SCHED_FIFO at this priority (1-99).
-    #[arg(long)]
-    pub priority: Option<i32>,
-    /// Pin the process to this CPU.
-    #[arg(long)]
-    pub cpu: Option<usize>,
-    /// Lock all memory (mlockall) before the loop.
-    #[arg(long)]
-    pub mlock: bool,
-    /// Hold /dev/cpu_dma_latency at this many µs while running (0: keep CPUs out of deep idle states,
-    /// as cyclictest does by default; waking an idle vCPU is what costs most on a VM).
-    #[arg(long)]
-    pub cpu_dma_latency: Option<u32>,
-    /// Hold the PM QoS resume latency of the `--cpu` CPU only at this many µs while running (0: it polls
-    /// when idle, every other CPU may halt), restored at exit. Preferred to --cpu-dma-latency, which makes
-    /// every CPU poll: on this VM two polling vCPUs exceeded the host's CPU quota and were stalled for
-    /// 5-20 ms at every 100 ms quota period (docs/timing.md).
-    #[arg(long, requires = "cpu")]
-    pub cpu_resume_latency: Option<u32>,
 }
 
 /// Keeps real-time settings that last while the guard lives: the PM QoS request file, and the CPU's

@@ -6,8 +6,8 @@
 use armrt::log::pairing;
 
 use armrt::cli::{report_failure, Failure};
-use armrt::log::read::{self as logread, Recorded};
 use armrt::log::codec::Codec;
+use armrt::log::read::{self as logread, Recorded};
 use armrt::log::recorder::{Chunking, NoTap, Recorder, Split};
 use armrt::node::clock::monotonic_ns;
 use armrt::node::handshake;

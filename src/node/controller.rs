@@ -5,7 +5,7 @@
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
 pub use crate::cli::node_args::ControllerOptions;
-use crate::cli::{self, Failure, RunArgs};
+use crate::cli::{self, Failure};
 use crate::control::{Command, Gains};
 use crate::law::Law;
 use crate::model::{Joint, JointState};

@@ -8,7 +8,7 @@ use super::misses::MissSchedule;
 use super::transport::{Bell, Connect, Doorbell, Inbox, Outbox, Transport};
 use super::{alloc_count, handshake, stop_requested, Ended, Wait};
 pub use crate::cli::node_args::{MissArgs, PlantOptions};
-use crate::cli::{self, Failure, RunArgs};
+use crate::cli::{self, Failure};
 use crate::model::{Joint, JointState};
 use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
 use crate::protocol::{

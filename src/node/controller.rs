@@ -11,12 +11,13 @@ use crate::law::Law;
 use crate::model::{Joint, JointState};
 use crate::mpc::Solve;
 use crate::node::clock::monotonic_ns;
+use crate::protocol::ControlKind;
 use crate::protocol::{
     ControlCommand, ControllerStats, Hello, PeerInfo, StateSample, TorqueSample, CAN_RETUNE,
-    CONTROL_BUFFER, CONTROL_GAINS, CONTROL_SETPOINT, CONTROL_STOP, EVENT_STATE, EVENT_TORQUE,
-    FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER, PROTOCOL_VERSION, ROLE_CONTROLLER, SOLVE_ACTIVE_SET,
-    SOLVE_CLARABEL, SOLVE_FALLBACK, SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS,
-    TOPIC_HELLO, TOPIC_INFO, TOPIC_STATE, TOPIC_TORQUE,
+    CONTROL_BUFFER, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, MAX_SETPOINTS, PEER_BUFFER,
+    PROTOCOL_VERSION, ROLE_CONTROLLER, SOLVE_ACTIVE_SET, SOLVE_CLARABEL, SOLVE_FALLBACK,
+    SOLVE_UNCONSTRAINED, TOPIC_CONTROL, TOPIC_CONTROLLER_STATS, TOPIC_HELLO, TOPIC_INFO,
+    TOPIC_STATE, TOPIC_TORQUE,
 };
 use crate::trajectory::Trajectory;
 use std::sync::atomic::AtomicBool;
@@ -331,7 +332,7 @@ impl<S: ControllerStep> Responder<S> {
         // Commands first: a change the supervisor sent before this state was published applies to it, so
         // a change lands on its stated tick in lockstep whatever the two processes' timing.
         while let Ok(Some(command)) = ports.control.receive() {
-            if command.kind == CONTROL_STOP {
+            if command.command_kind() == Some(ControlKind::Stop) {
                 self.stop_seen = true;
             } else {
                 self.on_command(&command);
@@ -405,15 +406,15 @@ impl<S: ControllerStep> Responder<S> {
 
     /// Queues a setpoint or gain change in seq order (no allocation: the capacity is reserved up front).
     pub fn on_command(&mut self, cmd: &ControlCommand) {
-        match cmd.kind {
-            CONTROL_SETPOINT => {
+        match cmd.command_kind() {
+            Some(ControlKind::Setpoint) => {
                 let queued = cmd.theta_d.iter().all(|t| t.is_finite())
                     && self
                         .setpoints
                         .push(cmd.apply_at_seq, Joint::from(cmd.theta_d));
                 self.refused_setpoints += u64::from(!queued);
             }
-            CONTROL_GAINS => {
+            Some(ControlKind::Gains) => {
                 let [k1, k2, k3] = cmd.gains;
                 let queued = match Gains::direct(k1, k2, k3) {
                     Ok(gains) if self.step.retunable() => {

@@ -6,7 +6,8 @@
 
 use super::transport::{Inbox, Outbox};
 use crate::cli::Failure;
-use crate::protocol::{ControlCommand, Hello, PeerInfo, CONTROL_START, CONTROL_STOP};
+use crate::protocol::ControlKind;
+use crate::protocol::{ControlCommand, Hello, PeerInfo};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -102,8 +103,8 @@ pub fn await_start(
             .receive()
             .map_err(|e| Failure::transport(format!("cannot receive control commands: {e}")))?
         {
-            match sample.kind {
-                CONTROL_START => {
+            match sample.command_kind() {
+                Some(ControlKind::Start) => {
                     let (ticks, mut start_at_ns) = (sample.ticks, sample.start_at_ns);
                     let now = crate::node::clock::monotonic_ns();
                     if start_at_ns == 0 {
@@ -113,7 +114,7 @@ pub fn await_start(
                     check_start(ticks, start_at_ns, now)?;
                     return Ok(StartOutcome::Start { ticks, start_at_ns });
                 }
-                CONTROL_STOP => return Ok(StartOutcome::Stopped),
+                Some(ControlKind::Stop) => return Ok(StartOutcome::Stopped),
                 _ => on_command(&sample),
             }
         }
@@ -134,7 +135,7 @@ pub fn await_stop(control_sub: &impl Inbox<ControlCommand>, timeout: Duration) {
     let began = Instant::now();
     while began.elapsed() < timeout {
         while let Ok(Some(sample)) = control_sub.receive() {
-            if sample.kind == CONTROL_STOP {
+            if sample.command_kind() == Some(ControlKind::Stop) {
                 return;
             }
         }

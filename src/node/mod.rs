@@ -15,7 +15,8 @@ pub mod plant;
 pub mod rt;
 pub mod transport;
 
-use crate::protocol::{ControlCommand, CONTROL_STOP};
+use crate::protocol::ControlCommand;
+use crate::protocol::ControlKind;
 use std::sync::atomic::{AtomicBool, Ordering};
 use transport::Inbox;
 
@@ -42,7 +43,7 @@ fn stop_requested(
         return Some(Ended::Signal);
     }
     while let Ok(Some(command)) = control.receive() {
-        if command.kind == CONTROL_STOP {
+        if command.command_kind() == Some(ControlKind::Stop) {
             return Some(Ended::StopCommand);
         }
         on_command(&command);

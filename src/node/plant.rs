@@ -11,12 +11,13 @@ pub use crate::cli::node_args::{MissArgs, PlantOptions};
 use crate::cli::{self, Failure};
 use crate::model::{Joint, JointState};
 use crate::node::clock::{monotonic_ns, period_s, sleep_until_ns, tick_time};
+use crate::protocol::ControlKind;
 use crate::protocol::{
     ControlCommand, Hello, LoggerProgress, PeerInfo, StateSample, TickReport, TorqueOutcome,
-    TorqueSample, CONTROL_BUFFER, CONTROL_RESUME, EVENT_STATE, EVENT_TORQUE, FLAG_LAST,
-    FLAG_SAFE_MODE, FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME,
-    PEER_BUFFER, PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO,
-    TOPIC_LOGGED, TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
+    TorqueSample, CONTROL_BUFFER, EVENT_STATE, EVENT_TORQUE, FLAG_LAST, FLAG_SAFE_MODE,
+    FLAG_TORQUE_ARRIVAL, LOCKSTEP_LOGGER_LEAD, MODE_LOCKSTEP, MODE_REALTIME, PEER_BUFFER,
+    PROTOCOL_VERSION, ROLE_PLANT, TOPIC_CONTROL, TOPIC_HELLO, TOPIC_INFO, TOPIC_LOGGED,
+    TOPIC_STATE, TOPIC_TICK, TOPIC_TORQUE,
 };
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -349,7 +350,7 @@ impl<S: PlantStep> ClockMaster<S> {
                 }
                 let mut resume = false;
                 if let Some(ended) = stop_requested(&ports.control, stop, |c| {
-                    resume |= c.kind == CONTROL_RESUME;
+                    resume |= c.command_kind() == Some(ControlKind::Resume);
                 }) {
                     return Ok(ended);
                 }

@@ -164,6 +164,36 @@ pub const CONTROL_GAINS: u32 = 4;
 /// subscribed when it first went out). A realtime plant ignores it: its next tick is a new state anyway.
 pub const CONTROL_RESUME: u32 = 5;
 
+/// [`ControlCommand::kind`] as a type; an unknown kind (a newer supervisor) is None and ignored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControlKind {
+    Start,
+    Stop,
+    Setpoint,
+    Gains,
+    Resume,
+}
+
+impl ControlKind {
+    pub const fn from_u32(kind: u32) -> Option<Self> {
+        match kind {
+            CONTROL_START => Some(Self::Start),
+            CONTROL_STOP => Some(Self::Stop),
+            CONTROL_SETPOINT => Some(Self::Setpoint),
+            CONTROL_GAINS => Some(Self::Gains),
+            CONTROL_RESUME => Some(Self::Resume),
+            _ => None,
+        }
+    }
+}
+
+impl ControlCommand {
+    /// What this command is (None: a kind this build does not know).
+    pub const fn command_kind(&self) -> Option<ControlKind> {
+        ControlKind::from_u32(self.kind)
+    }
+}
+
 /// Peer → supervisor, repeated until the run starts: "I am here, with these ports open".
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("armrt.Hello.v1")]

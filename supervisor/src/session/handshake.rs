@@ -3,9 +3,10 @@
 
 use super::{Peers, Refusals, Session, NOT_DESCRIBED};
 use armrt::cli::Failure;
+use armrt::protocol::Role;
 use armrt::protocol::{
     ControlCommand, Hello, PeerInfo, CAN_RETUNE, CONTROL_STOP, MODE_LOCKSTEP, MODE_REALTIME,
-    PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
+    PROTOCOL_VERSION, ROLE_CONTROLLER,
 };
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -132,12 +133,12 @@ impl Heard {
             .map_err(|e| Failure::transport(format!("receiving peer descriptions: {e:?}")))?
         {
             let info = sample.payload();
-            match info.role {
-                ROLE_PLANT => {
+            match Role::from_wire(info.role) {
+                Some(Role::Plant) => {
                     self.plant_info = Some(info.description());
                     self.plant_arm = info.arm();
                 }
-                ROLE_CONTROLLER => {
+                Some(Role::Controller) => {
                     self.controller_info = Some(info.description());
                     self.controller_retunes = info.capabilities & CAN_RETUNE != 0;
                 }
@@ -165,13 +166,13 @@ impl Heard {
                 )));
             }
             // The first hello of a role is the run's peer; another process's never replaces it.
-            let slot = match hello.role {
-                ROLE_PLANT => &mut self.plant,
-                ROLE_CONTROLLER => &mut self.controller,
-                other => {
+            let slot = match Role::from_wire(hello.role) {
+                Some(Role::Plant) => &mut self.plant,
+                Some(Role::Controller) => &mut self.controller,
+                _ => {
                     return Err(Failure::peer(format!(
-                        "process {} introduced itself with unknown role {other}",
-                        hello.pid
+                        "process {} introduced itself with unknown role {}",
+                        hello.pid, hello.role
                     )))
                 }
             };

@@ -7,6 +7,7 @@ use super::{Run, Session, NOT_DESCRIBED};
 use crate::report::{Peer, RefusedHello, REFUSALS_LISTED};
 use armrt::cdr::PeerEvent;
 use armrt::cli::Failure;
+use armrt::protocol::Role;
 use armrt::protocol::{
     ControlCommand, Hello, CAN_RETUNE, CONTROL_RESUME, CONTROL_START, MODE_LOCKSTEP,
     PROTOCOL_VERSION, ROLE_CONTROLLER, ROLE_PLANT,
@@ -23,11 +24,11 @@ impl Run<'_> {
         while let Ok(Some(sample)) = session.hello.receive() {
             let hello = *sample.payload();
             let run = &mut self.recording;
-            let refused = match hello.role {
-                ROLE_PLANT if hello.pid == peers.plant.pid => continue,
-                ROLE_PLANT => run.refused.refuse(&session.run, &hello, peers.plant.pid),
-                ROLE_CONTROLLER if hello.pid == run.controllers.hello.pid => continue,
-                ROLE_CONTROLLER if run.controllers.present => {
+            let refused = match Role::from_wire(hello.role) {
+                Some(Role::Plant) if hello.pid == peers.plant.pid => continue,
+                Some(Role::Plant) => run.refused.refuse(&session.run, &hello, peers.plant.pid),
+                Some(Role::Controller) if hello.pid == run.controllers.hello.pid => continue,
+                Some(Role::Controller) if run.controllers.present => {
                     // Its predecessor may have just died, unnoticed yet: only a controller seen alive now
                     // keeps the role against it (the newcomer repeats its hello until it is noticed).
                     let alive = sighted
@@ -39,12 +40,12 @@ impl Run<'_> {
                     run.refused
                         .refuse(&session.run, &hello, run.controllers.hello.pid)
                 }
-                ROLE_CONTROLLER if args.remote.contains(&Peer::Controller) => run.refused.add(
+                Some(Role::Controller) if args.remote.contains(&Peer::Controller) => run.refused.add(
                     &session.run,
                     &hello,
                     "a controller on another host is not replaced during the run".into(),
                 ),
-                ROLE_CONTROLLER if hello.protocol_version != PROTOCOL_VERSION => {
+                Some(Role::Controller) if hello.protocol_version != PROTOCOL_VERSION => {
                     run.refused.add(
                         &session.run,
                         &hello,
@@ -54,7 +55,7 @@ impl Run<'_> {
                         ),
                     )
                 }
-                ROLE_CONTROLLER => {
+                Some(Role::Controller) => {
                     self.join(hello)?;
                     continue;
                 }
@@ -64,12 +65,10 @@ impl Run<'_> {
                 let event = PeerEvent {
                     after_tick: run.drain.newest_state_seq.unwrap_or(0),
                     event: "refused".into(),
-                    role: if hello.role == ROLE_PLANT {
-                        "plant"
-                    } else {
-                        "controller"
-                    }
-                    .into(),
+                    role: Role::from_wire(hello.role)
+                        .unwrap_or(Role::Controller)
+                        .name()
+                        .into(),
                     pid: hello.pid,
                     description: String::new(),
                     reason,

@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- The armrt two-link arm (src/urdf.rs): joint angles from the vertical, the plane of docs/model.md is x-z, z up. -->
+<!-- The armrt two-link arm (src/math/urdf.rs): joint angles from the vertical, the plane of docs/model.md is x-z, z up. -->
 <robot name="armrt_two_link_arm">
   <link name="base_link">
     <visual>

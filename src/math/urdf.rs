@@ -118,7 +118,7 @@ pub fn urdf(arm: &ArmGeometry) -> String {
         )
     };
     let mut out = String::from(
-        "<?xml version=\"1.0\"?>\n<!-- The armrt two-link arm (src/urdf.rs): joint angles from the vertical, \
+        "<?xml version=\"1.0\"?>\n<!-- The armrt two-link arm (src/math/urdf.rs): joint angles from the vertical, \
          the plane of docs/model.md is x-z, z up. -->\n<robot name=\"armrt_two_link_arm\">\n",
     );
     out.push_str(&format!(

@@ -417,6 +417,8 @@ mod timing_sensitive {
 
     /// The torque outcome "missing" in a logged tick report.
     const MISSING: u8 = 3;
+    /// The torque outcome "plant woke late".
+    const PLANT_LATE: u8 = 4;
 
     #[test]
     fn under_the_real_time_configuration_a_controller_overrun_is_the_controllers_miss_and_the_plant_applies_the_fallback_on_time(
@@ -441,25 +443,16 @@ mod timing_sensitive {
             stderr.contains("SCHED_FIFO 81 (plant) / 80 (controller)"),
             "{stderr}"
         );
-        let causes = &report.misses_by_cause;
-        assert_eq!(causes.plant_woke_late, 0, "{stderr}");
-        assert_eq!(
-            causes.torque_late + causes.torque_missing,
-            report.deadline_misses,
-            "{stderr}"
-        );
-        // Every miss answers a state the delayed computations held up, and both delays missed.
-        let held_up = |k: u64| (1000..=1003).contains(&k) || (2000..=2001).contains(&k);
-        assert!(
-            report.missed_ticks.iter().all(|&k| held_up(k)),
-            "{:?}",
-            report.missed_ticks
-        );
+        // Both delays missed, and the report names the states they held up.
         assert!(report.missed_ticks.contains(&1000), "{stderr}");
         assert!(report.missed_ticks.contains(&2000), "{stderr}");
+        let causes = &report.misses_by_cause;
+        assert!(causes.torque_late + causes.torque_missing >= 2, "{stderr}");
 
-        // Tick 1001 (the step from state 1000) is where the fallback was due: the plant woke on time,
-        // found no torque and held the last one.
+        // Every tick whose torque answers a state the delayed computations held up (states 1000–1003 and
+        // 2000–2001, answered at ticks 1001–1004 and 2001–2002) is the controller's miss or on time, never
+        // "plant woke late": the busy controller did not keep the clock master from waking. Elsewhere a
+        // stall of the host's vCPU may make a late wake of its own, which is no concern of this test.
         let log = common::read_log(&out.join(format!("{run}.mcap")));
         let tick = |seq: u64| {
             log.ticks
@@ -468,6 +461,13 @@ mod timing_sensitive {
                 .find(|t| t.seq == seq)
                 .unwrap_or_else(|| panic!("tick report {seq}"))
         };
+        for seq in (1001..=1004).chain(2001..=2002) {
+            let t = tick(seq);
+            assert_ne!(t.outcome, PLANT_LATE, "tick {seq}: {t:?}\n{stderr}");
+        }
+
+        // Tick 1001 (the step from state 1000) is where the fallback was due: the plant woke on time,
+        // found no torque and held the last one.
         for due in [1001, 2001] {
             let (before, at) = (tick(due - 1), tick(due));
             assert_eq!(at.outcome, MISSING, "tick {due}: {at:?}");

@@ -418,7 +418,7 @@ impl Report {
             self.misses_by_cause.torque_late,
             self.misses_by_cause.torque_missing,
             self.misses_by_cause.plant_woke_late,
-            tick_list(&self.missed_ticks)
+            tick_list(&self.missed_ticks, self.deadline_misses)
         );
         let _ = writeln!(out, "  plant: {}", h.plant);
         let _ = writeln!(out, "  controller: {}", h.controller);
@@ -534,7 +534,7 @@ impl Report {
                 out,
                 "  constrained MPC N = {}: {} ticks without active limits, {} solved by the warm-started active set, {} by Clarabel (at most {} iterations), {} fallbacks to the clamped one-step law{}",
                 m.horizon, m.unconstrained, m.active_set, m.solved, m.max_iterations, m.fallbacks,
-                tick_list(&m.fallback_ticks)
+                tick_list(&m.fallback_ticks, m.fallbacks)
             );
             if m.messages_lost > 0 {
                 let _ = writeln!(
@@ -636,7 +636,9 @@ impl Report {
 }
 
 /// " at ticks 3, 17–25, …": consecutive ticks as ranges, the first 20 ranges; nothing for no ticks.
-fn tick_list(ticks: &[u64]) -> String {
+fn tick_list(ticks: &[u64], total: u64) -> String {
+    /// Stretches of consecutive ticks the line shows.
+    const SHOWN: usize = 20;
     let mut ranges: Vec<(u64, u64)> = Vec::new();
     for &k in ticks {
         match ranges.last_mut() {
@@ -649,7 +651,7 @@ fn tick_list(ticks: &[u64]) -> String {
     }
     let shown: Vec<String> = ranges
         .iter()
-        .take(20)
+        .take(SHOWN)
         .map(|&(from, to)| {
             if from == to {
                 from.to_string()
@@ -658,8 +660,25 @@ fn tick_list(ticks: &[u64]) -> String {
             }
         })
         .collect();
-    let more = if ranges.len() > 20 { ", …" } else { "" };
-    format!(" at ticks {}{more}", shown.join(", "))
+    // Said when the line or the report's list stops short, so that a reader never takes it for all of them.
+    let mut cut = Vec::new();
+    if ranges.len() > SHOWN {
+        cut.push(format!("the first {SHOWN} of {} stretches", ranges.len()));
+    }
+    // The report's list stops at TICKS_LISTED; a list shorter for another reason (solver stats lost on the
+    // way) is said where that loss is.
+    if ticks.len() >= TICKS_LISTED && (ticks.len() as u64) < total {
+        cut.push(format!(
+            "the report lists the first {} of {total} ticks",
+            ticks.len()
+        ));
+    }
+    let cut = if cut.is_empty() {
+        String::new()
+    } else {
+        format!(", … ({})", cut.join("; "))
+    };
+    format!(" at ticks {}{cut}", shown.join(", "))
 }
 
 /// One process's memory, kB, from /proc/<pid>/status.
@@ -709,12 +728,40 @@ mod tests {
 
     #[test]
     fn consecutive_ticks_are_listed_as_ranges() {
-        assert_eq!(tick_list(&[3, 7, 8, 9, 12, 13]), " at ticks 3, 7–9, 12–13");
+        assert_eq!(
+            tick_list(&[3, 7, 8, 9, 12, 13], 6),
+            " at ticks 3, 7–9, 12–13"
+        );
+    }
+
+    #[test]
+    fn a_tick_list_cut_short_says_where_and_why() {
+        let every_other: Vec<u64> = (0..30).map(|k| 2 * k).collect();
+        let line = tick_list(&every_other, 30);
+        assert!(line.starts_with(" at ticks 0, 2, 4,"), "{line}");
+        assert!(
+            line.ends_with(", 38, … (the first 20 of 30 stretches)"),
+            "{line}"
+        );
+        let listed: Vec<u64> = (0..TICKS_LISTED as u64).collect();
+        let capped = tick_list(&listed, 12_000);
+        assert_eq!(
+            capped,
+            format!(
+                " at ticks 0–{}, … (the report lists the first {TICKS_LISTED} of 12000 ticks)",
+                TICKS_LISTED - 1
+            )
+        );
+        assert_eq!(
+            tick_list(&[5, 6, 7], 9),
+            " at ticks 5–7",
+            "a short list for another reason"
+        );
     }
 
     #[test]
     fn no_ticks_list_nothing() {
-        assert_eq!(tick_list(&[]), "");
+        assert_eq!(tick_list(&[], 0), "");
     }
 
     #[test]

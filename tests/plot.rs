@@ -254,11 +254,11 @@ fn plot_of_a_truncated_log_is_an_error_not_a_panic() {
     }
 }
 
-#[test]
-fn run_script_renders_the_figures_by_default() {
-    let run = common::unique_run("runsh-plot");
+/// A lockstep run of scenario (i) under run.sh, which renders its figures: (run, out folder).
+fn lockstep_run_with_figures(tag: &str, duration: &str) -> (String, std::path::PathBuf) {
+    let run = common::unique_run(tag);
     let out = common::out_dir(&run);
-    let status = common::run_script(&["--mode", "lockstep", "--duration", "0.5", "--run", &run])
+    let status = common::run_script(&["--mode", "lockstep", "--duration", duration, "--run", &run])
         .arg("--out")
         .arg(&out)
         .output()
@@ -268,6 +268,12 @@ fn run_script_renders_the_figures_by_default() {
         "{}",
         String::from_utf8_lossy(&status.stderr)
     );
+    (run, out)
+}
+
+#[test]
+fn run_script_renders_the_figures_by_default() {
+    let (run, out) = lockstep_run_with_figures("runsh-plot", "0.5");
     for file in [
         "theta1.png",
         "theta2.png",
@@ -355,19 +361,8 @@ fn animate_caps_a_long_run_at_max_frames_and_refuses_a_bad_rate() {
 
 #[test]
 fn theta_stays_visible_on_top_of_theta_d_once_it_has_converged() {
-    let run = common::unique_run("plot-converged");
-    let out = common::out_dir(&run);
     // Scenario (i) has converged to 1e-4 rad well before 3 s.
-    let status = common::run_script(&["--mode", "lockstep", "--duration", "3", "--run", &run])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("run.sh");
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    let (run, out) = lockstep_run_with_figures("plot-converged", "3");
     let path = out.join(format!("{run}-figures/theta1.png"));
     let decoder = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(&path).expect("theta1.png"),

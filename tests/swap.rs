@@ -250,53 +250,6 @@ fn run_sh_join_starts_a_controller_with_the_runs_own_options_into_the_running_ru
     );
 }
 
-#[test]
-fn run_sh_join_right_after_a_sigterm_waits_for_the_old_controller_to_leave() {
-    let run = common::unique_run("swap-join-wait");
-    let out_dir = common::out_dir(&run);
-    let out = out_dir.to_str().expect("utf-8 path");
-    let mut first =
-        common::run_script(&["--duration", "6", "--run", &run, "--out", out, "--no-plot"]);
-    let mut first = first
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("run.sh");
-    let mut lines = common::Lines::of(first.stderr.take().expect("stderr"));
-    let started = lines.wait_for("armrt run's pids", |l| l.starts_with("armrt run: run "));
-    lines.wait_for_progress();
-    // SIGTERM: the old controller finishes its answer and lingers up to 1 s; the join comes at once.
-    signal_pid(controller_pid(&started), libc::SIGTERM);
-    let join = common::run_script(&["--join", &run, "--out", out])
-        .output()
-        .expect("run.sh --join");
-    let said = String::from_utf8_lossy(&join.stderr);
-    assert!(join.status.success(), "{said}");
-    assert!(
-        said.contains("'s controller (pid ")
-            && said.contains("is still there: waiting up to 3 s for it to leave"),
-        "{said}"
-    );
-    assert!(
-        said.contains("it has left: starting the new controller"),
-        "{said}"
-    );
-    assert!(!said.contains("end that process first"), "{said}");
-    let first = wait_with_timeout(first, Duration::from_secs(30));
-    assert!(
-        first.status.success(),
-        "a SIGTERMed controller exits 0: {}",
-        lines.all()
-    );
-    let report = common::read_report(&out_dir, &run);
-    assert_eq!(
-        report.head.controllers.len(),
-        2,
-        "{:?}",
-        report.head.controllers
-    );
-}
-
 fn signal_pid(pid: i32, signal: i32) {
     // SAFETY: kill(2) on a process of this test's run.
     unsafe { libc::kill(pid, signal) };
@@ -305,6 +258,54 @@ fn signal_pid(pid: i32, signal: i32) {
 /// Realtime swaps need the CPU headroom to recover: run alone (scripts/test.sh).
 mod timing_sensitive {
     use super::*;
+
+    /// Its SIGTERMed controller lingers about 1 s: the join must start within it, so it runs alone.
+    #[test]
+    fn run_sh_join_right_after_a_sigterm_waits_for_the_old_controller_to_leave() {
+        let run = common::unique_run("swap-join-wait");
+        let out_dir = common::out_dir(&run);
+        let out = out_dir.to_str().expect("utf-8 path");
+        let mut first =
+            common::run_script(&["--duration", "6", "--run", &run, "--out", out, "--no-plot"]);
+        let mut first = first
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("run.sh");
+        let mut lines = common::Lines::of(first.stderr.take().expect("stderr"));
+        let started = lines.wait_for("armrt run's pids", |l| l.starts_with("armrt run: run "));
+        lines.wait_for_progress();
+        // SIGTERM: the old controller finishes its answer and lingers up to 1 s; the join comes at once.
+        signal_pid(controller_pid(&started), libc::SIGTERM);
+        let join = common::run_script(&["--join", &run, "--out", out])
+            .output()
+            .expect("run.sh --join");
+        let said = String::from_utf8_lossy(&join.stderr);
+        assert!(join.status.success(), "{said}");
+        assert!(
+            said.contains("'s controller (pid ")
+                && said.contains("is still there: waiting up to 3 s for it to leave"),
+            "{said}"
+        );
+        assert!(
+            said.contains("it has left: starting the new controller"),
+            "{said}"
+        );
+        assert!(!said.contains("end that process first"), "{said}");
+        let first = wait_with_timeout(first, Duration::from_secs(30));
+        assert!(
+            first.status.success(),
+            "a SIGTERMed controller exits 0: {}",
+            lines.all()
+        );
+        let report = common::read_report(&out_dir, &run);
+        assert_eq!(
+            report.head.controllers.len(),
+            2,
+            "{:?}",
+            report.head.controllers
+        );
+    }
 
     #[test]
     fn a_realtime_controller_killed_and_replaced_200_ms_later_hands_over_through_safe_mode() {
